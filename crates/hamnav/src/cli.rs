@@ -1,5 +1,5 @@
-//! The `hamnav` command line: one subcommand per user command. `cargo xtask <command>` runs
-//! the same subcommands from an optimised build.
+//! The `hamnav` command line: one subcommand per user command, each defined in its own
+//! module. `cargo xtask <command>` runs the same subcommands from an optimised build.
 
 use clap::{Parser, Subcommand};
 
@@ -16,22 +16,24 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Simulate PID flights and write the train/test MCAP datasets.
-    GenerateData,
+    GenerateData(crate::generate::Args),
     /// Import flight logs from CSV or NPY/NPZ arrays into the MCAP dataset format.
-    ImportData,
+    ImportData(crate::import::Args),
     /// Train the SE(3) Hamiltonian neural ODE on a dataset.
-    Train,
+    Train(crate::train::Args),
     /// Fly the hexarotor safely through an unknown world (the main job).
-    Navigate,
+    Navigate(crate::navigate::Args),
     /// Performance experiments.
-    Bench,
+    Bench(crate::bench::Args),
 }
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::GenerateData | Command::ImportData | Command::Train | Command::Navigate | Command::Bench => {
-            anyhow::bail!("this command is not implemented yet")
-        }
+        Command::GenerateData(args) => crate::generate::run(args),
+        Command::ImportData(args) => crate::import::run(args),
+        Command::Train(args) => crate::train::run(args),
+        Command::Navigate(args) => crate::navigate::run(args),
+        Command::Bench(args) => crate::bench::run(args),
     }
 }

@@ -1,4 +1,9 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
+pub mod bench;
 pub mod cli;
+pub mod generate;
+pub mod import;
+pub mod navigate;
+pub mod train;

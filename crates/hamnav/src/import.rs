@@ -1,0 +1,10 @@
+//! `hamnav import-data`: flight logs from CSV or NPY/NPZ arrays into the MCAP dataset format.
+
+/// Options of this command.
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+
+/// Runs the command.
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("this command is not implemented yet")
+}
