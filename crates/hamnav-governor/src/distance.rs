@@ -1,0 +1,248 @@
+//! The truncated obstacle distance `dbar(g, O) = min(d(g, O), beta)` of eq. (dyO), measured
+//! from the current LiDAR scan (a KD-tree over its returns, as in the paper's evaluation:
+//! `dbar(g) ~ min_{y in P(t)} |g - y|`) or from the accumulated occupancy map, and made
+//! *conservative*: the returned distance is a lower bound of the true distance to the sensed
+//! surface (up to `beta`), so that the dynamic safety margin of eq. (pbf) built on it stays safe.
+//!
+//! # The error bound
+//!
+//! Let `o` be the sensor origin, `g` the query point, `P` the returns within range `R`, and let
+//! the sensor sample azimuth in steps of `h` and elevation in steps of `v` (radians). Every
+//! direction inside the field of view lies within the angle `theta = sqrt(h^2 + v^2) / 2` of a
+//! beam (the centre of a cell of four neighbouring beams is the farthest from them).
+//!
+//! 1. *Angular resolution.* Let `x` be a point of the sensed surface `S` (the surface visible from
+//!    `o` inside the field of view and range) at range `rho = |x - o|`. Assume (A) that within a
+//!    beam cell the surface is one smooth patch, hit by the beam nearest to `x`, whose normal makes
+//!    an angle of at most `phi_max` with the viewing ray (`max_incidence_rad`). The beam's return
+//!    `y` then lies within `|x - y| <= rho theta / cos(phi_max)` of `x`: an angular offset `theta` at
+//!    range `rho` spans an arc `rho theta` across the ray, stretched by `1 / cos(phi)` along an
+//!    inclined surface. Write `k = theta / cos(phi_max)` ([`SensorResolution::spacing_error_per_m`]).
+//! 2. *From the nearest sample to the surface.* Let `d* = min_{y in P} |g - y|` and let the true
+//!    distance `d = d(g, S)` be attained at `x`. Then `d* <= |g - y| <= d + k rho` with
+//!    `rho <= |g - o| + d <= |g - o| + d*`, hence
+//!    `d >= d* - k (|g - o| + d*)`.
+//! 3. *Range.* Only surfaces within `R` of `o` are sensed; every point within `R - |g - o|` of `g`
+//!    is within `R` of `o`. So the scan distance is
+//!    `dbar = min(max(0, d* - k (|g - o| + d*)), R - |g - o|, beta)` (and `min(R - |g - o|, beta)`
+//!    when there is no return).
+//! 4. *Voxels.* A map voxel stands for a surface somewhere inside its box `B` (up to half a
+//!    voxel diagonal, `sqrt(3) s / 2`, from its centre), so the map measures `d(g, B)`, the
+//!    distance to the nearest occupied voxel's box, which is a lower bound for every surface point
+//!    inside `B` and at least `|g - c| - sqrt(3) s / 2` for the centre `c`. A surface point between
+//!    samples lies within `k rho_hit` of a return that fell in some occupied box, so the map's
+//!    distance is `min_B (d(g, B) - e_B)` with `e_B` the largest `k rho_hit` of the hits in `B`'s
+//!    chunk, clamped to `[0, beta]`.
+//!
+//! Not covered (the caller must handle these): surfaces outside the field of view (a 16-beam
+//! LiDAR sees +-15 degrees: the map keeps what earlier scans saw), occluded surfaces, obstacles
+//! thinner than the beam spacing or edges inside a beam cell (which break (A)), and range noise
+//! (add its bound as a margin).
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{GovernorError, finite_point, positive};
+
+/// A LiDAR's angular resolution and the surface-incidence assumption of the error bound.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorResolution {
+    /// Azimuth step between neighbouring beams, radians (> 0).
+    pub horizontal_step_rad: f64,
+    /// Elevation step between neighbouring beams, radians (> 0).
+    pub vertical_step_rad: f64,
+    /// Largest angle between a surface normal and the viewing ray assumed by the bound, radians
+    /// (in `[0, pi/2)`).
+    pub max_incidence_rad: f64,
+}
+
+impl Default for SensorResolution {
+    /// A VLP-16-like sensor: 360 azimuths (1 degree), 16 beams over +-15 degrees (2 degrees),
+    /// incidence up to 60 degrees.
+    fn default() -> Self {
+        Self {
+            horizontal_step_rad: 1f64.to_radians(),
+            vertical_step_rad: 2f64.to_radians(),
+            max_incidence_rad: 60f64.to_radians(),
+        }
+    }
+}
+
+impl SensorResolution {
+    /// A resolution from beam counts: `azimuths` over 360 degrees and `beams` over a vertical field
+    /// of view `vertical_fov_rad` (`beams >= 2`).
+    pub fn from_beams(
+        azimuths: usize,
+        beams: usize,
+        vertical_fov_rad: f64,
+        max_incidence_rad: f64,
+    ) -> Result<Self, GovernorError> {
+        if azimuths == 0 {
+            return Err(GovernorError::NotPositive { field: "azimuths", value: 0.0 });
+        }
+        if beams < 2 {
+            return Err(GovernorError::OutOfRange {
+                field: "beams",
+                value: beams as f64,
+                reason: "must be >= 2",
+            });
+        }
+        let s = Self {
+            horizontal_step_rad: std::f64::consts::TAU / azimuths as f64,
+            vertical_step_rad: vertical_fov_rad / (beams - 1) as f64,
+            max_incidence_rad,
+        };
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Checks every field; the error names the field and its value.
+    pub fn validate(&self) -> Result<(), GovernorError> {
+        positive("sensor.horizontal_step_rad", self.horizontal_step_rad)?;
+        positive("sensor.vertical_step_rad", self.vertical_step_rad)?;
+        let a = self.max_incidence_rad;
+        if !(a.is_finite() && (0.0..std::f64::consts::FRAC_PI_2 - 1e-6).contains(&a)) {
+            return Err(GovernorError::OutOfRange {
+                field: "sensor.max_incidence_rad",
+                value: a,
+                reason: "must be in [0, pi/2)",
+            });
+        }
+        Ok(())
+    }
+
+    /// The worst angle between a direction in the field of view and the nearest beam,
+    /// `theta = sqrt(h^2 + v^2) / 2`, radians.
+    pub fn half_cell_diagonal_rad(&self) -> f64 {
+        0.5 * self.horizontal_step_rad.hypot(self.vertical_step_rad)
+    }
+
+    /// `k = theta / cos(phi_max)`: a sensed surface point at range `rho` lies within `k rho` of a
+    /// return (see the module docs).
+    pub fn spacing_error_per_m(&self) -> f64 {
+        self.half_cell_diagonal_rad() / self.max_incidence_rad.cos()
+    }
+}
+
+/// A conservative obstacle distance.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ObstacleDistance {
+    /// `dbar`, the conservative truncated distance in `[0, beta]`, metres.
+    pub distance_m: f64,
+    /// Distance to the nearest sample (return or occupied voxel box), infinite if none, metres.
+    pub nearest_sample_m: f64,
+    /// The error subtracted from `nearest_sample_m` (before clamping), metres.
+    pub error_bound_m: f64,
+    /// The nearest return (or occupied voxel centre), if any.
+    pub nearest_point: Option<Point3<f64>>,
+}
+
+impl ObstacleDistance {
+    pub(crate) fn none(beta_m: f64) -> Self {
+        Self { distance_m: beta_m, nearest_sample_m: f64::INFINITY, error_bound_m: 0.0, nearest_point: None }
+    }
+}
+
+/// Nearest-return queries on one scan (a KD-tree over its returns).
+pub struct ScanDistanceField {
+    origin: Point3<f64>,
+    points: Vec<[f64; 3]>,
+    tree: Option<ImmutableKdTree<f64, 3>>,
+    range_m: f64,
+    spacing_per_m: f64,
+}
+
+impl std::fmt::Debug for ScanDistanceField {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ScanDistanceField")
+            .field("origin", &self.origin)
+            .field("returns", &self.points.len())
+            .field("range_m", &self.range_m)
+            .finish()
+    }
+}
+
+impl ScanDistanceField {
+    /// Builds the field from a scan taken at `origin` with returns `hits` (world frame) by a
+    /// sensor of resolution `sensor` and maximum range `range_m`. Non-finite returns and returns
+    /// beyond `range_m` are dropped.
+    pub fn new(
+        origin: &Point3<f64>,
+        hits: &[Point3<f64>],
+        sensor: &SensorResolution,
+        range_m: f64,
+    ) -> Result<Self, GovernorError> {
+        finite_point("origin", origin)?;
+        positive("range_m", range_m)?;
+        sensor.validate()?;
+        let points: Vec<[f64; 3]> = hits
+            .iter()
+            .filter(|p| p.iter().all(|v| v.is_finite()) && (*p - origin).norm() <= range_m)
+            .map(|p| [p.x, p.y, p.z])
+            .collect();
+        let tree = if points.is_empty() { None } else { ImmutableKdTree::new_from_slice(&points).ok() };
+        Ok(Self { origin: *origin, points, tree, range_m, spacing_per_m: sensor.spacing_error_per_m() })
+    }
+
+    /// Number of returns in the field.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Whether the scan had no usable return.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The sensor origin.
+    pub fn origin(&self) -> Point3<f64> {
+        self.origin
+    }
+
+    /// The nearest return to `g` and its squared distance (exact; `None` for an empty scan).
+    pub fn nearest(&self, g: &Point3<f64>) -> Option<(Point3<f64>, f64)> {
+        let q = [g.x, g.y, g.z];
+        let best = match &self.tree {
+            Some(tree) => {
+                let r = tree.query(&q).nearest_one::<SquaredEuclidean<f64>>().execute();
+                Some((r.item as usize, r.distance))
+            }
+            None => {
+                // Brute force (empty, or the tree could not be built).
+                let mut best: Option<(usize, f64)> = None;
+                for (i, p) in self.points.iter().enumerate() {
+                    let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                    if best.is_none_or(|(_, b)| d2 < b) {
+                        best = Some((i, d2));
+                    }
+                }
+                best
+            }
+        }?;
+        let p = self.points.get(best.0)?;
+        Some((Point3::new(p[0], p[1], p[2]), best.1))
+    }
+
+    /// The conservative truncated distance `dbar(g, O)` of the module docs.
+    pub fn distance(&self, g: &Point3<f64>, beta_m: f64) -> Result<ObstacleDistance, GovernorError> {
+        finite_point("g", g)?;
+        positive("beta_m", beta_m)?;
+        let s = (g - self.origin).norm();
+        let cap = beta_m.min((self.range_m - s).max(0.0));
+        Ok(match self.nearest(g) {
+            None => ObstacleDistance { distance_m: cap, ..ObstacleDistance::none(beta_m) },
+            Some((p, d2)) => {
+                let d = d2.sqrt();
+                let err = self.spacing_per_m * (s + d);
+                ObstacleDistance {
+                    distance_m: (d - err).max(0.0).min(cap),
+                    nearest_sample_m: d,
+                    error_bound_m: err,
+                    nearest_point: Some(p),
+                }
+            }
+        })
+    }
+}

@@ -1,0 +1,799 @@
+//! A sparse 3D occupancy map built online from LiDAR point clouds (the map the paper's A*
+//! replanning runs on, section 5).
+//!
+//! * Storage: chunks of 16^3 voxels in a hash map keyed by chunk coordinates, so only observed
+//!   space costs memory (4 KiB of log-odds per chunk, plus 8 KiB of inflation counts for chunks
+//!   near obstacles).
+//! * Log-odds per voxel as `i8` fixed point (1/16 per step) with clamping, OctoMap-style:
+//!   `l <- clamp(l + l_hit)` for a voxel with a return, `l <- clamp(l + l_miss)` for a voxel a ray
+//!   passed through. A voxel never updated is *unknown*; otherwise it is *occupied* when
+//!   `l > occupied_threshold` and *free* when not.
+//! * Ray clearing: every ray from the sensor origin is walked with 3D DDA (Amanatides-Woo); the
+//!   voxels it crosses before its endpoint are misses, the endpoint voxel is a hit. Rays with no
+//!   return (or beyond `max_range_m`) clear up to `no_return_clear_range_m`. Each voxel is updated
+//!   at most once per scan (hits win over misses), through per-chunk bitsets, as OctoMap does.
+//! * Inflation for planning: every occupied voxel adds one to a count in all voxels whose centre
+//!   lies within `robot_radius_m + inflation_margin_m` of its centre; counts change only when a
+//!   voxel switches between occupied and not, so inflation is incremental.
+//! * Obstacle distance (eq. dyO) from the map: see the `distance` module; the map keeps per chunk
+//!   the list of its occupied voxels and the largest sample-spacing error of the hits that fell
+//!   in it.
+
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
+
+use crate::distance::{ObstacleDistance, SensorResolution};
+use crate::error::{GovernorError, finite_point, non_negative, positive};
+use crate::grid::{Aabb, Dda, VoxelIndex, point_box_distance, voxel_center, voxel_of};
+
+const CHUNK_BITS: i32 = 4;
+const CHUNK_SIDE: i32 = 1 << CHUNK_BITS;
+const CHUNK_MASK: i32 = CHUNK_SIDE - 1;
+const CHUNK_VOXELS: usize = 1 << (3 * CHUNK_BITS);
+const WORDS: usize = CHUNK_VOXELS / 64;
+const UNKNOWN: i8 = i8::MIN;
+const NO_SCRATCH: u32 = u32::MAX;
+/// Log-odds fixed-point scale: one `i8` step is 1/16.
+const LOG_ODDS_SCALE: f32 = 16.0;
+
+/// The three states of a voxel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VoxelState {
+    /// Never observed.
+    Unknown,
+    /// Observed, log-odds at or below the threshold.
+    Free,
+    /// Observed, log-odds above the threshold.
+    Occupied,
+}
+
+/// Parameters of the occupancy map.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapConfig {
+    /// Voxel edge length, metres.
+    pub voxel_size_m: f64,
+    /// Log-odds added for a return (> 0).
+    pub log_odds_hit: f32,
+    /// Log-odds added for a pass-through (< 0).
+    pub log_odds_miss: f32,
+    /// Lower clamp of the log-odds (< 0).
+    pub log_odds_min: f32,
+    /// Upper clamp of the log-odds (> 0).
+    pub log_odds_max: f32,
+    /// A voxel is occupied when its log-odds exceed this (in `[log_odds_min, log_odds_max)`).
+    pub occupied_threshold: f32,
+    /// Returns farther than this from the origin are treated as no-returns, metres.
+    pub max_range_m: f64,
+    /// How far rays with no return clear free space, metres (0 disables).
+    pub no_return_clear_range_m: f64,
+    /// Robot radius for inflation, metres.
+    pub robot_radius_m: f64,
+    /// Extra inflation margin, metres.
+    pub inflation_margin_m: f64,
+    /// Optional world bounds: nothing outside is mapped and planning stays inside.
+    pub bounds: Option<Aabb>,
+    /// The sensor's angular resolution, for the obstacle-distance error bound.
+    pub sensor: SensorResolution,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        Self {
+            voxel_size_m: 0.2,
+            log_odds_hit: 0.85,
+            log_odds_miss: -0.4,
+            log_odds_min: -2.0,
+            log_odds_max: 3.5,
+            occupied_threshold: 0.0,
+            max_range_m: 30.0,
+            no_return_clear_range_m: 30.0,
+            robot_radius_m: 0.15,
+            inflation_margin_m: 0.15,
+            bounds: None,
+            sensor: SensorResolution::default(),
+        }
+    }
+}
+
+impl MapConfig {
+    /// Checks every field; the error names the field and its value.
+    pub fn validate(&self) -> Result<(), GovernorError> {
+        positive("voxel_size_m", self.voxel_size_m)?;
+        let lim = 127.0 / LOG_ODDS_SCALE;
+        let check = |field, v: f32, ok: bool, reason| {
+            if v.is_finite() && ok && v.abs() <= lim {
+                Ok(())
+            } else {
+                Err(GovernorError::OutOfRange { field, value: v as f64, reason })
+            }
+        };
+        check("log_odds_hit", self.log_odds_hit, self.log_odds_hit > 0.0, "must be in (0, 7.9]")?;
+        check("log_odds_miss", self.log_odds_miss, self.log_odds_miss < 0.0, "must be in [-7.9, 0)")?;
+        check("log_odds_min", self.log_odds_min, self.log_odds_min < 0.0, "must be in [-7.9, 0)")?;
+        check("log_odds_max", self.log_odds_max, self.log_odds_max > 0.0, "must be in (0, 7.9]")?;
+        check(
+            "occupied_threshold",
+            self.occupied_threshold,
+            self.occupied_threshold >= self.log_odds_min && self.occupied_threshold < self.log_odds_max,
+            "must be in [log_odds_min, log_odds_max)",
+        )?;
+        positive("max_range_m", self.max_range_m)?;
+        non_negative("no_return_clear_range_m", self.no_return_clear_range_m)?;
+        non_negative("robot_radius_m", self.robot_radius_m)?;
+        non_negative("inflation_margin_m", self.inflation_margin_m)?;
+        if let Some(b) = &self.bounds {
+            finite_point("bounds.min_m", &b.min_m)?;
+            finite_point("bounds.max_m", &b.max_m)?;
+            for k in 0..3 {
+                if b.max_m[k] <= b.min_m[k] {
+                    return Err(GovernorError::OutOfRange {
+                        field: "bounds.max_m",
+                        value: b.max_m[k],
+                        reason: "each coordinate must exceed bounds.min_m",
+                    });
+                }
+            }
+        }
+        self.sensor.validate()?;
+        Ok(())
+    }
+
+    /// The inflation radius `robot_radius_m + inflation_margin_m`.
+    pub fn inflation_radius_m(&self) -> f64 {
+        self.robot_radius_m + self.inflation_margin_m
+    }
+}
+
+/// Counts from one [`OccupancyMap::insert_scan`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InsertStats {
+    /// Rays that ended in a return inside range (and bounds).
+    pub hits: usize,
+    /// Rays traced only to clear free space (no return or beyond range).
+    pub clearing_rays: usize,
+    /// Points skipped: non-finite, at the origin, or absurdly far out.
+    pub skipped: usize,
+    /// DDA steps walked (voxel visits before deduplication).
+    pub voxel_visits: usize,
+    /// Distinct voxels updated.
+    pub voxels_updated: usize,
+    /// Voxels that became occupied.
+    pub newly_occupied: usize,
+    /// Voxels that stopped being occupied.
+    pub newly_freed: usize,
+}
+
+struct Chunk {
+    key: [i32; 3],
+    log_odds: Box<[i8; CHUNK_VOXELS]>,
+    inflation: Option<Box<[u16; CHUNK_VOXELS]>>,
+    /// Local indices of the occupied voxels.
+    occupied: Vec<u16>,
+    /// Largest sample-spacing error (metres) of the hits that fell in this chunk.
+    spacing_error_m: f32,
+    scratch: u32,
+}
+
+impl Chunk {
+    fn new(key: [i32; 3]) -> Self {
+        Self {
+            key,
+            log_odds: Box::new([UNKNOWN; CHUNK_VOXELS]),
+            inflation: None,
+            occupied: Vec::new(),
+            spacing_error_m: 0.0,
+            scratch: NO_SCRATCH,
+        }
+    }
+}
+
+/// A multiplicative hash for packed chunk keys.
+#[derive(Default)]
+pub(crate) struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    #[inline]
+    fn write_u64(&mut self, x: u64) {
+        let h = (self.0 ^ x).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        self.0 = h ^ (h >> 31);
+    }
+}
+
+pub(crate) type KeyMap<V> = HashMap<u64, V, BuildHasherDefault<KeyHasher>>;
+
+#[inline]
+pub(crate) fn pack_key(c: [i32; 3]) -> u64 {
+    const M: u64 = (1 << 21) - 1;
+    ((c[0] as u64 & M) << 42) | ((c[1] as u64 & M) << 21) | (c[2] as u64 & M)
+}
+
+#[inline]
+fn chunk_of(v: VoxelIndex) -> [i32; 3] {
+    [v[0] >> CHUNK_BITS, v[1] >> CHUNK_BITS, v[2] >> CHUNK_BITS]
+}
+
+#[inline]
+fn local_of(v: VoxelIndex) -> usize {
+    ((v[0] & CHUNK_MASK) | ((v[1] & CHUNK_MASK) << CHUNK_BITS) | ((v[2] & CHUNK_MASK) << (2 * CHUNK_BITS)))
+        as usize
+}
+
+#[inline]
+fn voxel_from(key: [i32; 3], local: usize) -> VoxelIndex {
+    let l = local as i32;
+    [
+        (key[0] << CHUNK_BITS) | (l & CHUNK_MASK),
+        (key[1] << CHUNK_BITS) | ((l >> CHUNK_BITS) & CHUNK_MASK),
+        (key[2] << CHUNK_BITS) | ((l >> (2 * CHUNK_BITS)) & CHUNK_MASK),
+    ]
+}
+
+#[derive(Default)]
+struct ChunkStore {
+    chunks: Vec<Chunk>,
+    index: KeyMap<u32>,
+}
+
+impl ChunkStore {
+    #[inline]
+    fn find(&self, key: [i32; 3]) -> Option<u32> {
+        self.index.get(&pack_key(key)).copied()
+    }
+
+    #[inline]
+    fn get_or_create(&mut self, key: [i32; 3]) -> u32 {
+        let n = self.chunks.len() as u32;
+        let chunks = &mut self.chunks;
+        *self.index.entry(pack_key(key)).or_insert_with(|| {
+            chunks.push(Chunk::new(key));
+            n
+        })
+    }
+}
+
+/// Per-scan scratch: for each touched chunk, a bitset of misses (words 0..64) and of hits
+/// (words 64..128).
+#[derive(Default)]
+struct Scratch {
+    slots: Vec<[u64; 2 * WORDS]>,
+    touched: Vec<u32>,
+}
+
+/// Walks rays into the scratch bitsets with a one-entry chunk cache.
+struct Marker<'a> {
+    store: &'a mut ChunkStore,
+    scratch: &'a mut Scratch,
+    cached_key: [i32; 3],
+    cached_slot: usize,
+    cached_chunk: u32,
+    visits: usize,
+}
+
+impl<'a> Marker<'a> {
+    fn new(store: &'a mut ChunkStore, scratch: &'a mut Scratch) -> Self {
+        Self { store, scratch, cached_key: [i32::MIN; 3], cached_slot: 0, cached_chunk: 0, visits: 0 }
+    }
+
+    #[inline(always)]
+    fn slot_for(&mut self, key: [i32; 3]) -> usize {
+        if key != self.cached_key {
+            let ci = self.store.get_or_create(key);
+            let chunk = &mut self.store.chunks[ci as usize];
+            if chunk.scratch == NO_SCRATCH {
+                let slot = self.scratch.touched.len();
+                if slot >= self.scratch.slots.len() {
+                    self.scratch.slots.push([0u64; 2 * WORDS]);
+                }
+                chunk.scratch = slot as u32;
+                self.scratch.touched.push(ci);
+            }
+            self.cached_key = key;
+            self.cached_slot = chunk.scratch as usize;
+            self.cached_chunk = ci;
+        }
+        self.cached_slot
+    }
+
+    #[inline(always)]
+    fn mark(&mut self, v: VoxelIndex, word_offset: usize) {
+        let slot = self.slot_for(chunk_of(v));
+        let l = local_of(v);
+        self.scratch.slots[slot][word_offset + (l >> 6)] |= 1u64 << (l & 63);
+    }
+
+    /// Misses along `a -> b`; the last voxel too when `include_last`.
+    fn trace(&mut self, a: &Point3<f64>, b: &Point3<f64>, inv_voxel: f64, include_last: bool) {
+        let Some(mut dda) = Dda::new(a, b, inv_voxel) else {
+            return;
+        };
+        loop {
+            let (axis, t) = dda.next_axis();
+            let last = t > 1.0 || dda.steps_left == 0;
+            if last {
+                if include_last {
+                    self.mark(dda.idx, 0);
+                    self.visits += 1;
+                }
+                return;
+            }
+            self.mark(dda.idx, 0);
+            self.visits += 1;
+            dda.steps_left -= 1;
+            dda.idx[axis] += dda.step[axis];
+            dda.t_max[axis] += dda.t_delta[axis];
+        }
+    }
+}
+
+/// The occupancy map. See the module docs.
+pub struct OccupancyMap {
+    config: MapConfig,
+    inv_voxel: f64,
+    hit_q: i16,
+    miss_q: i16,
+    min_q: i16,
+    max_q: i16,
+    threshold_q: i16,
+    store: ChunkStore,
+    scratch: Scratch,
+    kernel: Vec<[i32; 3]>,
+    occupied_count: usize,
+    max_spacing_error_m: f32,
+    scans: u64,
+}
+
+impl std::fmt::Debug for OccupancyMap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OccupancyMap")
+            .field("voxel_size_m", &self.config.voxel_size_m)
+            .field("chunks", &self.store.chunks.len())
+            .field("occupied_voxels", &self.occupied_count)
+            .field("scans", &self.scans)
+            .finish()
+    }
+}
+
+impl OccupancyMap {
+    /// An empty map (everything unknown).
+    pub fn new(config: MapConfig) -> Result<Self, GovernorError> {
+        config.validate()?;
+        let q = |v: f32| (v * LOG_ODDS_SCALE).round() as i16;
+        let s = config.voxel_size_m;
+        let r = config.inflation_radius_m();
+        let n = (r / s).floor() as i32;
+        let mut kernel = Vec::new();
+        for dz in -n..=n {
+            for dy in -n..=n {
+                for dx in -n..=n {
+                    let d2 = ((dx * dx + dy * dy + dz * dz) as f64) * s * s;
+                    if d2 <= r * r * (1.0 + 1e-12) {
+                        kernel.push([dx, dy, dz]);
+                    }
+                }
+            }
+        }
+        Ok(Self {
+            inv_voxel: 1.0 / s,
+            hit_q: q(config.log_odds_hit).max(1),
+            miss_q: q(config.log_odds_miss).min(-1),
+            min_q: q(config.log_odds_min),
+            max_q: q(config.log_odds_max),
+            threshold_q: q(config.occupied_threshold),
+            config,
+            store: ChunkStore::default(),
+            scratch: Scratch::default(),
+            kernel,
+            occupied_count: 0,
+            max_spacing_error_m: 0.0,
+            scans: 0,
+        })
+    }
+
+    /// The parameters.
+    pub fn config(&self) -> &MapConfig {
+        &self.config
+    }
+
+    /// Voxel edge length, metres.
+    pub fn voxel_size_m(&self) -> f64 {
+        self.config.voxel_size_m
+    }
+
+    /// The voxel containing `p` (`None` if `p` is non-finite or absurdly far out).
+    pub fn voxel_index(&self, p: &Point3<f64>) -> Option<VoxelIndex> {
+        if p.iter().all(|v| v.is_finite()) { voxel_of(p, self.inv_voxel) } else { None }
+    }
+
+    /// The centre of voxel `v`, metres.
+    pub fn voxel_center(&self, v: VoxelIndex) -> Point3<f64> {
+        voxel_center(v, self.config.voxel_size_m)
+    }
+
+    /// Whether voxel `v`'s centre lies inside the configured bounds (always true without bounds).
+    pub fn in_bounds(&self, v: VoxelIndex) -> bool {
+        self.config.bounds.is_none_or(|b| b.contains(&self.voxel_center(v)))
+    }
+
+    /// Scans inserted so far.
+    pub fn scans_inserted(&self) -> u64 {
+        self.scans
+    }
+
+    /// Number of occupied voxels.
+    pub fn occupied_count(&self) -> usize {
+        self.occupied_count
+    }
+
+    /// Number of allocated chunks (16^3 voxels each).
+    pub fn chunk_count(&self) -> usize {
+        self.store.chunks.len()
+    }
+
+    /// Heap memory held by the map, bytes (chunks, inflation counts, lists, index and scratch).
+    pub fn memory_bytes(&self) -> usize {
+        let mut total = self.store.chunks.capacity() * std::mem::size_of::<Chunk>();
+        for c in &self.store.chunks {
+            total += CHUNK_VOXELS;
+            if c.inflation.is_some() {
+                total += CHUNK_VOXELS * 2;
+            }
+            total += c.occupied.capacity() * 2;
+        }
+        total += self.store.index.capacity() * (8 + 4 + 1);
+        total += self.scratch.slots.len() * 2 * WORDS * 8;
+        total
+    }
+
+    /// The state of voxel `v`.
+    pub fn state_at(&self, v: VoxelIndex) -> VoxelState {
+        match self.store.find(chunk_of(v)) {
+            Some(ci) => self.classify(self.store.chunks[ci as usize].log_odds[local_of(v)]),
+            None => VoxelState::Unknown,
+        }
+    }
+
+    /// The state of the voxel containing `p` (unknown for non-finite `p`).
+    pub fn state(&self, p: &Point3<f64>) -> VoxelState {
+        self.voxel_index(p).map_or(VoxelState::Unknown, |v| self.state_at(v))
+    }
+
+    /// Log-odds of voxel `v` (`None` if unknown).
+    pub fn log_odds_at(&self, v: VoxelIndex) -> Option<f32> {
+        let ci = self.store.find(chunk_of(v))?;
+        let l = self.store.chunks[ci as usize].log_odds[local_of(v)];
+        (l != UNKNOWN).then(|| l as f32 / LOG_ODDS_SCALE)
+    }
+
+    /// Whether voxel `v` lies within the inflation radius of an occupied voxel (centre to centre).
+    pub fn is_inflated_at(&self, v: VoxelIndex) -> bool {
+        match self.store.find(chunk_of(v)) {
+            Some(ci) => {
+                self.store.chunks[ci as usize].inflation.as_ref().is_some_and(|inf| inf[local_of(v)] > 0)
+            }
+            None => false,
+        }
+    }
+
+    /// Whether the voxel containing `p` is inflated.
+    pub fn is_inflated(&self, p: &Point3<f64>) -> bool {
+        self.voxel_index(p).is_some_and(|v| self.is_inflated_at(v))
+    }
+
+    /// State and inflation of voxel `v`, using and updating a one-chunk cache (for tight loops).
+    #[inline]
+    pub(crate) fn cell_cached(&self, v: VoxelIndex, cache: &mut CellCache) -> (VoxelState, bool) {
+        let key = chunk_of(v);
+        if key != cache.key {
+            cache.key = key;
+            cache.chunk = self.store.find(key);
+        }
+        match cache.chunk {
+            Some(ci) => {
+                let c = &self.store.chunks[ci as usize];
+                let l = local_of(v);
+                (self.classify(c.log_odds[l]), c.inflation.as_ref().is_some_and(|inf| inf[l] > 0))
+            }
+            None => (VoxelState::Unknown, false),
+        }
+    }
+
+    #[inline]
+    fn classify(&self, l: i8) -> VoxelState {
+        if l == UNKNOWN {
+            VoxelState::Unknown
+        } else if l as i16 > self.threshold_q {
+            VoxelState::Occupied
+        } else {
+            VoxelState::Free
+        }
+    }
+
+    /// All occupied voxels, sorted.
+    pub fn occupied_voxels(&self) -> Vec<VoxelIndex> {
+        let mut out = Vec::with_capacity(self.occupied_count);
+        for c in &self.store.chunks {
+            out.extend(c.occupied.iter().map(|&l| voxel_from(c.key, l as usize)));
+        }
+        out.sort_unstable();
+        out
+    }
+
+    /// Inserts one scan taken from `origin` (world frame): `hits` are returns, `no_returns` are
+    /// points along rays that returned nothing (e.g. the ray's endpoint at maximum range; only
+    /// their direction matters: each such ray clears `min(no_return_clear_range_m, max_range_m)`).
+    /// Returns beyond `max_range_m` clear the same length and mark nothing. Non-finite points
+    /// are skipped and counted (LiDAR drivers report no-returns as NaN). Errors only for a
+    /// non-finite `origin`.
+    pub fn insert_scan(
+        &mut self,
+        origin: &Point3<f64>,
+        hits: &[Point3<f64>],
+        no_returns: &[Point3<f64>],
+    ) -> Result<InsertStats, GovernorError> {
+        finite_point("origin", origin)?;
+        let mut stats = InsertStats::default();
+        let inv = self.inv_voxel;
+        let max_range = self.config.max_range_m;
+        let clear_range = self.config.no_return_clear_range_m;
+        let bounds = self.config.bounds;
+        let spacing_per_m = self.config.sensor.spacing_error_per_m() as f32;
+        let mut hit_voxels: Vec<(VoxelIndex, f32)> = Vec::with_capacity(hits.len());
+        {
+            let mut marker = Marker::new(&mut self.store, &mut self.scratch);
+            let clip = |a: &Point3<f64>, b: &Point3<f64>| -> Option<(Point3<f64>, Point3<f64>, bool)> {
+                match &bounds {
+                    None => Some((*a, *b, true)),
+                    Some(bx) => {
+                        let (t0, t1) = bx.clip_segment(a, b)?;
+                        let d = b - a;
+                        Some((a + d * t0, a + d * t1, t1 >= 1.0))
+                    }
+                }
+            };
+            for p in hits {
+                if !p.iter().all(|v| v.is_finite()) {
+                    stats.skipped += 1;
+                    continue;
+                }
+                let d = p - origin;
+                let range = d.norm();
+                if range.is_nan() || range <= 0.0 {
+                    stats.skipped += 1;
+                    continue;
+                }
+                if range > max_range {
+                    if clear_range > 0.0 {
+                        let end = origin + d * (max_range.min(clear_range) / range);
+                        if let Some((a, b, _)) = clip(origin, &end) {
+                            marker.trace(&a, &b, inv, true);
+                        }
+                    }
+                    stats.clearing_rays += 1;
+                    continue;
+                }
+                let Some((a, b, reaches_end)) = clip(origin, p) else {
+                    stats.skipped += 1;
+                    continue;
+                };
+                if reaches_end {
+                    let Some(v) = voxel_of(p, inv) else {
+                        stats.skipped += 1;
+                        continue;
+                    };
+                    marker.trace(&a, &b, inv, false);
+                    hit_voxels.push((v, spacing_per_m * range as f32));
+                    stats.hits += 1;
+                } else {
+                    marker.trace(&a, &b, inv, true);
+                    stats.clearing_rays += 1;
+                }
+            }
+            if clear_range > 0.0 {
+                for p in no_returns {
+                    if !p.iter().all(|v| v.is_finite()) {
+                        stats.skipped += 1;
+                        continue;
+                    }
+                    let d = p - origin;
+                    let len = d.norm();
+                    if len.is_nan() || len <= 0.0 {
+                        stats.skipped += 1;
+                        continue;
+                    }
+                    let end = origin + d * (clear_range.min(max_range) / len);
+                    if let Some((a, b, _)) = clip(origin, &end) {
+                        marker.trace(&a, &b, inv, true);
+                        stats.clearing_rays += 1;
+                    }
+                }
+            }
+            for &(v, err) in &hit_voxels {
+                marker.mark(v, WORDS);
+                let chunk = &mut marker.store.chunks[marker.cached_chunk as usize];
+                chunk.spacing_error_m = chunk.spacing_error_m.max(err);
+            }
+            stats.voxel_visits = marker.visits + hit_voxels.len();
+        }
+        for &(_, err) in &hit_voxels {
+            self.max_spacing_error_m = self.max_spacing_error_m.max(err);
+        }
+        self.apply_scratch(&mut stats);
+        self.scans += 1;
+        Ok(stats)
+    }
+
+    fn apply_scratch(&mut self, stats: &mut InsertStats) {
+        let mut transitions: Vec<(VoxelIndex, bool)> = Vec::new();
+        let touched = std::mem::take(&mut self.scratch.touched);
+        for &ci in &touched {
+            let chunk = &mut self.store.chunks[ci as usize];
+            let slot = chunk.scratch as usize;
+            chunk.scratch = NO_SCRATCH;
+            let bits = &mut self.scratch.slots[slot];
+            for w in 0..WORDS {
+                let hit = bits[WORDS + w];
+                let any = bits[w] | hit;
+                if any == 0 {
+                    continue;
+                }
+                bits[w] = 0;
+                bits[WORDS + w] = 0;
+                let mut m = any;
+                while m != 0 {
+                    let b = m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    let l = w * 64 + b;
+                    let old = chunk.log_odds[l];
+                    let is_hit = hit & (1u64 << b) != 0;
+                    let base = if old == UNKNOWN { 0 } else { old as i16 };
+                    let delta = if is_hit { self.hit_q } else { self.miss_q };
+                    let new = (base + delta).clamp(self.min_q, self.max_q);
+                    chunk.log_odds[l] = new as i8;
+                    stats.voxels_updated += 1;
+                    let was_occ = old != UNKNOWN && old as i16 > self.threshold_q;
+                    let now_occ = new > self.threshold_q;
+                    if was_occ != now_occ {
+                        if now_occ {
+                            chunk.occupied.push(l as u16);
+                        } else if let Some(pos) = chunk.occupied.iter().position(|&x| x as usize == l) {
+                            chunk.occupied.swap_remove(pos);
+                        }
+                        transitions.push((voxel_from(chunk.key, l), now_occ));
+                    }
+                }
+            }
+        }
+        self.scratch.touched = touched;
+        self.scratch.touched.clear();
+        for (v, now_occ) in transitions {
+            if now_occ {
+                self.occupied_count += 1;
+                stats.newly_occupied += 1;
+            } else {
+                self.occupied_count -= 1;
+                stats.newly_freed += 1;
+            }
+            self.inflate(v, now_occ);
+        }
+    }
+
+    fn inflate(&mut self, v: VoxelIndex, add: bool) {
+        let mut cached_key = [i32::MIN; 3];
+        let mut cached = 0u32;
+        for o in &self.kernel {
+            let t = [v[0] + o[0], v[1] + o[1], v[2] + o[2]];
+            let key = chunk_of(t);
+            if key != cached_key {
+                cached_key = key;
+                cached = self.store.get_or_create(key);
+            }
+            let chunk = &mut self.store.chunks[cached as usize];
+            let inf = chunk.inflation.get_or_insert_with(|| Box::new([0u16; CHUNK_VOXELS]));
+            let l = local_of(t);
+            inf[l] = if add { inf[l].saturating_add(1) } else { inf[l].saturating_sub(1) };
+        }
+    }
+
+    /// The obstacle distance `dbar(p, O) = min(d, beta_m)` (eq. dyO) from the occupied voxels of
+    /// the map, made conservative: the distance to the nearest occupied voxel's *box* (a lower
+    /// bound for any surface inside it), less the largest sample-spacing error of the hits in that
+    /// voxel's chunk (a surface between LiDAR samples can lie in voxels no ray hit). See the
+    /// `distance` module for the derivation. `beta_m` must be > 0.
+    pub fn obstacle_distance(&self, p: &Point3<f64>, beta_m: f64) -> Result<ObstacleDistance, GovernorError> {
+        finite_point("p", p)?;
+        positive("beta_m", beta_m)?;
+        let s = self.config.voxel_size_m;
+        let cs = s * CHUNK_SIDE as f64;
+        let Some(pv) = voxel_of(p, self.inv_voxel) else {
+            return Ok(ObstacleDistance::none(beta_m));
+        };
+        let pc = chunk_of(pv);
+        let max_err = self.max_spacing_error_m as f64;
+        let mut best_cons = f64::INFINITY;
+        let mut best_raw = f64::INFINITY;
+        let mut best_err = 0.0;
+        let mut best_voxel: Option<VoxelIndex> = None;
+        let max_ring = ((beta_m + max_err) / cs).ceil() as i32 + 1;
+        let mut visit = |key: [i32; 3], best_cons: &mut f64| {
+            let Some(ci) = self.store.find(key) else { return };
+            let c = &self.store.chunks[ci as usize];
+            if c.occupied.is_empty() {
+                return;
+            }
+            let err = c.spacing_error_m as f64;
+            let lo = Point3::new(key[0] as f64 * cs, key[1] as f64 * cs, key[2] as f64 * cs);
+            let hi = lo + nalgebra::Vector3::repeat(cs);
+            if point_box_distance(p, &lo, &hi) - err >= *best_cons {
+                return;
+            }
+            for &l in &c.occupied {
+                let v = voxel_from(c.key, l as usize);
+                let vlo = Point3::new(v[0] as f64 * s, v[1] as f64 * s, v[2] as f64 * s);
+                let vhi = vlo + nalgebra::Vector3::repeat(s);
+                let d = point_box_distance(p, &vlo, &vhi);
+                if d - err < *best_cons {
+                    *best_cons = d - err;
+                    best_raw = d;
+                    best_err = err;
+                    best_voxel = Some(v);
+                }
+            }
+        };
+        for k in 0..=max_ring {
+            let lower = (k - 1).max(0) as f64 * cs - max_err;
+            if lower >= best_cons.min(beta_m) {
+                break;
+            }
+            for dz in -k..=k {
+                for dy in -k..=k {
+                    let on_face = dz.abs() == k || dy.abs() == k;
+                    if on_face {
+                        for dx in -k..=k {
+                            visit([pc[0] + dx, pc[1] + dy, pc[2] + dz], &mut best_cons);
+                        }
+                    } else {
+                        visit([pc[0] - k, pc[1] + dy, pc[2] + dz], &mut best_cons);
+                        if k != 0 {
+                            visit([pc[0] + k, pc[1] + dy, pc[2] + dz], &mut best_cons);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(match best_voxel {
+            None => ObstacleDistance::none(beta_m),
+            Some(v) => ObstacleDistance {
+                distance_m: best_cons.clamp(0.0, beta_m),
+                nearest_sample_m: best_raw,
+                error_bound_m: best_err,
+                nearest_point: Some(self.voxel_center(v)),
+            },
+        })
+    }
+}
+
+/// A one-chunk lookup cache for [`OccupancyMap`] queries in tight loops.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CellCache {
+    key: [i32; 3],
+    chunk: Option<u32>,
+}
+
+impl Default for CellCache {
+    fn default() -> Self {
+        Self { key: [i32::MIN; 3], chunk: None }
+    }
+}
