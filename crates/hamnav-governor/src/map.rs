@@ -690,6 +690,49 @@ impl OccupancyMap {
         }
     }
 
+    /// Sets voxel `v` to occupied (log-odds at the upper clamp) or free (the lower clamp),
+    /// keeping inflation and the distance index up to date: for priors from a known map, tests
+    /// and tools. Ignored outside the map bounds.
+    pub fn set_voxel(&mut self, v: VoxelIndex, occupied: bool) {
+        if !self.in_bounds(v) {
+            return;
+        }
+        let ci = self.store.get_or_create(chunk_of(v));
+        let chunk = &mut self.store.chunks[ci as usize];
+        let l = local_of(v);
+        let old = chunk.log_odds[l];
+        let new = if occupied { self.max_q } else { self.min_q };
+        chunk.log_odds[l] = new as i8;
+        let was_occ = old != UNKNOWN && old as i16 > self.threshold_q;
+        let now_occ = new > self.threshold_q;
+        if was_occ != now_occ {
+            if now_occ {
+                chunk.occupied.push(l as u16);
+                self.occupied_count += 1;
+            } else {
+                if let Some(pos) = chunk.occupied.iter().position(|&x| x as usize == l) {
+                    chunk.occupied.swap_remove(pos);
+                }
+                self.occupied_count -= 1;
+            }
+            self.inflate(v, now_occ);
+        }
+    }
+
+    /// Inflation count of voxel `v`: the number of occupied voxels whose centre lies within the
+    /// inflation radius of its centre.
+    pub fn inflation_count_at(&self, v: VoxelIndex) -> u16 {
+        match self.store.find(chunk_of(v)) {
+            Some(ci) => self.store.chunks[ci as usize].inflation.as_ref().map_or(0, |inf| inf[local_of(v)]),
+            None => 0,
+        }
+    }
+
+    /// The inflation kernel: voxel offsets whose centres lie within the inflation radius.
+    pub fn inflation_kernel(&self) -> &[[i32; 3]] {
+        &self.kernel
+    }
+
     fn inflate(&mut self, v: VoxelIndex, add: bool) {
         let mut cached_key = [i32::MIN; 3];
         let mut cached = 0u32;

@@ -1,0 +1,301 @@
+//! Laws of the occupancy map: 3D DDA against exact and dense-sampling references, log-odds
+//! updates with per-scan deduplication and clamping, ray clearing, bounds, and incremental
+//! inflation against a from-scratch recomputation.
+
+use std::cell::Cell;
+use std::collections::{BTreeSet, HashMap};
+
+use hamnav_governor::{
+    Aabb, LidarPattern, MapConfig, OccupancyMap, SyntheticForest, VoxelIndex, VoxelState, segment_voxels,
+};
+use nalgebra::{Point3, Vector3};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, TestRunner};
+
+fn run<S: Strategy>(cases: u32, strategy: S, test: impl Fn(S::Value) -> Result<(), TestCaseError>) {
+    let ran = Cell::new(0u32);
+    let mut runner = TestRunner::new(Config { cases, failure_persistence: None, ..Config::default() });
+    if let Err(e) = runner.run(&strategy, |v| {
+        ran.set(ran.get() + 1);
+        test(v)
+    }) {
+        panic!("{e}");
+    }
+    assert!(ran.get() >= 3, "the suite ran only {} examples", ran.get());
+}
+
+fn point(extent: f64) -> impl Strategy<Value = Point3<f64>> {
+    (-extent..extent, -extent..extent, -extent..extent).prop_map(|(x, y, z)| Point3::new(x, y, z))
+}
+
+/// Length of the part of segment a -> b inside voxel v (exact slab clipping), metres.
+fn overlap(a: &Point3<f64>, b: &Point3<f64>, v: VoxelIndex, s: f64) -> f64 {
+    let lo = Point3::new(v[0] as f64 * s, v[1] as f64 * s, v[2] as f64 * s);
+    let hi = lo + Vector3::repeat(s);
+    match Aabb::new(lo, hi).clip_segment(a, b) {
+        Some((t0, t1)) => (t1 - t0) * (b - a).norm(),
+        None => -1.0,
+    }
+}
+
+#[test]
+fn dda_visits_exactly_the_voxels_the_segment_crosses() {
+    run(300, (point(3.0), point(3.0), prop_oneof![Just(0.1), Just(0.2), Just(0.37)]), |(a, b, s)| {
+        let visited = segment_voxels(&a, &b, s);
+        let set: BTreeSet<VoxelIndex> = visited.iter().copied().collect();
+        prop_assert_eq!(set.len(), visited.len(), "a voxel was visited twice");
+        // Consecutive voxels share a face.
+        for w in visited.windows(2) {
+            let d: i32 = (0..3).map(|k| (w[1][k] - w[0][k]).abs()).sum();
+            prop_assert_eq!(d, 1);
+        }
+        prop_assert_eq!(
+            visited[0],
+            [(a.x / s).floor() as i32, (a.y / s).floor() as i32, (a.z / s).floor() as i32]
+        );
+        // Dense sampling reference: every sampled voxel is visited.
+        let n = (((b - a).norm() / s) * 200.0).ceil() as usize + 2;
+        for i in 0..=n {
+            let p = a + (b - a) * (i as f64 / n as f64);
+            let v = [(p.x / s).floor() as i32, (p.y / s).floor() as i32, (p.z / s).floor() as i32];
+            prop_assert!(set.contains(&v), "sampled voxel {:?} not visited", v);
+        }
+        // Exact reference: every voxel the segment crosses over a non-negligible length is visited,
+        // and every visited voxel is touched by the segment.
+        let lo: Vec<i32> = (0..3).map(|k| (a[k].min(b[k]) / s).floor() as i32 - 1).collect();
+        let hi: Vec<i32> = (0..3).map(|k| (a[k].max(b[k]) / s).floor() as i32 + 1).collect();
+        for x in lo[0]..=hi[0] {
+            for y in lo[1]..=hi[1] {
+                for z in lo[2]..=hi[2] {
+                    let v = [x, y, z];
+                    let len = overlap(&a, &b, v, s);
+                    if len > 1e-9 * s {
+                        prop_assert!(set.contains(&v), "crossed voxel {:?} (length {}) not visited", v, len);
+                    }
+                    if set.contains(&v) {
+                        prop_assert!(len >= -1e-12, "visited voxel {:?} is not touched", v);
+                    }
+                }
+            }
+        }
+        Ok(())
+    });
+}
+
+fn small_config(s: f64) -> MapConfig {
+    MapConfig { voxel_size_m: s, robot_radius_m: 0.2, inflation_margin_m: 0.1, ..MapConfig::default() }
+}
+
+#[test]
+fn a_ray_frees_the_voxels_it_crosses_and_marks_its_end() {
+    run(100, (point(4.0), point(4.0)), |(o, p)| {
+        prop_assume!((p - o).norm() > 0.05);
+        let mut map = OccupancyMap::new(small_config(0.2)).unwrap();
+        let stats = map.insert_scan(&o, &[p], &[]).unwrap();
+        prop_assert_eq!(stats.hits, 1);
+        let ray = segment_voxels(&o, &p, 0.2);
+        let end = map.voxel_index(&p).unwrap();
+        prop_assert_eq!(map.state_at(end), VoxelState::Occupied);
+        for v in &ray[..ray.len() - 1] {
+            if *v != end {
+                prop_assert_eq!(map.state_at(*v), VoxelState::Free);
+                prop_assert!((map.log_odds_at(*v).unwrap() - (-0.375)).abs() < 1e-6);
+            }
+        }
+        prop_assert_eq!(stats.voxels_updated, ray.len().max(1) - usize::from(*ray.last().unwrap() != end));
+        // Nothing else was touched.
+        let occupied = map.occupied_voxels();
+        prop_assert_eq!(occupied, vec![end]);
+        Ok(())
+    });
+}
+
+#[test]
+fn each_voxel_is_updated_once_per_scan_and_hits_win() {
+    let mut map = OccupancyMap::new(small_config(0.2)).unwrap();
+    let o = Point3::new(0.1, 0.1, 0.1);
+    // 100 rays along nearly the same line: the shared voxels get one miss each.
+    let hits: Vec<Point3<f64>> = (0..100).map(|i| Point3::new(3.05, 0.1 + 1e-4 * i as f64, 0.1)).collect();
+    // And a ray passing through the hit voxel of the others, in the same scan.
+    let through = [Point3::new(5.05, 0.1, 0.1)];
+    let all: Vec<Point3<f64>> = hits.iter().chain(through.iter()).copied().collect();
+    map.insert_scan(&o, &all, &[]).unwrap();
+    let mid = map.voxel_index(&Point3::new(1.5, 0.1, 0.1)).unwrap();
+    assert!((map.log_odds_at(mid).unwrap() + 0.375).abs() < 1e-6);
+    let end = map.voxel_index(&hits[0]).unwrap();
+    assert!((map.log_odds_at(end).unwrap() - 0.875).abs() < 1e-6, "hit must win over miss");
+    // Clamping.
+    for _ in 0..20 {
+        map.insert_scan(&o, &hits[..1], &[]).unwrap();
+    }
+    assert!((map.log_odds_at(end).unwrap() - 3.5).abs() < 1e-6);
+    assert!((map.log_odds_at(mid).unwrap() + 2.0).abs() < 1e-6);
+    // Enough misses free a voxel again.
+    let beyond = [Point3::new(6.05, 0.1, 0.1)];
+    let mut n = 0;
+    while map.state_at(end) == VoxelState::Occupied {
+        map.insert_scan(&o, &beyond, &[]).unwrap();
+        n += 1;
+        assert!(n < 100);
+    }
+    assert_eq!(n, 10, "3.5 / 0.375 -> 10 misses");
+    assert!(!map.occupied_voxels().contains(&end));
+}
+
+#[test]
+fn no_return_rays_clear_up_to_the_configured_range() {
+    let cfg = MapConfig { no_return_clear_range_m: 5.0, ..small_config(0.2) };
+    let mut map = OccupancyMap::new(cfg).unwrap();
+    let o = Point3::new(0.1, 0.1, 0.1);
+    let far = Point3::new(30.1, 0.1, 0.1);
+    let stats = map.insert_scan(&o, &[], &[far]).unwrap();
+    assert_eq!(stats.clearing_rays, 1);
+    assert_eq!(map.state(&Point3::new(4.9, 0.1, 0.1)), VoxelState::Free);
+    assert_eq!(map.state(&Point3::new(5.3, 0.1, 0.1)), VoxelState::Unknown);
+    assert_eq!(map.occupied_count(), 0);
+    // Returns beyond max range mark nothing and clear the same way.
+    let cfg = MapConfig { max_range_m: 10.0, no_return_clear_range_m: 30.0, ..small_config(0.2) };
+    let mut map = OccupancyMap::new(cfg).unwrap();
+    map.insert_scan(&o, &[Point3::new(20.1, 0.1, 0.1)], &[]).unwrap();
+    assert_eq!(map.occupied_count(), 0);
+    assert_eq!(map.state(&Point3::new(9.9, 0.1, 0.1)), VoxelState::Free);
+    assert_eq!(map.state(&Point3::new(10.3, 0.1, 0.1)), VoxelState::Unknown);
+    // Non-finite points are skipped and counted.
+    let stats = map
+        .insert_scan(&o, &[Point3::new(f64::NAN, 0.0, 0.0)], &[Point3::new(0.0, f64::INFINITY, 0.0)])
+        .unwrap();
+    assert_eq!(stats.skipped, 2);
+}
+
+#[test]
+fn nothing_outside_the_bounds_is_mapped() {
+    let bounds = Aabb::new(Point3::new(-2.0, -2.0, -2.0), Point3::new(2.0, 2.0, 2.0));
+    let cfg = MapConfig { bounds: Some(bounds), ..small_config(0.2) };
+    let mut map = OccupancyMap::new(cfg).unwrap();
+    let o = Point3::new(0.1, 0.1, 0.1);
+    let (hits, misses) =
+        LidarPattern::vlp16().scan(&SyntheticForest { ground: true, ..Default::default() }, &o);
+    let mut pts = hits.clone();
+    pts.push(Point3::new(1.05, 1.05, 1.05));
+    map.insert_scan(&Point3::new(5.0, 0.1, 0.1), &pts, &misses).unwrap();
+    map.insert_scan(&o, &pts, &misses).unwrap();
+    for v in map.occupied_voxels() {
+        assert!(bounds.contains(&map.voxel_center(v)), "{v:?} outside bounds");
+    }
+    assert_eq!(map.state(&Point3::new(1.05, 1.05, 1.05)), VoxelState::Occupied);
+    assert_eq!(map.state(&Point3::new(2.5, 0.1, 0.1)), VoxelState::Unknown);
+}
+
+/// Inflation counts recomputed from scratch from the occupied voxels.
+fn brute_inflation(map: &OccupancyMap) -> HashMap<VoxelIndex, u16> {
+    let mut counts = HashMap::new();
+    for v in map.occupied_voxels() {
+        for o in map.inflation_kernel() {
+            *counts.entry([v[0] + o[0], v[1] + o[1], v[2] + o[2]]).or_insert(0u16) += 1;
+        }
+    }
+    counts
+}
+
+#[test]
+fn incremental_inflation_equals_recomputation() {
+    run(12, (0u64..1000, 0.1..0.4f64), |(seed, radius)| {
+        let world = SyntheticForest::random(seed, (-6.0, 6.0), (-6.0, 6.0), 0.08, &[Point3::origin()], 1.0);
+        let cfg = MapConfig { robot_radius_m: radius, ..small_config(0.2) };
+        let mut map = OccupancyMap::new(cfg).unwrap();
+        let lidar = LidarPattern { range_m: 10.0, azimuths: 180, beams: 8, ..LidarPattern::vlp16() };
+        let mut freed = 0;
+        for (i, o) in [Point3::new(0.0, 0.0, 1.5), Point3::new(2.0, 1.0, 2.5), Point3::new(-1.0, 2.0, 1.0)]
+            .iter()
+            .enumerate()
+        {
+            let (hits, misses) = lidar.scan(&world, o);
+            // A few spurious returns that later scans clear.
+            let mut hits = hits;
+            if i == 0 {
+                hits.push(Point3::new(1.0, 0.2, 1.5));
+            }
+            freed += map.insert_scan(o, &hits, &misses).unwrap().newly_freed;
+        }
+        let _ = freed;
+        let brute = brute_inflation(&map);
+        for (v, &n) in &brute {
+            prop_assert_eq!(map.inflation_count_at(*v), n, "voxel {:?}", v);
+        }
+        // And nothing is inflated that should not be.
+        let occupied = map.occupied_voxels();
+        if let (Some(lo), Some(hi)) = (occupied.first(), occupied.last()) {
+            for x in (lo[0] - 3)..=(hi[0] + 3) {
+                for y in [-40, -20, 0, 20, 40] {
+                    for z in -3..20 {
+                        let v = [x, y, z];
+                        prop_assert_eq!(map.inflation_count_at(v), brute.get(&v).copied().unwrap_or(0));
+                    }
+                }
+            }
+        }
+        Ok(())
+    });
+}
+
+#[test]
+fn spurious_returns_are_cleared_and_deflated() {
+    let mut map = OccupancyMap::new(small_config(0.2)).unwrap();
+    let o = Point3::new(0.1, 0.1, 0.1);
+    let ghost = Point3::new(2.05, 0.1, 0.1);
+    map.insert_scan(&o, &[ghost], &[]).unwrap();
+    let gv = map.voxel_index(&ghost).unwrap();
+    assert!(map.is_inflated_at([gv[0] - 1, gv[1], gv[2]]));
+    // 0.875 of one hit takes three misses of 0.375.
+    let mut freed = 0;
+    for i in 0..3 {
+        assert_eq!(map.occupied_count(), 1, "after {i} misses");
+        freed += map.insert_scan(&o, &[], &[Point3::new(10.0, 0.1, 0.1)]).unwrap().newly_freed;
+    }
+    assert_eq!(freed, 1);
+    assert_eq!(map.occupied_count(), 0);
+    assert!(!map.is_inflated_at([gv[0] - 1, gv[1], gv[2]]));
+    assert!(brute_inflation(&map).is_empty());
+}
+
+#[test]
+fn bad_map_parameters_are_errors_naming_the_field() {
+    for (cfg, field) in [
+        (MapConfig { voxel_size_m: 0.0, ..Default::default() }, "voxel_size_m"),
+        (MapConfig { voxel_size_m: f64::NAN, ..Default::default() }, "voxel_size_m"),
+        (MapConfig { log_odds_hit: -0.1, ..Default::default() }, "log_odds_hit"),
+        (MapConfig { log_odds_miss: 0.1, ..Default::default() }, "log_odds_miss"),
+        (MapConfig { log_odds_max: 100.0, ..Default::default() }, "log_odds_max"),
+        (MapConfig { max_range_m: 0.0, ..Default::default() }, "max_range_m"),
+        (MapConfig { robot_radius_m: -1.0, ..Default::default() }, "robot_radius_m"),
+        (
+            MapConfig {
+                bounds: Some(Aabb::new(Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, -1.0, 1.0))),
+                ..Default::default()
+            },
+            "bounds.max_m",
+        ),
+    ] {
+        let e = OccupancyMap::new(cfg).unwrap_err();
+        assert!(e.to_string().contains(field), "{e}");
+    }
+    let mut map = OccupancyMap::new(MapConfig::default()).unwrap();
+    let e = map.insert_scan(&Point3::new(f64::NAN, 0.0, 0.0), &[], &[]).unwrap_err();
+    assert!(e.to_string().contains("origin.x"), "{e}");
+}
+
+#[test]
+fn a_forest_scan_maps_trunks_and_ground() {
+    let world = SyntheticForest::random(7, (-20.0, 20.0), (-20.0, 20.0), 0.03, &[Point3::origin()], 2.0);
+    let mut map = OccupancyMap::new(MapConfig::default()).unwrap();
+    let o = Point3::new(0.0, 0.0, 2.0);
+    let (hits, misses) = LidarPattern::vlp16().scan(&world, &o);
+    let stats = map.insert_scan(&o, &hits, &misses).unwrap();
+    assert_eq!(stats.hits, hits.len());
+    // Every return's voxel is occupied; the sensor's own voxel is free.
+    for h in &hits {
+        assert_eq!(map.state(h), VoxelState::Occupied, "{h}");
+    }
+    assert_eq!(map.state(&o), VoxelState::Free);
+    assert!(map.memory_bytes() > 0 && map.chunk_count() > 0);
+}
