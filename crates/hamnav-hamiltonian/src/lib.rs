@@ -1,14 +1,38 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
+mod adam;
+mod checkpoint;
 mod dataset;
 mod dynamics;
+mod engine;
 mod error;
+mod kernels;
+mod mlp;
 mod model;
+mod neural;
 mod rigid_body;
+mod rollout;
+mod train_error;
+mod trainer;
 
 pub use dataset::{Dataset, Window};
 pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk4};
 pub use error::ModelError;
 pub use model::{HamiltonianModel, ModelTerms};
 pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
+pub use adam::Adam;
+pub use checkpoint::{
+    CHECKPOINT_JSON, Checkpoint, CheckpointMeta, MODEL_SAFETENSORS, OPTIMIZER_SAFETENSORS, load_checkpoint, save_checkpoint,
+    write_atomic,
+};
+pub use engine::GradientMethod;
+pub use kernels::Scalar;
+pub use mlp::MlpLayout;
+pub use neural::{InputMatrixConfig, MassBlockConfig, ModelConfig, NeuralHamiltonian, PotentialConfig};
+pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
+pub use train_error::TrainError;
+pub use trainer::{
+    EvaluationConfig, LossEvaluator, LossRecord, Precision, Schedule, StepOutcome, TrainConfig, Trainer, TrainingConfig,
+    TruthConfig, check_dataset, dataset_hash,
+};

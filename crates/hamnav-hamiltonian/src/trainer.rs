@@ -1,0 +1,594 @@
+//! The training loop of section 3.1: full-batch Adam on the loss summed over every window of
+//! the dataset, its gradient from the batched engine run on a fixed set of window chunks in
+//! parallel (fixed chunking and a reduction in chunk order, so results do not depend on the
+//! thread count or scheduling), a learning-rate schedule, a non-finite stop, and the state
+//! needed to resume exactly.
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::adam::Adam;
+use crate::dataset::Dataset;
+use crate::engine::{Batch, GradientMethod, LossOptions, Workspace, Y, loss_and_gradient};
+use crate::kernels::Scalar;
+use crate::neural::{Heads, ModelConfig, NeuralHamiltonian};
+use crate::rollout::RolloutMethod;
+use crate::train_error::TrainError;
+
+fn default_threads() -> usize {
+    2
+}
+fn default_chunk() -> usize {
+    108
+}
+fn default_beta1() -> f64 {
+    0.9
+}
+fn default_beta2() -> f64 {
+    0.999
+}
+fn default_adam_eps() -> f64 {
+    1e-8
+}
+fn default_substeps() -> usize {
+    1
+}
+fn default_eval_every() -> u64 {
+    10
+}
+fn default_checkpoint_every() -> u64 {
+    500
+}
+fn default_rollout_s() -> f64 {
+    1.0
+}
+
+/// The floating-point type of the networks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Precision {
+    /// f64 everywhere (default).
+    #[default]
+    F64,
+    /// f32 networks (matrix products at twice the rate), f64 rigid-body algebra, optimizer
+    /// and master weights.
+    F32,
+}
+
+/// How the learning rate moves from `learning_rate` to `final_learning_rate`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Schedule {
+    /// Constant `learning_rate`.
+    #[default]
+    Constant,
+    /// Half a cosine from `learning_rate` down to `final_learning_rate`.
+    Cosine,
+    /// Geometric decay from `learning_rate` to `final_learning_rate`.
+    Exponential,
+}
+
+/// Optimization settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingConfig {
+    /// Number of Adam iterations (full batch).
+    pub iterations: u64,
+    /// Initial learning rate.
+    pub learning_rate: f64,
+    /// Learning-rate schedule.
+    #[serde(default)]
+    pub schedule: Schedule,
+    /// Final learning rate of a decaying schedule.
+    #[serde(default)]
+    pub final_learning_rate: Option<f64>,
+    /// Adam's beta1.
+    #[serde(default = "default_beta1")]
+    pub beta1: f64,
+    /// Adam's beta2.
+    #[serde(default = "default_beta2")]
+    pub beta2: f64,
+    /// Adam's epsilon.
+    #[serde(default = "default_adam_eps")]
+    pub adam_epsilon: f64,
+    /// RK4 steps per sample interval in the loss.
+    #[serde(default = "default_substeps")]
+    pub substeps: usize,
+    /// Gradient method.
+    #[serde(default)]
+    pub gradient: GradientMethod,
+    /// Network precision.
+    #[serde(default)]
+    pub precision: Precision,
+    /// Worker threads (results do not depend on it).
+    #[serde(default = "default_threads")]
+    pub threads: usize,
+    /// Windows per chunk: the unit of parallel work (results depend on it only through the
+    /// order of floating-point sums).
+    #[serde(default = "default_chunk")]
+    pub chunk_windows: usize,
+    /// Test loss every this many iterations (and at the end).
+    #[serde(default = "default_eval_every")]
+    pub eval_every: u64,
+    /// Checkpoint every this many iterations (and at the end).
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
+}
+
+/// The known truth used by the evaluation (the simulated vehicle).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruthConfig {
+    /// Mass in kg.
+    pub mass_kg: f64,
+    /// Inertia in kg m^2 (rows).
+    pub inertia_kg_m2: [[f64; 3]; 3],
+}
+
+impl Default for TruthConfig {
+    fn default() -> Self {
+        Self { mass_kg: 0.027, inertia_kg_m2: [[2.4e-5, 0.0, 0.0], [0.0, 2.4e-5, 0.0], [0.0, 0.0, 3.2e-5]] }
+    }
+}
+
+/// Evaluation settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationConfig {
+    /// Length of the open-loop rollouts of held-out flights, in seconds.
+    #[serde(default = "default_rollout_s")]
+    pub rollout_s: f64,
+    /// Integrator of the rollouts.
+    #[serde(default)]
+    pub rollout: RolloutMethod,
+    /// The true vehicle (`B = I`).
+    #[serde(default)]
+    pub truth: TruthConfig,
+}
+
+impl Default for EvaluationConfig {
+    fn default() -> Self {
+        Self { rollout_s: default_rollout_s(), rollout: RolloutMethod::default(), truth: TruthConfig::default() }
+    }
+}
+
+/// A whole training configuration (the TOML files in `configs/`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Seed of the parameter initialization.
+    pub seed: u64,
+    /// The model structure.
+    pub model: ModelConfig,
+    /// Optimization.
+    pub training: TrainingConfig,
+    /// Evaluation.
+    #[serde(default)]
+    pub evaluation: EvaluationConfig,
+}
+
+impl TrainConfig {
+    /// Checks the settings, naming the offending field.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let t = &self.training;
+        let pos = |f: &str, x: f64| {
+            if x.is_finite() && x > 0.0 { Ok(()) } else { Err(TrainError::config(f, x, "must be positive and finite")) }
+        };
+        pos("training.learning_rate", t.learning_rate)?;
+        if let Some(f) = t.final_learning_rate {
+            pos("training.final_learning_rate", f)?;
+        }
+        if !(0.0..1.0).contains(&t.beta1) {
+            return Err(TrainError::config("training.beta1", t.beta1, "must be in [0, 1)"));
+        }
+        if !(0.0..1.0).contains(&t.beta2) {
+            return Err(TrainError::config("training.beta2", t.beta2, "must be in [0, 1)"));
+        }
+        pos("training.adam_epsilon", t.adam_epsilon)?;
+        for (f, v) in [("training.substeps", t.substeps), ("training.threads", t.threads), ("training.chunk_windows", t.chunk_windows)] {
+            if v == 0 {
+                return Err(TrainError::config(f, v, "must be at least 1"));
+            }
+        }
+        if t.eval_every == 0 {
+            return Err(TrainError::config("training.eval_every", 0, "must be at least 1"));
+        }
+        if t.checkpoint_every == 0 {
+            return Err(TrainError::config("training.checkpoint_every", 0, "must be at least 1"));
+        }
+        pos("evaluation.rollout_s", self.evaluation.rollout_s)?;
+        Heads::resolve(&self.model)?;
+        Ok(())
+    }
+
+    /// The learning rate of iteration `it` (0-based).
+    pub fn learning_rate(&self, it: u64) -> f64 {
+        let t = &self.training;
+        let lr0 = t.learning_rate;
+        let lr1 = t.final_learning_rate.unwrap_or(lr0);
+        let x = (it as f64 / t.iterations.max(1) as f64).min(1.0);
+        match t.schedule {
+            Schedule::Constant => lr0,
+            Schedule::Cosine => lr1 + 0.5 * (lr0 - lr1) * (1.0 + (std::f64::consts::PI * x).cos()),
+            Schedule::Exponential => lr0 * (lr1 / lr0).powf(x),
+        }
+    }
+}
+
+/// One logged point of the loss curve.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LossRecord {
+    /// Iterations completed when the losses were measured.
+    pub iteration: u64,
+    /// Training loss (sum over windows and steps) at those parameters.
+    pub train_loss: f64,
+    /// Test loss at those parameters, when it was measured.
+    pub test_loss: Option<f64>,
+    /// Learning rate of the step that followed.
+    pub learning_rate: f64,
+}
+
+/// The outcome of one iteration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StepOutcome {
+    /// The parameters were updated; the loss before the update.
+    Updated {
+        /// Training loss before the update.
+        train_loss: f64,
+    },
+    /// The loss or its gradient was not finite: the parameters were left unchanged.
+    NonFinite {
+        /// The offending training loss.
+        train_loss: f64,
+        /// Number of non-finite gradient entries.
+        bad_gradients: usize,
+    },
+}
+
+/// The SHA-256 (hex) of a dataset's numeric content (flight, index, times, states, controls,
+/// offsets), used to tie checkpoints to their data.
+pub fn dataset_hash(datasets: &[&Dataset]) -> String {
+    let mut h = Sha256::new();
+    for d in datasets {
+        h.update((d.windows.len() as u64).to_le_bytes());
+        for w in &d.windows {
+            h.update(w.flight.to_le_bytes());
+            h.update(w.index.to_le_bytes());
+            h.update((w.t_s.len() as u64).to_le_bytes());
+            for t in &w.t_s {
+                h.update(t.to_le_bytes());
+            }
+            for q in &w.q {
+                for x in q.iter() {
+                    h.update(x.to_le_bytes());
+                }
+            }
+            for z in &w.zeta {
+                for x in z.iter() {
+                    h.update(x.to_le_bytes());
+                }
+            }
+            h.update((w.u.len() as u64).to_le_bytes());
+            for x in &w.u {
+                h.update(x.to_le_bytes());
+            }
+            for x in w.position_offset_m.iter() {
+                h.update(x.to_le_bytes());
+            }
+        }
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Checks that `dataset` fits `model` (control dimension, equal window lengths, finite values).
+pub fn check_dataset(what: &str, dataset: &Dataset, model: &ModelConfig) -> Result<(), TrainError> {
+    let err = |reason: String| TrainError::Dataset { what: what.to_string(), reason };
+    if dataset.is_empty() {
+        return Err(err("has no windows".into()));
+    }
+    let steps = dataset.steps();
+    if steps == 0 {
+        return Err(err("windows have a single sample (need N >= 1 steps)".into()));
+    }
+    for w in &dataset.windows {
+        let at = format!("window (flight {}, index {})", w.flight, w.index);
+        if w.u.len() != model.inputs {
+            return Err(err(format!(
+                "{at} has {} control inputs, but the model has {} (model.inputs)",
+                w.u.len(),
+                model.inputs
+            )));
+        }
+        if w.t_s.len() != steps + 1 || w.q.len() != steps + 1 || w.zeta.len() != steps + 1 {
+            return Err(err(format!("{at} has {} samples, expected {}", w.t_s.len(), steps + 1)));
+        }
+        if w.t_s.windows(2).any(|t| !(t[1] > t[0])) {
+            return Err(err(format!("{at}: sample times must strictly increase")));
+        }
+        let finite = w.t_s.iter().chain(w.u.iter()).all(|x| x.is_finite())
+            && w.q.iter().all(|q| q.iter().all(|x| x.is_finite()))
+            && w.zeta.iter().all(|z| z.iter().all(|x| x.is_finite()));
+        if !finite {
+            return Err(err(format!("{at} has a non-finite value")));
+        }
+    }
+    Ok(())
+}
+
+/// Windows `[start, start + n)` of `dataset` as an engine batch.
+pub(crate) fn make_batch(dataset: &Dataset, range: std::ops::Range<usize>) -> Batch {
+    let ws = &dataset.windows[range];
+    let n = ws.len();
+    let steps = dataset.steps();
+    let m = dataset.input_dim();
+    let mut b = Batch { n, steps, dt: vec![0.0; steps * n], data: vec![0.0; (steps + 1) * n * Y], u: vec![0.0; m * n] };
+    for (s, w) in ws.iter().enumerate() {
+        for k in 0..steps {
+            b.dt[k * n + s] = w.t_s[k + 1] - w.t_s[k];
+        }
+        for k in 0..=steps {
+            let d = &mut b.data[(k * n + s) * Y..(k * n + s + 1) * Y];
+            d[..12].copy_from_slice(w.q[k].as_slice());
+            d[12..].copy_from_slice(w.zeta[k].as_slice());
+        }
+        b.u[m * s..m * (s + 1)].copy_from_slice(&w.u);
+    }
+    b
+}
+
+fn chunks(dataset: &Dataset, chunk: usize) -> Vec<Batch> {
+    (0..dataset.len()).step_by(chunk).map(|s| make_batch(dataset, s..(s + chunk).min(dataset.len()))).collect()
+}
+
+/// The chunked engine in one precision.
+struct Chunked<T> {
+    batches: Vec<Batch>,
+    work: Vec<Workspace<T>>,
+    params: Vec<T>,
+}
+
+impl<T: Scalar> Chunked<T> {
+    fn new(heads: &Heads, batches: Vec<Batch>, substeps: usize, keep_tapes: bool) -> Self {
+        let work = batches.iter().map(|b| Workspace::new(heads, b, substeps, keep_tapes)).collect();
+        Self { batches, work, params: vec![T::ZERO; heads.num_params] }
+    }
+
+    fn run(&mut self, pool: &rayon::ThreadPool, heads: &Heads, params64: &[f64], opts: LossOptions, grad: Option<&mut [f64]>) -> f64 {
+        for (p, q) in self.params.iter_mut().zip(params64) {
+            *p = T::from_f64(*q);
+        }
+        let params = &self.params;
+        let losses: Vec<f64> = pool.install(|| {
+            use rayon::prelude::*;
+            self.work
+                .par_iter_mut()
+                .zip(self.batches.par_iter())
+                .map(|(ws, b)| loss_and_gradient(heads, params, params64, b, ws, opts))
+                .collect()
+        });
+        if let Some(g) = grad {
+            g.fill(0.0);
+            for ws in &self.work {
+                for (gi, wi) in g.iter_mut().zip(&ws.grad) {
+                    *gi += wi.to_f64();
+                }
+            }
+        }
+        losses.iter().sum()
+    }
+}
+
+enum Engine {
+    F64(Chunked<f64>),
+    F32(Chunked<f32>),
+}
+
+impl Engine {
+    fn new(heads: &Heads, batches: Vec<Batch>, precision: Precision, substeps: usize, keep_tapes: bool) -> Self {
+        match precision {
+            Precision::F64 => Self::F64(Chunked::new(heads, batches, substeps, keep_tapes)),
+            Precision::F32 => Self::F32(Chunked::new(heads, batches, substeps, keep_tapes)),
+        }
+    }
+
+    fn run(&mut self, pool: &rayon::ThreadPool, heads: &Heads, params: &[f64], opts: LossOptions, grad: Option<&mut [f64]>) -> f64 {
+        match self {
+            Self::F64(e) => e.run(pool, heads, params, opts, grad),
+            Self::F32(e) => e.run(pool, heads, params, opts, grad),
+        }
+    }
+}
+
+/// The loss and gradient of a model on a dataset, computed by the batched engine (the
+/// training path), for tests, benchmarks and tools.
+pub struct LossEvaluator {
+    heads: Heads,
+    engine: Engine,
+    pool: rayon::ThreadPool,
+    opts: LossOptions,
+}
+
+impl LossEvaluator {
+    /// An evaluator of `dataset` for models of structure `model`.
+    pub fn new(
+        model: &ModelConfig,
+        dataset: &Dataset,
+        substeps: usize,
+        gradient: Option<GradientMethod>,
+        precision: Precision,
+        threads: usize,
+        chunk_windows: usize,
+    ) -> Result<Self, TrainError> {
+        check_dataset("dataset", dataset, model)?;
+        let heads = Heads::resolve(model)?;
+        let keep = gradient == Some(GradientMethod::Backprop);
+        let engine = Engine::new(&heads, chunks(dataset, chunk_windows.max(1)), precision, substeps.max(1), keep);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.max(1))
+            .build()
+            .map_err(|e| TrainError::config("training.threads", threads, e.to_string()))?;
+        Ok(Self { heads, engine, pool, opts: LossOptions { substeps: substeps.max(1), gradient } })
+    }
+
+    /// The loss at `model`'s parameters, and the gradient into `grad` when one was asked for.
+    pub fn evaluate(&mut self, model: &NeuralHamiltonian, grad: Option<&mut [f64]>) -> f64 {
+        let opts = LossOptions { gradient: if grad.is_some() { self.opts.gradient } else { None }, ..self.opts };
+        self.engine.run(&self.pool, &self.heads, model.params(), opts, grad)
+    }
+}
+
+/// The training state: model, optimizer, iteration and loss history.
+pub struct Trainer {
+    config: TrainConfig,
+    model: NeuralHamiltonian,
+    adam: Adam,
+    iteration: u64,
+    history: Vec<LossRecord>,
+    dataset_hash: String,
+    train: LossEvaluator,
+    test: LossEvaluator,
+    grad: Vec<f64>,
+}
+
+impl Trainer {
+    /// A fresh training run of `config` on `train`, with `test` for the test loss.
+    pub fn new(config: TrainConfig, train: &Dataset, test: &Dataset) -> Result<Self, TrainError> {
+        config.validate()?;
+        let model = NeuralHamiltonian::new(&config.model, config.seed)?;
+        let t = &config.training;
+        let adam = Adam::new(model.num_params(), t.beta1, t.beta2, t.adam_epsilon);
+        Self::assemble(config, model, adam, 0, Vec::new(), train, test)
+    }
+
+    /// Continues a run from its checkpointed state; the data must be the checkpoint's.
+    pub fn resume(
+        config: TrainConfig,
+        model: NeuralHamiltonian,
+        adam: Adam,
+        iteration: u64,
+        history: Vec<LossRecord>,
+        expected_dataset_hash: &str,
+        train: &Dataset,
+        test: &Dataset,
+    ) -> Result<Self, TrainError> {
+        config.validate()?;
+        if model.config() != &config.model {
+            return Err(TrainError::config("model", "(checkpoint)", "the checkpoint's model structure differs from the config's"));
+        }
+        if adam.m.len() != model.num_params() || adam.v.len() != model.num_params() {
+            return Err(TrainError::config("optimizer", adam.m.len(), "optimizer state does not match the parameter count"));
+        }
+        let s = Self::assemble(config, model, adam, iteration, history, train, test)?;
+        if s.dataset_hash != expected_dataset_hash {
+            return Err(TrainError::Dataset {
+                what: "train/test".into(),
+                reason: format!(
+                    "differs from the data the checkpoint was trained on (sha256 {} vs {})",
+                    s.dataset_hash, expected_dataset_hash
+                ),
+            });
+        }
+        Ok(s)
+    }
+
+    fn assemble(
+        config: TrainConfig,
+        model: NeuralHamiltonian,
+        adam: Adam,
+        iteration: u64,
+        history: Vec<LossRecord>,
+        train: &Dataset,
+        test: &Dataset,
+    ) -> Result<Self, TrainError> {
+        check_dataset("train", train, &config.model)?;
+        check_dataset("test", test, &config.model)?;
+        let t = &config.training;
+        let trainer_eval = LossEvaluator::new(&config.model, train, t.substeps, Some(t.gradient), t.precision, t.threads, t.chunk_windows)?;
+        let test_eval = LossEvaluator::new(&config.model, test, t.substeps, None, t.precision, t.threads, t.chunk_windows)?;
+        let grad = vec![0.0; model.num_params()];
+        Ok(Self {
+            dataset_hash: dataset_hash(&[train, test]),
+            config,
+            model,
+            adam,
+            iteration,
+            history,
+            train: trainer_eval,
+            test: test_eval,
+            grad,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// The current model.
+    pub fn model(&self) -> &NeuralHamiltonian {
+        &self.model
+    }
+
+    /// The optimizer state.
+    pub fn optimizer(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// Iterations completed.
+    pub fn iteration(&self) -> u64 {
+        self.iteration
+    }
+
+    /// Whether all configured iterations are done.
+    pub fn finished(&self) -> bool {
+        self.iteration >= self.config.training.iterations
+    }
+
+    /// The loss history.
+    pub fn history(&self) -> &[LossRecord] {
+        &self.history
+    }
+
+    /// The SHA-256 of the train and test data.
+    pub fn dataset_hash(&self) -> &str {
+        &self.dataset_hash
+    }
+
+    /// The test loss at the current parameters.
+    pub fn test_loss(&mut self) -> f64 {
+        self.test.evaluate(&self.model, None)
+    }
+
+    /// The training loss at the current parameters.
+    pub fn train_loss(&mut self) -> f64 {
+        self.train.evaluate(&self.model, None)
+    }
+
+    /// One full-batch Adam iteration. The test loss is measured (at the parameters before the
+    /// update) every `eval_every` iterations and recorded with the training loss.
+    pub fn step(&mut self) -> StepOutcome {
+        let loss = self.train.evaluate(&self.model, Some(&mut self.grad));
+        let bad = self.grad.iter().filter(|g| !g.is_finite()).count();
+        if !loss.is_finite() || bad > 0 {
+            return StepOutcome::NonFinite { train_loss: loss, bad_gradients: bad };
+        }
+        let lr = self.config.learning_rate(self.iteration);
+        let test_loss = if self.iteration % self.config.training.eval_every == 0 { Some(self.test_loss()) } else { None };
+        self.history.push(LossRecord { iteration: self.iteration, train_loss: loss, test_loss, learning_rate: lr });
+        self.adam.step(self.model.params_mut(), &self.grad, lr);
+        self.iteration += 1;
+        StepOutcome::Updated { train_loss: loss }
+    }
+
+    /// Records the losses at the final parameters (after the last update).
+    pub fn record_final(&mut self) -> LossRecord {
+        let train_loss = self.train_loss();
+        let test_loss = Some(self.test_loss());
+        let rec = LossRecord { iteration: self.iteration, train_loss, test_loss, learning_rate: self.config.learning_rate(self.iteration) };
+        if self.history.last().map(|r| r.iteration) == Some(self.iteration) {
+            self.history.pop();
+        }
+        self.history.push(rec);
+        rec
+    }
+}
