@@ -37,13 +37,26 @@ pub fn voxel_center(v: VoxelIndex, voxel_size_m: f64) -> Point3<f64> {
     )
 }
 
-/// DDA state for a segment `a -> b` in voxel units.
+/// Fixed-point scale of the DDA's ray parameter: `t = 1` is `T_ONE`.
+pub(crate) const T_ONE: u64 = 1 << 50;
+/// "Never": larger than any reachable parameter.
+const T_NEVER: u64 = 1 << 62;
+
+/// Amanatides-Woo DDA state for a segment `a -> b`. The ray parameters of the next boundary
+/// crossing per axis are kept in 50-bit fixed point, so that the stepping loop is a chain of
+/// integer compares, selects and adds (no floating-point latency, no branch on the axis).
+#[derive(Debug, Clone, Copy)]
 pub(crate) struct Dda {
     pub idx: [i32; 3],
     pub step: [i32; 3],
-    pub t_max: [f64; 3],
-    pub t_delta: [f64; 3],
+    pub t: [u64; 3],
+    pub dt: [u64; 3],
     pub steps_left: u64,
+}
+
+#[inline]
+fn to_fixed(x: f64) -> u64 {
+    if x >= 4.0 { T_NEVER } else { (x.max(0.0) * T_ONE as f64) as u64 }
 }
 
 impl Dda {
@@ -55,42 +68,53 @@ impl Dda {
         let a_v: Vector3<f64> = a.coords * inv_voxel;
         let d: Vector3<f64> = (b - a) * inv_voxel;
         let mut step = [0i32; 3];
-        let mut t_max = [f64::INFINITY; 3];
-        let mut t_delta = [f64::INFINITY; 3];
+        let mut t = [T_NEVER; 3];
+        let mut dt = [0u64; 3];
         let mut steps = 0u64;
         for k in 0..3 {
             steps += (end[k] - start[k]).unsigned_abs() as u64;
             if d[k] > 0.0 {
                 step[k] = 1;
-                t_delta[k] = 1.0 / d[k];
-                t_max[k] = ((start[k] as f64 + 1.0) - a_v[k]) / d[k];
+                dt[k] = to_fixed(1.0 / d[k]);
+                t[k] = to_fixed(((start[k] as f64 + 1.0) - a_v[k]) / d[k]);
             } else if d[k] < 0.0 {
                 step[k] = -1;
-                t_delta[k] = -1.0 / d[k];
-                t_max[k] = (start[k] as f64 - a_v[k]) / d[k];
+                dt[k] = to_fixed(-1.0 / d[k]);
+                t[k] = to_fixed((start[k] as f64 - a_v[k]) / d[k]);
             }
         }
         // Rounding can make the walk one step longer or shorter than the integer distance; the
         // bound only guards against runaway loops.
-        Some(Self { idx: start, step, t_max, t_delta, steps_left: steps + 3 })
-    }
-
-    /// The axis of the next boundary crossing and its parameter `t`.
-    #[inline(always)]
-    pub fn next_axis(&self) -> (usize, f64) {
-        let [x, y, z] = self.t_max;
-        if x < y {
-            if x < z { (0, x) } else { (2, z) }
-        } else if y < z {
-            (1, y)
-        } else {
-            (2, z)
-        }
+        Some(Self { idx: start, step, t, dt, steps_left: steps + 3 })
     }
 }
 
-/// The voxels the segment `a -> b` crosses, in order from `a`'s voxel to `b`'s (Amanatides-Woo).
-/// Empty if a coordinate is non-finite or too far out.
+/// One DDA step decision: which axis crosses next (ties: x before y before z... as
+/// `x < y ? (x < z ? x : z) : (y < z ? y : z)`), as masks, and the crossing parameter.
+#[inline(always)]
+pub(crate) fn dda_select(t: &[u64; 3]) -> (bool, bool, bool, u64) {
+    let xy = t[0] < t[1];
+    let sx = xy & (t[0] < t[2]);
+    let sy = !xy & (t[1] < t[2]);
+    let sz = !(sx | sy);
+    let m = if xy { t[0] } else { t[1] };
+    (sx, sy, sz, m.min(t[2]))
+}
+
+/// Advances `dda` by the selected axis (masks from [`dda_select`]).
+#[inline(always)]
+pub(crate) fn dda_advance(dda: &mut Dda, sx: bool, sy: bool, sz: bool) {
+    dda.t[0] += dda.dt[0] & (sx as u64).wrapping_neg();
+    dda.t[1] += dda.dt[1] & (sy as u64).wrapping_neg();
+    dda.t[2] += dda.dt[2] & (sz as u64).wrapping_neg();
+    dda.idx[0] += dda.step[0] & (sx as i32).wrapping_neg();
+    dda.idx[1] += dda.step[1] & (sy as i32).wrapping_neg();
+    dda.idx[2] += dda.step[2] & (sz as i32).wrapping_neg();
+}
+
+/// The voxels the segment `a -> b` crosses, in order from `a`'s voxel to `b`'s (Amanatides-Woo;
+/// the same walk the map uses to clear free space). Empty if a coordinate is non-finite or too
+/// far out.
 pub fn segment_voxels(a: &Point3<f64>, b: &Point3<f64>, voxel_size_m: f64) -> Vec<VoxelIndex> {
     let mut out = Vec::new();
     if voxel_size_m.is_nan() || voxel_size_m <= 0.0 || !a.iter().chain(b.iter()).all(|v| v.is_finite()) {
@@ -101,13 +125,12 @@ pub fn segment_voxels(a: &Point3<f64>, b: &Point3<f64>, voxel_size_m: f64) -> Ve
     };
     loop {
         out.push(dda.idx);
-        let (axis, t) = dda.next_axis();
-        if t > 1.0 || dda.steps_left == 0 {
+        let (sx, sy, sz, t) = dda_select(&dda.t);
+        if t > T_ONE || dda.steps_left == 0 {
             break;
         }
         dda.steps_left -= 1;
-        dda.idx[axis] += dda.step[axis];
-        dda.t_max[axis] += dda.t_delta[axis];
+        dda_advance(&mut dda, sx, sy, sz);
     }
     out
 }
@@ -124,19 +147,20 @@ pub(crate) fn segment_supercover_clear(
     let Some(mut dda) = Dda::new(a, b, inv_voxel) else {
         return false;
     };
-    const TIE: f64 = 1e-9;
+    // Ties within about 1e-9 of the ray parameter count as simultaneous crossings.
+    const TIE: u64 = T_ONE >> 30;
     loop {
         if !clear(dda.idx) {
             return false;
         }
-        let (_, t) = dda.next_axis();
-        if t > 1.0 || dda.steps_left == 0 {
+        let (_, _, _, t) = dda_select(&dda.t);
+        if t > T_ONE || dda.steps_left == 0 {
             return true;
         }
         let mut axes = [false; 3];
         let mut n = 0;
         for k in 0..3 {
-            if dda.t_max[k] <= t + TIE * (1.0 + t) {
+            if dda.t[k] <= t.saturating_add(TIE) {
                 axes[k] = true;
                 n += 1;
             }
@@ -166,7 +190,7 @@ pub(crate) fn segment_supercover_clear(
         for k in 0..3 {
             if axes[k] {
                 dda.idx[k] += dda.step[k];
-                dda.t_max[k] += dda.t_delta[k];
+                dda.t[k] += dda.dt[k];
             }
         }
     }

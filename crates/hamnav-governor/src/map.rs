@@ -27,15 +27,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::distance::{ObstacleDistance, SensorResolution};
 use crate::error::{GovernorError, finite_point, non_negative, positive};
-use crate::grid::{Aabb, Dda, VoxelIndex, point_box_distance, voxel_center, voxel_of};
+use crate::grid::{
+    Aabb, Dda, T_ONE, VoxelIndex, dda_advance, dda_select, point_box_distance, voxel_center, voxel_of,
+};
 
-const CHUNK_BITS: i32 = 4;
+pub(crate) const CHUNK_BITS: i32 = 4;
 const CHUNK_SIDE: i32 = 1 << CHUNK_BITS;
 const CHUNK_MASK: i32 = CHUNK_SIDE - 1;
-const CHUNK_VOXELS: usize = 1 << (3 * CHUNK_BITS);
+pub(crate) const CHUNK_VOXELS: usize = 1 << (3 * CHUNK_BITS);
 const WORDS: usize = CHUNK_VOXELS / 64;
 const UNKNOWN: i8 = i8::MIN;
-const NO_SCRATCH: u32 = u32::MAX;
 /// Log-odds fixed-point scale: one `i8` step is 1/16.
 const LOG_ODDS_SCALE: f32 = 16.0;
 
@@ -168,26 +169,51 @@ pub struct InsertStats {
     pub newly_freed: usize,
 }
 
+/// A chunk's log-odds, cache-line aligned.
+#[repr(C, align(64))]
+struct LogOdds([i8; CHUNK_VOXELS]);
+
+impl std::ops::Deref for LogOdds {
+    type Target = [i8; CHUNK_VOXELS];
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for LogOdds {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.0
+    }
+}
+
+/// Per-scan update flags of a chunk, cache-line aligned.
+#[repr(C, align(64))]
+struct Seen([u64; WORDS]);
+
 struct Chunk {
     key: [i32; 3],
-    log_odds: Box<[i8; CHUNK_VOXELS]>,
+    log_odds: Box<LogOdds>,
     inflation: Option<Box<[u16; CHUNK_VOXELS]>>,
     /// Local indices of the occupied voxels.
     occupied: Vec<u16>,
     /// Largest sample-spacing error (metres) of the hits that fell in this chunk.
     spacing_error_m: f32,
-    scratch: u32,
+    /// Voxels updated in the current scan (cleared after it).
+    seen: Seen,
+    /// Whether the chunk is in the current scan's touched list.
+    touched: bool,
 }
 
 impl Chunk {
     fn new(key: [i32; 3]) -> Self {
         Self {
             key,
-            log_odds: Box::new([UNKNOWN; CHUNK_VOXELS]),
+            log_odds: Box::new(LogOdds([UNKNOWN; CHUNK_VOXELS])),
             inflation: None,
             occupied: Vec::new(),
             spacing_error_m: 0.0,
-            scratch: NO_SCRATCH,
+            seen: Seen([0; WORDS]),
+            touched: false,
         }
     }
 }
@@ -221,24 +247,26 @@ pub(crate) fn pack_key(c: [i32; 3]) -> u64 {
 }
 
 #[inline]
-fn chunk_of(v: VoxelIndex) -> [i32; 3] {
+pub(crate) fn chunk_of(v: VoxelIndex) -> [i32; 3] {
     [v[0] >> CHUNK_BITS, v[1] >> CHUNK_BITS, v[2] >> CHUNK_BITS]
 }
 
 #[inline]
-fn local_of(v: VoxelIndex) -> usize {
-    ((v[0] & CHUNK_MASK) | ((v[1] & CHUNK_MASK) << CHUNK_BITS) | ((v[2] & CHUNK_MASK) << (2 * CHUNK_BITS)))
+pub(crate) fn local_of(v: VoxelIndex) -> usize {
+    // Blocked layout: 4^3 bricks of 64 voxels (one cache line of log-odds, one word of `seen`),
+    // 4^3 bricks per chunk, so that a ray touches few cache lines.
+    let (x, y, z) = (v[0] & CHUNK_MASK, v[1] & CHUNK_MASK, v[2] & CHUNK_MASK);
+    (((x >> 2) << 6) | ((y >> 2) << 8) | ((z >> 2) << 10) | (x & 3) | ((y & 3) << 2) | ((z & 3) << 4))
         as usize
 }
 
 #[inline]
-fn voxel_from(key: [i32; 3], local: usize) -> VoxelIndex {
+pub(crate) fn voxel_from(key: [i32; 3], local: usize) -> VoxelIndex {
     let l = local as i32;
-    [
-        (key[0] << CHUNK_BITS) | (l & CHUNK_MASK),
-        (key[1] << CHUNK_BITS) | ((l >> CHUNK_BITS) & CHUNK_MASK),
-        (key[2] << CHUNK_BITS) | ((l >> (2 * CHUNK_BITS)) & CHUNK_MASK),
-    ]
+    let x = (((l >> 6) & 3) << 2) | (l & 3);
+    let y = (((l >> 8) & 3) << 2) | ((l >> 2) & 3);
+    let z = (((l >> 10) & 3) << 2) | ((l >> 4) & 3);
+    [(key[0] << CHUNK_BITS) | x, (key[1] << CHUNK_BITS) | y, (key[2] << CHUNK_BITS) | z]
 }
 
 #[derive(Default)]
@@ -264,76 +292,103 @@ impl ChunkStore {
     }
 }
 
-/// Per-scan scratch: for each touched chunk, a bitset of misses (words 0..64) and of hits
-/// (words 64..128).
-#[derive(Default)]
-struct Scratch {
-    slots: Vec<[u64; 2 * WORDS]>,
-    touched: Vec<u32>,
+/// Parameters of a per-scan update, copied out of the map for the hot loops.
+#[derive(Clone, Copy)]
+struct UpdateParams {
+    hit_q: i16,
+    miss_q: i16,
+    min_q: i16,
+    max_q: i16,
+    threshold_q: i16,
 }
 
-/// Walks rays into the scratch bitsets with a one-entry chunk cache.
-struct Marker<'a> {
+/// Applies one scan: each voxel at most once (a per-chunk `seen` bitset, cleared after the
+/// scan), hits first so that they win over misses, misses fused into the DDA walk.
+struct Updater<'a> {
     store: &'a mut ChunkStore,
-    scratch: &'a mut Scratch,
-    cached_key: [i32; 3],
-    cached_slot: usize,
-    cached_chunk: u32,
+    touched: &'a mut Vec<u32>,
+    transitions: &'a mut Vec<(VoxelIndex, bool)>,
+    p: UpdateParams,
     visits: usize,
+    updated: usize,
 }
 
-impl<'a> Marker<'a> {
-    fn new(store: &'a mut ChunkStore, scratch: &'a mut Scratch) -> Self {
-        Self { store, scratch, cached_key: [i32::MIN; 3], cached_slot: 0, cached_chunk: 0, visits: 0 }
-    }
-
-    #[inline(always)]
-    fn slot_for(&mut self, key: [i32; 3]) -> usize {
-        if key != self.cached_key {
-            let ci = self.store.get_or_create(key);
-            let chunk = &mut self.store.chunks[ci as usize];
-            if chunk.scratch == NO_SCRATCH {
-                let slot = self.scratch.touched.len();
-                if slot >= self.scratch.slots.len() {
-                    self.scratch.slots.push([0u64; 2 * WORDS]);
-                }
-                chunk.scratch = slot as u32;
-                self.scratch.touched.push(ci);
-            }
-            self.cached_key = key;
-            self.cached_slot = chunk.scratch as usize;
-            self.cached_chunk = ci;
+impl<'a> Updater<'a> {
+    #[inline]
+    fn chunk_index(&mut self, key: [i32; 3]) -> u32 {
+        let ci = self.store.get_or_create(key);
+        let chunk = &mut self.store.chunks[ci as usize];
+        if !chunk.touched {
+            chunk.touched = true;
+            self.touched.push(ci);
         }
-        self.cached_slot
+        ci
     }
 
-    #[inline(always)]
-    fn mark(&mut self, v: VoxelIndex, word_offset: usize) {
-        let slot = self.slot_for(chunk_of(v));
+    /// A return in voxel `v`.
+    fn hit(&mut self, v: VoxelIndex, spacing_error_m: f32) {
+        let ci = self.chunk_index(chunk_of(v));
+        let chunk = &mut self.store.chunks[ci as usize];
+        chunk.spacing_error_m = chunk.spacing_error_m.max(spacing_error_m);
         let l = local_of(v);
-        self.scratch.slots[slot][word_offset + (l >> 6)] |= 1u64 << (l & 63);
+        let (w, bit) = (l >> 6, 1u64 << (l & 63));
+        if chunk.seen.0[w] & bit != 0 {
+            return;
+        }
+        chunk.seen.0[w] |= bit;
+        self.updated += 1;
+        let old = chunk.log_odds[l];
+        let base = if old == UNKNOWN { 0 } else { old as i16 };
+        let new = (base + self.p.hit_q).min(self.p.max_q);
+        chunk.log_odds[l] = new as i8;
+        // UNKNOWN (-128) is below every threshold, so `old > threshold` means "was occupied".
+        if (old as i16) <= self.p.threshold_q && new > self.p.threshold_q {
+            chunk.occupied.push(l as u16);
+            self.transitions.push((v, true));
+        }
     }
 
-    /// Misses along `a -> b`; the last voxel too when `include_last`.
+    /// Misses along `a -> b` (the last voxel too when `include_last`), walking chunk by chunk.
     fn trace(&mut self, a: &Point3<f64>, b: &Point3<f64>, inv_voxel: f64, include_last: bool) {
         let Some(mut dda) = Dda::new(a, b, inv_voxel) else {
             return;
         };
+        let p = self.p;
         loop {
-            let (axis, t) = dda.next_axis();
-            let last = t > 1.0 || dda.steps_left == 0;
-            if last {
-                if include_last {
-                    self.mark(dda.idx, 0);
+            let key = chunk_of(dda.idx);
+            let ci = self.chunk_index(key);
+            let chunk = &mut self.store.chunks[ci as usize];
+            loop {
+                let (sx, sy, sz, t) = dda_select(&dda.t);
+                let last = t > T_ONE || dda.steps_left == 0;
+                if !last || include_last {
                     self.visits += 1;
+                    let l = local_of(dda.idx);
+                    let (w, bit) = (l >> 6, 1u64 << (l & 63));
+                    if chunk.seen.0[w] & bit == 0 {
+                        chunk.seen.0[w] |= bit;
+                        self.updated += 1;
+                        let old = chunk.log_odds[l];
+                        let base = if old == UNKNOWN { 0 } else { old as i16 };
+                        let new = (base + p.miss_q).max(p.min_q);
+                        chunk.log_odds[l] = new as i8;
+                        if old as i16 > p.threshold_q && new <= p.threshold_q {
+                            if let Some(pos) = chunk.occupied.iter().position(|&x| x as usize == l) {
+                                chunk.occupied.swap_remove(pos);
+                            }
+                            self.transitions.push((dda.idx, false));
+                        }
+                    }
                 }
-                return;
+                if last {
+                    return;
+                }
+                dda.steps_left -= 1;
+                dda_advance(&mut dda, sx, sy, sz);
+                if chunk_of(dda.idx) != key {
+                    break;
+                }
             }
-            self.mark(dda.idx, 0);
-            self.visits += 1;
-            dda.steps_left -= 1;
-            dda.idx[axis] += dda.step[axis];
-            dda.t_max[axis] += dda.t_delta[axis];
         }
     }
 }
@@ -348,7 +403,8 @@ pub struct OccupancyMap {
     max_q: i16,
     threshold_q: i16,
     store: ChunkStore,
-    scratch: Scratch,
+    touched: Vec<u32>,
+    transitions: Vec<(VoxelIndex, bool)>,
     kernel: Vec<[i32; 3]>,
     occupied_count: usize,
     max_spacing_error_m: f32,
@@ -394,7 +450,8 @@ impl OccupancyMap {
             threshold_q: q(config.occupied_threshold),
             config,
             store: ChunkStore::default(),
-            scratch: Scratch::default(),
+            touched: Vec::new(),
+            transitions: Vec::new(),
             kernel,
             occupied_count: 0,
             max_spacing_error_m: 0.0,
@@ -453,7 +510,6 @@ impl OccupancyMap {
             total += c.occupied.capacity() * 2;
         }
         total += self.store.index.capacity() * (8 + 4 + 1);
-        total += self.scratch.slots.len() * 2 * WORDS * 8;
         total
     }
 
@@ -510,6 +566,19 @@ impl OccupancyMap {
         }
     }
 
+    /// Index of the chunk with key `key`, if allocated (for the planner's block cache).
+    #[inline]
+    pub(crate) fn chunk_slot(&self, key: [i32; 3]) -> Option<u32> {
+        self.store.find(key)
+    }
+
+    /// State and inflation of local voxel `l` of chunk `slot` (from [`Self::chunk_slot`]).
+    #[inline]
+    pub(crate) fn chunk_cell(&self, slot: u32, l: usize) -> (VoxelState, bool) {
+        let c = &self.store.chunks[slot as usize];
+        (self.classify(c.log_odds[l]), c.inflation.as_ref().is_some_and(|inf| inf[l] > 0))
+    }
+
     #[inline]
     fn classify(&self, l: i8) -> VoxelState {
         if l == UNKNOWN {
@@ -547,138 +616,118 @@ impl OccupancyMap {
         let mut stats = InsertStats::default();
         let inv = self.inv_voxel;
         let max_range = self.config.max_range_m;
-        let clear_range = self.config.no_return_clear_range_m;
+        let clear_range = self.config.no_return_clear_range_m.min(max_range);
         let bounds = self.config.bounds;
         let spacing_per_m = self.config.sensor.spacing_error_per_m() as f32;
-        let mut hit_voxels: Vec<(VoxelIndex, f32)> = Vec::with_capacity(hits.len());
-        {
-            let mut marker = Marker::new(&mut self.store, &mut self.scratch);
-            let clip = |a: &Point3<f64>, b: &Point3<f64>| -> Option<(Point3<f64>, Point3<f64>, bool)> {
-                match &bounds {
-                    None => Some((*a, *b, true)),
-                    Some(bx) => {
-                        let (t0, t1) = bx.clip_segment(a, b)?;
-                        let d = b - a;
-                        Some((a + d * t0, a + d * t1, t1 >= 1.0))
+        let clip = |a: &Point3<f64>, b: &Point3<f64>| -> Option<(Point3<f64>, Point3<f64>, bool)> {
+            match &bounds {
+                None => Some((*a, *b, true)),
+                Some(bx) => {
+                    let (t0, t1) = bx.clip_segment(a, b)?;
+                    let d = b - a;
+                    Some((a + d * t0, a + d * t1, t1 >= 1.0))
+                }
+            }
+        };
+        // Classify the rays first: returns (inside range and bounds) and clearing-only rays.
+        let mut hit_rays: Vec<(Point3<f64>, Point3<f64>, VoxelIndex, f32)> = Vec::with_capacity(hits.len());
+        let mut clear_rays: Vec<(Point3<f64>, Point3<f64>)> = Vec::with_capacity(no_returns.len());
+        for p in hits {
+            if !p.iter().all(|v| v.is_finite()) {
+                stats.skipped += 1;
+                continue;
+            }
+            let d = p - origin;
+            let range = d.norm();
+            if range.is_nan() || range <= 0.0 {
+                stats.skipped += 1;
+                continue;
+            }
+            if range > max_range {
+                if clear_range > 0.0 {
+                    if let Some((a, b, _)) = clip(origin, &(origin + d * (clear_range / range))) {
+                        clear_rays.push((a, b));
                     }
                 }
+                stats.clearing_rays += 1;
+                continue;
+            }
+            let Some((a, b, reaches_end)) = clip(origin, p) else {
+                stats.skipped += 1;
+                continue;
             };
-            for p in hits {
+            match voxel_of(p, inv) {
+                Some(v) if reaches_end => {
+                    hit_rays.push((a, b, v, spacing_per_m * range as f32));
+                    stats.hits += 1;
+                }
+                Some(_) => {
+                    clear_rays.push((a, b));
+                    stats.clearing_rays += 1;
+                }
+                None => stats.skipped += 1,
+            }
+        }
+        if clear_range > 0.0 {
+            for p in no_returns {
                 if !p.iter().all(|v| v.is_finite()) {
                     stats.skipped += 1;
                     continue;
                 }
                 let d = p - origin;
-                let range = d.norm();
-                if range.is_nan() || range <= 0.0 {
+                let len = d.norm();
+                if len.is_nan() || len <= 0.0 {
                     stats.skipped += 1;
                     continue;
                 }
-                if range > max_range {
-                    if clear_range > 0.0 {
-                        let end = origin + d * (max_range.min(clear_range) / range);
-                        if let Some((a, b, _)) = clip(origin, &end) {
-                            marker.trace(&a, &b, inv, true);
-                        }
-                    }
-                    stats.clearing_rays += 1;
-                    continue;
-                }
-                let Some((a, b, reaches_end)) = clip(origin, p) else {
-                    stats.skipped += 1;
-                    continue;
-                };
-                if reaches_end {
-                    let Some(v) = voxel_of(p, inv) else {
-                        stats.skipped += 1;
-                        continue;
-                    };
-                    marker.trace(&a, &b, inv, false);
-                    hit_voxels.push((v, spacing_per_m * range as f32));
-                    stats.hits += 1;
-                } else {
-                    marker.trace(&a, &b, inv, true);
+                if let Some((a, b, _)) = clip(origin, &(origin + d * (clear_range / len))) {
+                    clear_rays.push((a, b));
                     stats.clearing_rays += 1;
                 }
             }
-            if clear_range > 0.0 {
-                for p in no_returns {
-                    if !p.iter().all(|v| v.is_finite()) {
-                        stats.skipped += 1;
-                        continue;
-                    }
-                    let d = p - origin;
-                    let len = d.norm();
-                    if len.is_nan() || len <= 0.0 {
-                        stats.skipped += 1;
-                        continue;
-                    }
-                    let end = origin + d * (clear_range.min(max_range) / len);
-                    if let Some((a, b, _)) = clip(origin, &end) {
-                        marker.trace(&a, &b, inv, true);
-                        stats.clearing_rays += 1;
-                    }
-                }
-            }
-            for &(v, err) in &hit_voxels {
-                marker.mark(v, WORDS);
-                let chunk = &mut marker.store.chunks[marker.cached_chunk as usize];
-                chunk.spacing_error_m = chunk.spacing_error_m.max(err);
-            }
-            stats.voxel_visits = marker.visits + hit_voxels.len();
         }
-        for &(_, err) in &hit_voxels {
-            self.max_spacing_error_m = self.max_spacing_error_m.max(err);
+        let params = UpdateParams {
+            hit_q: self.hit_q,
+            miss_q: self.miss_q,
+            min_q: self.min_q,
+            max_q: self.max_q,
+            threshold_q: self.threshold_q,
+        };
+        let mut touched = std::mem::take(&mut self.touched);
+        let mut transitions = std::mem::take(&mut self.transitions);
+        {
+            let mut up = Updater {
+                store: &mut self.store,
+                touched: &mut touched,
+                transitions: &mut transitions,
+                p: params,
+                visits: 0,
+                updated: 0,
+            };
+            // Hits first, so that a voxel with a return is not also counted as a miss.
+            for &(_, _, v, err) in &hit_rays {
+                up.hit(v, err);
+            }
+            for (a, b, _, _) in &hit_rays {
+                up.trace(a, b, inv, false);
+            }
+            for (a, b) in &clear_rays {
+                up.trace(a, b, inv, true);
+            }
+            stats.voxel_visits = up.visits + hit_rays.len();
+            stats.voxels_updated = up.updated;
         }
-        self.apply_scratch(&mut stats);
-        self.scans += 1;
-        Ok(stats)
-    }
-
-    fn apply_scratch(&mut self, stats: &mut InsertStats) {
-        let mut transitions: Vec<(VoxelIndex, bool)> = Vec::new();
-        let touched = std::mem::take(&mut self.scratch.touched);
         for &ci in &touched {
             let chunk = &mut self.store.chunks[ci as usize];
-            let slot = chunk.scratch as usize;
-            chunk.scratch = NO_SCRATCH;
-            let bits = &mut self.scratch.slots[slot];
-            for w in 0..WORDS {
-                let hit = bits[WORDS + w];
-                let any = bits[w] | hit;
-                if any == 0 {
-                    continue;
-                }
-                bits[w] = 0;
-                bits[WORDS + w] = 0;
-                let mut m = any;
-                while m != 0 {
-                    let b = m.trailing_zeros() as usize;
-                    m &= m - 1;
-                    let l = w * 64 + b;
-                    let old = chunk.log_odds[l];
-                    let is_hit = hit & (1u64 << b) != 0;
-                    let base = if old == UNKNOWN { 0 } else { old as i16 };
-                    let delta = if is_hit { self.hit_q } else { self.miss_q };
-                    let new = (base + delta).clamp(self.min_q, self.max_q);
-                    chunk.log_odds[l] = new as i8;
-                    stats.voxels_updated += 1;
-                    let was_occ = old != UNKNOWN && old as i16 > self.threshold_q;
-                    let now_occ = new > self.threshold_q;
-                    if was_occ != now_occ {
-                        if now_occ {
-                            chunk.occupied.push(l as u16);
-                        } else if let Some(pos) = chunk.occupied.iter().position(|&x| x as usize == l) {
-                            chunk.occupied.swap_remove(pos);
-                        }
-                        transitions.push((voxel_from(chunk.key, l), now_occ));
-                    }
-                }
-            }
+            chunk.seen = Seen([0; WORDS]);
+            chunk.touched = false;
         }
-        self.scratch.touched = touched;
-        self.scratch.touched.clear();
-        for (v, now_occ) in transitions {
+        touched.clear();
+        self.touched = touched;
+        for &(_, _, _, err) in &hit_rays {
+            self.max_spacing_error_m = self.max_spacing_error_m.max(err);
+        }
+        for &(v, now_occ) in &transitions {
             if now_occ {
                 self.occupied_count += 1;
                 stats.newly_occupied += 1;
@@ -688,6 +737,10 @@ impl OccupancyMap {
             }
             self.inflate(v, now_occ);
         }
+        transitions.clear();
+        self.transitions = transitions;
+        self.scans += 1;
+        Ok(stats)
     }
 
     /// Sets voxel `v` to occupied (log-odds at the upper clamp) or free (the lower clamp),

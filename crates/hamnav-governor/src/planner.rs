@@ -27,7 +27,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{GovernorError, finite_point, non_negative};
 use crate::grid::{VoxelIndex, segment_supercover_clear};
-use crate::map::{CellCache, KeyMap, OccupancyMap, VoxelState};
+use crate::map::{
+    CHUNK_BITS, CHUNK_VOXELS, CellCache, KeyMap, OccupancyMap, VoxelState, chunk_of, local_of, pack_key,
+    voxel_from,
+};
 
 /// How A* treats voxels never observed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -180,18 +183,12 @@ impl PartialOrd for OpenItem {
     }
 }
 
-#[inline]
-fn pack_voxel(v: VoxelIndex) -> u64 {
-    const M: u64 = (1 << 21) - 1;
-    ((v[0] as u64 & M) << 42) | ((v[1] as u64 & M) << 21) | (v[2] as u64 & M)
-}
-
-/// The 26 moves, their unit costs and, for each, the indices (into the move table) of the
-/// moves whose voxels must also be free so that the move cuts no corner.
+/// The 26 moves, their unit costs and, for each, the bitmask of the moves whose voxels must
+/// also be passable so that the move cuts no corner (its sub-moves).
 struct Moves {
     offsets: [[i32; 3]; 26],
     cost: [f64; 26],
-    required: [Vec<usize>; 26],
+    required: [u32; 26],
 }
 
 impl Moves {
@@ -211,11 +208,11 @@ impl Moves {
         let cost = offsets.map(|o| ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) as f64).sqrt());
         let required = std::array::from_fn(|i| {
             let o = offsets[i];
-            let mut req = Vec::new();
+            let mut req = 0u32;
             for (j, p) in offsets.iter().enumerate() {
                 // p is a sub-move of o: every non-zero component of p equals o's, p != o.
                 if j != i && (0..3).all(|k| p[k] == 0 || p[k] == o[k]) {
-                    req.push(j);
+                    req |= 1 << j;
                 }
             }
             req
@@ -233,12 +230,65 @@ fn octile(a: VoxelIndex, b: VoxelIndex) -> f64 {
     (S3 - S2) * d[0] as f64 + (S2 - 1.0) * d[1] as f64 + d[2] as f64
 }
 
+const UNCLASSIFIED: u8 = 0;
+const FREE: u8 = 1;
+const ESCAPE: u8 = 2;
+const BLOCKED: u8 = 3;
+const NO_NODE: u32 = u32::MAX;
+
+/// Search state of one map chunk's worth of voxels (same keys and local layout as the map):
+/// lazily classified cells and the node index of each cell, so that neighbour lookups need no
+/// hashing inside a block.
+struct SearchBlock {
+    key: [i32; 3],
+    map_slot: Option<u32>,
+    /// Whether some cell of the block may lie outside the search box or the map bounds.
+    edge: bool,
+    cell: Box<[u8; CHUNK_VOXELS]>,
+    node: Box<[u32; CHUNK_VOXELS]>,
+}
+
+/// Everything a search reads: map, box, policy.
+struct SearchSpace<'m> {
+    map: &'m OccupancyMap,
+    lo: [i32; 3],
+    hi: [i32; 3],
+    unknown: UnknownSpace,
+}
+
+impl SearchSpace<'_> {
+    #[inline]
+    fn classify(&self, block: &SearchBlock, l: usize) -> u8 {
+        if block.edge {
+            let v = voxel_from(block.key, l);
+            if (0..3).any(|k| v[k] < self.lo[k] || v[k] > self.hi[k]) || !self.map.in_bounds(v) {
+                return BLOCKED;
+            }
+        }
+        let (state, inflated) = match block.map_slot {
+            Some(slot) => self.map.chunk_cell(slot, l),
+            None => (VoxelState::Unknown, false),
+        };
+        if state == VoxelState::Occupied
+            || (self.unknown == UnknownSpace::Blocked && state == VoxelState::Unknown)
+        {
+            BLOCKED
+        } else if inflated {
+            ESCAPE
+        } else {
+            FREE
+        }
+    }
+}
+
 /// An A* planner with reusable buffers.
 pub struct Planner {
     config: PlannerConfig,
     moves: Moves,
     nodes: Vec<Node>,
-    index: KeyMap<u32>,
+    blocks: Vec<SearchBlock>,
+    blocks_used: usize,
+    block_index: KeyMap<u32>,
     open: BinaryHeap<OpenItem>,
 }
 
@@ -246,14 +296,6 @@ impl std::fmt::Debug for Planner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Planner").field("config", &self.config).finish()
     }
-}
-
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Cell {
-    Free,
-    /// Inflated but not occupied (passable only during a start escape).
-    Escape,
-    Blocked,
 }
 
 impl Planner {
@@ -264,7 +306,9 @@ impl Planner {
             config,
             moves: Moves::new(),
             nodes: Vec::new(),
-            index: KeyMap::default(),
+            blocks: Vec::new(),
+            blocks_used: 0,
+            block_index: KeyMap::default(),
             open: BinaryHeap::new(),
         })
     }
@@ -272,6 +316,54 @@ impl Planner {
     /// The parameters.
     pub fn config(&self) -> &PlannerConfig {
         &self.config
+    }
+
+    /// The block holding chunk `key`, created (or recycled) on first use.
+    fn block(&mut self, space: &SearchSpace<'_>, key: [i32; 3]) -> u32 {
+        if let Some(&b) = self.block_index.get(&pack_key(key)) {
+            return b;
+        }
+        let side = 1i32 << CHUNK_BITS;
+        let bl = [key[0] * side, key[1] * side, key[2] * side];
+        let inside_box = (0..3).all(|k| bl[k] >= space.lo[k] && bl[k] + side - 1 <= space.hi[k]);
+        let inside_bounds = space.map.config().bounds.is_none_or(|b| {
+            let s = space.map.voxel_size_m();
+            (0..3).all(|k| bl[k] as f64 * s >= b.min_m[k] && (bl[k] + side) as f64 * s <= b.max_m[k])
+        });
+        let map_slot = space.map.chunk_slot(key);
+        let edge = !(inside_box && inside_bounds);
+        let b = self.blocks_used;
+        if b < self.blocks.len() {
+            let blk = &mut self.blocks[b];
+            blk.key = key;
+            blk.map_slot = map_slot;
+            blk.edge = edge;
+            blk.cell.fill(UNCLASSIFIED);
+            blk.node.fill(NO_NODE);
+        } else {
+            self.blocks.push(SearchBlock {
+                key,
+                map_slot,
+                edge,
+                cell: Box::new([UNCLASSIFIED; CHUNK_VOXELS]),
+                node: Box::new([NO_NODE; CHUNK_VOXELS]),
+            });
+        }
+        self.blocks_used += 1;
+        self.block_index.insert(pack_key(key), b as u32);
+        b as u32
+    }
+
+    #[inline]
+    fn cell(&mut self, space: &SearchSpace<'_>, b: u32, l: usize) -> u8 {
+        let blk = &mut self.blocks[b as usize];
+        let c = blk.cell[l];
+        if c != UNCLASSIFIED {
+            return c;
+        }
+        let c = space.classify(blk, l);
+        blk.cell[l] = c;
+        c
     }
 
     /// Plans from `start` to `goal` (world metres) on `map`. Errors for non-finite points and for
@@ -305,50 +397,38 @@ impl Planner {
         let sv = map.voxel_index(start).ok_or_else(|| far("start", start))?;
         let gv = map.voxel_index(goal).ok_or_else(|| far("goal", goal))?;
         let s = map.voxel_size_m();
-        let unknown = self.config.unknown;
         let margin = (self.config.search_margin_m / s).ceil() as i64;
         let mut lo = [0i32; 3];
         let mut hi = [0i32; 3];
         for k in 0..3 {
-            lo[k] = (sv[k].min(gv[k]) as i64 - margin).max(i32::MIN as i64 / 2) as i32;
-            hi[k] = (sv[k].max(gv[k]) as i64 + margin).min(i32::MAX as i64 / 2) as i32;
+            lo[k] = (sv[k].min(gv[k]) as i64 - margin).max(-(1 << 22)) as i32;
+            hi[k] = (sv[k].max(gv[k]) as i64 + margin).min(1 << 22) as i32;
         }
-        let mut cache = CellCache::default();
-        let mut classify = |v: VoxelIndex| -> Cell {
-            if (0..3).any(|k| v[k] < lo[k] || v[k] > hi[k]) || !map.in_bounds(v) {
-                return Cell::Blocked;
-            }
-            let (state, inflated) = map.cell_cached(v, &mut cache);
-            if state == VoxelState::Occupied
-                || (unknown == UnknownSpace::Blocked && state == VoxelState::Unknown)
-            {
-                Cell::Blocked
-            } else if inflated {
-                Cell::Escape
-            } else {
-                Cell::Free
-            }
-        };
-        let start_cell = classify(sv);
-        let escaping = match start_cell {
-            Cell::Free => false,
-            Cell::Escape if self.config.start_escape => true,
+        let space = SearchSpace { map, lo, hi, unknown: self.config.unknown };
+        self.nodes.clear();
+        self.block_index.clear();
+        self.blocks_used = 0;
+        self.open.clear();
+
+        let sb = self.block(&space, chunk_of(sv));
+        let sl = local_of(sv);
+        let escaping = match self.cell(&space, sb, sl) {
+            FREE => false,
+            ESCAPE if self.config.start_escape => true,
             _ => return Ok(Plan::outcome(PlanStatus::StartBlocked, 0)),
         };
-        if classify(gv) != Cell::Free {
+        let gb = self.block(&space, chunk_of(gv));
+        if self.cell(&space, gb, local_of(gv)) != FREE {
             return Ok(Plan::outcome(PlanStatus::GoalBlocked, 0));
         }
-
-        self.nodes.clear();
-        self.index.clear();
-        self.open.clear();
         self.nodes.push(Node { voxel: sv, g: 0.0, parent: u32::MAX, closed: false, escape: escaping });
-        self.index.insert(pack_voxel(sv), 0);
+        self.blocks[sb as usize].node[sl] = 0;
         self.open.push(OpenItem { f: octile(sv, gv), g: 0.0, node: 0 });
         let mut expansions = 0usize;
         let mut found: Option<u32> = None;
         let mut status = PlanStatus::NoPath;
-        let mut cells = [Cell::Blocked; 26];
+        let mut cell_of = [BLOCKED; 26];
+        let mut where_of = [(0u32, 0usize); 26];
         while let Some(item) = self.open.pop() {
             let ni = item.node as usize;
             if self.nodes[ni].closed || item.g > self.nodes[ni].g {
@@ -365,40 +445,61 @@ impl Planner {
                 break;
             }
             expansions += 1;
-            for (m, o) in self.moves.offsets.iter().enumerate() {
-                cells[m] = classify([node.voxel[0] + o[0], node.voxel[1] + o[1], node.voxel[2] + o[2]]);
-            }
-            let passable = |c: Cell| c == Cell::Free || (node.escape && c == Cell::Escape);
+            let home_key = chunk_of(node.voxel);
+            let home = self.block(&space, home_key);
+            let mut other_key = [i32::MIN; 3];
+            let mut other = 0u32;
+            let mut passable = 0u32;
             for m in 0..26 {
-                if !passable(cells[m]) || !self.moves.required[m].iter().all(|&j| passable(cells[j])) {
+                let o = self.moves.offsets[m];
+                let v = [node.voxel[0] + o[0], node.voxel[1] + o[1], node.voxel[2] + o[2]];
+                let key = chunk_of(v);
+                let b = if key == home_key {
+                    home
+                } else if key == other_key {
+                    other
+                } else {
+                    other_key = key;
+                    other = self.block(&space, key);
+                    other
+                };
+                let l = local_of(v);
+                let c = self.cell(&space, b, l);
+                cell_of[m] = c;
+                where_of[m] = (b, l);
+                if c == FREE || (node.escape && c == ESCAPE) {
+                    passable |= 1 << m;
+                }
+            }
+            for m in 0..26 {
+                if passable & (1 << m) == 0 || self.moves.required[m] & !passable != 0 {
                     continue;
                 }
+                let (b, l) = where_of[m];
                 let o = self.moves.offsets[m];
                 let v = [node.voxel[0] + o[0], node.voxel[1] + o[1], node.voxel[2] + o[2]];
                 let g = node.g + self.moves.cost[m];
-                let escape = cells[m] == Cell::Escape;
-                let key = pack_voxel(v);
-                let idx = match self.index.get(&key) {
-                    Some(&idx) => {
-                        let n = &mut self.nodes[idx as usize];
-                        if n.closed || g >= n.g {
-                            continue;
-                        }
-                        n.g = g;
-                        n.parent = item.node;
-                        n.escape = escape;
-                        idx
+                let escape = cell_of[m] == ESCAPE;
+                let existing = self.blocks[b as usize].node[l];
+                let idx = if existing != NO_NODE {
+                    let n = &mut self.nodes[existing as usize];
+                    if n.closed || g >= n.g {
+                        continue;
                     }
-                    None => {
-                        let idx = self.nodes.len() as u32;
-                        self.nodes.push(Node { voxel: v, g, parent: item.node, closed: false, escape });
-                        self.index.insert(key, idx);
-                        idx
-                    }
+                    n.g = g;
+                    n.parent = item.node;
+                    n.escape = escape;
+                    existing
+                } else {
+                    let idx = self.nodes.len() as u32;
+                    self.nodes.push(Node { voxel: v, g, parent: item.node, closed: false, escape });
+                    self.blocks[b as usize].node[l] = idx;
+                    idx
                 };
                 self.open.push(OpenItem { f: g + octile(v, gv), g, node: idx });
             }
         }
+        let unknown = self.config.unknown;
         let Some(goal_node) = found else {
             return Ok(Plan::outcome(status, expansions));
         };
@@ -410,13 +511,7 @@ impl Planner {
             cur = n.parent;
         }
         voxels.reverse();
-        let escape_len = voxels
-            .iter()
-            .take_while(|v| {
-                let (_, inflated) = map.cell_cached(**v, &mut cache);
-                inflated
-            })
-            .count();
+        let escape_len = voxels.iter().take_while(|v| map.is_inflated_at(**v)).count();
         let mut raw_path = Vec::with_capacity(voxels.len() + 2);
         raw_path.push(*start);
         raw_path.extend(voxels.iter().map(|v| map.voxel_center(*v)));

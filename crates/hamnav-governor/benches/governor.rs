@@ -1,0 +1,166 @@
+//! Benchmarks of the hot paths: scan insertion (32 x 1024 and 16 x 360 rays, 30 m range, in a
+//! synthetic forest, at 0.2 m and 0.1 m voxels), obstacle-distance queries (scan KD-tree and
+//! map), A* on a 50 m forest path, and one governor step.
+
+use std::hint::black_box;
+
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use hamnav_governor::{
+    Governor, GovernorConfig, LidarPattern, MapConfig, OccupancyMap, Planner, PlannerConfig,
+    ScanDistanceField, SensorResolution, SyntheticForest,
+};
+use nalgebra::{Matrix3, Point3};
+
+fn forest() -> SyntheticForest {
+    SyntheticForest::random(
+        42,
+        (-40.0, 90.0),
+        (-40.0, 40.0),
+        0.04,
+        &[Point3::new(0.0, 0.0, 2.0), Point3::new(50.0, 0.0, 2.0)],
+        1.5,
+    )
+}
+
+fn sensor_of(p: &LidarPattern) -> SensorResolution {
+    SensorResolution::from_beams(p.azimuths, p.beams, p.max_elevation_rad - p.min_elevation_rad, 1.0).unwrap()
+}
+
+fn insertion(c: &mut Criterion) {
+    let world = forest();
+    let origin = Point3::new(0.0, 0.0, 2.0);
+    for (name, pattern) in [("32x1024", LidarPattern::os1_32()), ("16x360", LidarPattern::vlp16())] {
+        let (hits, misses) = pattern.scan(&world, &origin);
+        let rays = (hits.len() + misses.len()) as u64;
+        eprintln!("{name}: {} returns, {} no-returns", hits.len(), misses.len());
+        let mut group = c.benchmark_group(format!("insert_scan_{name}"));
+        group.throughput(Throughput::Elements(rays));
+        group.sample_size(30);
+        for voxel in [0.2, 0.1] {
+            let cfg = MapConfig { voxel_size_m: voxel, sensor: sensor_of(&pattern), ..MapConfig::default() };
+            // Steady state: the map already holds this neighbourhood (the navigation loop's case).
+            let mut map = OccupancyMap::new(cfg).unwrap();
+            map.insert_scan(&origin, &hits, &misses).unwrap();
+            let stats = map.insert_scan(&origin, &hits, &misses).unwrap();
+            eprintln!(
+                "{name} @ {voxel} m: {} DDA visits, {} distinct voxels updated per scan",
+                stats.voxel_visits, stats.voxels_updated
+            );
+            group.bench_function(format!("steady_{voxel}m"), |b| {
+                b.iter(|| black_box(map.insert_scan(&origin, &hits, &misses).unwrap()))
+            });
+            // First scan into an empty map (allocates every chunk).
+            group.bench_function(format!("empty_map_{voxel}m"), |b| {
+                b.iter_batched(
+                    || OccupancyMap::new(cfg).unwrap(),
+                    |mut m| {
+                        m.insert_scan(&origin, &hits, &misses).unwrap();
+                        m
+                    },
+                    BatchSize::LargeInput,
+                )
+            });
+        }
+        group.finish();
+    }
+}
+
+fn distance(c: &mut Criterion) {
+    let world = forest();
+    let origin = Point3::new(0.0, 0.0, 2.0);
+    let pattern = LidarPattern::vlp16();
+    let sensor = sensor_of(&pattern);
+    let (hits, misses) = pattern.scan(&world, &origin);
+    let mut group = c.benchmark_group("distance");
+    group.bench_function("scan_tree_build_16x360", |b| {
+        b.iter(|| black_box(ScanDistanceField::new(&origin, &hits, &sensor, 30.0).unwrap()))
+    });
+    let field = ScanDistanceField::new(&origin, &hits, &sensor, 30.0).unwrap();
+    let queries: Vec<Point3<f64>> = (0..64)
+        .map(|i| origin + nalgebra::Vector3::new((i as f64 * 0.7).sin(), (i as f64 * 1.3).cos(), 0.2))
+        .collect();
+    group.bench_function("scan_query", |b| {
+        let mut i = 0;
+        b.iter(|| {
+            i = (i + 1) % queries.len();
+            black_box(field.distance(&queries[i], 30.0).unwrap())
+        })
+    });
+    for voxel in [0.2, 0.1] {
+        let mut map =
+            OccupancyMap::new(MapConfig { voxel_size_m: voxel, sensor, ..MapConfig::default() }).unwrap();
+        for k in 0..10 {
+            let o = origin + nalgebra::Vector3::new(5.0 * k as f64, 0.0, 0.0);
+            let (h, m) = pattern.scan(&world, &o);
+            map.insert_scan(&o, &h, &m).unwrap();
+        }
+        group.bench_function(format!("map_query_{voxel}m"), |b| {
+            let mut i = 0;
+            b.iter(|| {
+                i = (i + 1) % queries.len();
+                black_box(map.obstacle_distance(&queries[i], 30.0).unwrap())
+            })
+        });
+        // High above the forest: nothing within several chunks.
+        let high = Point3::new(20.0, 0.0, 25.0);
+        group.bench_function(format!("map_query_far_{voxel}m"), |b| {
+            b.iter(|| black_box(map.obstacle_distance(&high, 30.0).unwrap()))
+        });
+    }
+    group.finish();
+}
+
+fn planning(c: &mut Criterion) {
+    let world = forest();
+    let start = Point3::new(0.0, 0.0, 2.0);
+    let goal = Point3::new(50.0, 0.0, 2.0);
+    let pattern = LidarPattern::vlp16();
+    let mut group = c.benchmark_group("astar_50m_forest");
+    group.sample_size(20);
+    for voxel in [0.2, 0.1] {
+        let mut map = OccupancyMap::new(MapConfig {
+            voxel_size_m: voxel,
+            sensor: sensor_of(&pattern),
+            ..MapConfig::default()
+        })
+        .unwrap();
+        for k in 0..=25 {
+            let o = start + (goal - start) * (k as f64 / 25.0);
+            let (h, m) = pattern.scan(&world, &o);
+            map.insert_scan(&o, &h, &m).unwrap();
+        }
+        let mut planner = Planner::new(PlannerConfig::default()).unwrap();
+        let plan = planner.plan(&map, &start, &goal).unwrap();
+        eprintln!(
+            "{voxel} m: status {:?}, {} expansions, raw {} points / {:.1} m, shortcut {} points / {:.1} m",
+            plan.status,
+            plan.expansions,
+            plan.raw_path.len(),
+            hamnav_governor::path_length_m(&plan.raw_path),
+            plan.path.len(),
+            hamnav_governor::path_length_m(&plan.path)
+        );
+        group.bench_function(format!("plan_{voxel}m"), |b| {
+            b.iter(|| black_box(planner.plan(&map, &start, &goal).unwrap()))
+        });
+    }
+    group.finish();
+}
+
+fn governor(c: &mut Criterion) {
+    let path: Vec<Point3<f64>> =
+        (0..20).map(|i| Point3::new(i as f64 * 2.5, (i as f64).sin(), 2.0)).collect();
+    let mut gov = Governor::new(GovernorConfig::default(), path[0], Matrix3::identity()).unwrap();
+    c.bench_function("governor_step_20_segments", |b| {
+        b.iter(|| {
+            let s = gov.step(black_box(&path), 0.5, 0.002).unwrap();
+            if s.status == hamnav_governor::GovernorStatus::PathEndInReach {
+                gov.set_position(path[0]).unwrap();
+            }
+            black_box(s)
+        })
+    });
+}
+
+criterion_group!(benches, insertion, distance, planning, governor);
+criterion_main!(benches);

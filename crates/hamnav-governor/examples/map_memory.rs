@@ -1,0 +1,42 @@
+//! Memory and insertion time of a 100 m x 100 m forest map built by a lawnmower flight with a
+//! 16 x 360 LiDAR (30 m range), at 0.2 m and 0.1 m voxels.
+//!
+//! `cargo run --release -p hamnav-governor --example map_memory`
+
+use std::time::Instant;
+
+use hamnav_governor::{LidarPattern, MapConfig, OccupancyMap, SyntheticForest};
+use nalgebra::Point3;
+
+fn main() -> Result<(), hamnav_governor::GovernorError> {
+    let world = SyntheticForest::random(9, (0.0, 100.0), (0.0, 100.0), 0.04, &[], 0.0);
+    let lidar = LidarPattern::vlp16();
+    // Rows 10 m apart, a scan every 2 m, at 2 m altitude (flying between the trunks: the
+    // synthetic forest has no clear rows, so the sensor simply passes through them).
+    let mut origins = Vec::new();
+    for row in 0..=10 {
+        let y = row as f64 * 10.0;
+        for k in 0..=50 {
+            let x = if row % 2 == 0 { k as f64 * 2.0 } else { 100.0 - k as f64 * 2.0 };
+            origins.push(Point3::new(x, y, 2.0));
+        }
+    }
+    let scans: Vec<_> = origins.iter().map(|o| lidar.scan(&world, o)).collect();
+    println!("{} trunks, {} scans of {} rays", world.trunks.len(), scans.len(), lidar.beams * lidar.azimuths);
+    for voxel in [0.2, 0.1] {
+        let mut map = OccupancyMap::new(MapConfig { voxel_size_m: voxel, ..MapConfig::default() })?;
+        let t = Instant::now();
+        for (o, (hits, misses)) in origins.iter().zip(&scans) {
+            map.insert_scan(o, hits, misses)?;
+        }
+        let dt = t.elapsed().as_secs_f64();
+        println!(
+            "{voxel} m voxels: {} chunks, {} occupied voxels, {:.1} MiB, {:.2} ms per scan",
+            map.chunk_count(),
+            map.occupied_count(),
+            map.memory_bytes() as f64 / (1024.0 * 1024.0),
+            1e3 * dt / scans.len() as f64
+        );
+    }
+    Ok(())
+}
