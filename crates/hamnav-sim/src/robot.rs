@@ -1,0 +1,417 @@
+//! The robot of section 3.2 read from a URDF file: the rigid body `M = diag(m I, J)` of the
+//! true model (eq. Ham_sys_pf_nlin with `B = I`), the arm length used as a collision radius,
+//! and the rotor geometry (for plotting and for the force/torque allocation of the
+//! fully-actuated hexarotor).
+//!
+//! Reading rules (documented in `configs/hexarotor.urdf`):
+//! - the root link (the one that is no joint's child) is the body; the mass and inertia of
+//!   every link in the tree are combined into one rigid body about the combined centre of
+//!   mass (parallel-axis theorem), with the axes of the root link. Joints are taken at their
+//!   zero position: propellers on `continuous` joints are still rigidly placed;
+//! - every link whose name contains `rotor` or `prop` (any case) is a rotor: its frame
+//!   origin is the rotor centre and its z axis the thrust direction;
+//! - the collision radius is the largest distance from the centre of mass to a rotor centre.
+
+use std::path::{Path, PathBuf};
+
+use hamnav_hamiltonian::{RigidBody, STANDARD_GRAVITY_M_S2};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+/// An error reading a robot description; each names the file and the offending element.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    /// The file could not be read or is not valid URDF XML.
+    #[error("{file}: cannot read the URDF: {reason}")]
+    Unreadable {
+        /// The file.
+        file: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// The link/joint tree is not a single tree.
+    #[error("{file}: {what}")]
+    Structure {
+        /// The file.
+        file: PathBuf,
+        /// What is wrong with the tree.
+        what: String,
+    },
+    /// The root link carries no `<inertial>` element.
+    #[error(
+        "{file}: root link `{link}` has no <inertial> element; it must carry the robot's mass and inertia"
+    )]
+    MissingInertial {
+        /// The file.
+        file: PathBuf,
+        /// The root link's name.
+        link: String,
+    },
+    /// A number in the file is out of its domain.
+    #[error("{file}: {field} = {value}: {reason}")]
+    InvalidValue {
+        /// The file.
+        file: PathBuf,
+        /// Which element and attribute, e.g. ``link `base_link` <mass value>``.
+        field: String,
+        /// The offending value.
+        value: String,
+        /// What it must satisfy.
+        reason: &'static str,
+    },
+    /// No link is a rotor.
+    #[error("{file}: no rotor links: a hexarotor needs links whose names contain `rotor` or `prop`")]
+    NoRotors {
+        /// The file.
+        file: PathBuf,
+    },
+}
+
+/// One rotor of the robot, in the body frame (origin at the centre of mass).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rotor {
+    /// The rotor link's name.
+    pub name: String,
+    /// The rotor centre in the body frame, metres from the centre of mass.
+    pub position_m: Vector3<f64>,
+    /// The unit thrust direction (the rotor frame's z axis) in the body frame.
+    pub thrust_axis: Vector3<f64>,
+    /// The propeller radius in metres, when the rotor link has a cylinder visual or collision.
+    pub radius_m: Option<f64>,
+}
+
+/// A multirotor read from URDF: the true rigid-body model, its rotors and collision radius.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Hexarotor {
+    name: String,
+    body: RigidBody,
+    rotors: Vec<Rotor>,
+    collision_radius_m: f64,
+    com_in_root_m: Vector3<f64>,
+}
+
+impl Hexarotor {
+    /// Reads a robot from a URDF file (standard gravity).
+    pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self, RobotError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| RobotError::Unreadable { file: path.to_path_buf(), reason: e.to_string() })?;
+        Self::from_urdf_str(&text, path)
+    }
+
+    /// Reads a robot from URDF text; `file` is only used to name the source in errors.
+    pub fn from_urdf_str(text: &str, file: impl AsRef<Path>) -> Result<Self, RobotError> {
+        let file = file.as_ref().to_path_buf();
+        let robot = urdf_rs::read_from_string(text)
+            .map_err(|e| RobotError::Unreadable { file: file.clone(), reason: e.to_string() })?;
+        build(&robot, text, file)
+    }
+
+    /// The robot's name (the `<robot name>` attribute).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The true model `M = diag(m I, J)`, `U = m g z`, `B = I`.
+    pub fn rigid_body(&self) -> &RigidBody {
+        &self.body
+    }
+
+    /// Total mass in kg.
+    pub fn mass_kg(&self) -> f64 {
+        self.body.mass_kg()
+    }
+
+    /// Inertia about the centre of mass in the body frame, kg m^2.
+    pub fn inertia_kg_m2(&self) -> &Matrix3<f64> {
+        self.body.inertia_kg_m2()
+    }
+
+    /// The rotors, in file order.
+    pub fn rotors(&self) -> &[Rotor] {
+        &self.rotors
+    }
+
+    /// The arm length: the largest distance from the centre of mass to a rotor centre (m).
+    pub fn arm_length_m(&self) -> f64 {
+        self.collision_radius_m
+    }
+
+    /// The radius of the sphere about the centre of mass used for collision checks (m); the
+    /// arm length.
+    pub fn collision_radius_m(&self) -> f64 {
+        self.collision_radius_m
+    }
+
+    /// The centre of mass in the root link's frame (m).
+    pub fn com_in_root_m(&self) -> &Vector3<f64> {
+        &self.com_in_root_m
+    }
+
+    /// The map from rotor thrusts (N, one column per rotor, up to six) to the body wrench
+    /// `[force, torque]`: column `i` is `[a_i, r_i x a_i]` for thrust axis `a_i` at `r_i`.
+    /// Propeller drag torques are not modelled. Full rank means the rotors can produce any
+    /// wrench (full actuation, as `B = I` of the paper assumes).
+    pub fn allocation_matrix(&self) -> nalgebra::DMatrix<f64> {
+        let mut a = nalgebra::DMatrix::zeros(6, self.rotors.len());
+        for (i, r) in self.rotors.iter().enumerate() {
+            let m = r.position_m.cross(&r.thrust_axis);
+            for k in 0..3 {
+                a[(k, i)] = r.thrust_axis[k];
+                a[(3 + k, i)] = m[k];
+            }
+        }
+        a
+    }
+
+    /// The condition number (largest over smallest singular value) of
+    /// [`Self::allocation_matrix`]; infinite when the rotors cannot produce every wrench.
+    pub fn allocation_condition_number(&self) -> f64 {
+        let a = self.allocation_matrix();
+        if a.ncols() < 6 {
+            return f64::INFINITY;
+        }
+        let s = a.svd(false, false).singular_values;
+        let max = s.iter().copied().fold(0.0, f64::max);
+        let min = s.iter().copied().fold(f64::INFINITY, f64::min);
+        if min > 0.0 { max / min } else { f64::INFINITY }
+    }
+}
+
+/// A link's pose in the root frame.
+#[derive(Clone, Copy)]
+struct Frame {
+    rotation: Matrix3<f64>,
+    translation: Vector3<f64>,
+}
+
+fn rpy_rotation(rpy: &[f64; 3]) -> Matrix3<f64> {
+    Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).into_inner()
+}
+
+fn finite3(file: &Path, field: String, v: &[f64; 3]) -> Result<Vector3<f64>, RobotError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(Vector3::new(v[0], v[1], v[2]))
+    } else {
+        Err(RobotError::InvalidValue {
+            file: file.to_path_buf(),
+            field,
+            value: format!("{v:?}"),
+            reason: "must be finite",
+        })
+    }
+}
+
+/// Whether the raw text has an `<inertial>` element inside the link named `name` (urdf-rs
+/// fills a missing one with zeros, so the XML itself is checked).
+fn link_has_inertial(text: &str, name: &str) -> bool {
+    let needles = [format!("name=\"{name}\""), format!("name='{name}'")];
+    let mut from = 0;
+    while let Some(pos) = text[from..].find("<link") {
+        let start = from + pos;
+        let rest = &text[start..];
+        let tag_end = rest.find('>').unwrap_or(rest.len());
+        let tag = &rest[..tag_end];
+        if needles.iter().any(|n| tag.contains(n.as_str())) {
+            if tag.ends_with('/') {
+                return false;
+            }
+            let body_end = rest.find("</link>").unwrap_or(rest.len());
+            return rest[..body_end].contains("<inertial");
+        }
+        from = start + 5;
+    }
+    false
+}
+
+fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Hexarotor, RobotError> {
+    if robot.links.is_empty() {
+        return Err(RobotError::Structure { file, what: "the robot has no links".into() });
+    }
+    let index_of = |name: &str| robot.links.iter().position(|l| l.name == name);
+    let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
+    for (j, joint) in robot.joints.iter().enumerate() {
+        let Some(child) = index_of(&joint.child.link) else {
+            return Err(RobotError::Structure {
+                file,
+                what: format!("joint `{}` names an unknown child link `{}`", joint.name, joint.child.link),
+            });
+        };
+        if index_of(&joint.parent.link).is_none() {
+            return Err(RobotError::Structure {
+                file,
+                what: format!("joint `{}` names an unknown parent link `{}`", joint.name, joint.parent.link),
+            });
+        }
+        if parent_joint[child].is_some() {
+            return Err(RobotError::Structure {
+                file,
+                what: format!("link `{}` is the child of more than one joint", joint.child.link),
+            });
+        }
+        parent_joint[child] = Some(j);
+    }
+    let roots: Vec<usize> = (0..robot.links.len()).filter(|&i| parent_joint[i].is_none()).collect();
+    if roots.len() != 1 {
+        let names: Vec<&str> = roots.iter().map(|&i| robot.links[i].name.as_str()).collect();
+        return Err(RobotError::Structure {
+            file,
+            what: format!("expected one root link, found {}: {names:?}", roots.len()),
+        });
+    }
+    let root = roots[0];
+
+    // Pose of every link in the root frame, following parent joints (with a cycle guard).
+    let mut frames: Vec<Option<Frame>> = vec![None; robot.links.len()];
+    frames[root] = Some(Frame { rotation: Matrix3::identity(), translation: Vector3::zeros() });
+    for start in 0..robot.links.len() {
+        let mut chain = Vec::new();
+        let mut cur = start;
+        while frames[cur].is_none() {
+            if chain.len() > robot.links.len() {
+                return Err(RobotError::Structure {
+                    file,
+                    what: format!("the joints around link `{}` form a cycle", robot.links[start].name),
+                });
+            }
+            let Some(j) = parent_joint[cur] else { break };
+            chain.push((cur, j));
+            cur = index_of(&robot.joints[j].parent.link).unwrap_or(root);
+        }
+        for &(link, j) in chain.iter().rev() {
+            let joint = &robot.joints[j];
+            let parent = index_of(&joint.parent.link).unwrap_or(root);
+            let Some(pf) = frames[parent] else { continue };
+            let xyz = finite3(&file, format!("joint `{}` <origin xyz>", joint.name), &joint.origin.xyz)?;
+            let rpy = finite3(&file, format!("joint `{}` <origin rpy>", joint.name), &joint.origin.rpy)?;
+            let r = rpy_rotation(&[rpy.x, rpy.y, rpy.z]);
+            frames[link] =
+                Some(Frame { rotation: pf.rotation * r, translation: pf.translation + pf.rotation * xyz });
+        }
+    }
+
+    // Composite mass, centre of mass and inertia in the root frame.
+    let root_link = &robot.links[root];
+    if !link_has_inertial(text, &root_link.name) {
+        return Err(RobotError::MissingInertial { file, link: root_link.name.clone() });
+    }
+    let mut parts = Vec::new();
+    let mut total_mass = 0.0;
+    let mut moment = Vector3::zeros();
+    for (i, link) in robot.links.iter().enumerate() {
+        let Some(frame) = frames[i] else { continue };
+        let inertial = &link.inertial;
+        let m = inertial.mass.value;
+        if !m.is_finite() || m < 0.0 {
+            return Err(RobotError::InvalidValue {
+                file,
+                field: format!("link `{}` <mass value>", link.name),
+                value: format!("{m}"),
+                reason: "must be finite and not negative",
+            });
+        }
+        if i == root && m <= 0.0 {
+            return Err(RobotError::InvalidValue {
+                file,
+                field: format!("link `{}` <mass value>", link.name),
+                value: format!("{m}"),
+                reason: "the root link's mass must be positive",
+            });
+        }
+        let ine = &inertial.inertia;
+        let j = Matrix3::new(
+            ine.ixx, ine.ixy, ine.ixz, //
+            ine.ixy, ine.iyy, ine.iyz, //
+            ine.ixz, ine.iyz, ine.izz,
+        );
+        let field = || format!("link `{}` <inertia>", link.name);
+        let value = || {
+            format!(
+                "ixx={} ixy={} ixz={} iyy={} iyz={} izz={}",
+                ine.ixx, ine.ixy, ine.ixz, ine.iyy, ine.iyz, ine.izz
+            )
+        };
+        if !j.iter().all(|x| x.is_finite()) {
+            return Err(RobotError::InvalidValue {
+                file,
+                field: field(),
+                value: value(),
+                reason: "must be finite",
+            });
+        }
+        if m > 0.0 && j.cholesky().is_none() {
+            return Err(RobotError::InvalidValue {
+                file,
+                field: field(),
+                value: value(),
+                reason: "must be symmetric positive definite",
+            });
+        }
+        let xyz =
+            finite3(&file, format!("link `{}` <inertial><origin xyz>", link.name), &inertial.origin.xyz)?;
+        let rpy =
+            finite3(&file, format!("link `{}` <inertial><origin rpy>", link.name), &inertial.origin.rpy)?;
+        let r_in = frame.rotation * rpy_rotation(&[rpy.x, rpy.y, rpy.z]);
+        let c = frame.translation + frame.rotation * xyz;
+        total_mass += m;
+        moment += c * m;
+        parts.push((m, c, r_in * j * r_in.transpose()));
+    }
+    let com = moment / total_mass;
+    let mut inertia = Matrix3::zeros();
+    for (m, c, j) in &parts {
+        let d = c - com;
+        inertia += j + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * *m;
+    }
+    // Symmetrize away the rounding of the sums so the SPD check sees the true matrix.
+    let inertia = (inertia + inertia.transpose()) * 0.5;
+    let body =
+        RigidBody::new(total_mass, inertia, STANDARD_GRAVITY_M_S2).map_err(|e| RobotError::InvalidValue {
+            file: file.clone(),
+            field: "combined inertia of all links about the centre of mass".into(),
+            value: format!("{:?}", inertia.as_slice()),
+            reason: match e {
+                hamnav_hamiltonian::ModelError::InvalidParameter { reason, .. } => reason,
+                _ => "invalid rigid body",
+            },
+        })?;
+
+    // Rotors.
+    let mut rotors = Vec::new();
+    for (i, link) in robot.links.iter().enumerate() {
+        let lower = link.name.to_ascii_lowercase();
+        if !(lower.contains("rotor") || lower.contains("prop")) {
+            continue;
+        }
+        let Some(frame) = frames[i] else { continue };
+        let radius_m = link
+            .visual
+            .iter()
+            .map(|v| &v.geometry)
+            .chain(link.collision.iter().map(|c| &c.geometry))
+            .find_map(|g| match g {
+                urdf_rs::Geometry::Cylinder { radius, .. } if radius.is_finite() && *radius > 0.0 => {
+                    Some(*radius)
+                }
+                _ => None,
+            });
+        rotors.push(Rotor {
+            name: link.name.clone(),
+            position_m: frame.translation - com,
+            thrust_axis: frame.rotation.column(2).into_owned(),
+            radius_m,
+        });
+    }
+    if rotors.is_empty() {
+        return Err(RobotError::NoRotors { file });
+    }
+    let collision_radius_m = rotors.iter().map(|r| r.position_m.norm()).fold(0.0, f64::max);
+    if collision_radius_m <= 0.0 {
+        return Err(RobotError::InvalidValue {
+            file,
+            field: "rotor joint origins (arm length)".into(),
+            value: "0".into(),
+            reason: "at least one rotor must be away from the centre of mass",
+        });
+    }
+    Ok(Hexarotor { name: robot.name.clone(), body, rotors, collision_radius_m, com_in_root_m: com })
+}

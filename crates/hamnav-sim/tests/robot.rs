@@ -1,0 +1,152 @@
+//! The robot read from URDF: the paper's hexarotor from `configs/hexarotor.urdf`, the
+//! composite rigid body of several links, and every bad-input case named in the error.
+
+use hamnav_sim::{Hexarotor, RobotError};
+use nalgebra::{Matrix3, Vector3};
+
+fn urdf_path() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/hexarotor.urdf")
+}
+
+#[test]
+fn paper_hexarotor_from_the_config_urdf() {
+    let robot = Hexarotor::from_urdf_file(urdf_path()).unwrap();
+    assert_eq!(robot.name(), "hexarotor");
+    assert_eq!(robot.mass_kg(), 0.027);
+    let j = Matrix3::from_diagonal(&Vector3::new(2.4e-5, 2.4e-5, 3.2e-5));
+    assert!((robot.inertia_kg_m2() - j).amax() < 1e-20, "{}", robot.inertia_kg_m2());
+    assert_eq!(robot.rotors().len(), 6);
+    // The arm length, from the joint origins.
+    assert!((robot.collision_radius_m() - 0.04).abs() < 1e-15, "{}", robot.collision_radius_m());
+    for r in robot.rotors() {
+        assert!((r.position_m.norm() - 0.04).abs() < 1e-15);
+        assert!((r.thrust_axis.norm() - 1.0).abs() < 1e-15);
+        assert_eq!(r.radius_m, Some(0.0225));
+        // Tilted by 20 degrees about the arm and 10 degrees outward.
+        assert!((r.thrust_axis.z - 20f64.to_radians().cos() * 10f64.to_radians().cos()).abs() < 1e-12);
+        assert!((r.thrust_axis.dot(&r.position_m.normalize()) - 20f64.to_radians().cos() * 10f64.to_radians().sin()).abs() < 1e-12);
+    }
+    // Fixed-tilt rotors pointing in different directions: the six thrust axes are distinct
+    // and the allocation matrix has full rank (the robot is fully actuated, B = I).
+    for (i, a) in robot.rotors().iter().enumerate() {
+        for b in &robot.rotors()[i + 1..] {
+            assert!(a.thrust_axis.dot(&b.thrust_axis) < 0.999, "{} and {} are parallel", a.name, b.name);
+        }
+    }
+    let cond = robot.allocation_condition_number();
+    assert!(cond.is_finite() && cond < 200.0, "allocation condition number {cond}");
+    assert_eq!(robot.rigid_body(), &hamnav_hamiltonian::RigidBody::paper_hexarotor());
+}
+
+const COMPOSITE: &str = r#"<?xml version="1.0"?>
+<robot name="quad">
+  <link name="body">
+    <inertial>
+      <origin xyz="0 0 0.01"/>
+      <mass value="1.0"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.03"/>
+    </inertial>
+  </link>
+  <link name="prop_a"><inertial><mass value="0.5"/><inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.002"/></inertial></link>
+  <link name="prop_b"><inertial><mass value="0.5"/><inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.002"/></inertial></link>
+  <link name="camera"/>
+  <joint name="ja" type="fixed"><parent link="body"/><child link="prop_a"/><origin xyz="0.2 0 0.01" rpy="0 0 1.5707963267948966"/></joint>
+  <joint name="jb" type="continuous"><parent link="body"/><child link="prop_b"/><origin xyz="-0.2 0 0.01"/><axis xyz="0 0 1"/></joint>
+  <joint name="jc" type="fixed"><parent link="prop_b"/><child link="camera"/><origin xyz="0 0 0.05"/></joint>
+</robot>"#;
+
+#[test]
+fn composite_body_uses_parallel_axes_and_measures_arms_from_the_centre_of_mass() {
+    let robot = Hexarotor::from_urdf_str(COMPOSITE, "composite.urdf").unwrap();
+    assert_eq!(robot.mass_kg(), 2.0);
+    // Every mass sits at z = 0.01, so the centre of mass is (0, 0, 0.01).
+    assert!((robot.com_in_root_m() - Vector3::new(0.0, 0.0, 0.01)).amax() < 1e-15);
+    // Parallel axes: two 0.5 kg rotors at x = +-0.2 add 2 * 0.5 * 0.04 to iyy and izz; prop_a
+    // is yawed by 90 degrees, which swaps its (equal) ixx and iyy.
+    let want = Matrix3::from_diagonal(&Vector3::new(0.01 + 0.002, 0.02 + 0.002 + 0.04, 0.03 + 0.004 + 0.04));
+    assert!((robot.inertia_kg_m2() - want).amax() < 1e-15, "{}", robot.inertia_kg_m2());
+    assert_eq!(robot.rotors().len(), 2);
+    assert!((robot.collision_radius_m() - 0.2).abs() < 1e-15);
+    assert!((robot.rotors()[0].position_m - Vector3::new(0.2, 0.0, 0.0)).amax() < 1e-15);
+    // Two rotors cannot produce every wrench.
+    assert!(robot.allocation_condition_number().is_infinite());
+}
+
+fn err(text: &str) -> String {
+    let e = Hexarotor::from_urdf_str(text, "bad.urdf").unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.starts_with("bad.urdf: "), "error does not name the file: {msg}");
+    msg
+}
+
+fn hexa_with_base(base_inertial: &str) -> String {
+    format!(
+        r#"<robot name="h"><link name="base_link">{base_inertial}</link><link name="rotor_0"/>
+        <joint name="a0" type="fixed"><parent link="base_link"/><child link="rotor_0"/><origin xyz="0.04 0 0"/></joint></robot>"#
+    )
+}
+
+#[test]
+fn missing_inertial_is_named() {
+    let msg = err(&hexa_with_base(""));
+    assert!(msg.contains("`base_link`") && msg.contains("<inertial>"), "{msg}");
+    let self_closing = r#"<robot name="h"><link name="base_link"/><link name="rotor_0"/>
+        <joint name="a0" type="fixed"><parent link="base_link"/><child link="rotor_0"/><origin xyz="0.04 0 0"/></joint></robot>"#;
+    let e = Hexarotor::from_urdf_str(self_closing, "bad.urdf").unwrap_err();
+    assert!(matches!(e, RobotError::MissingInertial { .. }), "{e}");
+}
+
+#[test]
+fn non_positive_mass_is_named_with_its_value() {
+    for (mass, shown) in [("0", "= 0"), ("-0.5", "= -0.5")] {
+        let msg = err(&hexa_with_base(&format!(
+            r#"<inertial><mass value="{mass}"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>"#
+        )));
+        assert!(msg.contains("`base_link` <mass value>") && msg.contains(shown), "{msg}");
+    }
+}
+
+#[test]
+fn non_spd_inertia_is_named_with_its_values() {
+    let msg = err(&hexa_with_base(
+        r#"<inertial><mass value="0.027"/><inertia ixx="-2.4e-5" ixy="0" ixz="0" iyy="2.4e-5" iyz="0" izz="3.2e-5"/></inertial>"#,
+    ));
+    assert!(
+        msg.contains("<inertia>") && msg.contains("ixx=-0.000024") && msg.contains("positive definite"),
+        "{msg}"
+    );
+    let msg = err(&hexa_with_base(
+        r#"<inertial><mass value="0.027"/><inertia ixx="1e-5" ixy="2e-5" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>"#,
+    ));
+    assert!(msg.contains("positive definite"), "{msg}");
+}
+
+#[test]
+fn no_rotors_is_rejected() {
+    let text = r#"<robot name="h"><link name="base_link"><inertial><mass value="1"/>
+        <inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link></robot>"#;
+    let msg = err(text);
+    assert!(msg.contains("no rotor links"), "{msg}");
+}
+
+#[test]
+fn unparsable_and_missing_files_are_named() {
+    let msg = err("<robot name=\"h\"><link name=");
+    assert!(msg.contains("cannot read the URDF"), "{msg}");
+    let e = Hexarotor::from_urdf_file("/nonexistent/robot.urdf").unwrap_err();
+    assert!(e.to_string().starts_with("/nonexistent/robot.urdf: "), "{e}");
+}
+
+#[test]
+fn bad_trees_and_numbers_are_named() {
+    let two_roots = r#"<robot name="h"><link name="a"><inertial><mass value="1"/>
+        <inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link><link name="rotor_0"/></robot>"#;
+    assert!(err(two_roots).contains("one root link"));
+    let unknown = r#"<robot name="h"><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="nope"/></joint></robot>"#;
+    assert!(err(unknown).contains("unknown child link `nope`"));
+    let nan = hexa_with_base(
+        r#"<inertial><origin xyz="nan 0 0"/><mass value="0.027"/><inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>"#,
+    );
+    let msg = err(&nan);
+    assert!(msg.contains("<inertial><origin xyz>") && msg.contains("finite"), "{msg}");
+}
