@@ -1,5 +1,5 @@
 //! The truncated obstacle distance `dbar(g, O) = min(d(g, O), beta)` of eq. (dyO), measured
-//! from the current LiDAR scan (a KD-tree over its returns, as in the paper's evaluation:
+//! from the current LiDAR scan (a static KD-tree over its returns, as in the paper's evaluation:
 //! `dbar(g) ~ min_{y in P(t)} |g - y|`) or from the accumulated occupancy map, and made
 //! *conservative*: the returned distance is a lower bound of the true distance to the sensed
 //! surface (up to `beta`), so that the dynamic safety margin of eq. (pbf) built on it stays safe.
@@ -39,7 +39,6 @@
 //! thinner than the beam spacing or edges inside a beam cell (which break (A)), and range noise
 //! (add its bound as a margin).
 
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
@@ -145,11 +144,110 @@ impl ObstacleDistance {
     }
 }
 
+/// Leaf size of the scan KD-tree.
+const LEAF: usize = 8;
+
+/// A static, implicit KD-tree: the points are reordered so that each range `[lo, hi)` longer
+/// than a leaf is split at its middle element on the axis of largest extent (stored at the
+/// middle index). Built once per scan in `O(n log n)` with no allocation beyond the two arrays.
+#[derive(Debug, Clone, Default)]
+struct KdTree {
+    points: Vec<[f64; 3]>,
+    axes: Vec<u8>,
+}
+
+impl KdTree {
+    fn new(points: Vec<[f64; 3]>) -> Self {
+        let mut tree = Self { axes: vec![0; points.len()], points };
+        let n = tree.points.len();
+        tree.build(0, n);
+        tree
+    }
+
+    fn build(&mut self, lo: usize, hi: usize) {
+        if hi - lo <= LEAF {
+            return;
+        }
+        let mut min = [f64::INFINITY; 3];
+        let mut max = [f64::NEG_INFINITY; 3];
+        for p in &self.points[lo..hi] {
+            for k in 0..3 {
+                min[k] = min[k].min(p[k]);
+                max[k] = max[k].max(p[k]);
+            }
+        }
+        let ext = [max[0] - min[0], max[1] - min[1], max[2] - min[2]];
+        let axis = if ext[0] >= ext[1] && ext[0] >= ext[2] {
+            0
+        } else if ext[1] >= ext[2] {
+            1
+        } else {
+            2
+        };
+        let mid = lo + (hi - lo) / 2;
+        self.points[lo..hi].select_nth_unstable_by(mid - lo, |a, b| a[axis].total_cmp(&b[axis]));
+        self.axes[mid] = axis as u8;
+        self.build(lo, mid);
+        self.build(mid + 1, hi);
+    }
+
+    /// The nearest point to `q` and its squared distance.
+    fn nearest(&self, q: &[f64; 3]) -> Option<(usize, f64)> {
+        if self.points.is_empty() {
+            return None;
+        }
+        let mut best = (0usize, f64::INFINITY);
+        let mut off = [0.0f64; 3];
+        self.search(q, 0, self.points.len(), 0.0, &mut off, &mut best);
+        Some(best)
+    }
+
+    /// Depth-first search with the incremental cell distance of Arya and Mount: `rd` is the
+    /// squared distance from `q` to the cell of `[lo, hi)`, `off` its per-axis offsets.
+    fn search(
+        &self,
+        q: &[f64; 3],
+        lo: usize,
+        hi: usize,
+        rd: f64,
+        off: &mut [f64; 3],
+        best: &mut (usize, f64),
+    ) {
+        let d2 = |p: &[f64; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+        if hi - lo <= LEAF {
+            for i in lo..hi {
+                let d = d2(&self.points[i]);
+                if d < best.1 {
+                    *best = (i, d);
+                }
+            }
+            return;
+        }
+        let mid = lo + (hi - lo) / 2;
+        let axis = self.axes[mid] as usize;
+        let p = &self.points[mid];
+        let d = d2(p);
+        if d < best.1 {
+            *best = (mid, d);
+        }
+        let diff = q[axis] - p[axis];
+        let (first, second) =
+            if diff < 0.0 { ((lo, mid), (mid + 1, hi)) } else { ((mid + 1, hi), (lo, mid)) };
+        self.search(q, first.0, first.1, rd, off, best);
+        let old = off[axis];
+        let far_rd = rd - old * old + diff * diff;
+        if far_rd < best.1 {
+            off[axis] = diff;
+            self.search(q, second.0, second.1, far_rd, off, best);
+            off[axis] = old;
+        }
+    }
+}
+
 /// Nearest-return queries on one scan (a KD-tree over its returns).
 pub struct ScanDistanceField {
     origin: Point3<f64>,
-    points: Vec<[f64; 3]>,
-    tree: Option<ImmutableKdTree<f64, 3>>,
+    tree: KdTree,
     range_m: f64,
     spacing_per_m: f64,
 }
@@ -158,7 +256,7 @@ impl std::fmt::Debug for ScanDistanceField {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ScanDistanceField")
             .field("origin", &self.origin)
-            .field("returns", &self.points.len())
+            .field("returns", &self.tree.points.len())
             .field("range_m", &self.range_m)
             .finish()
     }
@@ -182,18 +280,22 @@ impl ScanDistanceField {
             .filter(|p| p.iter().all(|v| v.is_finite()) && (*p - origin).norm() <= range_m)
             .map(|p| [p.x, p.y, p.z])
             .collect();
-        let tree = if points.is_empty() { None } else { ImmutableKdTree::new_from_slice(&points).ok() };
-        Ok(Self { origin: *origin, points, tree, range_m, spacing_per_m: sensor.spacing_error_per_m() })
+        Ok(Self {
+            origin: *origin,
+            tree: KdTree::new(points),
+            range_m,
+            spacing_per_m: sensor.spacing_error_per_m(),
+        })
     }
 
     /// Number of returns in the field.
     pub fn len(&self) -> usize {
-        self.points.len()
+        self.tree.points.len()
     }
 
     /// Whether the scan had no usable return.
     pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
+        self.tree.points.is_empty()
     }
 
     /// The sensor origin.
@@ -203,25 +305,8 @@ impl ScanDistanceField {
 
     /// The nearest return to `g` and its squared distance (exact; `None` for an empty scan).
     pub fn nearest(&self, g: &Point3<f64>) -> Option<(Point3<f64>, f64)> {
-        let q = [g.x, g.y, g.z];
-        let best = match &self.tree {
-            Some(tree) => {
-                let r = tree.query(&q).nearest_one::<SquaredEuclidean<f64>>().execute();
-                Some((r.item as usize, r.distance))
-            }
-            None => {
-                // Brute force (empty, or the tree could not be built).
-                let mut best: Option<(usize, f64)> = None;
-                for (i, p) in self.points.iter().enumerate() {
-                    let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-                    if best.is_none_or(|(_, b)| d2 < b) {
-                        best = Some((i, d2));
-                    }
-                }
-                best
-            }
-        }?;
-        let p = self.points.get(best.0)?;
+        let best = self.tree.nearest(&[g.x, g.y, g.z])?;
+        let p = self.tree.points.get(best.0)?;
         Some((Point3::new(p[0], p[1], p[2]), best.1))
     }
 

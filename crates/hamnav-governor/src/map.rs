@@ -34,6 +34,8 @@ use crate::grid::{
 pub(crate) const CHUNK_BITS: i32 = 4;
 const CHUNK_SIDE: i32 = 1 << CHUNK_BITS;
 const CHUNK_MASK: i32 = CHUNK_SIDE - 1;
+/// log2 of the super-chunk side in chunks.
+const SUPER_BITS: i32 = 3;
 pub(crate) const CHUNK_VOXELS: usize = 1 << (3 * CHUNK_BITS);
 const WORDS: usize = CHUNK_VOXELS / 64;
 const UNKNOWN: i8 = i8::MIN;
@@ -202,6 +204,8 @@ struct Chunk {
     seen: Seen,
     /// Whether the chunk is in the current scan's touched list.
     touched: bool,
+    /// Whether the chunk is listed in its super-chunk's list of chunks with occupied voxels.
+    indexed: bool,
 }
 
 impl Chunk {
@@ -214,6 +218,7 @@ impl Chunk {
             spacing_error_m: 0.0,
             seen: Seen([0; WORDS]),
             touched: false,
+            indexed: false,
         }
     }
 }
@@ -406,6 +411,8 @@ pub struct OccupancyMap {
     touched: Vec<u32>,
     transitions: Vec<(VoxelIndex, bool)>,
     kernel: Vec<[i32; 3]>,
+    /// Super-chunks (8^3 chunks) -> chunks with occupied voxels, for distance queries.
+    supers: KeyMap<Vec<u32>>,
     occupied_count: usize,
     max_spacing_error_m: f32,
     scans: u64,
@@ -453,6 +460,7 @@ impl OccupancyMap {
             touched: Vec::new(),
             transitions: Vec::new(),
             kernel,
+            supers: KeyMap::default(),
             occupied_count: 0,
             max_spacing_error_m: 0.0,
             scans: 0,
@@ -728,6 +736,7 @@ impl OccupancyMap {
             self.max_spacing_error_m = self.max_spacing_error_m.max(err);
         }
         for &(v, now_occ) in &transitions {
+            self.reindex(chunk_of(v));
             if now_occ {
                 self.occupied_count += 1;
                 stats.newly_occupied += 1;
@@ -769,6 +778,25 @@ impl OccupancyMap {
                 self.occupied_count -= 1;
             }
             self.inflate(v, now_occ);
+            self.reindex(chunk_of(v));
+        }
+    }
+
+    /// Keeps the super-chunk list in step with whether chunk `key` has occupied voxels.
+    fn reindex(&mut self, key: [i32; 3]) {
+        let Some(ci) = self.store.find(key) else { return };
+        let chunk = &mut self.store.chunks[ci as usize];
+        let want = !chunk.occupied.is_empty();
+        if want == chunk.indexed {
+            return;
+        }
+        chunk.indexed = want;
+        let skey = pack_key([key[0] >> SUPER_BITS, key[1] >> SUPER_BITS, key[2] >> SUPER_BITS]);
+        let list = self.supers.entry(skey).or_default();
+        if want {
+            list.push(ci);
+        } else if let Some(pos) = list.iter().position(|&c| c == ci) {
+            list.swap_remove(pos);
         }
     }
 
@@ -817,26 +845,25 @@ impl OccupancyMap {
             return Ok(ObstacleDistance::none(beta_m));
         };
         let pc = chunk_of(pv);
+        let ps = [pc[0] >> SUPER_BITS, pc[1] >> SUPER_BITS, pc[2] >> SUPER_BITS];
+        let ss = cs * (1 << SUPER_BITS) as f64;
         let max_err = self.max_spacing_error_m as f64;
         let mut best_cons = f64::INFINITY;
         let mut best_raw = f64::INFINITY;
         let mut best_err = 0.0;
         let mut best_voxel: Option<VoxelIndex> = None;
-        let max_ring = ((beta_m + max_err) / cs).ceil() as i32 + 1;
-        let mut visit = |key: [i32; 3], best_cons: &mut f64| {
-            let Some(ci) = self.store.find(key) else { return };
+        let max_ring = ((beta_m + max_err) / ss).ceil() as i32 + 1;
+        let mut visit_chunk = |ci: u32, best_cons: &mut f64| {
             let c = &self.store.chunks[ci as usize];
-            if c.occupied.is_empty() {
-                return;
-            }
             let err = c.spacing_error_m as f64;
+            let key = c.key;
             let lo = Point3::new(key[0] as f64 * cs, key[1] as f64 * cs, key[2] as f64 * cs);
             let hi = lo + nalgebra::Vector3::repeat(cs);
             if point_box_distance(p, &lo, &hi) - err >= *best_cons {
                 return;
             }
             for &l in &c.occupied {
-                let v = voxel_from(c.key, l as usize);
+                let v = voxel_from(key, l as usize);
                 let vlo = Point3::new(v[0] as f64 * s, v[1] as f64 * s, v[2] as f64 * s);
                 let vhi = vlo + nalgebra::Vector3::repeat(s);
                 let d = point_box_distance(p, &vlo, &vhi);
@@ -848,8 +875,19 @@ impl OccupancyMap {
                 }
             }
         };
+        let mut visit_super = |sk: [i32; 3], best_cons: &mut f64| {
+            let Some(list) = self.supers.get(&pack_key(sk)) else { return };
+            let lo = Point3::new(sk[0] as f64 * ss, sk[1] as f64 * ss, sk[2] as f64 * ss);
+            let hi = lo + nalgebra::Vector3::repeat(ss);
+            if point_box_distance(p, &lo, &hi) - max_err >= *best_cons {
+                return;
+            }
+            for &ci in list {
+                visit_chunk(ci, best_cons);
+            }
+        };
         for k in 0..=max_ring {
-            let lower = (k - 1).max(0) as f64 * cs - max_err;
+            let lower = (k - 1).max(0) as f64 * ss - max_err;
             if lower >= best_cons.min(beta_m) {
                 break;
             }
@@ -858,12 +896,12 @@ impl OccupancyMap {
                     let on_face = dz.abs() == k || dy.abs() == k;
                     if on_face {
                         for dx in -k..=k {
-                            visit([pc[0] + dx, pc[1] + dy, pc[2] + dz], &mut best_cons);
+                            visit_super([ps[0] + dx, ps[1] + dy, ps[2] + dz], &mut best_cons);
                         }
                     } else {
-                        visit([pc[0] - k, pc[1] + dy, pc[2] + dz], &mut best_cons);
+                        visit_super([ps[0] - k, ps[1] + dy, ps[2] + dz], &mut best_cons);
                         if k != 0 {
-                            visit([pc[0] + k, pc[1] + dy, pc[2] + dz], &mut best_cons);
+                            visit_super([ps[0] + k, ps[1] + dy, ps[2] + dz], &mut best_cons);
                         }
                     }
                 }

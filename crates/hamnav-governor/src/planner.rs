@@ -537,21 +537,44 @@ impl Planner {
     }
 }
 
-/// Greedy line-of-sight shortcutting: from each kept point, keep the furthest following point
-/// reachable by walking forward while the segment stays clear.
+/// Line-of-sight shortcutting: from each kept point `i`, probe the following points at
+/// `i + 1, i + 2, i + 4, ...` while the segment from `i` stays clear, then bisect between the last
+/// clear and the first blocked probe; keep the furthest clear one found. Every kept segment is
+/// checked clear, and `O(log n)` checks per kept point keep long raw paths cheap.
 fn shortcut(map: &OccupancyMap, raw: &[Point3<f64>], unknown: UnknownSpace) -> Vec<Point3<f64>> {
     if raw.len() <= 2 {
         return raw.to_vec();
     }
+    let last = raw.len() - 1;
     let mut out = vec![raw[0]];
     let mut i = 0;
-    while i < raw.len() - 1 {
-        let mut j = i + 1;
-        while j + 1 < raw.len() && segment_clear(map, &raw[i], &raw[j + 1], unknown) {
-            j += 1;
+    while i < last {
+        // raw[i] -> raw[i + 1] is a move of the raw path (clear by construction).
+        let mut good = i + 1;
+        let mut step = 1;
+        let mut bad = None;
+        while good < last {
+            let probe = (i + 2 * step).min(last);
+            if segment_clear(map, &raw[i], &raw[probe], unknown) {
+                good = probe;
+                step *= 2;
+            } else {
+                bad = Some(probe);
+                break;
+            }
         }
-        out.push(raw[j]);
-        i = j;
+        if let Some(mut hi) = bad {
+            while hi - good > 1 {
+                let mid = good + (hi - good) / 2;
+                if segment_clear(map, &raw[i], &raw[mid], unknown) {
+                    good = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+        }
+        out.push(raw[good]);
+        i = good;
     }
     out
 }

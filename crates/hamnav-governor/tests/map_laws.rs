@@ -246,6 +246,8 @@ fn spurious_returns_are_cleared_and_deflated() {
     map.insert_scan(&o, &[ghost], &[]).unwrap();
     let gv = map.voxel_index(&ghost).unwrap();
     assert!(map.is_inflated_at([gv[0] - 1, gv[1], gv[2]]));
+    let d = map.obstacle_distance(&o, 10.0).unwrap();
+    assert!(d.distance_m < 2.0 && d.nearest_point.is_some());
     // 0.875 of one hit takes three misses of 0.375.
     let mut freed = 0;
     for i in 0..3 {
@@ -256,6 +258,10 @@ fn spurious_returns_are_cleared_and_deflated() {
     assert_eq!(map.occupied_count(), 0);
     assert!(!map.is_inflated_at([gv[0] - 1, gv[1], gv[2]]));
     assert!(brute_inflation(&map).is_empty());
+    // The distance index forgot it too.
+    let d = map.obstacle_distance(&o, 10.0).unwrap();
+    assert_eq!(d.distance_m, 10.0);
+    assert!(d.nearest_point.is_none());
 }
 
 #[test]
