@@ -2,11 +2,20 @@
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
 mod flight;
+mod lidar;
 mod pid;
 mod robot;
 mod simulator;
+mod world;
 
 pub use flight::{HoldSchedule, RecordedFlight, fly_holds};
+pub use lidar::{Lidar, LidarConfig, LidarError, Scan, SensorMount};
 pub use pid::{PidController, PidError, PidGains};
 pub use robot::{Hexarotor, RobotError, Rotor};
 pub use simulator::{STATE_ROTATION_TOLERANCE, SimError, Simulator, SimulatorConfig};
+pub use world::{
+    Bounds, ClearZone, ClutteredConfig, CustomWorldConfig, ForestConfig, MeshConfig, MeshObstacle, Primitive,
+    TriangleMesh, World, WorldConfig, WorldError, read_mesh_file, rotation_from_rpy,
+};
+#[doc(hidden)]
+pub use world::{brute_force_cast_ray, brute_force_distance};
