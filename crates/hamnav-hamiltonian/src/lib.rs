@@ -7,6 +7,7 @@ mod dataset;
 mod dynamics;
 mod engine;
 mod error;
+mod import;
 mod kernels;
 mod mlp;
 mod model;
@@ -16,9 +17,16 @@ mod rollout;
 mod train_error;
 mod trainer;
 
-pub use dataset::{Dataset, Window};
+pub use dataset::{
+    DATASET_METADATA_NAME, Dataset, DatasetError, DatasetMeta, FORMAT_VERSION, FlightTrajectory, ReadOptions,
+    RecordId, WINDOW_SCHEMA_JSON, WINDOW_SCHEMA_NAME, WINDOW_TOPIC, Window,
+};
 pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk4};
 pub use error::ModelError;
+pub use import::{
+    DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable, VelocityFrame,
+    Windowing, import_files, read_samples,
+};
 pub use model::{HamiltonianModel, ModelTerms};
 pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
 pub use adam::Adam;

@@ -1,10 +1,331 @@
-//! `hamnav generate-data`: simulated PID flights written as the train/test MCAP datasets (paper section 3.2).
+//! `hamnav generate-data`: simulated PID flights written as the train/test MCAP datasets
+//! (paper section 3.2: "we mimic manual flights ... using a PID controller and drive the
+//! hexarotor from a random initial pose near the origin to a desired pose, generating 18
+//! one-second trajectories ... N = 5 and D = 432").
+//!
+//! Every flight is flown with a zero-order hold (controller at 24 Hz, state sampled at
+//! 120 Hz, physics at a multiple of that) for `train + test` holds; each hold is one window
+//! `{t_0:N, q_0:N, zeta_0:N, u}` of the dataset of section 2, shifted to start at position
+//! 0. The first holds of a flight go to the training file, the rest (a contiguous held-out
+//! tail) to the test file. Output depends only on the configuration and the seed.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use hamnav_hamiltonian::{Dataset, DatasetMeta, Integrator, VelocityState, Window};
+use hamnav_lie::{Pose, so3_exp};
+use hamnav_sim::{Hexarotor, HoldSchedule, PidController, PidGains, Simulator, fly_holds};
+use nalgebra::{Matrix3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha12Rng;
+use serde::{Deserialize, Serialize};
+
+/// The default configuration file, looked up in the working directory and its parents.
+pub const DEFAULT_CONFIG: &str = "configs/generate-data.toml";
 
 /// Options of this command.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The configuration (TOML) [default: configs/generate-data.toml, looked up in the
+    /// working directory and its parents].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The folder the datasets are written to.
+    #[arg(long, value_name = "DIR", default_value = "datasets")]
+    pub out: PathBuf,
+    /// Overrides the configuration's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Ranges of the initial states.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialRanges {
+    /// Position uniform in `[-h, h]` per axis (m).
+    pub position_half_extent_m: [f64; 3],
+    /// Orientation: a rotation about a uniform random axis by an angle uniform in
+    /// `[0, max_angle_deg]`.
+    pub max_angle_deg: f64,
+    /// Body linear velocity uniform in `[-h, h]` per axis (m/s).
+    pub linear_velocity_half_extent_m_s: [f64; 3],
+    /// Body angular velocity uniform in `[-h, h]` per axis (rad/s).
+    pub angular_velocity_half_extent_rad_s: [f64; 3],
+}
+
+/// Ranges of the desired poses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetRanges {
+    /// Position uniform in `[-h, h]` per axis (m).
+    pub position_half_extent_m: [f64; 3],
+    /// Orientation as for [`InitialRanges::max_angle_deg`].
+    pub max_angle_deg: f64,
+}
+
+/// The `generate-data` configuration (`configs/generate-data.toml`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GenerateConfig {
+    /// Output files are `<name>-train.mcap` and `<name>-test.mcap`.
+    pub name: String,
+    /// The random seed.
+    pub seed: u64,
+    /// The robot URDF, relative to the configuration file.
+    pub robot: PathBuf,
+    /// Number of flights.
+    pub flights: u32,
+    /// Controller rate (Hz); the control is held between updates.
+    pub control_rate_hz: f64,
+    /// State sample rate (Hz), a whole multiple `N` of the controller rate.
+    pub sample_rate_hz: f64,
+    /// Physics steps per sample interval.
+    pub physics_steps_per_sample: u32,
+    /// The integrator of the true dynamics.
+    pub integrator: Integrator,
+    /// Training windows (holds) per flight.
+    pub train_windows_per_flight: u32,
+    /// Held-out test windows per flight, following the training ones.
+    pub test_windows_per_flight: u32,
+    /// Initial states.
+    pub initial: InitialRanges,
+    /// Desired poses.
+    pub target: TargetRanges,
+    /// PID gains and limits.
+    pub pid: PidGains,
+}
+
+impl GenerateConfig {
+    /// Parses a configuration; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: &Path) -> Result<Self> {
+        let config: Self =
+            toml::from_str(text).with_context(|| format!("{}: invalid configuration", file.display()))?;
+        config.validate().with_context(|| format!("{}: invalid configuration", file.display()))?;
+        Ok(config)
+    }
+
+    /// Reads a configuration file.
+    pub fn from_file(file: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
+        Self::from_toml_str(&text, file)
+    }
+
+    /// Checks every field; errors name the field and value.
+    pub fn validate(&self) -> Result<()> {
+        if self.name.is_empty() || self.name.contains(['/', '\\']) {
+            bail!("name = {:?}: must be a non-empty file name without separators", self.name);
+        }
+        if self.flights == 0 {
+            bail!("flights = 0: must be at least 1");
+        }
+        if self.train_windows_per_flight == 0 {
+            bail!("train_windows_per_flight = 0: must be at least 1");
+        }
+        if self.test_windows_per_flight == 0 {
+            bail!("test_windows_per_flight = 0: must be at least 1");
+        }
+        self.schedule()?;
+        let half = |field: &str, v: &[f64; 3]| -> Result<()> {
+            if let Some(x) = v.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
+                bail!("{field} = {v:?}: every entry must be finite and not negative (found {x})");
+            }
+            Ok(())
+        };
+        let angle = |field: &str, a: f64| -> Result<()> {
+            if !(a.is_finite() && (0.0..=180.0).contains(&a)) {
+                bail!("{field} = {a}: must be within [0, 180] degrees");
+            }
+            Ok(())
+        };
+        half("initial.position_half_extent_m", &self.initial.position_half_extent_m)?;
+        angle("initial.max_angle_deg", self.initial.max_angle_deg)?;
+        half("initial.linear_velocity_half_extent_m_s", &self.initial.linear_velocity_half_extent_m_s)?;
+        half("initial.angular_velocity_half_extent_rad_s", &self.initial.angular_velocity_half_extent_rad_s)?;
+        half("target.position_half_extent_m", &self.target.position_half_extent_m)?;
+        angle("target.max_angle_deg", self.target.max_angle_deg)?;
+        self.pid.validate().context("[pid]")?;
+        Ok(())
+    }
+
+    /// The zero-order-hold schedule.
+    pub fn schedule(&self) -> Result<HoldSchedule> {
+        Ok(HoldSchedule::from_rates(
+            self.control_rate_hz,
+            self.sample_rate_hz,
+            self.physics_steps_per_sample,
+        )?)
+    }
+}
+
+/// The two splits produced by [`generate`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Generated {
+    /// The first `train_windows_per_flight` windows of every flight.
+    pub train: Dataset,
+    /// The held-out tails.
+    pub test: Dataset,
+}
+
+fn uniform_box<R: Rng>(rng: &mut R, half: &[f64; 3]) -> Vector3<f64> {
+    Vector3::from_fn(|i, _| (2.0 * rng.random::<f64>() - 1.0) * half[i])
+}
+
+/// A rotation about a uniformly random axis by an angle uniform in `[0, max_angle_rad]`.
+fn random_tilt<R: Rng>(rng: &mut R, max_angle_rad: f64) -> Matrix3<f64> {
+    let z = 2.0 * rng.random::<f64>() - 1.0;
+    let phi = std::f64::consts::TAU * rng.random::<f64>();
+    let s = (1.0 - z * z).max(0.0).sqrt();
+    let axis = Vector3::new(s * phi.cos(), s * phi.sin(), z);
+    let angle = rng.random::<f64>() * max_angle_rad;
+    so3_exp(&(axis * angle))
+}
+
+/// One flight's initial state and target, drawn from the flight's own random stream (so a
+/// flight does not change when the number of flights does).
+pub fn flight_setup(config: &GenerateConfig, flight: u32) -> (VelocityState, Pose) {
+    let mut rng = ChaCha12Rng::seed_from_u64(config.seed);
+    rng.set_stream(u64::from(flight));
+    let p0 = uniform_box(&mut rng, &config.initial.position_half_extent_m);
+    let r0 = random_tilt(&mut rng, config.initial.max_angle_deg.to_radians());
+    let v0 = uniform_box(&mut rng, &config.initial.linear_velocity_half_extent_m_s);
+    let w0 = uniform_box(&mut rng, &config.initial.angular_velocity_half_extent_rad_s);
+    let pd = uniform_box(&mut rng, &config.target.position_half_extent_m);
+    let rd = random_tilt(&mut rng, config.target.max_angle_deg.to_radians());
+    (VelocityState::from_pose(&p0, &r0, &v0, &w0), Pose::new(rd, pd))
+}
+
+/// Flies every flight and cuts it into train and test windows. `on_flight` is called after
+/// each flight (for progress reporting).
+pub fn generate(
+    config: &GenerateConfig,
+    robot: &Hexarotor,
+    mut on_flight: impl FnMut(u32),
+) -> Result<Generated> {
+    config.validate()?;
+    let schedule = config.schedule()?;
+    let sim_config = schedule.simulator_config(config.integrator);
+    let holds = (config.train_windows_per_flight + config.test_windows_per_flight) as usize;
+    let n_train = config.train_windows_per_flight as usize;
+    let hold_s = schedule.hold_s();
+    let mut train = Vec::with_capacity(config.flights as usize * n_train);
+    let mut test = Vec::with_capacity(config.flights as usize * (holds - n_train));
+    let (x0, _) = flight_setup(config, 0);
+    let mut sim = Simulator::new(robot.rigid_body().clone(), &sim_config, &x0)?;
+    let mut pid = PidController::new(config.pid.clone(), robot.rigid_body())?;
+    for flight in 0..config.flights {
+        let (x0, target) = flight_setup(config, flight);
+        sim.reset(&x0)?;
+        pid.reset();
+        pid.set_target(&target)?;
+        let recorded = fly_holds(&mut sim, &schedule, holds, |x| pid.update(x, hold_s))?;
+        for k in 0..recorded.holds() {
+            let range = recorded.hold_samples(k);
+            let q: Vec<_> = recorded.states[range.clone()].iter().map(|s| s.q).collect();
+            let window = Window::from_world_samples(
+                flight,
+                k as u32,
+                recorded.t_s[range.clone()].to_vec(),
+                &q,
+                recorded.states[range].iter().map(|s| s.zeta).collect(),
+                recorded.controls[k].as_slice().to_vec(),
+            );
+            if k < n_train { train.push(window) } else { test.push(window) }
+        }
+        on_flight(flight);
+    }
+    Ok(Generated { train: Dataset { windows: train }, test: Dataset { windows: test } })
+}
+
+/// The metadata of one split.
+pub fn metadata(config: &GenerateConfig, robot: &Hexarotor, split: &str) -> Result<DatasetMeta> {
+    let schedule = config.schedule()?;
+    let mut extra = std::collections::BTreeMap::new();
+    let j = robot.inertia_kg_m2();
+    extra.insert("robot_file".to_string(), config.robot.display().to_string());
+    extra.insert("mass_kg".to_string(), format!("{}", robot.mass_kg()));
+    extra.insert(
+        "inertia_kg_m2".to_string(),
+        format!(
+            "[{}]",
+            j.transpose().as_slice().iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(", ")
+        ),
+    );
+    extra.insert("collision_radius_m".to_string(), format!("{}", robot.collision_radius_m()));
+    extra.insert("control_rate_hz".to_string(), format!("{}", schedule.control_rate_hz()));
+    extra.insert("sample_rate_hz".to_string(), format!("{}", schedule.sample_rate_hz()));
+    extra.insert("physics_rate_hz".to_string(), format!("{}", schedule.physics_rate_hz()));
+    extra
+        .insert("input".to_string(), "body wrench [f_x, f_y, f_z, tau_x, tau_y, tau_z] (N, N m)".to_string());
+    Ok(DatasetMeta {
+        robot: robot.name().to_string(),
+        split: split.to_string(),
+        source: format!("hamnav generate-data {}", env!("CARGO_PKG_VERSION")),
+        seed: Some(config.seed),
+        config: toml::to_string(config).context("cannot serialize the configuration")?,
+        extra,
+    })
+}
+
+/// Finds the default configuration in the working directory or one of its parents.
+fn find_default_config() -> Result<PathBuf> {
+    let cwd = std::env::current_dir().context("cannot read the working directory")?;
+    for dir in cwd.ancestors() {
+        let candidate = dir.join(DEFAULT_CONFIG);
+        if candidate.is_file() {
+            return Ok(candidate);
+        }
+    }
+    bail!("{DEFAULT_CONFIG} not found in {} or its parents; pass --config FILE", cwd.display())
+}
 
 /// Runs the command.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this command is not implemented yet")
+pub fn run(args: Args) -> Result<()> {
+    let config_path = match &args.config {
+        Some(p) => p.clone(),
+        None => find_default_config()?,
+    };
+    let mut config = GenerateConfig::from_file(&config_path)?;
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    let robot_path = config_path.parent().unwrap_or(Path::new(".")).join(&config.robot);
+    let robot = Hexarotor::from_urdf_file(&robot_path)
+        .with_context(|| format!("{}: robot = {:?}", config_path.display(), config.robot))?;
+
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(u64::from(config.flights)),
+        if std::io::stderr().is_terminal() {
+            indicatif::ProgressDrawTarget::stderr()
+        } else {
+            indicatif::ProgressDrawTarget::hidden()
+        },
+    );
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} flights {elapsed_precise}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("generate-data");
+    let generated = generate(&config, &robot, |_| bar.inc(1))?;
+    bar.finish_and_clear();
+
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    for (split, ds) in [("train", &generated.train), ("test", &generated.test)] {
+        let path = args.out.join(format!("{}-{split}.mcap", config.name));
+        ds.write(&path, &metadata(&config, &robot, split)?)?;
+        let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        println!(
+            "wrote {}: {} {split} windows ({} flights x {}, N = {}, {} inputs, {:.1} KiB)",
+            path.display(),
+            ds.len(),
+            config.flights,
+            ds.len() / config.flights as usize,
+            ds.steps(),
+            ds.input_dim(),
+            bytes as f64 / 1024.0
+        );
+    }
+    Ok(())
 }

@@ -1,0 +1,909 @@
+//! Import of users' flight logs into the dataset of section 2, `D = {t_0:N, q_0:N,
+//! zeta_0:N, u}`: per-sample arrays (CSV, NPY or NPZ) of time, position, rotation (row-major
+//! matrix and/or quaternion), body velocities and control, grouped into flights, cut into
+//! windows of constant control, and shifted to start at position 0 (section 3.1).
+//!
+//! Sample `k`'s control is the command applied from `t_k` until `t_(k+1)`. A hold is a
+//! maximal run of samples with the same control; the window of a hold ends at the sample
+//! that follows it (the first sample of the next hold), exactly as the generated data does.
+//! The layouts and column names are documented in `docs/dataset-format.md`.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufReader, Read, Seek};
+use std::path::{Path, PathBuf};
+
+use hamnav_lie::{Vector12, coords_from_pose, orthonormality_error, project_to_so3};
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
+
+use crate::dataset::{Dataset, DatasetError, ReadOptions, Window};
+
+/// An input file's layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImportFormat {
+    /// Comma-separated values with a header row of column names.
+    Csv,
+    /// One 2-D NumPy array, one row per sample, columns named by [`ImportOptions::columns`].
+    Npy,
+    /// A NumPy `.npz` archive of named arrays (`t`, `p`, `R` and/or `quat_wxyz`/`quat_xyzw`,
+    /// `v`, `w`, `u`, optionally `flight`).
+    Npz,
+}
+
+impl ImportFormat {
+    /// The format of a file from its extension (`.csv`, `.npy`, `.npz`).
+    pub fn from_path(path: &Path) -> Option<Self> {
+        match path.extension()?.to_str()?.to_ascii_lowercase().as_str() {
+            "csv" => Some(Self::Csv),
+            "npy" => Some(Self::Npy),
+            "npz" => Some(Self::Npz),
+            _ => None,
+        }
+    }
+}
+
+/// The frame the logged linear and angular velocities are expressed in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum VelocityFrame {
+    /// Body frame (the dataset's frame).
+    #[default]
+    Body,
+    /// World frame: converted with `v_body = R^T v_world`, `w_body = R^T w_world`.
+    World,
+}
+
+/// How samples are cut into windows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Windowing {
+    /// From holds of constant control. Each hold of `h` steps gives `h / N` windows of `N`
+    /// steps (the rest of the hold is dropped, as are holds shorter than `N`). `steps = None`
+    /// takes `N` as the most common hold length.
+    #[default]
+    Holds,
+    /// Consecutive windows of exactly `N` steps from each flight's first sample; the control
+    /// must be constant within each (an error otherwise). A last partial window is dropped.
+    Fixed,
+}
+
+/// Options of [`import_files`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImportOptions {
+    /// The layout; `None` takes it from each file's extension.
+    pub format: Option<ImportFormat>,
+    /// How windows are formed.
+    pub windowing: Windowing,
+    /// The number of steps `N` per window (required for [`Windowing::Fixed`]).
+    pub steps: Option<usize>,
+    /// The frame of the logged velocities.
+    pub velocity_frame: VelocityFrame,
+    /// Largest accepted `max |R^T R - I|` of a rotation matrix, `| |q| - 1 |` of a
+    /// quaternion, and `max |R - R(q)|` when both are given. Accepted rotations are then
+    /// projected exactly onto SO(3).
+    pub rotation_tolerance: f64,
+    /// Controls closer than this (relative to `max(1, |u|)`, entrywise) count as equal.
+    pub control_tolerance: f64,
+    /// Column names of an NPY array, in order; `None` uses [`DEFAULT_NPY_COLUMNS`] followed
+    /// by `u0, u1, ...` for the remaining columns.
+    pub columns: Option<Vec<String>>,
+    /// The control dimension the dataset must have, if any.
+    pub expected_input_dim: Option<usize>,
+}
+
+impl Default for ImportOptions {
+    fn default() -> Self {
+        Self {
+            format: None,
+            windowing: Windowing::Holds,
+            steps: None,
+            velocity_frame: VelocityFrame::Body,
+            rotation_tolerance: 1e-6,
+            control_tolerance: 1e-9,
+            columns: None,
+            expected_input_dim: None,
+        }
+    }
+}
+
+/// The default NPY column order (then `u0, u1, ...` for every remaining column).
+pub const DEFAULT_NPY_COLUMNS: [&str; 19] = [
+    "t", "px", "py", "pz", "r11", "r12", "r13", "r21", "r22", "r23", "r31", "r32", "r33", "vx", "vy", "vz",
+    "wx", "wy", "wz",
+];
+
+/// What an import produced.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct ImportReport {
+    /// Samples read.
+    pub samples: usize,
+    /// Flights found.
+    pub flights: usize,
+    /// Windows formed.
+    pub windows: usize,
+    /// Steps per window `N`.
+    pub steps: usize,
+    /// Control dimension.
+    pub input_dim: usize,
+    /// Holds that gave no window (shorter than `N`, e.g. a flight's first or last).
+    pub dropped_holds: usize,
+    /// Sample intervals left out of every window (hold remainders and dropped holds).
+    pub dropped_intervals: usize,
+}
+
+/// An input that cannot be imported; each names the file and, when it applies, the line
+/// or row and the column.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    /// The file cannot be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file's layout is unknown or not what it should be.
+    #[error("{file}: {reason}")]
+    Format {
+        /// The file.
+        file: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A required column (CSV, NPY) or array (NPZ) is missing.
+    #[error("{file}: missing column `{column}` (found: {found})")]
+    MissingColumn {
+        /// The file.
+        file: PathBuf,
+        /// The column or array.
+        column: String,
+        /// The columns or arrays that are there.
+        found: String,
+    },
+    /// A value is unreadable or invalid.
+    #[error("{file}: {location}, column `{column}`: {reason}")]
+    Value {
+        /// The file.
+        file: PathBuf,
+        /// `line L` (CSV, from 1) or `row R` (NPY/NPZ, from 0).
+        location: String,
+        /// The column (or array).
+        column: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The options are inconsistent or the samples give no usable window.
+    #[error("{file}: {reason}")]
+    Windowing {
+        /// The file.
+        file: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The windows failed the dataset's checks.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+}
+
+/// Per-sample arrays read from one file, before windowing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampleTable {
+    /// The file.
+    pub file: PathBuf,
+    /// How rows are named in errors (`line` for CSV, `row` for arrays) and each sample's
+    /// line or row number.
+    pub row_label: &'static str,
+    /// Each sample's line (CSV) or row (arrays) number.
+    pub rows: Vec<usize>,
+    /// Times (s).
+    pub t_s: Vec<f64>,
+    /// World-frame coordinates `q = [p, r1, r2, r3]`, rotations projected onto SO(3).
+    pub q: Vec<Vector12>,
+    /// Body-frame velocities `[v, w]`.
+    pub zeta: Vec<Vector6<f64>>,
+    /// Controls, one row per sample.
+    pub u: Vec<Vec<f64>>,
+    /// Flight labels, when the file has a `flight` (or `segment`) column.
+    pub flight: Option<Vec<i64>>,
+}
+
+/// Raw named columns of one file before interpretation.
+struct Columns {
+    file: PathBuf,
+    row_label: &'static str,
+    rows: Vec<usize>,
+    /// Column name -> values (one per sample).
+    data: BTreeMap<String, Vec<f64>>,
+}
+
+impl Columns {
+    fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    fn found(&self) -> String {
+        self.data.keys().cloned().collect::<Vec<_>>().join(", ")
+    }
+
+    fn get_any(&self, names: &[&str]) -> Option<(&str, &[f64])> {
+        names.iter().find_map(|n| self.data.get_key_value(*n).map(|(k, v)| (k.as_str(), v.as_slice())))
+    }
+
+    fn require(&self, names: &[&str]) -> Result<(&str, &[f64]), ImportError> {
+        self.get_any(names).ok_or_else(|| ImportError::MissingColumn {
+            file: self.file.clone(),
+            column: names.join("` or `"),
+            found: self.found(),
+        })
+    }
+
+    fn value_err(&self, i: usize, column: &str, reason: String) -> ImportError {
+        ImportError::Value {
+            file: self.file.clone(),
+            location: format!("{} {}", self.row_label, self.rows[i]),
+            column: column.to_string(),
+            reason,
+        }
+    }
+}
+
+/// Reads one file into per-sample arrays, checking every value (finite, rotations on SO(3)
+/// within tolerance, whole-number flight labels).
+pub fn read_samples(path: &Path, options: &ImportOptions) -> Result<SampleTable, ImportError> {
+    let format = match options.format.or_else(|| ImportFormat::from_path(path)) {
+        Some(f) => f,
+        None => {
+            return Err(ImportError::Format {
+                file: path.to_path_buf(),
+                reason: "unknown format: use a .csv, .npy or .npz file, or name the format".into(),
+            });
+        }
+    };
+    let columns = match format {
+        ImportFormat::Csv => read_csv(path)?,
+        ImportFormat::Npy => read_npy_table(path, options.columns.as_deref())?,
+        ImportFormat::Npz => read_npz(path)?,
+    };
+    interpret(columns, options)
+}
+
+fn interpret(c: Columns, options: &ImportOptions) -> Result<SampleTable, ImportError> {
+    let n = c.len();
+    if n == 0 {
+        return Err(ImportError::Format { file: c.file.clone(), reason: "has no samples".into() });
+    }
+    // Every value must be finite.
+    for (name, values) in &c.data {
+        if let Some(i) = values.iter().position(|x| !x.is_finite()) {
+            return Err(c.value_err(i, name, format!("{} is not finite", values[i])));
+        }
+    }
+    let (_, t) = c.require(&["t", "t_s", "time"])?;
+    let pos: Vec<&[f64]> = [["px", "x"], ["py", "y"], ["pz", "z"]]
+        .iter()
+        .map(|names| c.require(names).map(|(_, v)| v))
+        .collect::<Result<_, _>>()?;
+    const R_NAMES: [&str; 9] = ["r11", "r12", "r13", "r21", "r22", "r23", "r31", "r32", "r33"];
+    const Q_NAMES: [&str; 4] = ["qw", "qx", "qy", "qz"];
+    let has_r = R_NAMES.iter().any(|k| c.data.contains_key(*k));
+    let has_q = Q_NAMES.iter().any(|k| c.data.contains_key(*k));
+    if !has_r && !has_q {
+        return Err(ImportError::MissingColumn {
+            file: c.file.clone(),
+            column: "r11..r33 (rotation matrix, row-major) or qw, qx, qy, qz (quaternion)".into(),
+            found: c.found(),
+        });
+    }
+    let r_cols: Option<Vec<&[f64]>> = if has_r {
+        Some(R_NAMES.iter().map(|k| c.require(&[k]).map(|(_, v)| v)).collect::<Result<_, _>>()?)
+    } else {
+        None
+    };
+    let q_cols: Option<Vec<&[f64]>> = if has_q {
+        Some(Q_NAMES.iter().map(|k| c.require(&[k]).map(|(_, v)| v)).collect::<Result<_, _>>()?)
+    } else {
+        None
+    };
+    let vel: Vec<&[f64]> = ["vx", "vy", "vz", "wx", "wy", "wz"]
+        .iter()
+        .map(|k| c.require(&[k]).map(|(_, v)| v))
+        .collect::<Result<_, _>>()?;
+    let mut u_cols: Vec<&[f64]> = Vec::new();
+    while let Some(v) = c.data.get(&format!("u{}", u_cols.len())) {
+        u_cols.push(v);
+    }
+    if u_cols.is_empty() {
+        return Err(ImportError::MissingColumn {
+            file: c.file.clone(),
+            column: "u0".into(),
+            found: c.found(),
+        });
+    }
+    let flight = match c.get_any(&["flight", "segment"]) {
+        None => None,
+        Some((name, v)) => {
+            let mut labels = Vec::with_capacity(n);
+            for (i, x) in v.iter().enumerate() {
+                if x.fract() != 0.0 || x.abs() > 9.0e15 {
+                    return Err(c.value_err(i, name, format!("{x} is not a whole number (flight label)")));
+                }
+                labels.push(*x as i64);
+            }
+            Some(labels)
+        }
+    };
+
+    let tol = options.rotation_tolerance;
+    let mut q = Vec::with_capacity(n);
+    let mut zeta = Vec::with_capacity(n);
+    let mut u = Vec::with_capacity(n);
+    for i in 0..n {
+        let from_q = match &q_cols {
+            None => None,
+            Some(qc) => {
+                let quat = Quaternion::new(qc[0][i], qc[1][i], qc[2][i], qc[3][i]);
+                let norm = quat.norm();
+                if (norm - 1.0).abs() > tol {
+                    return Err(c.value_err(
+                        i,
+                        "qw, qx, qy, qz",
+                        format!("quaternion norm {norm} is not 1 within the rotation tolerance {tol:e}"),
+                    ));
+                }
+                Some(UnitQuaternion::from_quaternion(quat).to_rotation_matrix().into_inner())
+            }
+        };
+        let rot = match &r_cols {
+            Some(rc) => {
+                let r = Matrix3::from_fn(|a, b| rc[3 * a + b][i]);
+                let e = orthonormality_error(&r);
+                if e > tol || r.determinant() <= 0.0 {
+                    return Err(c.value_err(
+                        i,
+                        "r11..r33",
+                        format!(
+                            "R is not a rotation: max |R^T R - I| = {e:e} (tolerance {tol:e}), det R = {}",
+                            r.determinant()
+                        ),
+                    ));
+                }
+                if let Some(rq) = from_q {
+                    let d = (r - rq).amax();
+                    if d > tol.max(1e-9) * 4.0 {
+                        return Err(c.value_err(
+                            i,
+                            "qw, qx, qy, qz",
+                            format!("the quaternion disagrees with r11..r33 by {d:e} (max entry difference)"),
+                        ));
+                    }
+                }
+                r
+            }
+            None => from_q.unwrap_or_else(Matrix3::identity),
+        };
+        let rot = if orthonormality_error(&rot) > 1e-12 { project_to_so3(&rot).unwrap_or(rot) } else { rot };
+        let p = Vector3::new(pos[0][i], pos[1][i], pos[2][i]);
+        let mut v = Vector3::new(vel[0][i], vel[1][i], vel[2][i]);
+        let mut w = Vector3::new(vel[3][i], vel[4][i], vel[5][i]);
+        if options.velocity_frame == VelocityFrame::World {
+            v = rot.transpose() * v;
+            w = rot.transpose() * w;
+        }
+        q.push(coords_from_pose(&p, &rot));
+        zeta.push(Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z));
+        u.push(u_cols.iter().map(|col| col[i]).collect());
+    }
+    let t_s = t.to_vec();
+    Ok(SampleTable { file: c.file, row_label: c.row_label, rows: c.rows, t_s, q, zeta, u, flight })
+}
+
+/// Reads the files (one flight each, or split by their `flight` column), forms windows and
+/// validates the dataset. Flights are numbered from 0 in order of appearance.
+pub fn import_files(
+    paths: &[PathBuf],
+    options: &ImportOptions,
+) -> Result<(Dataset, ImportReport), ImportError> {
+    let Some(first) = paths.first() else {
+        return Err(ImportError::Windowing {
+            file: PathBuf::from("<no input>"),
+            reason: "no input files".into(),
+        });
+    };
+    if options.windowing == Windowing::Fixed && options.steps.is_none() {
+        return Err(ImportError::Windowing {
+            file: first.clone(),
+            reason: "fixed-length windows need the number of steps N".into(),
+        });
+    }
+    if options.steps == Some(0) {
+        return Err(ImportError::Windowing {
+            file: first.clone(),
+            reason: "the number of steps N must be at least 1".into(),
+        });
+    }
+    let mut tables = Vec::with_capacity(paths.len());
+    for path in paths {
+        tables.push(read_samples(path, options)?);
+    }
+    let mut report = ImportReport::default();
+    // Flights: (table, sample indices), in order of appearance.
+    let mut flights: Vec<(usize, Vec<usize>)> = Vec::new();
+    for (ti, table) in tables.iter().enumerate() {
+        report.samples += table.t_s.len();
+        match &table.flight {
+            None => flights.push((ti, (0..table.t_s.len()).collect())),
+            Some(labels) => {
+                let mut order: Vec<i64> = Vec::new();
+                let mut groups: BTreeMap<i64, Vec<usize>> = BTreeMap::new();
+                for (i, l) in labels.iter().enumerate() {
+                    let g = groups.entry(*l).or_default();
+                    if g.is_empty() {
+                        order.push(*l);
+                    }
+                    g.push(i);
+                }
+                for l in order {
+                    flights.push((ti, groups.remove(&l).unwrap_or_default()));
+                }
+            }
+        }
+    }
+    // Times strictly increasing within each flight.
+    for (ti, idx) in &flights {
+        let tab = &tables[*ti];
+        for pair in idx.windows(2) {
+            if tab.t_s[pair[1]] <= tab.t_s[pair[0]] {
+                return Err(ImportError::Value {
+                    file: tab.file.clone(),
+                    location: format!("{} {}", tab.row_label, tab.rows[pair[1]]),
+                    column: "t".into(),
+                    reason: format!(
+                        "times must be strictly increasing within a flight: {} follows {} ({} {})",
+                        tab.t_s[pair[1]], tab.t_s[pair[0]], tab.row_label, tab.rows[pair[0]]
+                    ),
+                });
+            }
+        }
+    }
+    let input_dim = tables[0].u.first().map_or(0, Vec::len);
+    for tab in &tables {
+        let m = tab.u.first().map_or(0, Vec::len);
+        if m != input_dim {
+            return Err(ImportError::Format {
+                file: tab.file.clone(),
+                reason: format!("has {m} control columns, {} has {input_dim}", tables[0].file.display()),
+            });
+        }
+    }
+    let same = |a: &[f64], b: &[f64]| {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() <= options.control_tolerance * y.abs().max(1.0))
+    };
+
+    // Runs of constant control per flight, as (start, end) sample indices into the flight,
+    // the run's steps ending at `end` (the first sample after the run, or the flight's last).
+    let mut runs: Vec<Vec<(usize, usize)>> = Vec::with_capacity(flights.len());
+    for (ti, idx) in &flights {
+        let tab = &tables[*ti];
+        let mut r = Vec::new();
+        let mut a = 0;
+        for k in 1..idx.len() {
+            if !same(&tab.u[idx[k]], &tab.u[idx[a]]) {
+                r.push((a, k));
+                a = k;
+            }
+        }
+        if idx.len() - 1 > a {
+            r.push((a, idx.len() - 1));
+        }
+        runs.push(r);
+    }
+    let steps = match (options.windowing, options.steps) {
+        (_, Some(n)) => n,
+        (_, None) => {
+            let mut counts: BTreeMap<usize, usize> = BTreeMap::new();
+            for r in &runs {
+                for (a, b) in r {
+                    *counts.entry(b - a).or_default() += 1;
+                }
+            }
+            // The most common hold length (the longer one on ties).
+            match counts.iter().max_by_key(|(len, c)| (**c, **len)) {
+                Some((len, _)) => *len,
+                None => {
+                    return Err(ImportError::Windowing {
+                        file: first.clone(),
+                        reason: "no flight has two samples: no window can be formed".into(),
+                    });
+                }
+            }
+        }
+    };
+
+    let mut windows = Vec::new();
+    for (fi, ((ti, idx), flight_runs)) in flights.iter().zip(&runs).enumerate() {
+        let tab = &tables[*ti];
+        let flight = u32::try_from(fi).unwrap_or(u32::MAX);
+        let mut index = 0u32;
+        let mut push = |a: usize, windows: &mut Vec<Window>| {
+            let samples = &idx[a..=a + steps];
+            let q: Vec<Vector12> = samples.iter().map(|&i| tab.q[i]).collect();
+            windows.push(Window::from_world_samples(
+                flight,
+                index,
+                samples.iter().map(|&i| tab.t_s[i]).collect(),
+                &q,
+                samples.iter().map(|&i| tab.zeta[i]).collect(),
+                tab.u[samples[0]].clone(),
+            ));
+            index += 1;
+        };
+        match options.windowing {
+            Windowing::Holds => {
+                for &(a, b) in flight_runs {
+                    let h = b - a;
+                    let count = h / steps;
+                    if count == 0 {
+                        report.dropped_holds += 1;
+                    }
+                    report.dropped_intervals += h - count * steps;
+                    for j in 0..count {
+                        push(a + j * steps, &mut windows);
+                    }
+                }
+            }
+            Windowing::Fixed => {
+                let count = (idx.len() - 1) / steps;
+                report.dropped_intervals += (idx.len() - 1) - count * steps;
+                for j in 0..count {
+                    let a = j * steps;
+                    for k in a + 1..a + steps {
+                        if !same(&tab.u[idx[k]], &tab.u[idx[a]]) {
+                            let col = (0..input_dim)
+                                .find(|&m| {
+                                    (tab.u[idx[k]][m] - tab.u[idx[a]][m]).abs()
+                                        > options.control_tolerance * tab.u[idx[a]][m].abs().max(1.0)
+                                })
+                                .unwrap_or(0);
+                            return Err(ImportError::Value {
+                                file: tab.file.clone(),
+                                location: format!("{} {}", tab.row_label, tab.rows[idx[k]]),
+                                column: format!("u{col}"),
+                                reason: format!(
+                                    "the control changes inside window {j} of flight {fi} (which starts at {} {}), \
+                                     but a window needs one constant control; use hold windowing or another N",
+                                    tab.row_label, tab.rows[idx[a]]
+                                ),
+                            });
+                        }
+                    }
+                    push(a, &mut windows);
+                }
+            }
+        }
+    }
+    if windows.is_empty() {
+        return Err(ImportError::Windowing {
+            file: first.clone(),
+            reason: format!("no window of N = {steps} steps could be formed"),
+        });
+    }
+    let ds = Dataset { windows };
+    let read_options = ReadOptions {
+        expected_input_dim: options.expected_input_dim,
+        rotation_tolerance: 1e-9,
+        control_tolerance: options.control_tolerance,
+        ..ReadOptions::default()
+    };
+    let label = if paths.len() == 1 {
+        first.clone()
+    } else {
+        PathBuf::from(format!("{} (and {} more)", first.display(), paths.len() - 1))
+    };
+    ds.validate_as(&label, &read_options)?;
+    report.flights = flights.len();
+    report.windows = ds.len();
+    report.steps = steps;
+    report.input_dim = input_dim;
+    Ok((ds, report))
+}
+
+// ---------------------------------------------------------------------------------------
+// CSV
+
+fn read_csv(path: &Path) -> Result<Columns, ImportError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| ImportError::Io { file: path.to_path_buf(), source })?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+    let mut header: Option<Vec<String>> = None;
+    let mut values: Vec<Vec<f64>> = Vec::new();
+    let mut rows = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line_no = i + 1;
+        let trimmed = line.trim();
+        if trimmed.is_empty() || trimmed.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = trimmed.split(',').map(str::trim).collect();
+        match &header {
+            None => {
+                let names: Vec<String> = fields
+                    .iter()
+                    .map(|f| f.trim_matches('"').trim_matches('\'').trim().to_string())
+                    .collect();
+                let mut seen = std::collections::BTreeSet::new();
+                for name in &names {
+                    if name.is_empty() || !seen.insert(name.clone()) {
+                        return Err(ImportError::Format {
+                            file: path.to_path_buf(),
+                            reason: format!(
+                                "line {line_no}: the header has an empty or repeated column name `{name}`"
+                            ),
+                        });
+                    }
+                }
+                values = vec![Vec::new(); names.len()];
+                header = Some(names);
+            }
+            Some(names) => {
+                if fields.len() != names.len() {
+                    return Err(ImportError::Value {
+                        file: path.to_path_buf(),
+                        location: format!("line {line_no}"),
+                        column: "*".into(),
+                        reason: format!("has {} fields, the header has {}", fields.len(), names.len()),
+                    });
+                }
+                for (j, f) in fields.iter().enumerate() {
+                    let x: f64 = f.parse().map_err(|_| ImportError::Value {
+                        file: path.to_path_buf(),
+                        location: format!("line {line_no}"),
+                        column: names[j].clone(),
+                        reason: format!("`{f}` is not a number"),
+                    })?;
+                    values[j].push(x);
+                }
+                rows.push(line_no);
+            }
+        }
+    }
+    let Some(names) = header else {
+        return Err(ImportError::Format {
+            file: path.to_path_buf(),
+            reason: "is empty: no header row".into(),
+        });
+    };
+    Ok(Columns {
+        file: path.to_path_buf(),
+        row_label: "line",
+        rows,
+        data: names.into_iter().zip(values).collect(),
+    })
+}
+
+// ---------------------------------------------------------------------------------------
+// NPY / NPZ
+
+/// An NPY array read as f64: its shape and values in C (row-major) order.
+struct Array {
+    shape: Vec<usize>,
+    values: Vec<f64>,
+}
+
+fn read_npy<R: Read>(reader: R, file: &Path, name: &str) -> Result<Array, ImportError> {
+    let bad = |reason: String| ImportError::Format {
+        file: file.to_path_buf(),
+        reason: format!("array `{name}`: {reason}"),
+    };
+    let npy = npyz::NpyFile::new(reader).map_err(|e| bad(format!("not a readable NPY array: {e}")))?;
+    let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
+    let order = npy.order();
+    let dtype = npy.dtype().descr();
+    macro_rules! try_types {
+        ($npy:expr, $($t:ty),*) => {{
+            let npy = $npy;
+            $(
+                let npy = match npy.try_data::<$t>() {
+                    Ok(reader) => {
+                        let v: Vec<$t> = reader.collect::<std::io::Result<_>>().map_err(|e| bad(format!("truncated or corrupt data: {e}")))?;
+                        #[allow(clippy::unnecessary_cast)]
+                        let v: Vec<f64> = v.into_iter().map(|x| x as f64).collect();
+                        return finish(shape, order, v, &bad);
+                    }
+                    Err(npy) => npy,
+                };
+            )*
+            drop(npy);
+            Err(bad(format!("unsupported dtype {dtype}; use float64, float32 or an integer type")))
+        }};
+    }
+    fn finish(
+        shape: Vec<usize>,
+        order: npyz::Order,
+        values: Vec<f64>,
+        bad: &dyn Fn(String) -> ImportError,
+    ) -> Result<Array, ImportError> {
+        let total: usize = shape.iter().product();
+        if values.len() != total {
+            return Err(bad(format!("holds {} values, its shape {shape:?} needs {total}", values.len())));
+        }
+        if order == npyz::Order::Fortran && shape.len() > 1 {
+            // Fortran order: the first index is fastest. Reorder to C order.
+            let mut c = vec![0.0; total];
+            let mut idx = vec![0usize; shape.len()];
+            for &v in &values {
+                let mut off = 0;
+                for (d, &i) in idx.iter().enumerate() {
+                    off = off * shape[d] + i;
+                }
+                c[off] = v;
+                for d in 0..shape.len() {
+                    idx[d] += 1;
+                    if idx[d] < shape[d] {
+                        break;
+                    }
+                    idx[d] = 0;
+                }
+            }
+            return Ok(Array { shape, values: c });
+        }
+        Ok(Array { shape, values })
+    }
+    try_types!(npy, f64, f32, i64, i32, i16, i8, u64, u32, u16, u8)
+}
+
+fn read_npy_table(path: &Path, columns: Option<&[String]>) -> Result<Columns, ImportError> {
+    let f = File::open(path).map_err(|source| ImportError::Io { file: path.to_path_buf(), source })?;
+    let a = read_npy(BufReader::new(f), path, "(the .npy file)")?;
+    if a.shape.len() != 2 {
+        return Err(ImportError::Format {
+            file: path.to_path_buf(),
+            reason: format!("must hold a 2-D array (samples x columns), got shape {:?}", a.shape),
+        });
+    }
+    let (n, m) = (a.shape[0], a.shape[1]);
+    let names: Vec<String> = match columns {
+        Some(c) => c.to_vec(),
+        None => {
+            if m <= DEFAULT_NPY_COLUMNS.len() {
+                return Err(ImportError::Format {
+                    file: path.to_path_buf(),
+                    reason: format!(
+                        "has {m} columns; the default layout needs {} ({}) plus at least one control column, \
+                         or name the columns",
+                        DEFAULT_NPY_COLUMNS.len(),
+                        DEFAULT_NPY_COLUMNS.join(",")
+                    ),
+                });
+            }
+            DEFAULT_NPY_COLUMNS
+                .iter()
+                .map(|s| s.to_string())
+                .chain((0..m - DEFAULT_NPY_COLUMNS.len()).map(|k| format!("u{k}")))
+                .collect()
+        }
+    };
+    if names.len() != m {
+        return Err(ImportError::Format {
+            file: path.to_path_buf(),
+            reason: format!("has {m} columns but {} column names were given", names.len()),
+        });
+    }
+    let mut data = BTreeMap::new();
+    for (j, name) in names.iter().enumerate() {
+        if data.insert(name.clone(), (0..n).map(|i| a.values[i * m + j]).collect()).is_some() {
+            return Err(ImportError::Format {
+                file: path.to_path_buf(),
+                reason: format!("column name `{name}` is given twice"),
+            });
+        }
+    }
+    Ok(Columns { file: path.to_path_buf(), row_label: "row", rows: (0..n).collect(), data })
+}
+
+fn read_npz(path: &Path) -> Result<Columns, ImportError> {
+    let f = File::open(path).map_err(|source| ImportError::Io { file: path.to_path_buf(), source })?;
+    let mut zip = zip::ZipArchive::new(BufReader::new(f)).map_err(|e| ImportError::Format {
+        file: path.to_path_buf(),
+        reason: format!("not a readable NPZ (zip) archive: {e}"),
+    })?;
+    let names: Vec<String> = zip
+        .file_names()
+        .filter_map(|n| n.ok().and_then(|n| n.strip_suffix(".npy").map(str::to_string)))
+        .collect();
+    let found = {
+        let mut s = names.clone();
+        s.sort();
+        s.join(", ")
+    };
+    let missing = |column: &str| ImportError::MissingColumn {
+        file: path.to_path_buf(),
+        column: column.to_string(),
+        found: found.clone(),
+    };
+    fn array<R: Read + Seek>(
+        zip: &mut zip::ZipArchive<R>,
+        path: &Path,
+        name: &str,
+    ) -> Result<Option<Array>, ImportError> {
+        let entry = format!("{name}.npy");
+        let file = match zip.by_name(&entry) {
+            Ok(f) => f,
+            Err(zip::result::ZipError::FileNotFound) => return Ok(None),
+            Err(e) => {
+                return Err(ImportError::Format {
+                    file: path.to_path_buf(),
+                    reason: format!("array `{name}`: cannot be read from the archive: {e}"),
+                });
+            }
+        };
+        read_npy(file, path, name).map(Some)
+    }
+    let t = array(&mut zip, path, "t")?.ok_or_else(|| missing("t"))?;
+    let n = t.values.len();
+    let shape_err = |name: &str, shape: &[usize], want: &str| ImportError::Format {
+        file: path.to_path_buf(),
+        reason: format!("array `{name}` has shape {shape:?}, expected {want} (n = {n} samples, from `t`)"),
+    };
+    if t.shape.len() != 1 {
+        return Err(shape_err("t", &t.shape, "(n,)"));
+    }
+    let mut data = BTreeMap::new();
+    data.insert("t".to_string(), t.values);
+    // (n, k) arrays, or (n,) when k = 1; `R` may also be (n, 3, 3).
+    let mut columns =
+        |name: &str, cols: &[&str], data: &mut BTreeMap<String, Vec<f64>>| -> Result<bool, ImportError> {
+            let Some(a) = array(&mut zip, path, name)? else { return Ok(false) };
+            let k = cols.len();
+            let ok = match a.shape.as_slice() {
+                [rows] => *rows == n && k == 1,
+                [rows, c] => *rows == n && *c == k,
+                [rows, 3, 3] => *rows == n && k == 9,
+                _ => false,
+            };
+            if !ok {
+                let want = if k == 9 { "(n, 3, 3) or (n, 9)".to_string() } else { format!("(n, {k})") };
+                return Err(shape_err(name, &a.shape, &want));
+            }
+            for (j, c) in cols.iter().enumerate() {
+                data.insert(c.to_string(), (0..n).map(|i| a.values[i * k + j]).collect());
+            }
+            Ok(true)
+        };
+    if !columns("p", &["px", "py", "pz"], &mut data)? {
+        return Err(missing("p"));
+    }
+    let has_r = columns("R", &["r11", "r12", "r13", "r21", "r22", "r23", "r31", "r32", "r33"], &mut data)?;
+    let has_wxyz = columns("quat_wxyz", &["qw", "qx", "qy", "qz"], &mut data)?;
+    let has_xyzw = columns("quat_xyzw", &["qx", "qy", "qz", "qw"], &mut data)?;
+    if has_wxyz && has_xyzw {
+        return Err(ImportError::Format {
+            file: path.to_path_buf(),
+            reason: "has both `quat_wxyz` and `quat_xyzw`; keep one".into(),
+        });
+    }
+    if !(has_r || has_wxyz || has_xyzw) {
+        return Err(missing("R (or quat_wxyz / quat_xyzw)"));
+    }
+    if !columns("v", &["vx", "vy", "vz"], &mut data)? {
+        return Err(missing("v"));
+    }
+    if !columns("w", &["wx", "wy", "wz"], &mut data)? {
+        return Err(missing("w"));
+    }
+    let Some(u) = array(&mut zip, path, "u")? else { return Err(missing("u")) };
+    let m = match u.shape.as_slice() {
+        [rows] if *rows == n => 1,
+        [rows, m] if *rows == n && *m >= 1 => *m,
+        _ => return Err(shape_err("u", &u.shape, "(n, m) or (n,)")),
+    };
+    for j in 0..m {
+        data.insert(format!("u{j}"), (0..n).map(|i| u.values[i * m + j]).collect());
+    }
+    if let Some(fl) = array(&mut zip, path, "flight")? {
+        if fl.shape != [n] {
+            return Err(shape_err("flight", &fl.shape, "(n,)"));
+        }
+        data.insert("flight".to_string(), fl.values);
+    }
+    Ok(Columns { file: path.to_path_buf(), row_label: "row", rows: (0..n).collect(), data })
+}

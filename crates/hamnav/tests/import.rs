@@ -1,0 +1,113 @@
+//! `hamnav import-data`: a CSV flight log exported from generated data comes back as the same
+//! windows, split into train and test files; bad inputs fail naming the file.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use hamnav::generate::{GenerateConfig, generate};
+use hamnav_hamiltonian::Dataset;
+use hamnav_sim::Hexarotor;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hamnav-import-cli-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Generated flights written as a per-sample CSV log (the format a user would export).
+fn generated_log(dir: &Path) -> (PathBuf, Dataset) {
+    let mut config = GenerateConfig::from_file(&root().join("configs/generate-data.toml")).unwrap();
+    config.flights = 3;
+    config.train_windows_per_flight = 4;
+    config.test_windows_per_flight = 2;
+    let robot = Hexarotor::from_urdf_file(root().join("configs/hexarotor.urdf")).unwrap();
+    let g = generate(&config, &robot, |_| {}).unwrap();
+    let mut all = g.train.windows.clone();
+    all.extend(g.test.windows.iter().cloned());
+    let mut ds = Dataset { windows: all };
+    ds.sort();
+    let mut csv = String::from(
+        "flight,t,px,py,pz,r11,r12,r13,r21,r22,r23,r31,r32,r33,vx,vy,vz,wx,wy,wz,u0,u1,u2,u3,u4,u5\n",
+    );
+    for f in ds.flight_ids() {
+        let traj = ds.flight_trajectory(f, 1e-12).unwrap();
+        for (i, t) in traj.t_s.iter().enumerate() {
+            let u = &traj.controls[(i / traj.steps).min(traj.controls.len() - 1)];
+            let row: Vec<String> = std::iter::once(f as f64)
+                .chain(std::iter::once(*t))
+                .chain(traj.q[i].iter().copied())
+                .chain(traj.zeta[i].iter().copied())
+                .chain(u.iter().copied())
+                .map(|x| format!("{x}"))
+                .collect();
+            writeln!(csv, "{}", row.join(",")).unwrap();
+        }
+    }
+    let path = dir.join("flights.csv");
+    std::fs::write(&path, csv).unwrap();
+    (path, ds)
+}
+
+#[test]
+fn csv_log_round_trips_through_import_data() {
+    let dir = temp_dir("roundtrip");
+    let (csv, ds) = generated_log(&dir);
+    let out = dir.join("out");
+    let output = Command::new(env!("CARGO_BIN_EXE_hamnav"))
+        .args(["import-data", "--input"])
+        .arg(&csv)
+        .arg("--out")
+        .arg(&out)
+        .args(["--robot", "hexarotor", "--test-flights", "1", "--input-dim", "6"])
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    assert!(stdout.contains("3 flights: 18 windows of N = 5 steps, 6 inputs"), "{stdout}");
+    let (train, meta) = Dataset::read_with(out.join("flights-train.mcap"), &Default::default()).unwrap();
+    let test = Dataset::read(out.join("flights-test.mcap")).unwrap();
+    assert_eq!(
+        (train.len(), test.len(), meta.robot.as_str(), meta.split.as_str()),
+        (12, 6, "hexarotor", "train")
+    );
+    // The same windows as generated (times, rotations and controls exactly; positions up to
+    // the rounding of re-adding the window offsets).
+    let got: Vec<_> = train.windows.iter().chain(&test.windows).collect();
+    for (a, b) in got.iter().zip(&ds.windows) {
+        assert_eq!((a.flight, a.index), (b.flight, b.index));
+        assert_eq!((&a.t_s, &a.u), (&b.t_s, &b.u));
+        for k in 0..a.q.len() {
+            assert!((a.q[k] - b.q[k]).amax() < 1e-15);
+            assert_eq!(a.zeta[k], b.zeta[k]);
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_and_options_fail_with_the_file_named() {
+    let dir = temp_dir("bad");
+    let (csv, _) = generated_log(&dir);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, text.replacen(",u5\n", ",u6\n", 1)).unwrap();
+    let run = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_hamnav")).arg("import-data").args(args).output().unwrap();
+        assert!(!o.status.success());
+        String::from_utf8(o.stderr).unwrap()
+    };
+    let e = run(&["--input", bad.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--input-dim", "6"]);
+    assert!(
+        e.contains("bad.csv") && e.contains("the windows have 5 control inputs (u), but 6 are expected"),
+        "{e}"
+    );
+    let e = run(&["--input", csv.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--test-flights", "3"]);
+    assert!(e.contains("--test-flights 3: the input has only 3 flights"), "{e}");
+    let e = run(&["--input", dir.join("none.csv").to_str().unwrap()]);
+    assert!(e.contains("none.csv: cannot read"), "{e}");
+}
