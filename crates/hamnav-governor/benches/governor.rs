@@ -70,7 +70,7 @@ fn distance(c: &mut Criterion) {
     let origin = Point3::new(0.0, 0.0, 2.0);
     let pattern = LidarPattern::vlp16();
     let sensor = sensor_of(&pattern);
-    let (hits, misses) = pattern.scan(&world, &origin);
+    let (hits, _) = pattern.scan(&world, &origin);
     let mut group = c.benchmark_group("distance");
     group.bench_function("scan_tree_build_16x360", |b| {
         b.iter(|| black_box(ScanDistanceField::new(&origin, &hits, &sensor, 30.0).unwrap()))

@@ -8,6 +8,14 @@ use std::time::Instant;
 use hamnav_governor::{LidarPattern, MapConfig, OccupancyMap, SyntheticForest};
 use nalgebra::Point3;
 
+/// CPU time of this thread, seconds (Linux `/proc/thread-self/schedstat`).
+fn cpu_time_s() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()))
+        .map_or(f64::NAN, |ns| ns * 1e-9)
+}
+
 fn main() -> Result<(), hamnav_governor::GovernorError> {
     let world = SyntheticForest::random(9, (0.0, 100.0), (0.0, 100.0), 0.04, &[], 0.0);
     let lidar = LidarPattern::vlp16();
@@ -23,19 +31,24 @@ fn main() -> Result<(), hamnav_governor::GovernorError> {
     }
     let scans: Vec<_> = origins.iter().map(|o| lidar.scan(&world, o)).collect();
     println!("{} trunks, {} scans of {} rays", world.trunks.len(), scans.len(), lidar.beams * lidar.azimuths);
-    for voxel in [0.2, 0.1] {
-        let mut map = OccupancyMap::new(MapConfig { voxel_size_m: voxel, ..MapConfig::default() })?;
+    for (voxel, clear) in [(0.2, 30.0), (0.2, 10.0), (0.1, 30.0)] {
+        let cfg = MapConfig { voxel_size_m: voxel, no_return_clear_range_m: clear, ..MapConfig::default() };
+        let mut map = OccupancyMap::new(cfg)?;
         let t = Instant::now();
+        let c0 = cpu_time_s();
         for (o, (hits, misses)) in origins.iter().zip(&scans) {
             map.insert_scan(o, hits, misses)?;
         }
+        let cpu = cpu_time_s() - c0;
         let dt = t.elapsed().as_secs_f64();
         println!(
-            "{voxel} m voxels: {} chunks, {} occupied voxels, {:.1} MiB, {:.2} ms per scan",
+            "{voxel} m voxels, no-returns clear {clear} m: {} chunks, {} occupied voxels, {:.1} MiB, \
+             {:.2} ms per scan ({:.2} ms CPU)",
             map.chunk_count(),
             map.occupied_count(),
             map.memory_bytes() as f64 / (1024.0 * 1024.0),
-            1e3 * dt / scans.len() as f64
+            1e3 * dt / scans.len() as f64,
+            1e3 * cpu / scans.len() as f64
         );
     }
     Ok(())

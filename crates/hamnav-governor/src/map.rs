@@ -652,10 +652,10 @@ impl OccupancyMap {
                 continue;
             }
             if range > max_range {
-                if clear_range > 0.0 {
-                    if let Some((a, b, _)) = clip(origin, &(origin + d * (clear_range / range))) {
-                        clear_rays.push((a, b));
-                    }
+                if clear_range > 0.0
+                    && let Some((a, b, _)) = clip(origin, &(origin + d * (clear_range / range)))
+                {
+                    clear_rays.push((a, b));
                 }
                 stats.clearing_rays += 1;
                 continue;
@@ -875,6 +875,24 @@ impl OccupancyMap {
                 }
             }
         };
+        // Stage 1: the chunks within two chunk rings (most queries end here); stage 2: the
+        // super-chunk lists, pruned by the best distance so far.
+        const NEAR_RINGS: i32 = 2;
+        for k in 0..=NEAR_RINGS {
+            for dz in -k..=k {
+                for dy in -k..=k {
+                    for dx in -k..=k {
+                        if dx.abs().max(dy.abs()).max(dz.abs()) == k
+                            && let Some(ci) = self.store.find([pc[0] + dx, pc[1] + dy, pc[2] + dz])
+                            && !self.store.chunks[ci as usize].occupied.is_empty()
+                        {
+                            visit_chunk(ci, &mut best_cons);
+                        }
+                    }
+                }
+            }
+        }
+        let near_done = NEAR_RINGS as f64 * cs - max_err >= best_cons.min(beta_m);
         let mut visit_super = |sk: [i32; 3], best_cons: &mut f64| {
             let Some(list) = self.supers.get(&pack_key(sk)) else { return };
             let lo = Point3::new(sk[0] as f64 * ss, sk[1] as f64 * ss, sk[2] as f64 * ss);
@@ -886,7 +904,7 @@ impl OccupancyMap {
                 visit_chunk(ci, best_cons);
             }
         };
-        for k in 0..=max_ring {
+        for k in 0..=if near_done { -1 } else { max_ring } {
             let lower = (k - 1).max(0) as f64 * ss - max_err;
             if lower >= best_cons.min(beta_m) {
                 break;
