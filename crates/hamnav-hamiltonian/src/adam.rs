@@ -29,6 +29,12 @@ impl Adam {
 
     /// One step `params -= lr * m_hat / (sqrt(v_hat) + eps)` for gradient `grad`.
     pub fn step(&mut self, params: &mut [f64], grad: &[f64], lr: f64) {
+        self.step_decayed(params, grad, lr, 0.0, &[]);
+    }
+
+    /// One AdamW step: the Adam step plus decoupled weight decay `params -= lr * decay *
+    /// params` on the entries where `mask` is true (all when `mask` is empty).
+    pub fn step_decayed(&mut self, params: &mut [f64], grad: &[f64], lr: f64, decay: f64, mask: &[bool]) {
         self.t += 1;
         let t = self.t as i32;
         let c1 = 1.0 - self.beta1.powi(t);
@@ -38,7 +44,8 @@ impl Adam {
             self.v[i] = self.beta2 * self.v[i] + (1.0 - self.beta2) * grad[i] * grad[i];
             let mh = self.m[i] / c1;
             let vh = self.v[i] / c2;
-            params[i] -= lr * mh / (vh.sqrt() + self.epsilon);
+            let wd = if decay != 0.0 && (mask.is_empty() || mask[i]) { decay * params[i] } else { 0.0 };
+            params[i] -= lr * (mh / (vh.sqrt() + self.epsilon) + wd);
         }
     }
 }

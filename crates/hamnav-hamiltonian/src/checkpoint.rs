@@ -77,7 +77,8 @@ fn f64_bytes(v: &[f64]) -> Vec<u8> {
 }
 
 fn serialize(tensors: &[(String, Vec<usize>, Vec<f64>)], path: &Path) -> Result<Vec<u8>, TrainError> {
-    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors.iter().map(|(n, s, v)| (n.clone(), s.clone(), f64_bytes(v))).collect();
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> =
+        tensors.iter().map(|(n, s, v)| (n.clone(), s.clone(), f64_bytes(v))).collect();
     let mut views = Vec::new();
     for (n, s, b) in &bytes {
         let view = TensorView::new(Dtype::F64, s.clone(), b)
@@ -86,12 +87,17 @@ fn serialize(tensors: &[(String, Vec<usize>, Vec<f64>)], path: &Path) -> Result<
     }
     let mut info = HashMap::new();
     info.insert("format".to_string(), "hamnav".to_string());
-    safetensors::serialize(views, Some(info)).map_err(|e| TrainError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() })
+    safetensors::serialize(views, Some(info))
+        .map_err(|e| TrainError::Checkpoint { path: path.to_path_buf(), reason: e.to_string() })
 }
 
-fn deserialize(bytes: &[u8], path: &Path) -> Result<Vec<(String, Vec<usize>, Vec<f64>)>, TrainError> {
+/// Named tensors `(name, shape, values)`.
+type Tensors = Vec<(String, Vec<usize>, Vec<f64>)>;
+
+fn deserialize(bytes: &[u8], path: &Path) -> Result<Tensors, TrainError> {
     let corrupt = |reason: String| TrainError::Checkpoint { path: path.to_path_buf(), reason };
-    let st = SafeTensors::deserialize(bytes).map_err(|e| corrupt(format!("not a valid safetensors file: {e}")))?;
+    let st =
+        SafeTensors::deserialize(bytes).map_err(|e| corrupt(format!("not a valid safetensors file: {e}")))?;
     let mut out = Vec::new();
     for (name, view) in st.tensors() {
         if view.dtype() != Dtype::F64 {
@@ -167,10 +173,15 @@ pub fn load_checkpoint(path: impl AsRef<Path>) -> Result<Checkpoint, TrainError>
     let json_path = dir.join(CHECKPOINT_JSON);
     let read = |p: &Path| std::fs::read(p).map_err(|e| TrainError::io(p, e));
     let json = read(&json_path)?;
-    let meta: CheckpointMeta = serde_json::from_slice(&json)
-        .map_err(|e| TrainError::Checkpoint { path: json_path.clone(), reason: format!("corrupt metadata: {e}") })?;
+    let meta: CheckpointMeta = serde_json::from_slice(&json).map_err(|e| TrainError::Checkpoint {
+        path: json_path.clone(),
+        reason: format!("corrupt metadata: {e}"),
+    })?;
     if meta.format != FORMAT {
-        return Err(TrainError::Checkpoint { path: json_path, reason: format!("unknown format {}", meta.format) });
+        return Err(TrainError::Checkpoint {
+            path: json_path,
+            reason: format!("unknown format {}", meta.format),
+        });
     }
     let model_path = dir.join(MODEL_SAFETENSORS);
     let model_bytes = read(&model_path)?;
@@ -205,7 +216,14 @@ pub fn load_checkpoint(path: impl AsRef<Path>) -> Result<Checkpoint, TrainError>
         }
         Ok(t.2.clone())
     };
-    let adam = Adam { beta1: meta.adam_beta1, beta2: meta.adam_beta2, epsilon: meta.adam_epsilon, t: meta.adam_t, m: get("m")?, v: get("v")? };
+    let adam = Adam {
+        beta1: meta.adam_beta1,
+        beta2: meta.adam_beta2,
+        epsilon: meta.adam_epsilon,
+        t: meta.adam_t,
+        m: get("m")?,
+        v: get("v")?,
+    };
     Ok(Checkpoint { meta, model, adam })
 }
 
@@ -215,8 +233,10 @@ impl NeuralHamiltonian {
         let dir = checkpoint_dir(path.as_ref());
         let json_path = dir.join(CHECKPOINT_JSON);
         let json = std::fs::read(&json_path).map_err(|e| TrainError::io(&json_path, e))?;
-        let meta: CheckpointMeta = serde_json::from_slice(&json)
-            .map_err(|e| TrainError::Checkpoint { path: json_path.clone(), reason: format!("corrupt metadata: {e}") })?;
+        let meta: CheckpointMeta = serde_json::from_slice(&json).map_err(|e| TrainError::Checkpoint {
+            path: json_path.clone(),
+            reason: format!("corrupt metadata: {e}"),
+        })?;
         let model_path = dir.join(MODEL_SAFETENSORS);
         let bytes = std::fs::read(&model_path).map_err(|e| TrainError::io(&model_path, e))?;
         if sha256_hex(&bytes) != meta.model_sha256 {

@@ -12,7 +12,10 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::kernels::Scalar;
 use crate::mlp::{Passes, Tape};
-use crate::neural::{BHead, Heads, MassHead, NET_INPUT, PotHead, TRIL, lower_adjoint, lower_from, psd_block, rows_of, spd_inverse};
+use crate::neural::{
+    BHead, Heads, MassHead, NET_INPUT, PotHead, TRIL, lower_adjoint, lower_from, psd_block, rows_of,
+    spd_inverse,
+};
 
 /// State width: `q` (12) and `zeta` (6).
 pub(crate) const Y: usize = 18;
@@ -92,18 +95,24 @@ impl<T: Scalar> Scratch<T> {
 impl<T: Scalar> StageTape<T> {
     pub(crate) fn new(heads: &Heads, n: usize) -> Self {
         let mass_tape = |h: &MassHead| match h {
-            MassHead::Learned { net, .. } => Some(Tape::new(net, n, Passes { cotangent: true, tangent: true })),
+            MassHead::Learned { net, .. } => {
+                Some(Tape::new(net, n, Passes { cotangent: true, tangent: true }))
+            }
             MassHead::Known { .. } => None,
         };
         Self {
             n,
             mass: [mass_tape(&heads.mass[0]), mass_tape(&heads.mass[1])],
             pot: match &heads.pot {
-                PotHead::Learned { net, .. } => Some(Tape::new(net, n, Passes { cotangent: true, tangent: false })),
+                PotHead::Learned { net, .. } => {
+                    Some(Tape::new(net, n, Passes { cotangent: true, tangent: false }))
+                }
                 PotHead::Linear { .. } => None,
             },
             b: match &heads.b {
-                BHead::Learned { net, .. } => Some(Tape::new(net, n, Passes { cotangent: false, tangent: false })),
+                BHead::Learned { net, .. } => {
+                    Some(Tape::new(net, n, Passes { cotangent: false, tangent: false }))
+                }
                 BHead::Known(_) => None,
             },
             glue: vec![Glue::default(); n],
@@ -257,10 +266,10 @@ pub(crate) fn stage_forward<T: Scalar>(
         };
         let mut f = [0.0; 6];
         match (&heads.b, &tape.b) {
-            (BHead::Learned { scale, .. }, Some(t)) => {
+            (BHead::Learned { entry_scale, .. }, Some(t)) => {
                 for j in 0..m {
                     for i in 0..6 {
-                        f[i] += scale * t.out[6 * m * s + i + 6 * j].to_f64() * us[j];
+                        f[i] += entry_scale[i + 6 * j] * t.out[6 * m * s + i + 6 * j].to_f64() * us[j];
                     }
                 }
             }
@@ -365,10 +374,10 @@ pub(crate) fn stage_reverse<T: Scalar>(
         let g_p_hat = -(r * pvh);
         r_hat -= g.g_p * pvh.transpose();
         let f_hat = [pvh[0], pvh[1], pvh[2], ph[0], ph[1], ph[2]];
-        if let BHead::Learned { scale, .. } = &heads.b {
+        if let BHead::Learned { entry_scale, .. } = &heads.b {
             for j in 0..m {
                 for i in 0..6 {
-                    sc.b_hat[6 * m * s + i + 6 * j] = T::from_f64(scale * f_hat[i] * us[j]);
+                    sc.b_hat[6 * m * s + i + 6 * j] = T::from_f64(entry_scale[i + 6 * j] * f_hat[i] * us[j]);
                 }
             }
         }
@@ -449,7 +458,15 @@ pub(crate) fn stage_reverse<T: Scalar>(
                     }
                 }
                 if let Some(t) = &mut tape.mass[b] {
-                    t.reverse(net, params, &sc.out_hat, &sc.out_dot_hat[b], grad, &mut sc.x_hat, &mut sc.x_dot_hat[b]);
+                    t.reverse(
+                        net,
+                        params,
+                        &sc.out_hat,
+                        &sc.out_dot_hat[b],
+                        grad,
+                        &mut sc.x_hat,
+                        &mut sc.x_dot_hat[b],
+                    );
                 }
                 for s in 0..n {
                     for j in 0..NET_INPUT {
@@ -626,7 +643,15 @@ pub(crate) struct LossOptions {
 }
 
 /// One RK4 step of size `h` (per sample) from `ws.y`, using tapes `base .. base + 4`.
-fn rk4_step<T: Scalar>(heads: &Heads, params: &[T], params64: &[f64], ws: &mut Workspace<T>, u: &[f64], h: &[f64], base: usize) {
+fn rk4_step<T: Scalar>(
+    heads: &Heads,
+    params: &[T],
+    params64: &[f64],
+    ws: &mut Workspace<T>,
+    u: &[f64],
+    h: &[f64],
+    base: usize,
+) {
     let Workspace { tapes, y, stage_y, k, tmp, .. } = ws;
     stage_forward(heads, params, params64, &mut tapes[base], y, u, &mut k[0]);
     axpy(stage_y, y, &k[0], h, 0.5);
@@ -646,7 +671,14 @@ fn rk4_step<T: Scalar>(heads: &Heads, params: &[T], params64: &[f64], ws: &mut W
 
 /// Reverse of the RK4 step that used tapes `base .. base + 4`, for the adjoint `ws.yh` of its
 /// result; leaves the adjoint of its start in `ws.yh`.
-fn rk4_reverse<T: Scalar>(heads: &Heads, params: &[T], ws: &mut Workspace<T>, u: &[f64], h: &[f64], base: usize) {
+fn rk4_reverse<T: Scalar>(
+    heads: &Heads,
+    params: &[T],
+    ws: &mut Workspace<T>,
+    u: &[f64],
+    h: &[f64],
+    base: usize,
+) {
     let Workspace { tapes, scratch, kh, yh, tmp, grad, .. } = ws;
     let n = h.len();
     for s in 0..n {
@@ -761,7 +793,11 @@ pub(crate) fn loss_and_gradient<T: Scalar>(
                         for s in 0..n {
                             for i in 0..Y {
                                 let j = Y * s + i;
-                                let (dy, da) = if stage == 0 { (0.0, 0.0) } else { (ky[stage - 1][j], ka[stage - 1][j]) };
+                                let (dy, da) = if stage == 0 {
+                                    (0.0, 0.0)
+                                } else {
+                                    (ky[stage - 1][j], ka[stage - 1][j])
+                                };
                                 stage_y[j] = ya[j] + c * h[s] * dy;
                                 stage_a[j] = a[j] + c * h[s] * da;
                             }
@@ -775,7 +811,16 @@ pub(crate) fn loss_and_gradient<T: Scalar>(
                                 ky[stage][Y * s + i] = -ky[stage][Y * s + i];
                             }
                         }
-                        stage_reverse(heads, params, &mut ws.tapes[0], &batch.u, &scaled, &mut ka[stage], &mut ws.grad, &mut ws.scratch);
+                        stage_reverse(
+                            heads,
+                            params,
+                            &mut ws.tapes[0],
+                            &batch.u,
+                            &scaled,
+                            &mut ka[stage],
+                            &mut ws.grad,
+                            &mut ws.scratch,
+                        );
                         for s in 0..n {
                             let wh = wgt * h[s];
                             for i in 0..Y {

@@ -164,7 +164,7 @@ macro_rules! dispatch {
 /// `[-ln2/2, ln2/2]` and an exponent built from bits.
 #[inline(always)]
 pub(crate) fn tanh_f64(x: f64) -> f64 {
-    const LN2_HI: f64 = 0.693_147_180_369_123_816_49;
+    const LN2_HI: f64 = 0.693_147_180_369_123_8;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     const LOG2E: f64 = std::f64::consts::LOG2_E;
     let ax = x.abs().min(20.0);
@@ -299,6 +299,35 @@ dispatch!(
     /// `out += sum over columns of m` (a `rows x n` matrix).
     fn row_sums<T>(out: &mut [T], m: &[T], rows: usize) => row_sums_imp
 );
+
+/// The best GFLOP/s of an `n x n x n` f64 (or f32, `f32_`) product with faer over `reps` runs
+/// on `threads` threads: the machine's practical matmul peak, for benchmarks.
+pub fn matmul_peak_gflops(n: usize, threads: usize, f32_: bool, reps: usize) -> f64 {
+    use faer::{Mat, linalg::matmul::matmul};
+    let par = if threads > 1 { Par::rayon(threads) } else { Par::Seq };
+    let flops = 2.0 * (n * n * n) as f64;
+    let mut best = f64::INFINITY;
+    if f32_ {
+        let a = Mat::<f32>::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f32 * 0.1);
+        let b = Mat::<f32>::from_fn(n, n, |i, j| ((i * 5 + j) % 13) as f32 * 0.1);
+        let mut c = Mat::<f32>::zeros(n, n);
+        for _ in 0..reps {
+            let t = std::time::Instant::now();
+            matmul(c.as_mut(), Accum::Replace, a.as_ref(), b.as_ref(), 1.0, par);
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+    } else {
+        let a = Mat::<f64>::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f64 * 0.1);
+        let b = Mat::<f64>::from_fn(n, n, |i, j| ((i * 5 + j) % 13) as f64 * 0.1);
+        let mut c = Mat::<f64>::zeros(n, n);
+        for _ in 0..reps {
+            let t = std::time::Instant::now();
+            matmul(c.as_mut(), Accum::Replace, a.as_ref(), b.as_ref(), 1.0, par);
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+    }
+    flops / best / 1e9
+}
 
 #[cfg(test)]
 mod tests {

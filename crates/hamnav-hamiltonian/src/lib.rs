@@ -7,6 +7,7 @@ mod dataset;
 mod dynamics;
 mod engine;
 mod error;
+mod evaluation;
 mod import;
 mod kernels;
 mod mlp;
@@ -17,30 +18,31 @@ mod rollout;
 mod train_error;
 mod trainer;
 
+pub use adam::Adam;
+pub use checkpoint::{
+    CHECKPOINT_JSON, Checkpoint, CheckpointMeta, MODEL_SAFETENSORS, OPTIMIZER_SAFETENSORS, load_checkpoint,
+    save_checkpoint, write_atomic,
+};
 pub use dataset::{
     DATASET_METADATA_NAME, Dataset, DatasetError, DatasetMeta, FORMAT_VERSION, FlightTrajectory, ReadOptions,
     RecordId, WINDOW_SCHEMA_JSON, WINDOW_SCHEMA_NAME, WINDOW_TOPIC, Window,
 };
 pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk4};
+pub use engine::GradientMethod;
 pub use error::ModelError;
+pub use evaluation::{Evaluation, FlightEvaluation, ScaleFit, evaluate_model, fit_scales, rollout_pair};
 pub use import::{
     DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable, VelocityFrame,
     Windowing, import_files, read_samples,
 };
-pub use model::{HamiltonianModel, ModelTerms};
-pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
-pub use adam::Adam;
-pub use checkpoint::{
-    CHECKPOINT_JSON, Checkpoint, CheckpointMeta, MODEL_SAFETENSORS, OPTIMIZER_SAFETENSORS, load_checkpoint, save_checkpoint,
-    write_atomic,
-};
-pub use engine::GradientMethod;
-pub use kernels::Scalar;
+pub use kernels::{Scalar, matmul_peak_gflops};
 pub use mlp::MlpLayout;
+pub use model::{HamiltonianModel, ModelTerms};
 pub use neural::{InputMatrixConfig, MassBlockConfig, ModelConfig, NeuralHamiltonian, PotentialConfig};
+pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
 pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
 pub use train_error::TrainError;
 pub use trainer::{
-    EvaluationConfig, LossEvaluator, LossRecord, Precision, Schedule, StepOutcome, TrainConfig, Trainer, TrainingConfig,
-    TruthConfig, check_dataset, dataset_hash,
+    EvaluationConfig, LossEvaluator, LossRecord, Precision, Schedule, StepOutcome, TrainConfig, Trainer,
+    TrainingConfig, TruthConfig, check_dataset, dataset_hash, matmul_flops,
 };

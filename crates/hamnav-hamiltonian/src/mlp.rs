@@ -22,7 +22,9 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::kernels::{Op, Scalar, bias_tanh, gemm, reverse_hidden, row_sums, slope_product, tanh_f64, times_slope};
+use crate::kernels::{
+    Op, Scalar, bias_tanh, gemm, reverse_hidden, row_sums, slope_product, tanh_f64, times_slope,
+};
 
 /// The shape of one network and where its parameters sit in the model's flat parameter
 /// vector: layer `l` stores `W_l` (`sizes[l+1] x sizes[l]`, column-major) then `b_l`.
@@ -146,7 +148,13 @@ impl MlpLayout {
     }
 
     /// The JVP `(d out / dx) x_dot` at the sample of the last [`Self::forward_single`].
-    pub(crate) fn tangent_single(&self, params: &[f64], acts: &mut SingleActs, x_dot: &[f64], out_dot: &mut [f64]) {
+    pub(crate) fn tangent_single(
+        &self,
+        params: &[f64],
+        acts: &mut SingleActs,
+        x_dot: &[f64],
+        out_dot: &mut [f64],
+    ) {
         let off = self.act_offsets();
         let SingleActs { acts, tmp, tmp2 } = acts;
         tmp.clear();
@@ -176,7 +184,13 @@ impl MlpLayout {
     }
 
     /// The VJP `(d out / dx)^T out_bar` at the sample of the last [`Self::forward_single`].
-    pub(crate) fn cotangent_single(&self, params: &[f64], acts: &mut SingleActs, out_bar: &[f64], x_bar: &mut [f64]) {
+    pub(crate) fn cotangent_single(
+        &self,
+        params: &[f64],
+        acts: &mut SingleActs,
+        out_bar: &[f64],
+        x_bar: &mut [f64],
+    ) {
         let off = self.act_offsets();
         let SingleActs { acts, tmp, tmp2 } = acts;
         tmp.clear();
@@ -249,7 +263,9 @@ impl<T: Scalar> Tape<T> {
             passes,
             right: (0..layers).map(|l| vec![T::ZERO; layout.sizes[l] * nb * n]).collect(),
             left: (0..layers).map(|l| vec![T::ZERO; layout.sizes[l + 1] * nb * n]).collect(),
-            extra: (0..layers).map(|l| if passes.cotangent { vec![T::ZERO; layout.sizes[l + 1] * n] } else { Vec::new() }).collect(),
+            extra: (0..layers)
+                .map(|l| if passes.cotangent { vec![T::ZERO; layout.sizes[l + 1] * n] } else { Vec::new() })
+                .collect(),
             out: vec![T::ZERO; layout.output() * n],
             out_dot: if passes.tangent { vec![T::ZERO; layout.output() * n] } else { Vec::new() },
             x_bar: if passes.cotangent { vec![T::ZERO; layout.input() * n] } else { Vec::new() },
@@ -344,7 +360,13 @@ impl<T: Scalar> Tape<T> {
     /// Reverse of the cotangent pass for the adjoint `x_bar_hat` of [`Self::x_bar`]; returns
     /// (in `out_bar_hat`, `out x n`) the adjoint of the output cotangent, and keeps what the
     /// reverse of the forward pass needs.
-    pub(crate) fn reverse_cotangent(&mut self, layout: &MlpLayout, params: &[T], x_bar_hat: &[T], out_bar_hat: &mut [T]) {
+    pub(crate) fn reverse_cotangent(
+        &mut self,
+        layout: &MlpLayout,
+        params: &[T],
+        x_bar_hat: &[T],
+        out_bar_hat: &mut [T],
+    ) {
         debug_assert!(self.passes.cotangent);
         let n = self.n;
         let layers = layout.layers();
@@ -425,7 +447,8 @@ impl<T: Scalar> Tape<T> {
             } else {
                 let right = &self.right[l];
                 let a = &right[fwd * ni * n..(fwd + 1) * ni * n];
-                let adot: &[T] = if self.passes.tangent { &right[tf * ni * n..(tf + 1) * ni * n] } else { &[] };
+                let adot: &[T] =
+                    if self.passes.tangent { &right[tf * ni * n..(tf + 1) * ni * n] } else { &[] };
                 let extra: &[T] = &self.extra[l - 1];
                 let below = &mut self.left[l - 1];
                 let (head, z_hat) = below.split_at_mut(fwd * ni * n);
@@ -462,7 +485,8 @@ mod tests {
         layout.forward_single(p, x, &mut acts, &mut o);
         layout.tangent_single(p, &mut acts, xd, &mut od);
         layout.cotangent_single(p, &mut acts, ob, &mut xb);
-        (0..3).map(|i| c[i] * o[i] + c[3 + i] * od[i]).sum::<f64>() + (0..4).map(|i| c[6 + i] * xb[i]).sum::<f64>()
+        (0..3).map(|i| c[i] * o[i] + c[3 + i] * od[i]).sum::<f64>()
+            + (0..4).map(|i| c[6 + i] * xb[i]).sum::<f64>()
     }
 
     #[test]
@@ -507,7 +531,9 @@ mod tests {
         let mut xdh = vec![0.0; 4 * n];
         tape.reverse(&layout, &p, &oh, &odh, &mut grad, &mut xh, &mut xdh);
         let total = |p: &[f64], x: &[f64], xd: &[f64], ob: &[f64]| -> f64 {
-            (0..n).map(|s| objective(&layout, p, &x[4 * s..][..4], &xd[4 * s..][..4], &ob[3 * s..][..3], &c)).sum()
+            (0..n)
+                .map(|s| objective(&layout, p, &x[4 * s..][..4], &xd[4 * s..][..4], &ob[3 * s..][..3], &c))
+                .sum()
         };
         let h = 1e-6;
         for k in 0..layout.num_params() {

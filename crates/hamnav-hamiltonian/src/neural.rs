@@ -33,6 +33,9 @@ fn default_output_gain() -> f64 {
 fn default_scale() -> f64 {
     1.0
 }
+fn default_true() -> bool {
+    true
+}
 fn default_gravity() -> f64 {
     STANDARD_GRAVITY_M_S2
 }
@@ -107,7 +110,15 @@ pub enum InputMatrixConfig {
         /// The rows of `B`.
         rows: Vec<Vec<f64>>,
     },
-    /// `B = s B_net(r)` from a tanh MLP with `6 x inputs` outputs.
+    /// `B_ij = s r_i c_j B_net(r)_ij` from a tanh MLP with `6 x inputs` outputs.
+    ///
+    /// Nondimensionalized (`normalized = true`, default): the row scale `r_i` is the inverse of
+    /// the scale of the row's block of `M^-1` (`m` for known mass, `1/scale` of a learned
+    /// block, the mean diagonal of a known inertia) and the column scale `c_j = 1 / sigma_j`
+    /// with `sigma_j` the RMS of control `j`, so that every entry of the network moves the
+    /// accelerations `M^-1 B u` by O(1): without it the sensitivities of the entries of `B`
+    /// span six orders of magnitude for the hexarotor (torque rows x force columns vs force
+    /// rows x torque columns) and gradient descent crawls.
     Learned {
         /// Hidden layer widths.
         hidden: Vec<usize>,
@@ -117,6 +128,12 @@ pub enum InputMatrixConfig {
         /// Initial scale of the output layer's weights (the output bias starts at 0).
         #[serde(default = "default_output_gain")]
         init_output_gain: f64,
+        /// Scale rows and columns as described above.
+        #[serde(default = "default_true")]
+        normalized: bool,
+        /// `sigma_j` per control; when absent, training fills in the training data's RMS.
+        #[serde(default)]
+        control_rms: Option<Vec<f64>>,
     },
 }
 
@@ -137,10 +154,35 @@ pub struct ModelConfig {
 }
 
 impl ModelConfig {
+    /// This config with a learned, normalized `B`'s missing `control_rms` filled in from the
+    /// controls of `windows` (RMS per input; 1 for an input that is always 0).
+    pub fn with_control_rms_from(&self, controls: &[&[f64]]) -> Self {
+        let mut c = self.clone();
+        if let InputMatrixConfig::Learned { normalized: true, control_rms: rms @ None, .. } =
+            &mut c.input_matrix
+        {
+            let m = self.inputs;
+            let mut sum = vec![0.0; m];
+            for u in controls {
+                for j in 0..m.min(u.len()) {
+                    sum[j] += u[j] * u[j];
+                }
+            }
+            let n = controls.len().max(1) as f64;
+            *rms = Some(sum.iter().map(|s| if *s > 0.0 { (s / n).sqrt() } else { 1.0 }).collect());
+        }
+        c
+    }
+
     /// The paper's hexarotor model (section 3.2): known mass `mass_kg` and `U = m g z`,
     /// learned inverse inertia (hidden widths `inertia_hidden`, output scale
     /// `inertia_scale`) and learned `B` (hidden widths `input_hidden`) for 6 inputs.
-    pub fn hexarotor(mass_kg: f64, inertia_hidden: Vec<usize>, inertia_scale: f64, input_hidden: Vec<usize>) -> Self {
+    pub fn hexarotor(
+        mass_kg: f64,
+        inertia_hidden: Vec<usize>,
+        inertia_scale: f64,
+        input_hidden: Vec<usize>,
+    ) -> Self {
         Self {
             inputs: 6,
             linear_mass: MassBlockConfig::KnownMass { mass_kg },
@@ -155,6 +197,8 @@ impl ModelConfig {
                 hidden: input_hidden,
                 scale: 1.0,
                 init_output_gain: default_output_gain(),
+                normalized: true,
+                control_rms: None,
             },
         }
     }
@@ -184,7 +228,8 @@ pub(crate) enum PotHead {
 pub(crate) enum BHead {
     /// Column-major 6 x inputs.
     Known(Vec<f64>),
-    Learned { net: MlpLayout, scale: f64 },
+    /// `B_ij = entry_scale[i + 6 j] * o_ij`.
+    Learned { net: MlpLayout, entry_scale: Vec<f64> },
 }
 
 /// The resolved structure: where every parameter lives.
@@ -228,31 +273,39 @@ impl Heads {
             return Err(bad("model.inputs", "0".into(), "must be at least 1"));
         }
         let mut offset = 0;
-        let mass_head = |field: &'static str, c: &MassBlockConfig, offset: &mut usize| -> Result<MassHead, ModelError> {
-            Ok(match c {
-                MassBlockConfig::KnownMass { mass_kg } => {
-                    check_positive(field, *mass_kg)?;
-                    MassHead::Known { a: Matrix3::identity() / *mass_kg, a_inv: Matrix3::identity() * *mass_kg }
-                }
-                MassBlockConfig::KnownInertia { inertia_kg_m2 } => {
-                    let j = Matrix3::from_fn(|i, k| inertia_kg_m2[i][k]);
-                    let sym = (j - j.transpose()).amax() <= 1e-12 * j.amax();
-                    let chol = j.cholesky().filter(|_| sym && j.iter().all(|x| x.is_finite()));
-                    let Some(chol) = chol else {
-                        return Err(bad(field, format!("{inertia_kg_m2:?}"), "inertia must be symmetric positive definite"));
-                    };
-                    MassHead::Known { a: chol.inverse(), a_inv: j }
-                }
-                MassBlockConfig::Learned { hidden, scale, epsilon, .. } => {
-                    check_hidden(field, hidden)?;
-                    check_positive(field, *scale)?;
-                    check_positive(field, *epsilon)?;
-                    let net = MlpLayout { sizes: mlp_sizes(NET_INPUT, hidden, 6), offset: *offset };
-                    *offset += net.num_params();
-                    MassHead::Learned { net, scale: *scale, eps: *epsilon }
-                }
-            })
-        };
+        let mass_head =
+            |field: &'static str, c: &MassBlockConfig, offset: &mut usize| -> Result<MassHead, ModelError> {
+                Ok(match c {
+                    MassBlockConfig::KnownMass { mass_kg } => {
+                        check_positive(field, *mass_kg)?;
+                        MassHead::Known {
+                            a: Matrix3::identity() / *mass_kg,
+                            a_inv: Matrix3::identity() * *mass_kg,
+                        }
+                    }
+                    MassBlockConfig::KnownInertia { inertia_kg_m2 } => {
+                        let j = Matrix3::from_fn(|i, k| inertia_kg_m2[i][k]);
+                        let sym = (j - j.transpose()).amax() <= 1e-12 * j.amax();
+                        let chol = j.cholesky().filter(|_| sym && j.iter().all(|x| x.is_finite()));
+                        let Some(chol) = chol else {
+                            return Err(bad(
+                                field,
+                                format!("{inertia_kg_m2:?}"),
+                                "inertia must be symmetric positive definite",
+                            ));
+                        };
+                        MassHead::Known { a: chol.inverse(), a_inv: j }
+                    }
+                    MassBlockConfig::Learned { hidden, scale, epsilon, .. } => {
+                        check_hidden(field, hidden)?;
+                        check_positive(field, *scale)?;
+                        check_positive(field, *epsilon)?;
+                        let net = MlpLayout { sizes: mlp_sizes(NET_INPUT, hidden, 6), offset: *offset };
+                        *offset += net.num_params();
+                        MassHead::Learned { net, scale: *scale, eps: *epsilon }
+                    }
+                })
+            };
         let lin = mass_head("model.linear_mass", &config.linear_mass, &mut offset)?;
         let ang = mass_head("model.angular_mass", &config.angular_mass, &mut offset)?;
         let pot = match &config.potential {
@@ -260,7 +313,11 @@ impl Heads {
             PotentialConfig::Gravity { mass_kg, gravity_m_s2 } => {
                 check_positive("model.potential.mass_kg", *mass_kg)?;
                 if !gravity_m_s2.is_finite() {
-                    return Err(bad("model.potential.gravity_m_s2", format!("{gravity_m_s2}"), "must be finite"));
+                    return Err(bad(
+                        "model.potential.gravity_m_s2",
+                        format!("{gravity_m_s2}"),
+                        "must be finite",
+                    ));
                 }
                 PotHead::Linear { grad_p: Vector3::new(0.0, 0.0, mass_kg * gravity_m_s2) }
             }
@@ -278,7 +335,11 @@ impl Heads {
         let b = match &config.input_matrix {
             InputMatrixConfig::Identity => {
                 if m != 6 {
-                    return Err(bad("model.input_matrix", format!("identity with {m} inputs"), "identity needs 6 inputs"));
+                    return Err(bad(
+                        "model.input_matrix",
+                        format!("identity with {m} inputs"),
+                        "identity needs 6 inputs",
+                    ));
                 }
                 let mut v = vec![0.0; 36];
                 for i in 0..6 {
@@ -287,8 +348,15 @@ impl Heads {
                 BHead::Known(v)
             }
             InputMatrixConfig::Known { rows } => {
-                if rows.len() != 6 || rows.iter().any(|r| r.len() != m) || rows.iter().flatten().any(|x| !x.is_finite()) {
-                    return Err(bad("model.input_matrix.rows", format!("{rows:?}"), "must be 6 rows of `inputs` finite numbers"));
+                if rows.len() != 6
+                    || rows.iter().any(|r| r.len() != m)
+                    || rows.iter().flatten().any(|x| !x.is_finite())
+                {
+                    return Err(bad(
+                        "model.input_matrix.rows",
+                        format!("{rows:?}"),
+                        "must be 6 rows of `inputs` finite numbers",
+                    ));
                 }
                 let mut v = vec![0.0; 6 * m];
                 for i in 0..6 {
@@ -298,12 +366,38 @@ impl Heads {
                 }
                 BHead::Known(v)
             }
-            InputMatrixConfig::Learned { hidden, scale, .. } => {
+            InputMatrixConfig::Learned { hidden, scale, normalized, control_rms, .. } => {
                 check_hidden("model.input_matrix.hidden", hidden)?;
                 check_positive("model.input_matrix.scale", *scale)?;
                 let net = MlpLayout { sizes: mlp_sizes(NET_INPUT, hidden, 6 * m), offset };
                 offset += net.num_params();
-                BHead::Learned { net, scale: *scale }
+                let mut entry_scale = vec![*scale; 6 * m];
+                if *normalized {
+                    let block_scale = |h: &MassHead| match h {
+                        MassHead::Known { a, .. } => a.trace() / 3.0,
+                        MassHead::Learned { scale, .. } => *scale,
+                    };
+                    let rows = [block_scale(&lin), block_scale(&ang)];
+                    let rms = match control_rms {
+                        Some(v) => {
+                            if v.len() != m || v.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+                                return Err(bad(
+                                    "model.input_matrix.control_rms",
+                                    format!("{v:?}"),
+                                    "must be one positive number per input",
+                                ));
+                            }
+                            v.clone()
+                        }
+                        None => vec![1.0; m],
+                    };
+                    for j in 0..m {
+                        for i in 0..6 {
+                            entry_scale[i + 6 * j] /= rows[i / 3] * rms[j];
+                        }
+                    }
+                }
+                BHead::Learned { net, entry_scale }
             }
         };
         Ok(Self { inputs: m, mass: [lin, ang], pot, b, num_params: offset })
@@ -400,14 +494,20 @@ impl NeuralHamiltonian {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let eye = [1.0, 1.0, 1.0, 0.0, 0.0, 0.0];
         for (head, c) in heads.mass.iter().zip([&config.linear_mass, &config.angular_mass]) {
-            if let (MassHead::Learned { net, .. }, MassBlockConfig::Learned { init_output_gain, .. }) = (head, c) {
+            if let (MassHead::Learned { net, .. }, MassBlockConfig::Learned { init_output_gain, .. }) =
+                (head, c)
+            {
                 net.initialize(&mut params, *init_output_gain, Some(&eye), &mut rng);
             }
         }
-        if let (PotHead::Learned { net, .. }, PotentialConfig::Learned { init_output_gain, .. }) = (&heads.pot, &config.potential) {
+        if let (PotHead::Learned { net, .. }, PotentialConfig::Learned { init_output_gain, .. }) =
+            (&heads.pot, &config.potential)
+        {
             net.initialize(&mut params, *init_output_gain, None, &mut rng);
         }
-        if let (BHead::Learned { net, .. }, InputMatrixConfig::Learned { init_output_gain, .. }) = (&heads.b, &config.input_matrix) {
+        if let (BHead::Learned { net, .. }, InputMatrixConfig::Learned { init_output_gain, .. }) =
+            (&heads.b, &config.input_matrix)
+        {
             net.initialize(&mut params, *init_output_gain, None, &mut rng);
         }
         Ok(Self { config: config.clone(), heads, params })
@@ -417,7 +517,11 @@ impl NeuralHamiltonian {
     pub fn from_params(config: &ModelConfig, params: Vec<f64>) -> Result<Self, ModelError> {
         let heads = Heads::resolve(config)?;
         if params.len() != heads.num_params {
-            return Err(ModelError::WrongLength { field: "params", actual: params.len(), expected: heads.num_params });
+            return Err(ModelError::WrongLength {
+                field: "params",
+                actual: params.len(),
+                expected: heads.num_params,
+            });
         }
         Ok(Self { config: config.clone(), heads, params })
     }
@@ -442,6 +546,28 @@ impl NeuralHamiltonian {
         self.params.len()
     }
 
+    /// Which parameters are weight-matrix entries (decayed by weight decay); biases and the
+    /// potential's `w` are not.
+    pub fn weight_mask(&self) -> Vec<bool> {
+        let mut mask = vec![false; self.params.len()];
+        for (_, net) in self.heads.nets() {
+            for l in 0..net.layers() {
+                let w0 = net.weight_offset(l);
+                mask[w0..w0 + net.sizes[l] * net.sizes[l + 1]].fill(true);
+            }
+        }
+        mask
+    }
+
+    /// Which parameters belong to a network (weights and biases; not the potential's `w`).
+    pub fn network_mask(&self) -> Vec<bool> {
+        let mut mask = vec![false; self.params.len()];
+        for (_, net) in self.heads.nets() {
+            mask[net.offset..net.offset + net.num_params()].fill(true);
+        }
+        mask
+    }
+
     pub(crate) fn heads(&self) -> &Heads {
         &self.heads
     }
@@ -461,7 +587,11 @@ impl NeuralHamiltonian {
                     }
                 }
                 v.push((format!("{name}.{l}.weight"), vec![no, ni], row_major));
-                v.push((format!("{name}.{l}.bias"), vec![no], self.params[net.bias_offset(l)..][..no].to_vec()));
+                v.push((
+                    format!("{name}.{l}.bias"),
+                    vec![no],
+                    self.params[net.bias_offset(l)..][..no].to_vec(),
+                ));
             }
         }
         if let PotHead::Learned { w_offset, .. } = &self.heads.pot {
@@ -473,13 +603,23 @@ impl NeuralHamiltonian {
 
     /// The inverse of [`Self::tensors`]: a model of structure `config` from named tensors.
     /// Errors name the missing or mis-shaped tensor.
-    pub fn from_tensors(config: &ModelConfig, tensors: &[(String, Vec<usize>, Vec<f64>)]) -> Result<Self, TrainError> {
+    pub fn from_tensors(
+        config: &ModelConfig,
+        tensors: &[(String, Vec<usize>, Vec<f64>)],
+    ) -> Result<Self, TrainError> {
         let heads = Heads::resolve(config)?;
         let mut params = vec![0.0; heads.num_params];
         let find = |name: &str, shape: &[usize]| -> Result<&Vec<f64>, TrainError> {
-            let t = tensors.iter().find(|t| t.0 == name).ok_or(TrainError::MissingTensor { name: name.to_string() })?;
+            let t = tensors
+                .iter()
+                .find(|t| t.0 == name)
+                .ok_or(TrainError::MissingTensor { name: name.to_string() })?;
             if t.1 != shape || t.2.len() != shape.iter().product::<usize>() {
-                return Err(TrainError::TensorShape { name: name.to_string(), actual: t.1.clone(), expected: shape.to_vec() });
+                return Err(TrainError::TensorShape {
+                    name: name.to_string(),
+                    actual: t.1.clone(),
+                    expected: shape.to_vec(),
+                });
             }
             Ok(&t.2)
         };
@@ -530,9 +670,10 @@ impl NeuralHamiltonian {
         let m = self.heads.inputs;
         match &self.heads.b {
             BHead::Known(v) => OMatrix::<f64, U6, Dyn>::from_column_slice_generic(U6, Dyn(m), v),
-            BHead::Learned { net, scale } => {
-                self.with_net(net, q, |s| OMatrix::<f64, U6, Dyn>::from_column_slice_generic(U6, Dyn(m), &s.out) * *scale)
-            }
+            BHead::Learned { net, entry_scale } => self.with_net(net, q, |s| {
+                let v: Vec<f64> = s.out.iter().zip(entry_scale).map(|(o, e)| o * e).collect();
+                OMatrix::<f64, U6, Dyn>::from_column_slice_generic(U6, Dyn(m), &v)
+            }),
         }
     }
 

@@ -54,7 +54,11 @@ pub fn rollout<M: HamiltonianModel>(
     method: RolloutMethod,
 ) -> Result<Vec<VelocityState>, ModelError> {
     if controls.len() + 1 < times_s.len() {
-        return Err(ModelError::WrongLength { field: "controls", actual: controls.len(), expected: times_s.len() - 1 });
+        return Err(ModelError::WrongLength {
+            field: "controls",
+            actual: controls.len(),
+            expected: times_s.len() - 1,
+        });
     }
     let mut dynamics = Dynamics::new(model);
     let mut out = Vec::with_capacity(times_s.len());
@@ -63,12 +67,20 @@ pub fn rollout<M: HamiltonianModel>(
     for k in 0..times_s.len().saturating_sub(1) {
         let dt = times_s[k + 1] - times_s[k];
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(ModelError::InvalidParameter { field: "times_s", value: format!("{dt}"), reason: "must increase" });
+            return Err(ModelError::InvalidParameter {
+                field: "times_s",
+                value: format!("{dt}"),
+                reason: "must increase",
+            });
         }
         dynamics.check_input(&controls[k])?;
         x = match method {
             RolloutMethod::Rk4 { substeps } | RolloutMethod::LieRk4 { substeps } => {
-                let integrator = if matches!(method, RolloutMethod::Rk4 { .. }) { Integrator::Rk4 } else { Integrator::LieRk4 };
+                let integrator = if matches!(method, RolloutMethod::Rk4 { .. }) {
+                    Integrator::Rk4
+                } else {
+                    Integrator::LieRk4
+                };
                 let s = substeps.max(1);
                 let mut y = x;
                 for _ in 0..s {
@@ -76,7 +88,9 @@ pub fn rollout<M: HamiltonianModel>(
                 }
                 y
             }
-            RolloutMethod::DormandPrince { rtol, atol } => dopri5(&mut dynamics, &x, &controls[k], dt, rtol, atol)?,
+            RolloutMethod::DormandPrince { rtol, atol } => {
+                dopri5(&mut dynamics, &x, &controls[k], dt, rtol, atol)?
+            }
         };
         out.push(x);
     }
@@ -93,7 +107,10 @@ fn pack(x: &VelocityState) -> Y18 {
 }
 
 fn unpack(y: &Y18) -> VelocityState {
-    VelocityState { q: Vector12::from_iterator(y.iter().take(12).copied()), zeta: Vector6::from_iterator(y.iter().skip(12).copied()) }
+    VelocityState {
+        q: Vector12::from_iterator(y.iter().take(12).copied()),
+        zeta: Vector6::from_iterator(y.iter().skip(12).copied()),
+    }
 }
 
 fn rate<M: HamiltonianModel>(d: &mut Dynamics<M>, y: &Y18, u: &[f64]) -> Result<Y18, ModelError> {
@@ -123,9 +140,17 @@ fn dopri5<M: HamiltonianModel>(
         [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0.0],
         [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
     ];
-    const B5: [f64; 7] = [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0, 0.0];
-    const B4: [f64; 7] =
-        [5179.0 / 57600.0, 0.0, 7571.0 / 16695.0, 393.0 / 640.0, -92097.0 / 339200.0, 187.0 / 2100.0, 1.0 / 40.0];
+    const B5: [f64; 7] =
+        [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0, 0.0];
+    const B4: [f64; 7] = [
+        5179.0 / 57600.0,
+        0.0,
+        7571.0 / 16695.0,
+        393.0 / 640.0,
+        -92097.0 / 339200.0,
+        187.0 / 2100.0,
+        1.0 / 40.0,
+    ];
     let _ = C;
     let mut y = pack(x);
     let mut t = 0.0;
@@ -154,7 +179,11 @@ fn dopri5<M: HamiltonianModel>(
             err = err.max((y5[i] - y4[i]).abs() / sc);
         }
         if !err.is_finite() {
-            return Err(ModelError::InvalidParameter { field: "state", value: "non-finite".into(), reason: "the rollout diverged" });
+            return Err(ModelError::InvalidParameter {
+                field: "state",
+                value: "non-finite".into(),
+                reason: "the rollout diverged",
+            });
         }
         if err <= 1.0 {
             t += h;
@@ -163,7 +192,11 @@ fn dopri5<M: HamiltonianModel>(
         h *= (0.9 * err.max(1e-10).powf(-0.2)).clamp(0.2, 5.0);
         steps += 1;
         if steps > 1_000_000 {
-            return Err(ModelError::InvalidParameter { field: "step", value: format!("{h}"), reason: "Dormand-Prince step size underflow" });
+            return Err(ModelError::InvalidParameter {
+                field: "step",
+                value: format!("{h}"),
+                reason: "Dormand-Prince step size underflow",
+            });
         }
     }
     Ok(unpack(&y))
@@ -221,7 +254,10 @@ pub fn flights_from_windows(dataset: &Dataset) -> Result<Vec<Flight>, TrainError
                     if k == 0 || w.t_s[k - 1] < last - 1e-9 {
                         return Err(TrainError::Dataset {
                             what: format!("flight {flight}"),
-                            reason: format!("window {} does not continue the previous window (gap at t = {t} s)", w.index),
+                            reason: format!(
+                                "window {} does not continue the previous window (gap at t = {t} s)",
+                                w.index
+                            ),
                         });
                     }
                     f.controls.push(w.u.clone());

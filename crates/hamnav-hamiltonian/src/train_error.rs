@@ -64,7 +64,11 @@ pub enum TrainError {
 }
 
 impl TrainError {
-    pub(crate) fn config(field: impl Into<String>, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
+    pub(crate) fn config(
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        reason: impl Into<String>,
+    ) -> Self {
         Self::Config { field: field.into(), value: value.to_string(), reason: reason.into() }
     }
 

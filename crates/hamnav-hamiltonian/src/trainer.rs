@@ -91,6 +91,16 @@ pub struct TrainingConfig {
     /// Adam's epsilon.
     #[serde(default = "default_adam_eps")]
     pub adam_epsilon: f64,
+    /// Decoupled (AdamW) weight decay of the weight matrices (not the biases): a prior
+    /// towards simple functions of `q`.
+    #[serde(default)]
+    pub weight_decay: f64,
+    /// Coupled L2 (ridge) penalty `l2 / 2 |theta|^2` on every network parameter, added to the
+    /// loss before Adam: it resolves the directions that closed-loop data leave undetermined
+    /// (e.g. the force response to the small torques, correlated with the force commands of a
+    /// PID controller) towards zero while leaving the well-determined ones unchanged.
+    #[serde(default)]
+    pub l2: f64,
     /// RK4 steps per sample interval in the loss.
     #[serde(default = "default_substeps")]
     pub substeps: usize,
@@ -125,6 +135,14 @@ pub struct TruthConfig {
     pub inertia_kg_m2: [[f64; 3]; 3],
 }
 
+impl TruthConfig {
+    /// The true rigid body (standard gravity).
+    pub fn rigid_body(&self) -> Result<crate::rigid_body::RigidBody, TrainError> {
+        let j = nalgebra::Matrix3::from_fn(|i, k| self.inertia_kg_m2[i][k]);
+        Ok(crate::rigid_body::RigidBody::new(self.mass_kg, j, crate::rigid_body::STANDARD_GRAVITY_M_S2)?)
+    }
+}
+
 impl Default for TruthConfig {
     fn default() -> Self {
         Self { mass_kg: 0.027, inertia_kg_m2: [[2.4e-5, 0.0, 0.0], [0.0, 2.4e-5, 0.0], [0.0, 0.0, 3.2e-5]] }
@@ -148,7 +166,11 @@ pub struct EvaluationConfig {
 
 impl Default for EvaluationConfig {
     fn default() -> Self {
-        Self { rollout_s: default_rollout_s(), rollout: RolloutMethod::default(), truth: TruthConfig::default() }
+        Self {
+            rollout_s: default_rollout_s(),
+            rollout: RolloutMethod::default(),
+            truth: TruthConfig::default(),
+        }
     }
 }
 
@@ -172,7 +194,11 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), TrainError> {
         let t = &self.training;
         let pos = |f: &str, x: f64| {
-            if x.is_finite() && x > 0.0 { Ok(()) } else { Err(TrainError::config(f, x, "must be positive and finite")) }
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(TrainError::config(f, x, "must be positive and finite"))
+            }
         };
         pos("training.learning_rate", t.learning_rate)?;
         if let Some(f) = t.final_learning_rate {
@@ -185,7 +211,17 @@ impl TrainConfig {
             return Err(TrainError::config("training.beta2", t.beta2, "must be in [0, 1)"));
         }
         pos("training.adam_epsilon", t.adam_epsilon)?;
-        for (f, v) in [("training.substeps", t.substeps), ("training.threads", t.threads), ("training.chunk_windows", t.chunk_windows)] {
+        if !(t.l2.is_finite() && t.l2 >= 0.0) {
+            return Err(TrainError::config("training.l2", t.l2, "must be non-negative"));
+        }
+        if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
+            return Err(TrainError::config("training.weight_decay", t.weight_decay, "must be non-negative"));
+        }
+        for (f, v) in [
+            ("training.substeps", t.substeps),
+            ("training.threads", t.threads),
+            ("training.chunk_windows", t.chunk_windows),
+        ] {
             if v == 0 {
                 return Err(TrainError::config(f, v, "must be at least 1"));
             }
@@ -199,6 +235,13 @@ impl TrainConfig {
         pos("evaluation.rollout_s", self.evaluation.rollout_s)?;
         Heads::resolve(&self.model)?;
         Ok(())
+    }
+
+    /// This config with the data-derived normalizations filled in from the training data
+    /// (see [`ModelConfig::with_control_rms_from`]).
+    pub fn resolved_for(&self, train: &Dataset) -> Self {
+        let controls: Vec<&[f64]> = train.windows.iter().map(|w| w.u.as_slice()).collect();
+        Self { model: self.model.with_control_rms_from(&controls), ..self.clone() }
     }
 
     /// The learning rate of iteration `it` (0-based).
@@ -302,7 +345,7 @@ pub fn check_dataset(what: &str, dataset: &Dataset, model: &ModelConfig) -> Resu
         if w.t_s.len() != steps + 1 || w.q.len() != steps + 1 || w.zeta.len() != steps + 1 {
             return Err(err(format!("{at} has {} samples, expected {}", w.t_s.len(), steps + 1)));
         }
-        if w.t_s.windows(2).any(|t| !(t[1] > t[0])) {
+        if w.t_s.windows(2).any(|t| t[1].partial_cmp(&t[0]) != Some(std::cmp::Ordering::Greater)) {
             return Err(err(format!("{at}: sample times must strictly increase")));
         }
         let finite = w.t_s.iter().chain(w.u.iter()).all(|x| x.is_finite())
@@ -321,7 +364,13 @@ pub(crate) fn make_batch(dataset: &Dataset, range: std::ops::Range<usize>) -> Ba
     let n = ws.len();
     let steps = dataset.steps();
     let m = dataset.input_dim();
-    let mut b = Batch { n, steps, dt: vec![0.0; steps * n], data: vec![0.0; (steps + 1) * n * Y], u: vec![0.0; m * n] };
+    let mut b = Batch {
+        n,
+        steps,
+        dt: vec![0.0; steps * n],
+        data: vec![0.0; (steps + 1) * n * Y],
+        u: vec![0.0; m * n],
+    };
     for (s, w) in ws.iter().enumerate() {
         for k in 0..steps {
             b.dt[k * n + s] = w.t_s[k + 1] - w.t_s[k];
@@ -337,7 +386,10 @@ pub(crate) fn make_batch(dataset: &Dataset, range: std::ops::Range<usize>) -> Ba
 }
 
 fn chunks(dataset: &Dataset, chunk: usize) -> Vec<Batch> {
-    (0..dataset.len()).step_by(chunk).map(|s| make_batch(dataset, s..(s + chunk).min(dataset.len()))).collect()
+    (0..dataset.len())
+        .step_by(chunk)
+        .map(|s| make_batch(dataset, s..(s + chunk).min(dataset.len())))
+        .collect()
 }
 
 /// The chunked engine in one precision.
@@ -353,7 +405,14 @@ impl<T: Scalar> Chunked<T> {
         Self { batches, work, params: vec![T::ZERO; heads.num_params] }
     }
 
-    fn run(&mut self, pool: &rayon::ThreadPool, heads: &Heads, params64: &[f64], opts: LossOptions, grad: Option<&mut [f64]>) -> f64 {
+    fn run(
+        &mut self,
+        pool: &rayon::ThreadPool,
+        heads: &Heads,
+        params64: &[f64],
+        opts: LossOptions,
+        grad: Option<&mut [f64]>,
+    ) -> f64 {
         for (p, q) in self.params.iter_mut().zip(params64) {
             *p = T::from_f64(*q);
         }
@@ -384,14 +443,27 @@ enum Engine {
 }
 
 impl Engine {
-    fn new(heads: &Heads, batches: Vec<Batch>, precision: Precision, substeps: usize, keep_tapes: bool) -> Self {
+    fn new(
+        heads: &Heads,
+        batches: Vec<Batch>,
+        precision: Precision,
+        substeps: usize,
+        keep_tapes: bool,
+    ) -> Self {
         match precision {
             Precision::F64 => Self::F64(Chunked::new(heads, batches, substeps, keep_tapes)),
             Precision::F32 => Self::F32(Chunked::new(heads, batches, substeps, keep_tapes)),
         }
     }
 
-    fn run(&mut self, pool: &rayon::ThreadPool, heads: &Heads, params: &[f64], opts: LossOptions, grad: Option<&mut [f64]>) -> f64 {
+    fn run(
+        &mut self,
+        pool: &rayon::ThreadPool,
+        heads: &Heads,
+        params: &[f64],
+        opts: LossOptions,
+        grad: Option<&mut [f64]>,
+    ) -> f64 {
         match self {
             Self::F64(e) => e.run(pool, heads, params, opts, grad),
             Self::F32(e) => e.run(pool, heads, params, opts, grad),
@@ -422,7 +494,8 @@ impl LossEvaluator {
         check_dataset("dataset", dataset, model)?;
         let heads = Heads::resolve(model)?;
         let keep = gradient == Some(GradientMethod::Backprop);
-        let engine = Engine::new(&heads, chunks(dataset, chunk_windows.max(1)), precision, substeps.max(1), keep);
+        let engine =
+            Engine::new(&heads, chunks(dataset, chunk_windows.max(1)), precision, substeps.max(1), keep);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads.max(1))
             .build()
@@ -432,7 +505,8 @@ impl LossEvaluator {
 
     /// The loss at `model`'s parameters, and the gradient into `grad` when one was asked for.
     pub fn evaluate(&mut self, model: &NeuralHamiltonian, grad: Option<&mut [f64]>) -> f64 {
-        let opts = LossOptions { gradient: if grad.is_some() { self.opts.gradient } else { None }, ..self.opts };
+        let opts =
+            LossOptions { gradient: if grad.is_some() { self.opts.gradient } else { None }, ..self.opts };
         self.engine.run(&self.pool, &self.heads, model.params(), opts, grad)
     }
 }
@@ -448,11 +522,14 @@ pub struct Trainer {
     train: LossEvaluator,
     test: LossEvaluator,
     grad: Vec<f64>,
+    decay_mask: Vec<bool>,
+    net_mask: Vec<bool>,
 }
 
 impl Trainer {
     /// A fresh training run of `config` on `train`, with `test` for the test loss.
     pub fn new(config: TrainConfig, train: &Dataset, test: &Dataset) -> Result<Self, TrainError> {
+        let config = config.resolved_for(train);
         config.validate()?;
         let model = NeuralHamiltonian::new(&config.model, config.seed)?;
         let t = &config.training;
@@ -471,12 +548,21 @@ impl Trainer {
         train: &Dataset,
         test: &Dataset,
     ) -> Result<Self, TrainError> {
+        let config = config.resolved_for(train);
         config.validate()?;
         if model.config() != &config.model {
-            return Err(TrainError::config("model", "(checkpoint)", "the checkpoint's model structure differs from the config's"));
+            return Err(TrainError::config(
+                "model",
+                "(checkpoint)",
+                "the checkpoint's model structure differs from the config's",
+            ));
         }
         if adam.m.len() != model.num_params() || adam.v.len() != model.num_params() {
-            return Err(TrainError::config("optimizer", adam.m.len(), "optimizer state does not match the parameter count"));
+            return Err(TrainError::config(
+                "optimizer",
+                adam.m.len(),
+                "optimizer state does not match the parameter count",
+            ));
         }
         let s = Self::assemble(config, model, adam, iteration, history, train, test)?;
         if s.dataset_hash != expected_dataset_hash {
@@ -503,10 +589,30 @@ impl Trainer {
         check_dataset("train", train, &config.model)?;
         check_dataset("test", test, &config.model)?;
         let t = &config.training;
-        let trainer_eval = LossEvaluator::new(&config.model, train, t.substeps, Some(t.gradient), t.precision, t.threads, t.chunk_windows)?;
-        let test_eval = LossEvaluator::new(&config.model, test, t.substeps, None, t.precision, t.threads, t.chunk_windows)?;
+        let trainer_eval = LossEvaluator::new(
+            &config.model,
+            train,
+            t.substeps,
+            Some(t.gradient),
+            t.precision,
+            t.threads,
+            t.chunk_windows,
+        )?;
+        let test_eval = LossEvaluator::new(
+            &config.model,
+            test,
+            t.substeps,
+            None,
+            t.precision,
+            t.threads,
+            t.chunk_windows,
+        )?;
         let grad = vec![0.0; model.num_params()];
+        let decay_mask = model.weight_mask();
+        let net_mask = model.network_mask();
         Ok(Self {
+            decay_mask,
+            net_mask,
             dataset_hash: dataset_hash(&[train, test]),
             config,
             model,
@@ -567,15 +673,32 @@ impl Trainer {
     /// One full-batch Adam iteration. The test loss is measured (at the parameters before the
     /// update) every `eval_every` iterations and recorded with the training loss.
     pub fn step(&mut self) -> StepOutcome {
-        let loss = self.train.evaluate(&self.model, Some(&mut self.grad));
+        let mut loss = self.train.evaluate(&self.model, Some(&mut self.grad));
+        let l2 = self.config.training.l2;
+        if l2 > 0.0 {
+            let params = self.model.params();
+            for (i, g) in self.grad.iter_mut().enumerate() {
+                if self.net_mask[i] {
+                    *g += l2 * params[i];
+                    loss += 0.5 * l2 * params[i] * params[i];
+                }
+            }
+        }
         let bad = self.grad.iter().filter(|g| !g.is_finite()).count();
         if !loss.is_finite() || bad > 0 {
             return StepOutcome::NonFinite { train_loss: loss, bad_gradients: bad };
         }
         let lr = self.config.learning_rate(self.iteration);
-        let test_loss = if self.iteration % self.config.training.eval_every == 0 { Some(self.test_loss()) } else { None };
-        self.history.push(LossRecord { iteration: self.iteration, train_loss: loss, test_loss, learning_rate: lr });
-        self.adam.step(self.model.params_mut(), &self.grad, lr);
+        let test_loss =
+            if self.iteration.is_multiple_of(self.config.training.eval_every) { Some(self.test_loss()) } else { None };
+        self.history.push(LossRecord {
+            iteration: self.iteration,
+            train_loss: loss,
+            test_loss,
+            learning_rate: lr,
+        });
+        let decay = self.config.training.weight_decay;
+        self.adam.step_decayed(self.model.params_mut(), &self.grad, lr, decay, &self.decay_mask);
         self.iteration += 1;
         StepOutcome::Updated { train_loss: loss }
     }
@@ -584,11 +707,56 @@ impl Trainer {
     pub fn record_final(&mut self) -> LossRecord {
         let train_loss = self.train_loss();
         let test_loss = Some(self.test_loss());
-        let rec = LossRecord { iteration: self.iteration, train_loss, test_loss, learning_rate: self.config.learning_rate(self.iteration) };
+        let rec = LossRecord {
+            iteration: self.iteration,
+            train_loss,
+            test_loss,
+            learning_rate: self.config.learning_rate(self.iteration),
+        };
         if self.history.last().map(|r| r.iteration) == Some(self.iteration) {
             self.history.pop();
         }
         self.history.push(rec);
         rec
     }
+}
+
+/// Floating-point operations of the matrix products of one loss (and gradient) evaluation
+/// on `windows` windows of `steps` steps with `substeps` RK4 steps each: the FLOPs of the
+/// real code path's products (2 per multiply-add), element-wise work excluded.
+///
+/// Per rate evaluation and sample, in units of a network's forward multiply-adds: a mass
+/// network runs forward + tangent (2) and cotangent (1), its reverse the cotangent reverse
+/// (1), `W^T [zdot_hat | z_hat]` (2) and the weight gradient over three passes (3); `B` runs
+/// 1 + 1 + 1; a learned potential 2 + 1 + 1 + 2.
+pub fn matmul_flops(
+    model: &ModelConfig,
+    windows: usize,
+    steps: usize,
+    substeps: usize,
+    gradient: Option<GradientMethod>,
+) -> Result<f64, TrainError> {
+    let heads = Heads::resolve(model)?;
+    let (mut fwd, mut rev) = (0usize, 0usize);
+    for b in 0..2 {
+        if let crate::neural::MassHead::Learned { net, .. } = &heads.mass[b] {
+            fwd += 3 * net.macs();
+            rev += 6 * net.macs();
+        }
+    }
+    if let crate::neural::PotHead::Learned { net, .. } = &heads.pot {
+        fwd += 2 * net.macs();
+        rev += 4 * net.macs();
+    }
+    if let crate::neural::BHead::Learned { net, .. } = &heads.b {
+        fwd += net.macs();
+        rev += 2 * net.macs();
+    }
+    let stages = (4 * substeps.max(1) * steps * windows) as f64;
+    let per_stage = match gradient {
+        None => fwd,
+        Some(GradientMethod::Backprop) => fwd + rev,
+        Some(GradientMethod::Adjoint) => 2 * fwd + rev,
+    };
+    Ok(2.0 * per_stage as f64 * stages)
 }

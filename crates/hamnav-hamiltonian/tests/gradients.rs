@@ -31,7 +31,12 @@ fn rel_err(a: &[f64], b: &[f64]) -> f64 {
     num / den
 }
 
-fn gradient(model: &NeuralHamiltonian, d: &hamnav_hamiltonian::Dataset, substeps: usize, method: GradientMethod) -> (f64, Vec<f64>) {
+fn gradient(
+    model: &NeuralHamiltonian,
+    d: &hamnav_hamiltonian::Dataset,
+    substeps: usize,
+    method: GradientMethod,
+) -> (f64, Vec<f64>) {
     let mut ev = LossEvaluator::new(model.config(), d, substeps, Some(method), Precision::F64, 2, 2).unwrap();
     let mut g = vec![0.0; model.num_params()];
     let loss = ev.evaluate(model, Some(&mut g));
@@ -41,7 +46,9 @@ fn gradient(model: &NeuralHamiltonian, d: &hamnav_hamiltonian::Dataset, substeps
 #[test]
 fn backprop_gradient_matches_finite_differences() {
     let data = simulated_dataset(2, 2, 3, 120.0, 21);
-    for (model, inputs) in [(perturbed(&hexarotor_config(5), 1, 0.3), 6), (perturbed(&general_config(4), 2, 0.3), 4)] {
+    for (model, inputs) in
+        [(perturbed(&hexarotor_config(5), 1, 0.3), 6), (perturbed(&general_config(4), 2, 0.3), 4)]
+    {
         let d = with_inputs(&data, inputs);
         let (_, g) = gradient(&model, &d, 2, GradientMethod::Backprop);
         let mut ev = LossEvaluator::new(model.config(), &d, 2, None, Precision::F64, 1, 100).unwrap();
@@ -60,7 +67,9 @@ fn backprop_gradient_matches_finite_differences() {
 #[test]
 fn adjoint_gradient_matches_finite_differences_and_converges_to_backprop() {
     let data = simulated_dataset(2, 2, 3, 120.0, 22);
-    for (model, inputs) in [(perturbed(&hexarotor_config(5), 3, 0.3), 6), (perturbed(&general_config(4), 4, 0.3), 4)] {
+    for (model, inputs) in
+        [(perturbed(&hexarotor_config(5), 3, 0.3), 6), (perturbed(&general_config(4), 4, 0.3), 4)]
+    {
         let d = with_inputs(&data, inputs);
         let mut diffs = Vec::new();
         for substeps in [1, 2, 4, 8] {
@@ -90,13 +99,24 @@ fn gradient_does_not_depend_on_threads_and_f32_is_close() {
     let model = perturbed(&hexarotor_config(8), 5, 0.3);
     let mut results = Vec::new();
     for threads in [1, 2] {
-        let mut ev = LossEvaluator::new(model.config(), &d, 1, Some(GradientMethod::Backprop), Precision::F64, threads, 2).unwrap();
+        let mut ev = LossEvaluator::new(
+            model.config(),
+            &d,
+            1,
+            Some(GradientMethod::Backprop),
+            Precision::F64,
+            threads,
+            2,
+        )
+        .unwrap();
         let mut g = vec![0.0; model.num_params()];
         let l = ev.evaluate(&model, Some(&mut g));
         results.push((l, g));
     }
     assert_eq!(results[0], results[1]);
-    let mut ev = LossEvaluator::new(model.config(), &d, 1, Some(GradientMethod::Backprop), Precision::F32, 2, 2).unwrap();
+    let mut ev =
+        LossEvaluator::new(model.config(), &d, 1, Some(GradientMethod::Backprop), Precision::F32, 2, 2)
+            .unwrap();
     let mut g32 = vec![0.0; model.num_params()];
     ev.evaluate(&model, Some(&mut g32));
     let e = rel_err(&g32, &results[0].1);

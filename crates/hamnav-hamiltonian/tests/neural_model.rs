@@ -6,8 +6,8 @@ mod common;
 
 use common::*;
 use hamnav_hamiltonian::{
-    Dynamics, GradientMethod, HamiltonianModel, Integrator, LossEvaluator, ModelTerms, NeuralHamiltonian, Precision,
-    VelocityState,
+    Dynamics, GradientMethod, HamiltonianModel, Integrator, LossEvaluator, ModelTerms, NeuralHamiltonian,
+    Precision, VelocityState,
 };
 use hamnav_lie::Vector12;
 use hamnav_lie::nalgebra::{Matrix6, Vector6};
@@ -15,7 +15,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn models() -> Vec<NeuralHamiltonian> {
-    vec![perturbed(&hexarotor_config(6), 1, 0.3), perturbed(&general_config(4), 2, 0.4), perturbed(&general_config(6), 3, 0.4)]
+    vec![
+        perturbed(&hexarotor_config(6), 1, 0.3),
+        perturbed(&general_config(4), 2, 0.4),
+        perturbed(&general_config(6), 3, 0.4),
+    ]
 }
 
 fn terms(m: &NeuralHamiltonian, q: &Vector12) -> ModelTerms {
@@ -146,18 +150,28 @@ fn reference_loss(model: &NeuralHamiltonian, d: &hamnav_hamiltonian::Dataset, su
 #[test]
 fn batched_engine_loss_matches_the_one_sample_path() {
     let data = simulated_dataset(2, 3, 4, 120.0, 9);
-    for (model, inputs) in [(perturbed(&hexarotor_config(6), 1, 0.3), 6), (perturbed(&general_config(4), 2, 0.4), 4)] {
+    for (model, inputs) in
+        [(perturbed(&hexarotor_config(6), 1, 0.3), 6), (perturbed(&general_config(4), 2, 0.4), 4)]
+    {
         let d = with_inputs(&data, inputs);
         for substeps in [1, 3] {
             let reference = reference_loss(&model, &d, substeps);
             for (threads, chunk) in [(1, 100), (2, 2)] {
-                let mut ev =
-                    LossEvaluator::new(model.config(), &d, substeps, Some(GradientMethod::Backprop), Precision::F64, threads, chunk)
-                        .unwrap();
+                let mut ev = LossEvaluator::new(
+                    model.config(),
+                    &d,
+                    substeps,
+                    Some(GradientMethod::Backprop),
+                    Precision::F64,
+                    threads,
+                    chunk,
+                )
+                .unwrap();
                 let loss = ev.evaluate(&model, None);
                 assert!((loss - reference).abs() <= 1e-10 * reference, "{loss} vs {reference}");
             }
-            let mut ev = LossEvaluator::new(model.config(), &d, substeps, None, Precision::F32, 1, 100).unwrap();
+            let mut ev =
+                LossEvaluator::new(model.config(), &d, substeps, None, Precision::F32, 1, 100).unwrap();
             let loss32 = ev.evaluate(&model, None);
             assert!((loss32 - reference).abs() <= 1e-4 * reference, "f32 {loss32} vs {reference}");
         }

@@ -1,10 +1,130 @@
 //! `hamnav bench`: performance experiments.
+//!
+//! `hamnav bench train` measures seconds per training iteration (full-batch loss and
+//! gradient, the real code path of section 3.1's training) for the default and the
+//! paper-sized configuration on the paper's dataset (432 windows, N = 5), the achieved
+//! matrix-product GFLOP/s (FLOPs counted by [`hamnav_hamiltonian::matmul_flops`] for the
+//! products the engine really runs) and the measured peak of a large matrix product on the
+//! same machine in the same run.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use hamnav_hamiltonian::{
+    Dataset, LossEvaluator, NeuralHamiltonian, Precision, matmul_flops, matmul_peak_gflops,
+};
+
+use crate::train::{DEFAULT_DATA, find_upwards, read_config};
+
+/// What to benchmark.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum What {
+    /// Seconds per training iteration and GFLOP/s of both training configurations.
+    Train,
+}
 
 /// Options of this command.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The experiment.
+    #[arg(value_enum)]
+    pub what: What,
+    /// The training dataset.
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_DATA)]
+    pub data: PathBuf,
+    /// Configurations to measure [default: configs/train.toml and configs/train-paper.toml].
+    #[arg(long, value_name = "FILE")]
+    pub config: Vec<PathBuf>,
+    /// Minimum measured iterations per configuration.
+    #[arg(long, default_value_t = 3)]
+    pub iterations: usize,
+    /// Minimum measuring time per configuration, s.
+    #[arg(long, default_value_t = 5.0)]
+    pub min_time_s: f64,
+}
 
 /// Runs the command.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this command is not implemented yet")
+pub fn run(args: Args) -> Result<()> {
+    match args.what {
+        What::Train => bench_train(&args),
+    }
+}
+
+fn bench_train(args: &Args) -> Result<()> {
+    let configs: Vec<PathBuf> = if args.config.is_empty() {
+        ["configs/train.toml", "configs/train-paper.toml"]
+            .iter()
+            .map(|c| find_upwards(c).with_context(|| format!("{c} not found (pass --config)")))
+            .collect::<Result<_>>()?
+    } else {
+        args.config.clone()
+    };
+    let data = Dataset::read(&args.data).with_context(|| {
+        format!("reading {} (run `cargo xtask generate-data` first)", args.data.display())
+    })?;
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("dataset {}: {} windows, N = {}", args.data.display(), data.len(), data.steps());
+    println!(
+        "load average before the run: {}",
+        load.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+    );
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let peak1 = matmul_peak_gflops(1024, 1, false, 5);
+    let peak = matmul_peak_gflops(1024, threads, false, 5);
+    let peak32 = matmul_peak_gflops(1024, threads, true, 5);
+    println!(
+        "matmul peak (faer, 1024^3): f64 {peak1:.1} GFLOP/s on 1 thread, {peak:.1} GFLOP/s on {threads} threads; f32 {peak32:.1} GFLOP/s on {threads} threads"
+    );
+    println!(
+        "{:<34} {:>9} {:>8} {:>11} {:>10} {:>9} {:>8}",
+        "config", "precision", "params", "s/iteration", "GFLOP/iter", "GFLOP/s", "of peak"
+    );
+    for path in &configs {
+        let config = read_config(path)?;
+        let t = &config.training;
+        let mut precisions = vec![t.precision];
+        let other = if t.precision == Precision::F64 { Precision::F32 } else { Precision::F64 };
+        precisions.push(other);
+        for precision in precisions {
+            let model = NeuralHamiltonian::new(&config.model, config.seed)?;
+            let mut ev = LossEvaluator::new(
+                &config.model,
+                &data,
+                t.substeps,
+                Some(t.gradient),
+                precision,
+                t.threads,
+                t.chunk_windows,
+            )?;
+            let mut g = vec![0.0; model.num_params()];
+            ev.evaluate(&model, Some(&mut g));
+            let start = Instant::now();
+            let mut n = 0;
+            while n < args.iterations || start.elapsed().as_secs_f64() < args.min_time_s {
+                ev.evaluate(&model, Some(&mut g));
+                n += 1;
+            }
+            let s = start.elapsed().as_secs_f64() / n as f64;
+            let flops = matmul_flops(&config.model, data.len(), data.steps(), t.substeps, Some(t.gradient))?;
+            let achieved = flops / s / 1e9;
+            let p = if precision == Precision::F32 { peak32 } else { peak };
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("?");
+            let tag = if precision == t.precision { "" } else { " (alt)" };
+            println!(
+                "{:<34} {:>9} {:>8} {:>11.4} {:>10.2} {:>9.1} {:>7.0}%",
+                format!("{name}{tag}"),
+                format!("{precision:?}").to_lowercase(),
+                model.num_params(),
+                s,
+                flops / 1e9,
+                achieved,
+                100.0 * achieved / p
+            );
+        }
+    }
+    println!(
+        "reference (PyTorch, f64, paper sizes, adjoint): 8.5 s/iteration on this kind of machine; target <= 1.7 s/iteration"
+    );
+    Ok(())
 }

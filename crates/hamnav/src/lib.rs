@@ -7,4 +7,5 @@ pub mod foxglove;
 pub mod generate;
 pub mod import;
 pub mod navigate;
+pub mod plot;
 pub mod train;

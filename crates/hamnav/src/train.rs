@@ -1,10 +1,511 @@
-//! `hamnav train`: training the SE(3) Hamiltonian neural ODE (paper section 3).
+//! `hamnav train`: training the SE(3) Hamiltonian neural ODE of paper section 3 on a dataset.
+//!
+//! Reads `configs/train.toml` (or `--config`), the train/test MCAP datasets, trains with
+//! full-batch Adam showing a progress bar, and writes into the run folder (`--out`):
+//! `loss_log.csv`, checkpoints (`model.safetensors`, `optimizer.safetensors`,
+//! `checkpoint.json`, written atomically every `checkpoint_every` iterations and at the end),
+//! `metrics.json`, and the plots of section 3.2 (loss curve, learned `J^-1` and `B` along a
+//! test flight after the best scale, open-loop rollouts of held-out flights), PNG and SVG.
+//! `--resume` continues a stopped run exactly; Ctrl-C saves a checkpoint before exiting; a
+//! non-finite loss or gradient stops with a message and keeps the last good checkpoint.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use hamnav_hamiltonian::{
+    CHECKPOINT_JSON, Dataset, Evaluation, Flight, HamiltonianModel, LossRecord, NeuralHamiltonian, RigidBody,
+    StepOutcome, TrainConfig, Trainer, evaluate_model, flights_from_windows, load_checkpoint, rollout_pair,
+    save_checkpoint, write_atomic,
+};
+use nalgebra::Matrix3;
+use serde::Serialize;
+
+use crate::plot::{Figure, Panel, Series};
+
+/// The default configuration file, looked up in the working directory and its parents.
+pub const DEFAULT_CONFIG: &str = "configs/train.toml";
+/// The default training data (the `generate-data` output); the test file is its `-test` twin.
+pub const DEFAULT_DATA: &str = "datasets/hexarotor-train.mcap";
 
 /// Options of this command.
-#[derive(Debug, clap::Args)]
-pub struct Args {}
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// The configuration (TOML) [default: configs/train.toml, looked up in the working
+    /// directory and its parents; with --resume, the checkpoint's own].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The training dataset; the test dataset is the same path with `-train` replaced by
+    /// `-test` (or --test-data).
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_DATA)]
+    pub data: PathBuf,
+    /// The test dataset [default: --data with `-train` replaced by `-test`].
+    #[arg(long, value_name = "FILE")]
+    pub test_data: Option<PathBuf>,
+    /// The run folder.
+    #[arg(long, value_name = "DIR", default_value = "runs/train")]
+    pub out: PathBuf,
+    /// Continue the run in --out from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop (with a checkpoint, as Ctrl-C does) after this many iterations of this
+    /// invocation.
+    #[arg(long, value_name = "N")]
+    pub stop_after: Option<u64>,
+    /// No progress bar (also when stderr is not a terminal).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// How a training invocation ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RunOutcome {
+    /// All iterations done; metrics and plots written.
+    Finished(Box<Metrics>),
+    /// Stopped early (Ctrl-C or --stop-after) after saving a checkpoint.
+    Stopped {
+        /// Iterations completed.
+        iteration: u64,
+    },
+    /// A non-finite loss or gradient: stopped without updating; the last good checkpoint is
+    /// kept.
+    NonFinite {
+        /// The iteration whose loss or gradient was not finite.
+        iteration: u64,
+        /// The last checkpointed iteration.
+        last_checkpoint: Option<u64>,
+    },
+}
+
+/// `metrics.json`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Iterations completed.
+    pub iterations: u64,
+    /// Training loss at the final parameters (sum over windows and steps).
+    pub final_train_loss: f64,
+    /// Test loss at the final parameters (sum over windows and steps).
+    pub final_test_loss: f64,
+    /// Max over every test flight of the relative Frobenius error of the scaled `J^-1`.
+    pub j_inv_rel_err: f64,
+    /// Max over every test flight of the relative Frobenius error of the scaled `B`.
+    pub b_rel_err: Option<f64>,
+    /// Max position error of the open-loop rollouts of held-out flights, m.
+    pub rollout_pos_err_m: f64,
+    /// Max attitude error of those rollouts, degrees.
+    pub rollout_att_err_deg: f64,
+    /// Rollout length, s.
+    pub rollout_s: f64,
+    /// Wall time of this invocation, s.
+    pub wall_s: f64,
+    /// Training wall time per iteration in this invocation, s.
+    pub s_per_iter: f64,
+    /// Learned parameters.
+    pub params: usize,
+    /// Fitted scale of the angular block (`J^-1 -> g J^-1`, torque rows of B / g).
+    pub gamma_angular: f64,
+    /// Fitted scale of the linear block (1 when the mass is known).
+    pub gamma_linear: f64,
+    /// Relative error of the scaled linear block of `M^-1` (0 when known).
+    pub m_inv_linear_rel_err: f64,
+    /// Windows in the training and test sets.
+    pub train_windows: usize,
+    /// Windows in the test set.
+    pub test_windows: usize,
+    /// SHA-256 of the train and test data.
+    pub dataset_hash: String,
+    /// The full evaluation (per flight).
+    pub evaluation: Evaluation,
+}
+
+/// Looks `rel` up in the working directory and its parents.
+pub fn find_upwards(rel: &str) -> Option<PathBuf> {
+    let mut dir = std::env::current_dir().ok()?;
+    loop {
+        let p = dir.join(rel);
+        if p.exists() {
+            return Some(p);
+        }
+        if !dir.pop() {
+            return None;
+        }
+    }
+}
+
+/// Reads a training configuration file.
+pub fn read_config(path: &Path) -> Result<TrainConfig> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let config: TrainConfig = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    config.validate().with_context(|| format!("in {}", path.display()))?;
+    Ok(config)
+}
+
+fn test_path(args: &Args) -> PathBuf {
+    if let Some(p) = &args.test_data {
+        return p.clone();
+    }
+    let name = args.data.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let test =
+        if name.contains("-train") { name.replacen("-train", "-test", 1) } else { format!("test-{name}") };
+    args.data.with_file_name(test)
+}
+
+fn read_dataset(path: &Path) -> Result<Dataset> {
+    Dataset::read(path).with_context(|| format!("reading dataset {}", path.display()))
+}
+
+/// Runs a training invocation; `stop` is polled between iterations (Ctrl-C).
+pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
+    let started = Instant::now();
+    let train = read_dataset(&args.data)?;
+    let test_file = test_path(args);
+    let test = read_dataset(&test_file)?;
+    let ckpt_json = args.out.join(CHECKPOINT_JSON);
+    let mut trainer = if args.resume {
+        let ckpt =
+            load_checkpoint(&args.out).with_context(|| format!("resuming from {}", args.out.display()))?;
+        let config = match &args.config {
+            Some(p) => read_config(p)?,
+            None => ckpt.meta.config.clone(),
+        };
+        Trainer::from_checkpoint(config, ckpt, &train, &test).with_context(|| {
+            format!("resuming {} on {} and {}", args.out.display(), args.data.display(), test_file.display())
+        })?
+    } else {
+        if ckpt_json.exists() {
+            bail!(
+                "{} already holds a training run: pass --resume to continue it or choose another --out",
+                args.out.display()
+            );
+        }
+        let path = match &args.config {
+            Some(p) => p.clone(),
+            None => find_upwards(DEFAULT_CONFIG)
+                .with_context(|| format!("{DEFAULT_CONFIG} not found (pass --config)"))?,
+        };
+        let config = read_config(&path)?;
+        Trainer::new(config, &train, &test).with_context(|| {
+            format!("setting up training on {} and {}", args.data.display(), test_file.display())
+        })?
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let total = trainer.config().training.iterations;
+    let every = trainer.config().training.checkpoint_every;
+    let show = !args.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let bar = if show { indicatif::ProgressBar::new(total) } else { indicatif::ProgressBar::hidden() };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} it  {msg}  [{elapsed_precise} < {eta_precise}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_position(trainer.iteration());
+    let mut last_checkpoint = args.resume.then(|| trainer.iteration());
+    let mut test_loss = trainer.history().iter().rev().find_map(|r| r.test_loss);
+    let loop_start = Instant::now();
+    let first = trainer.iteration();
+    let mut this_run = 0u64;
+    while !trainer.finished() {
+        if stop.load(Ordering::SeqCst) || args.stop_after.is_some_and(|n| this_run >= n) {
+            save_checkpoint(&args.out, &trainer)?;
+            write_loss_log(&args.out, trainer.history())?;
+            bar.abandon();
+            eprintln!(
+                "stopped at iteration {}; checkpoint saved in {} (continue with --resume)",
+                trainer.iteration(),
+                args.out.display()
+            );
+            return Ok(RunOutcome::Stopped { iteration: trainer.iteration() });
+        }
+        match trainer.step() {
+            StepOutcome::Updated { train_loss } => {
+                if let Some(t) = trainer.history().last().and_then(|r| r.test_loss) {
+                    test_loss = Some(t);
+                }
+                bar.set_position(trainer.iteration());
+                bar.set_message(format!(
+                    "train {train_loss:.4e}  test {}",
+                    test_loss.map_or("-".into(), |t| format!("{t:.4e}"))
+                ));
+            }
+            StepOutcome::NonFinite { train_loss, bad_gradients } => {
+                write_loss_log(&args.out, trainer.history())?;
+                bar.abandon();
+                eprintln!(
+                    "error: iteration {}: the training loss is {train_loss} with {bad_gradients} non-finite gradient entries; \
+                     training stopped. {}",
+                    trainer.iteration(),
+                    match last_checkpoint {
+                        Some(i) => format!(
+                            "The last good checkpoint (iteration {i}) in {} is kept.",
+                            args.out.display()
+                        ),
+                        None => "No checkpoint had been written yet.".to_string(),
+                    }
+                );
+                return Ok(RunOutcome::NonFinite { iteration: trainer.iteration(), last_checkpoint });
+            }
+        }
+        this_run += 1;
+        if trainer.iteration() % every == 0 && !trainer.finished() {
+            save_checkpoint(&args.out, &trainer)?;
+            write_loss_log(&args.out, trainer.history())?;
+            last_checkpoint = Some(trainer.iteration());
+        }
+    }
+    let train_s = loop_start.elapsed().as_secs_f64();
+    let iterations_run = trainer.iteration() - first;
+    let final_rec = trainer.record_final();
+    save_checkpoint(&args.out, &trainer)?;
+    write_loss_log(&args.out, trainer.history())?;
+    bar.finish_and_clear();
+    let config = trainer.config().clone();
+    let truth = config.evaluation.truth.rigid_body()?;
+    let evaluation = evaluate_model(
+        trainer.model(),
+        &truth,
+        &test,
+        config.evaluation.rollout_s,
+        config.evaluation.rollout,
+    )
+    .context("evaluating the learned model on the test flights")?;
+    let flights = flights_from_windows(&test)?;
+    write_plots(&args.out, trainer.history(), trainer.model(), &truth, &flights, &evaluation, &config)?;
+    let metrics = Metrics {
+        iterations: trainer.iteration(),
+        final_train_loss: final_rec.train_loss,
+        final_test_loss: final_rec.test_loss.unwrap_or(f64::NAN),
+        j_inv_rel_err: evaluation.j_inv_rel_err,
+        b_rel_err: evaluation.b_rel_err,
+        rollout_pos_err_m: evaluation.rollout_pos_err_m,
+        rollout_att_err_deg: evaluation.rollout_att_err_deg,
+        rollout_s: config.evaluation.rollout_s,
+        wall_s: started.elapsed().as_secs_f64(),
+        s_per_iter: if iterations_run > 0 { train_s / iterations_run as f64 } else { 0.0 },
+        params: trainer.model().num_params(),
+        gamma_angular: evaluation.scale.angular,
+        gamma_linear: evaluation.scale.linear,
+        m_inv_linear_rel_err: evaluation.m_inv_linear_rel_err,
+        train_windows: train.len(),
+        test_windows: test.len(),
+        dataset_hash: trainer.dataset_hash().to_string(),
+        evaluation,
+    };
+    let json = serde_json::to_vec_pretty(&metrics)?;
+    write_atomic(&args.out.join("metrics.json"), &json)?;
+    Ok(RunOutcome::Finished(Box::new(metrics)))
+}
+
+/// Writes `loss_log.csv` (atomically).
+pub fn write_loss_log(dir: &Path, history: &[LossRecord]) -> Result<()> {
+    let mut s = String::from("iteration,train_loss,test_loss,learning_rate\n");
+    for r in history {
+        let t = r.test_loss.map_or(String::new(), |t| format!("{t:e}"));
+        s.push_str(&format!("{},{:e},{},{:e}\n", r.iteration, r.train_loss, t, r.learning_rate));
+    }
+    write_atomic(&dir.join("loss_log.csv"), s.as_bytes())?;
+    Ok(())
+}
+
+fn write_plots(
+    dir: &Path,
+    history: &[LossRecord],
+    model: &NeuralHamiltonian,
+    truth: &RigidBody,
+    flights: &[Flight],
+    evaluation: &Evaluation,
+    config: &TrainConfig,
+) -> Result<()> {
+    // Loss curve (paper Fig. 2c).
+    let train: Vec<(f64, f64)> = history.iter().map(|r| (r.iteration as f64, r.train_loss)).collect();
+    let test: Vec<(f64, f64)> =
+        history.iter().filter_map(|r| r.test_loss.map(|t| (r.iteration as f64, t))).collect();
+    Figure::new(
+        vec![Panel {
+            title: "Training loss (sum over windows and steps)".into(),
+            x_label: "iteration".into(),
+            y_label: "loss".into(),
+            log_y: true,
+            series: vec![Series::line("train", 0, train), Series::line("test", 1, test)],
+            ..Default::default()
+        }],
+        1,
+    )
+    .save(&dir.join("loss"))?;
+    let Some(flight) = flights.first() else { return Ok(()) };
+    // Learned J^-1 and B along a test flight after the best scale (paper Fig. 2d-e).
+    let t0 = flight.t_s[0];
+    let j_true: Matrix3<f64> = truth.m_inv().fixed_view::<3, 3>(3, 3).into_owned();
+    let mut diag = Vec::new();
+    let mut off = Vec::new();
+    let names = ["x", "y", "z"];
+    for (k, (i, j)) in [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)].into_iter().enumerate() {
+        let pts: Vec<(f64, f64)> = flight
+            .t_s
+            .iter()
+            .zip(&flight.states)
+            .map(|(t, x)| {
+                let m = model.inverse_mass(&x.q);
+                let jb = evaluation.scale.block(1, &m.fixed_view::<3, 3>(3, 3).into_owned());
+                (t - t0, jb[(i, j)])
+            })
+            .collect();
+        let t_end = flight.t_s[flight.t_s.len() - 1] - t0;
+        let truth_line = vec![(0.0, j_true[(i, j)]), (t_end, j_true[(i, j)])];
+        let label = format!("J^-1 {}{}", names[i], names[j]);
+        let target = if k < 3 { &mut diag } else { &mut off };
+        target.push(Series::line(label, k % 3, pts));
+        target.push(Series::dashed(if k == 0 || k == 3 { "truth" } else { "" }, 7, truth_line));
+    }
+    let gamma = evaluation.scale.angular;
+    Figure::new(
+        vec![
+            Panel {
+                title: format!(
+                    "Learned J^-1 (diagonal) x gamma = {gamma:.4e}, test flight {}",
+                    flight.flight
+                ),
+                x_label: "t (s)".into(),
+                y_label: "1/(kg m^2)".into(),
+                series: diag,
+                ..Default::default()
+            },
+            Panel {
+                title: "Learned J^-1 (off-diagonal), scaled".into(),
+                x_label: "t (s)".into(),
+                y_label: "1/(kg m^2)".into(),
+                series: off,
+                ..Default::default()
+            },
+        ],
+        2,
+    )
+    .save(&dir.join("inverse_inertia"))?;
+    if model.input_dim() == 6 {
+        let bs: Vec<_> =
+            flight.states.iter().map(|x| evaluation.scale.input_matrix(&model.input_matrix(&x.q))).collect();
+        let t_end = flight.t_s[flight.t_s.len() - 1] - t0;
+        let mut diag = Vec::new();
+        let mut off = Vec::new();
+        for i in 0..6 {
+            for j in 0..6 {
+                let pts: Vec<(f64, f64)> =
+                    flight.t_s.iter().zip(&bs).map(|(t, b)| (t - t0, b[(i, j)])).collect();
+                if i == j {
+                    diag.push(Series::line(format!("B{i}{i}"), i, pts));
+                } else {
+                    off.push(Series::line(if off.is_empty() { "off-diagonal entries" } else { "" }, 0, pts));
+                }
+            }
+        }
+        diag.push(Series::dashed("truth", 7, vec![(0.0, 1.0), (t_end, 1.0)]));
+        off.push(Series::dashed("truth", 7, vec![(0.0, 0.0), (t_end, 0.0)]));
+        Figure::new(
+            vec![
+                Panel {
+                    title: "Learned B (diagonal), torque rows / gamma".into(),
+                    x_label: "t (s)".into(),
+                    y_label: "B_ii".into(),
+                    series: diag,
+                    ..Default::default()
+                },
+                Panel {
+                    title: "Learned B (off-diagonal), scaled".into(),
+                    x_label: "t (s)".into(),
+                    y_label: "B_ij".into(),
+                    series: off,
+                    ..Default::default()
+                },
+            ],
+            2,
+        )
+        .save(&dir.join("input_matrix"))?;
+    }
+    // Open-loop rollouts of held-out flights: learned model vs the true model and the data.
+    let mut panels = Vec::new();
+    for f in flights.iter().take(3) {
+        let (pre, learned, true_states) =
+            rollout_pair(model, truth, f, config.evaluation.rollout_s, config.evaluation.rollout)?;
+        let t0 = pre.t_s[0];
+        let mut pos = Vec::new();
+        let mut att = Vec::new();
+        for (k, axis) in names.iter().enumerate() {
+            let series = |states: &[hamnav_hamiltonian::VelocityState]| -> Vec<(f64, f64)> {
+                pre.t_s.iter().zip(states).map(|(t, x)| (t - t0, x.q[k])).collect()
+            };
+            pos.push(Series::line(format!("{axis} learned"), k, series(&learned)));
+            pos.push(Series::dashed(if k == 0 { "true model" } else { "" }, 7, series(&true_states)));
+            let rotvec = |states: &[hamnav_hamiltonian::VelocityState]| -> Vec<(f64, f64)> {
+                pre.t_s
+                    .iter()
+                    .zip(states)
+                    .map(|(t, x)| {
+                        let r = hamnav_lie::project_to_so3(&x.rotation()).unwrap_or_else(|| x.rotation());
+                        (t - t0, hamnav_lie::so3_log(&r)[k].to_degrees())
+                    })
+                    .collect()
+            };
+            att.push(Series::line(format!("{axis} learned"), k, rotvec(&learned)));
+            att.push(Series::dashed(if k == 0 { "true model" } else { "" }, 7, rotvec(&true_states)));
+        }
+        panels.push(Panel {
+            title: format!("Flight {}: position, open loop", pre.flight),
+            x_label: "t (s)".into(),
+            y_label: "m".into(),
+            series: pos,
+            ..Default::default()
+        });
+        panels.push(Panel {
+            title: format!("Flight {}: rotation vector log(R)", pre.flight),
+            x_label: "t (s)".into(),
+            y_label: "deg".into(),
+            series: att,
+            ..Default::default()
+        });
+    }
+    Figure::new(panels, 2).save(&dir.join("rollouts"))?;
+    Ok(())
+}
 
 /// Runs the command.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this command is not implemented yet")
+pub fn run(args: Args) -> Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // Ctrl-C: finish the current iteration, save, exit.
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
+            .context("installing the Ctrl-C handler")?;
+    }
+    match run_training(&args, &stop)? {
+        RunOutcome::Finished(m) => {
+            println!(
+                "trained {} iterations ({} params) in {:.1} s ({:.4} s/iteration)\n\
+                 final loss: train {:.4e}, test {:.4e}\n\
+                 scaled J^-1 error {:.3}%, B error {}, gamma {:.4e}\n\
+                 {:.1}-s open-loop rollouts of {} held-out flights: position {:.2} mm, attitude {:.3} deg (max)\n\
+                 results in {}",
+                m.iterations,
+                m.params,
+                m.wall_s,
+                m.s_per_iter,
+                m.final_train_loss,
+                m.final_test_loss,
+                100.0 * m.j_inv_rel_err,
+                m.b_rel_err.map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b)),
+                m.gamma_angular,
+                m.rollout_s,
+                m.evaluation.flights.len(),
+                1e3 * m.rollout_pos_err_m,
+                m.rollout_att_err_deg,
+                args.out.display()
+            );
+            Ok(())
+        }
+        RunOutcome::Stopped { .. } => std::process::exit(130),
+        RunOutcome::NonFinite { iteration, .. } => {
+            bail!("training diverged at iteration {iteration} (non-finite loss or gradient)")
+        }
+    }
 }

@@ -3,8 +3,8 @@
 #![allow(dead_code)]
 
 use hamnav_hamiltonian::{
-    Dataset, Dynamics, InputMatrixConfig, Integrator, MassBlockConfig, ModelConfig, NeuralHamiltonian, PotentialConfig,
-    RigidBody, VelocityState, Window,
+    Dataset, Dynamics, InputMatrixConfig, Integrator, MassBlockConfig, ModelConfig, NeuralHamiltonian,
+    PotentialConfig, RigidBody, VelocityState, Window,
 };
 use hamnav_lie::nalgebra::{Vector3, Vector6};
 use hamnav_lie::{coords_from_pose, so3_exp};
@@ -20,10 +20,26 @@ pub fn hexarotor_config(hidden: usize) -> ModelConfig {
 pub fn general_config(inputs: usize) -> ModelConfig {
     ModelConfig {
         inputs,
-        linear_mass: MassBlockConfig::Learned { hidden: vec![5, 4], scale: 2.0, epsilon: 0.05, init_output_gain: 0.5 },
-        angular_mass: MassBlockConfig::Learned { hidden: vec![6], scale: 3.0, epsilon: 0.02, init_output_gain: 0.5 },
+        linear_mass: MassBlockConfig::Learned {
+            hidden: vec![5, 4],
+            scale: 2.0,
+            epsilon: 0.05,
+            init_output_gain: 0.5,
+        },
+        angular_mass: MassBlockConfig::Learned {
+            hidden: vec![6],
+            scale: 3.0,
+            epsilon: 0.02,
+            init_output_gain: 0.5,
+        },
         potential: PotentialConfig::Learned { hidden: vec![4, 3], scale: 0.5, init_output_gain: 0.5 },
-        input_matrix: InputMatrixConfig::Learned { hidden: vec![5], scale: 1.5, init_output_gain: 0.5 },
+        input_matrix: InputMatrixConfig::Learned {
+            hidden: vec![5],
+            scale: 1.5,
+            init_output_gain: 0.5,
+            normalized: true,
+            control_rms: Some((0..inputs).map(|j| 0.1 + 0.05 * j as f64).collect()),
+        },
     }
 }
 
@@ -50,7 +66,13 @@ pub fn random_state(rng: &mut ChaCha8Rng, scale: f64) -> VelocityState {
 
 /// `flights` simulated flights of `windows_per_flight` contiguous windows of `steps` samples
 /// at `rate_hz`, each window under a constant random control near hover (6 inputs).
-pub fn simulated_dataset(flights: u32, windows_per_flight: u32, steps: usize, rate_hz: f64, seed: u64) -> Dataset {
+pub fn simulated_dataset(
+    flights: u32,
+    windows_per_flight: u32,
+    steps: usize,
+    rate_hz: f64,
+    seed: u64,
+) -> Dataset {
     let body = RigidBody::paper_hexarotor();
     let mut dynamics = Dynamics::new(&body);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

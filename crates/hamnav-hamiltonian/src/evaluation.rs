@@ -1,0 +1,253 @@
+//! Evaluation of a learned model against the known truth (section 3.2): the learned
+//! `J^-1(q)` and `B(q)` along held-out flights after the best scale (the scale ambiguity of
+//! section 3.2), and open-loop rollouts of held-out flights under their recorded controls.
+//!
+//! Scale ambiguity, worked out: for the true rigid body (isotropic mass, `U = m g z`) the
+//! angular equation is `w' = J^-1 (J w x w + B_w u)`, unchanged by `J^-1 -> g J^-1` with the
+//! torque rows `B_w -> B_w / g`; the linear equation does not involve `J`. So with a known
+//! mass only the angular block is ambiguous: we fit one `g_w` and compare `g_w J_theta^-1`
+//! with `J^-1` and `B_theta` with rows 3..6 divided by `g_w` with `B`. When the linear block
+//! is learned too, `g_v` does the same for the linear block and rows 0..3 (and the potential,
+//! which the metrics do not compare). Each `g` minimizes the summed squared relative
+//! Frobenius errors of its block and its rows of `B` over every test sample.
+
+use nalgebra::{Dyn, Matrix3, OMatrix, U6};
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::Dataset;
+use crate::dynamics::VelocityState;
+use crate::model::HamiltonianModel;
+use crate::neural::{MassHead, NeuralHamiltonian};
+use crate::rigid_body::RigidBody;
+use crate::rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
+use crate::train_error::TrainError;
+
+/// The fitted scales of the two blocks of `M^-1` (1 for a known block).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScaleFit {
+    /// Scale of the linear block (`A_v -> g_v A_v`, force rows of `B` divided by `g_v`).
+    pub linear: f64,
+    /// Scale of the angular block (`J^-1 -> g_w J^-1`, torque rows of `B` divided by `g_w`).
+    pub angular: f64,
+}
+
+impl ScaleFit {
+    /// The scaled linear (0) or angular (1) block.
+    pub fn block(&self, b: usize, a: &Matrix3<f64>) -> Matrix3<f64> {
+        a * if b == 0 { self.linear } else { self.angular }
+    }
+
+    /// The scaled input matrix.
+    pub fn input_matrix(&self, b: &OMatrix<f64, U6, Dyn>) -> OMatrix<f64, U6, Dyn> {
+        let mut s = b.clone();
+        for i in 0..6 {
+            let g = if i < 3 { self.linear } else { self.angular };
+            for j in 0..s.ncols() {
+                s[(i, j)] /= g;
+            }
+        }
+        s
+    }
+}
+
+/// Per held-out flight results.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FlightEvaluation {
+    /// The flight.
+    pub flight: u32,
+    /// Max over the flight's samples of `|g J_theta^-1 - J^-1|_F / |J^-1|_F`.
+    pub j_inv_rel_err: f64,
+    /// Max over the samples of `|B_theta scaled - B|_F / |B|_F` (None when B is not 6 x 6).
+    pub b_rel_err: Option<f64>,
+    /// Max position error of the open-loop rollout, m.
+    pub rollout_pos_err_m: f64,
+    /// Max attitude error of the open-loop rollout, degrees.
+    pub rollout_att_err_deg: f64,
+    /// Rollout length, s.
+    pub rollout_s: f64,
+}
+
+/// The evaluation of a learned model on held-out flights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// The fitted scales.
+    pub scale: ScaleFit,
+    /// Max over every test flight of the relative Frobenius error of the scaled `J^-1`.
+    pub j_inv_rel_err: f64,
+    /// The same for the linear block `M_v^-1` (0 when it is known).
+    pub m_inv_linear_rel_err: f64,
+    /// Max over every test flight of the relative Frobenius error of the scaled `B`.
+    pub b_rel_err: Option<f64>,
+    /// Max position error of the 1-s open-loop rollouts, m.
+    pub rollout_pos_err_m: f64,
+    /// Max attitude error of the rollouts, degrees.
+    pub rollout_att_err_deg: f64,
+    /// Per flight.
+    pub flights: Vec<FlightEvaluation>,
+}
+
+/// Minimizes `f(g) = sum |g A_k - A*|^2 / |A*|^2 + sum |C_k / g - C*|^2 / |C*|^2` over `g > 0`.
+fn fit_scale(a: &[(Matrix3<f64>, Matrix3<f64>)], c: &[(Vec<f64>, Vec<f64>)]) -> f64 {
+    let f = |g: f64| -> f64 {
+        let fa: f64 = a.iter().map(|(ak, at)| (ak * g - at).norm_squared() / at.norm_squared()).sum();
+        let fc: f64 = c
+            .iter()
+            .map(|(ck, ct)| {
+                let n: f64 = ct.iter().map(|x| x * x).sum();
+                let e: f64 = ck.iter().zip(ct).map(|(x, y)| (x / g - y).powi(2)).sum();
+                if n > 0.0 { e / n } else { e }
+            })
+            .sum();
+        fa + fc
+    };
+    // Start from the block-only least squares, then golden-section search on log g.
+    let num: f64 = a.iter().map(|(ak, at)| ak.dot(at) / at.norm_squared()).sum();
+    let den: f64 = a.iter().map(|(ak, at)| ak.norm_squared() / at.norm_squared()).sum();
+    let g0 = if den > 0.0 && num > 0.0 { num / den } else { 1.0 };
+    let (mut lo, mut hi) = ((g0 / 10.0).ln(), (g0 * 10.0).ln());
+    let phi = 0.5 * (5f64.sqrt() - 1.0);
+    let mut x1 = hi - phi * (hi - lo);
+    let mut x2 = lo + phi * (hi - lo);
+    let (mut f1, mut f2) = (f(x1.exp()), f(x2.exp()));
+    for _ in 0..200 {
+        if f1 < f2 {
+            hi = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = hi - phi * (hi - lo);
+            f1 = f(x1.exp());
+        } else {
+            lo = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = lo + phi * (hi - lo);
+            f2 = f(x2.exp());
+        }
+    }
+    (0.5 * (lo + hi)).exp()
+}
+
+/// The rows `rows` of `B` at a state, flattened.
+fn rows_of_b(b: &OMatrix<f64, U6, Dyn>, rows: std::ops::Range<usize>) -> Vec<f64> {
+    let mut v = Vec::new();
+    for i in rows {
+        for j in 0..b.ncols() {
+            v.push(b[(i, j)]);
+        }
+    }
+    v
+}
+
+/// Fits the scales of `model` against `truth` over the states of `flights`.
+pub fn fit_scales(model: &NeuralHamiltonian, truth: &RigidBody, flights: &[Flight]) -> ScaleFit {
+    let heads = model.heads();
+    let t_minv = truth.m_inv();
+    let t_b = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(model.input_dim()));
+    let mut fit = ScaleFit { linear: 1.0, angular: 1.0 };
+    for b in 0..2 {
+        if !matches!(heads.mass[b], MassHead::Learned { .. }) {
+            continue;
+        }
+        let at: Matrix3<f64> = t_minv.fixed_view::<3, 3>(3 * b, 3 * b).into_owned();
+        let mut a = Vec::new();
+        let mut c = Vec::new();
+        for f in flights {
+            for x in &f.states {
+                let m = model.inverse_mass(&x.q);
+                a.push((m.fixed_view::<3, 3>(3 * b, 3 * b).into_owned(), at));
+                if model.input_dim() == 6 {
+                    let bm = model.input_matrix(&x.q);
+                    c.push((rows_of_b(&bm, 3 * b..3 * b + 3), rows_of_b(&t_b, 3 * b..3 * b + 3)));
+                }
+            }
+        }
+        let g = fit_scale(&a, &c);
+        if b == 0 {
+            fit.linear = g;
+        } else {
+            fit.angular = g;
+        }
+    }
+    fit
+}
+
+/// Evaluates `model` on the held-out flights of `test` against the true vehicle `truth`
+/// (`B = I` when the model has 6 inputs): scaled `J^-1`/`B` errors along every flight and
+/// open-loop rollouts of `rollout_s` seconds with the recorded controls.
+pub fn evaluate_model(
+    model: &NeuralHamiltonian,
+    truth: &RigidBody,
+    test: &Dataset,
+    rollout_s: f64,
+    method: RolloutMethod,
+) -> Result<Evaluation, TrainError> {
+    let flights = flights_from_windows(test)?;
+    if flights.is_empty() {
+        return Err(TrainError::Dataset {
+            what: "test".into(),
+            reason: "has no flight with two samples".into(),
+        });
+    }
+    let scale = fit_scales(model, truth, &flights);
+    let t_minv = truth.m_inv();
+    let t_j: Matrix3<f64> = t_minv.fixed_view::<3, 3>(3, 3).into_owned();
+    let t_v: Matrix3<f64> = t_minv.fixed_view::<3, 3>(0, 0).into_owned();
+    let six = model.input_dim() == 6;
+    let t_b = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(model.input_dim()));
+    let mut out = Vec::new();
+    let mut lin_err: f64 = 0.0;
+    for f in &flights {
+        let (mut je, mut be): (f64, f64) = (0.0, 0.0);
+        for x in &f.states {
+            let m = model.inverse_mass(&x.q);
+            let j = scale.block(1, &m.fixed_view::<3, 3>(3, 3).into_owned());
+            je = je.max((j - t_j).norm() / t_j.norm());
+            let v = scale.block(0, &m.fixed_view::<3, 3>(0, 0).into_owned());
+            lin_err = lin_err.max((v - t_v).norm() / t_v.norm());
+            if six {
+                let b = scale.input_matrix(&model.input_matrix(&x.q));
+                be = be.max((b - &t_b).norm() / t_b.norm());
+            }
+        }
+        let pre = f.prefix(rollout_s);
+        let states = rollout(model, &pre.states[0], &pre.t_s, &pre.controls, method)?;
+        let (mut pe, mut ae): (f64, f64) = (0.0, 0.0);
+        for (a, b) in states.iter().zip(&pre.states) {
+            let (dp, da) = state_errors(a, b);
+            pe = pe.max(if dp.is_finite() { dp } else { f64::INFINITY });
+            ae = ae.max(if da.is_finite() { da.to_degrees() } else { f64::INFINITY });
+        }
+        out.push(FlightEvaluation {
+            flight: f.flight,
+            j_inv_rel_err: je,
+            b_rel_err: six.then_some(be),
+            rollout_pos_err_m: pe,
+            rollout_att_err_deg: ae,
+            rollout_s: pre.t_s[pre.t_s.len() - 1] - pre.t_s[0],
+        });
+    }
+    let max = |f: &dyn Fn(&FlightEvaluation) -> f64| out.iter().map(f).fold(0.0f64, f64::max);
+    Ok(Evaluation {
+        scale,
+        j_inv_rel_err: max(&|f| f.j_inv_rel_err),
+        m_inv_linear_rel_err: lin_err,
+        b_rel_err: six.then(|| max(&|f| f.b_rel_err.unwrap_or(0.0))),
+        rollout_pos_err_m: max(&|f| f.rollout_pos_err_m),
+        rollout_att_err_deg: max(&|f| f.rollout_att_err_deg),
+        flights: out,
+    })
+}
+
+/// Rollouts of a flight prefix with the learned and the true model, for plots.
+pub fn rollout_pair(
+    model: &NeuralHamiltonian,
+    truth: &RigidBody,
+    flight: &Flight,
+    rollout_s: f64,
+    method: RolloutMethod,
+) -> Result<(Flight, Vec<VelocityState>, Vec<VelocityState>), TrainError> {
+    let pre = flight.prefix(rollout_s);
+    let learned = rollout(model, &pre.states[0], &pre.t_s, &pre.controls, method)?;
+    let true_states = rollout(truth, &pre.states[0], &pre.t_s, &pre.controls, method)?;
+    Ok((pre, learned, true_states))
+}

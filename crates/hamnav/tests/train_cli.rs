@@ -1,0 +1,281 @@
+//! `hamnav train` end to end on small simulated datasets: an interrupted and resumed run
+//! equals an uninterrupted one bit for bit, a diverging run stops on the non-finite loss and
+//! keeps its last good checkpoint, corrupt checkpoints and a dataset with the wrong control
+//! dimension give clear errors naming the file, and the run folder holds the metrics, loss
+//! log and plots.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use hamnav::train::{Args, RunOutcome, run_training};
+use hamnav_hamiltonian::{
+    Dataset, DatasetMeta, Dynamics, Integrator, NeuralHamiltonian, RigidBody, VelocityState, Window,
+    load_checkpoint,
+};
+use hamnav_lie::{coords_from_pose, so3_exp};
+use nalgebra::{Vector3, Vector6};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hamnav-train-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Flights of contiguous 5-step windows at 120 Hz under constant near-hover controls.
+fn flights(n_flights: u32, windows: u32, inputs: usize, seed: u64) -> Dataset {
+    let body = RigidBody::paper_hexarotor();
+    let mut dynamics = Dynamics::new(&body);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    for f in 0..n_flights {
+        let mut r = || 2.0 * rng.random::<f64>() - 1.0;
+        let rot = so3_exp(&(Vector3::new(r(), r(), r()) * 0.3));
+        let mut x = VelocityState {
+            q: coords_from_pose(&Vector3::new(r(), r(), r()), &rot),
+            zeta: Vector6::new(0.2 * r(), 0.2 * r(), 0.2 * r(), r(), r(), r()),
+        };
+        let mut t = 0.0;
+        for i in 0..windows {
+            let (_, rot) = hamnav_lie::pose_from_coords(&x.q);
+            let hover = rot.transpose() * Vector3::new(0.0, 0.0, 0.027 * 9.80665);
+            let mut u = vec![
+                hover.x + 0.02 * r(),
+                hover.y + 0.02 * r(),
+                hover.z + 0.02 * r(),
+                1e-5 * r(),
+                1e-5 * r(),
+                1e-5 * r(),
+            ];
+            let (mut ts, mut qs, mut zs) = (vec![t], vec![x.q], vec![x.zeta]);
+            for _ in 0..5 {
+                for _ in 0..4 {
+                    x = dynamics.step_velocity(&x, &u, 1.0 / 480.0, Integrator::LieRk4).unwrap();
+                }
+                t += 1.0 / 120.0;
+                ts.push(t);
+                qs.push(x.q);
+                zs.push(x.zeta);
+            }
+            u.truncate(inputs);
+            let offset = Vector3::new(qs[0][0], qs[0][1], qs[0][2]);
+            let q = qs
+                .iter()
+                .map(|q| {
+                    let mut q = *q;
+                    for j in 0..3 {
+                        q[j] -= offset[j];
+                    }
+                    q
+                })
+                .collect();
+            out.push(Window { flight: f, index: i, t_s: ts, q, zeta: zs, u, position_offset_m: offset });
+        }
+    }
+    Dataset { windows: out }
+}
+
+const CONFIG: &str = r#"
+seed = 3
+[model]
+inputs = 6
+[model.linear_mass]
+kind = "known-mass"
+mass_kg = 0.027
+[model.angular_mass]
+kind = "learned"
+hidden = [6]
+scale = 1e4
+[model.potential]
+kind = "gravity"
+mass_kg = 0.027
+[model.input_matrix]
+kind = "learned"
+hidden = [6]
+[training]
+iterations = ITERATIONS
+learning_rate = LR
+schedule = "cosine"
+final_learning_rate = 1e-4
+threads = 2
+chunk_windows = 3
+eval_every = 2
+checkpoint_every = 2
+[evaluation]
+rollout_s = 0.1
+rollout = { kind = "lie-rk4", substeps = 2 }
+"#;
+
+/// Writes datasets and a config into `dir`; returns the args of a run into `dir/run`.
+fn setup(dir: &Path, iterations: u64, lr: f64, inputs: usize) -> Args {
+    let meta = DatasetMeta::default();
+    flights(2, 4, inputs, 1).write(dir.join("sim-train.mcap"), &meta).unwrap();
+    flights(2, 3, inputs, 2).write(dir.join("sim-test.mcap"), &meta).unwrap();
+    let config = CONFIG.replace("ITERATIONS", &iterations.to_string()).replace("LR", &format!("{lr:e}"));
+    std::fs::write(dir.join("train.toml"), config).unwrap();
+    Args {
+        config: Some(dir.join("train.toml")),
+        data: dir.join("sim-train.mcap"),
+        test_data: None,
+        out: dir.join("run"),
+        resume: false,
+        stop_after: None,
+        quiet: true,
+    }
+}
+
+fn no_stop() -> AtomicBool {
+    AtomicBool::new(false)
+}
+
+#[test]
+fn stopped_and_resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
+    let dir = temp_dir("resume");
+    let args = setup(&dir, 7, 1e-2, 6);
+    let full = Args { out: dir.join("full"), ..args.clone() };
+    let RunOutcome::Finished(m) = run_training(&full, &no_stop()).unwrap() else { panic!("not finished") };
+    assert_eq!(m.iterations, 7);
+    // Stop after 3 iterations (as Ctrl-C does), then resume twice (2 more, then the rest).
+    let part = Args { stop_after: Some(3), ..args.clone() };
+    assert_eq!(run_training(&part, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 3 });
+    let again = Args { stop_after: Some(2), resume: true, config: None, ..args.clone() };
+    assert_eq!(run_training(&again, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 5 });
+    let rest = Args { resume: true, config: None, ..args.clone() };
+    assert!(matches!(run_training(&rest, &no_stop()).unwrap(), RunOutcome::Finished(_)));
+    for file in ["model.safetensors", "optimizer.safetensors", "loss_log.csv"] {
+        let a = std::fs::read(dir.join("full").join(file)).unwrap();
+        let b = std::fs::read(dir.join("run").join(file)).unwrap();
+        assert!(a == b, "{file} differs");
+    }
+    let a = load_checkpoint(dir.join("full")).unwrap();
+    let b = load_checkpoint(dir.join("run")).unwrap();
+    assert_eq!(a.meta.history, b.meta.history);
+    assert_eq!(a.model.params(), b.model.params());
+    // The run folder has everything a user looks for.
+    for file in [
+        "metrics.json",
+        "loss.png",
+        "loss.svg",
+        "inverse_inertia.png",
+        "input_matrix.svg",
+        "rollouts.png",
+        "checkpoint.json",
+    ] {
+        assert!(dir.join("run").join(file).exists(), "{file} missing");
+    }
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("run/metrics.json")).unwrap()).unwrap();
+    for key in [
+        "iterations",
+        "final_train_loss",
+        "final_test_loss",
+        "j_inv_rel_err",
+        "b_rel_err",
+        "rollout_pos_err_m",
+        "rollout_att_err_deg",
+        "wall_s",
+        "s_per_iter",
+        "params",
+    ] {
+        assert!(metrics[key].is_number(), "{key}: {}", metrics[key]);
+    }
+    // The learned model loads for other crates.
+    let model = NeuralHamiltonian::load(dir.join("run")).unwrap();
+    assert_eq!(model.params(), b.model.params());
+    // A second fresh run into the same folder is refused.
+    let err = run_training(&args, &no_stop()).unwrap_err();
+    assert!(format!("{err:#}").contains("--resume"), "{err:#}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_diverging_run_stops_on_the_non_finite_loss_and_keeps_the_last_good_checkpoint() {
+    let dir = temp_dir("nan");
+    // Two good iterations (checkpointed), then the same run resumed with a learning rate
+    // that blows the weights up.
+    let args = setup(&dir, 60, 1e-2, 6);
+    run_training(&Args { stop_after: Some(2), ..args.clone() }, &no_stop()).unwrap();
+    let text = std::fs::read_to_string(dir.join("train.toml"))
+        .unwrap()
+        .replace("learning_rate = 1e-2", "learning_rate = 1e4");
+    std::fs::write(dir.join("diverge.toml"), text).unwrap();
+    let args = Args { resume: true, config: Some(dir.join("diverge.toml")), ..args };
+    let outcome = run_training(&args, &no_stop()).unwrap();
+    let RunOutcome::NonFinite { iteration, last_checkpoint } = outcome else {
+        panic!("expected a non-finite stop, got {outcome:?}")
+    };
+    assert!(iteration >= 2);
+    let last = last_checkpoint.expect("a checkpoint was written before the divergence");
+    assert!(last >= 2 && last <= iteration);
+    let ckpt = load_checkpoint(&args.out).unwrap();
+    assert_eq!(ckpt.meta.iteration, last);
+    assert!(ckpt.model.params().iter().all(|p| p.is_finite()));
+    assert!(ckpt.meta.history.iter().all(|r| r.train_loss.is_finite()));
+    assert!(!args.out.join("metrics.json").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn corrupt_checkpoints_give_clear_errors_naming_the_file() {
+    let dir = temp_dir("corrupt");
+    let args = setup(&dir, 4, 1e-2, 6);
+    run_training(&Args { stop_after: Some(2), ..args.clone() }, &no_stop()).unwrap();
+    let resume = Args { resume: true, ..args.clone() };
+    // A flipped byte in the weights.
+    let path = args.out.join("model.safetensors");
+    let good = std::fs::read(&path).unwrap();
+    let mut bad = good.clone();
+    let k = bad.len() - 3;
+    bad[k] ^= 0x55;
+    std::fs::write(&path, &bad).unwrap();
+    let err = format!("{:#}", run_training(&resume, &no_stop()).unwrap_err());
+    assert!(err.contains("model.safetensors") && err.contains("corrupt"), "{err}");
+    assert!(format!("{}", NeuralHamiltonian::load(&args.out).unwrap_err()).contains("model.safetensors"));
+    std::fs::write(&path, &good).unwrap();
+    // Truncated metadata.
+    let json = args.out.join("checkpoint.json");
+    let text = std::fs::read(&json).unwrap();
+    std::fs::write(&json, &text[..text.len() / 2]).unwrap();
+    let err = format!("{:#}", run_training(&resume, &no_stop()).unwrap_err());
+    assert!(err.contains("checkpoint.json") && err.contains("corrupt"), "{err}");
+    // Missing optimizer state.
+    std::fs::write(&json, &text).unwrap();
+    std::fs::remove_file(args.out.join("optimizer.safetensors")).unwrap();
+    let err = format!("{:#}", run_training(&resume, &no_stop()).unwrap_err());
+    assert!(err.contains("optimizer.safetensors"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_dataset_with_the_wrong_control_dimension_is_rejected_clearly() {
+    let dir = temp_dir("dims");
+    let args = setup(&dir, 2, 1e-2, 4);
+    let err = format!("{:#}", run_training(&args, &no_stop()).unwrap_err());
+    assert!(err.contains("4 control inputs") && err.contains("model.inputs") && err.contains("6"), "{err}");
+    assert!(err.contains("sim-train.mcap"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_shipped_configs_parse_and_validate() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    for name in ["configs/train.toml", "configs/train-paper.toml"] {
+        let c = hamnav::train::read_config(&root.join(name)).unwrap();
+        assert_eq!(c.model.inputs, 6, "{name}");
+    }
+    let paper = hamnav::train::read_config(&root.join("configs/train-paper.toml")).unwrap();
+    let m = NeuralHamiltonian::new(&paper.model, 0).unwrap();
+    // 9-400-400-400-6 and 9-400-400-36.
+    assert_eq!(
+        m.num_params(),
+        (9 * 400 + 400)
+            + 2 * (400 * 400 + 400)
+            + (400 * 6 + 6)
+            + (9 * 400 + 400)
+            + (400 * 400 + 400)
+            + (400 * 36 + 36)
+    );
+    assert_eq!((paper.training.iterations, paper.training.learning_rate), (5000, 1e-3));
+}
