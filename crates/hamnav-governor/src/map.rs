@@ -359,6 +359,9 @@ impl<'a> Updater<'a> {
             return;
         };
         let p = self.p;
+        // Counters in locals (not through `self`), so that they stay in registers.
+        let mut visits = 0usize;
+        let mut updated = 0usize;
         loop {
             let key = chunk_of(dda.idx);
             let ci = self.chunk_index(key);
@@ -367,12 +370,12 @@ impl<'a> Updater<'a> {
                 let (sx, sy, sz, t) = dda_select(&dda.t);
                 let last = t > T_ONE || dda.steps_left == 0;
                 if !last || include_last {
-                    self.visits += 1;
+                    visits += 1;
                     let l = local_of(dda.idx);
                     let (w, bit) = (l >> 6, 1u64 << (l & 63));
                     if chunk.seen.0[w] & bit == 0 {
                         chunk.seen.0[w] |= bit;
-                        self.updated += 1;
+                        updated += 1;
                         let old = chunk.log_odds[l];
                         let base = if old == UNKNOWN { 0 } else { old as i16 };
                         let new = (base + p.miss_q).max(p.min_q);
@@ -386,6 +389,8 @@ impl<'a> Updater<'a> {
                     }
                 }
                 if last {
+                    self.visits += visits;
+                    self.updated += updated;
                     return;
                 }
                 dda.steps_left -= 1;
