@@ -175,6 +175,15 @@ impl MeshObstacle {
         }
     }
 
+    /// The triangles, for the world's ray-cast hierarchy.
+    pub(crate) fn triangles(&self) -> impl Iterator<Item = Triangle> + '_ {
+        let v = self.mesh.vertices();
+        self.mesh.indices().iter().map(move |t| {
+            let [a, b, c] = t.map(|i| Vector3::new(v[i as usize].x, v[i as usize].y, v[i as usize].z));
+            Triangle { a, e1: b - a, e2: c - a }
+        })
+    }
+
     pub(crate) fn aabb(&self) -> (Vector3<f64>, Vector3<f64>) {
         let mut lo = Vector3::repeat(f64::INFINITY);
         let mut hi = Vector3::repeat(f64::NEG_INFINITY);
@@ -200,6 +209,47 @@ impl MeshObstacle {
         let (proj, _) = self.mesh.project_local_point_and_get_location_with_max_dist(q, false, max_dist)?;
         let d = (proj.point - q).length();
         Some(if self.solid && proj.is_inside { -d } else { d })
+    }
+}
+
+/// A triangle as its first corner and the two edges from it, for ray casts.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Triangle {
+    a: Vector3<f64>,
+    e1: Vector3<f64>,
+    e2: Vector3<f64>,
+}
+
+impl Triangle {
+    pub(crate) fn aabb(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let (b, c) = (self.a + self.e1, self.a + self.e2);
+        (self.a.inf(&b).inf(&c), self.a.sup(&b).sup(&c))
+    }
+
+    /// Where the ray `o + t d` crosses the triangle (either side), if `0 <= t < max_t`
+    /// (Moller-Trumbore). Edges are slightly inclusive so that rays do not slip between
+    /// neighbouring triangles.
+    #[inline]
+    pub(crate) fn cast_ray(&self, o: &Vector3<f64>, d: &Vector3<f64>, max_t: f64) -> Option<f64> {
+        const EDGE: f64 = 1e-12;
+        let p = d.cross(&self.e2);
+        let det = self.e1.dot(&p);
+        if det.abs() < 1e-300 {
+            return None;
+        }
+        let inv = 1.0 / det;
+        let s = o - self.a;
+        let u = s.dot(&p) * inv;
+        if !(-EDGE..=1.0 + EDGE).contains(&u) {
+            return None;
+        }
+        let q = s.cross(&self.e1);
+        let v = d.dot(&q) * inv;
+        if v < -EDGE || u + v > 1.0 + EDGE {
+            return None;
+        }
+        let t = self.e2.dot(&q) * inv;
+        (t >= 0.0 && t < max_t).then_some(t)
     }
 }
 

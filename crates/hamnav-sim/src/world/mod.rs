@@ -20,6 +20,8 @@ use serde::{Deserialize, Serialize};
 pub use cluttered::ClutteredConfig;
 pub use forest::ForestConfig;
 pub use mesh::{MeshConfig, MeshObstacle, read_mesh_file};
+
+use mesh::Triangle;
 pub use primitive::{Primitive, TriangleMesh, rotation_from_rpy};
 
 use bvh::Bvh;
@@ -242,7 +244,13 @@ pub struct World {
     primitives: Vec<Primitive>,
     solids: Vec<Solid>,
     meshes: Vec<MeshObstacle>,
-    bvh: Bvh,
+    /// The meshes' triangles, one by one, for ray casts.
+    triangles: Vec<Triangle>,
+    /// Ray casts: items `0..solids.len()` are the solids, the rest the triangles.
+    ray_bvh: Bvh,
+    /// Distances: items `0..solids.len()` are the solids, the rest whole meshes (their own
+    /// parry BVH finds the nearest triangle and tells inside from outside).
+    distance_bvh: Bvh,
     bounds: Bounds,
 }
 
@@ -289,9 +297,15 @@ impl World {
         let solids: Vec<Solid> = primitives.iter().map(Solid::new).collect();
         let mut boxes: Vec<(Vector3<f64>, Vector3<f64>)> = solids.iter().map(Solid::aabb).collect();
         boxes.extend(meshes.iter().map(MeshObstacle::aabb));
-        let aabbs: Vec<([f64; 3], [f64; 3])> =
-            boxes.iter().map(|(lo, hi)| ((*lo).into(), (*hi).into())).collect();
-        let bvh = Bvh::new(&aabbs);
+        let to_box = |(lo, hi): &(Vector3<f64>, Vector3<f64>)| ((*lo).into(), (*hi).into());
+        let distance_bvh = Bvh::new(&boxes.iter().map(to_box).collect::<Vec<_>>());
+        let triangles: Vec<Triangle> = meshes.iter().flat_map(|m| m.triangles()).collect();
+        let ray_boxes: Vec<([f64; 3], [f64; 3])> = solids
+            .iter()
+            .map(|s| to_box(&s.aabb()))
+            .chain(triangles.iter().map(|t| to_box(&t.aabb())))
+            .collect();
+        let ray_bvh = Bvh::new(&ray_boxes);
         let bounds = bounds.unwrap_or_else(|| {
             let mut lo = Vector3::repeat(f64::INFINITY);
             let mut hi = Vector3::repeat(f64::NEG_INFINITY);
@@ -317,7 +331,17 @@ impl World {
             meshes.len(),
             if ground_z_m.is_some() { ", ground" } else { "" }
         );
-        Ok(World { description, ground_z_m, primitives, solids, meshes, bvh, bounds })
+        Ok(World {
+            description,
+            ground_z_m,
+            primitives,
+            solids,
+            meshes,
+            triangles,
+            ray_bvh,
+            distance_bvh,
+            bounds,
+        })
     }
 
     /// Builds the world a description names. Relative paths (meshes, referenced files) are
@@ -436,7 +460,8 @@ impl World {
     }
 
     /// Where the ray from `origin` along the unit vector `direction` first meets an obstacle,
-    /// if before `max_range_m`: the distance along the ray (0 if `origin` is inside one).
+    /// if before `max_range_m`: the distance along the ray (0 if `origin` is inside a
+    /// primitive or below the ground; from inside a mesh, where the ray leaves it).
     #[inline]
     pub fn cast_ray(&self, origin: &Point3<f64>, direction: &Vector3<f64>, max_range_m: f64) -> Option<f64> {
         self.cast_ray_coords(&origin.coords, direction, max_range_m)
@@ -459,11 +484,11 @@ impl World {
             }
         }
         let n = self.solids.len() as u32;
-        let found = self.bvh.cast_ray((*o).into(), (*d).into(), limit, |item, best| {
+        let found = self.ray_bvh.cast_ray((*o).into(), (*d).into(), limit, |item, best| {
             if item < n {
                 self.solids[item as usize].cast_ray(o, d, best)
             } else {
-                self.meshes[(item - n) as usize].cast_ray(o, d, best)
+                self.triangles[(item - n) as usize].cast_ray(o, d, best)
             }
         });
         found.or(hit)
@@ -495,12 +520,12 @@ impl World {
             }
         }
         let n = self.solids.len() as u32;
-        let found = self.bvh.cast_packet((*o).into(), d, &mut best, |item, r, b| {
+        let found = self.ray_bvh.cast_packet((*o).into(), d, &mut best, |item, r, b| {
             let dr = Vector3::new(d[0][r], d[1][r], d[2][r]);
             if item < n {
                 self.solids[item as usize].cast_ray(o, &dr, b)
             } else {
-                self.meshes[(item - n) as usize].cast_ray(o, &dr, b)
+                self.triangles[(item - n) as usize].cast_ray(o, &dr, b)
             }
         });
         std::array::from_fn(|r| (found[r] || ground_hit[r]).then_some(best[r]))
@@ -532,7 +557,7 @@ impl World {
     fn distance_below(&self, p: &Point3<f64>, limit: f64) -> Option<f64> {
         let ground = self.ground_z_m.map(|g| p.z - g).filter(|d| *d < limit);
         let n = self.solids.len() as u32;
-        let found = self.bvh.min_distance(p.coords.into(), ground.unwrap_or(limit), |item, best| {
+        let found = self.distance_bvh.min_distance(p.coords.into(), ground.unwrap_or(limit), |item, best| {
             if item < n {
                 Some(self.solids[item as usize].signed_distance(p))
             } else {
