@@ -1,10 +1,257 @@
-//! `hamnav navigate`: safe navigation in an unknown world (paper sections 4 and 5).
+//! `hamnav navigate`: safe navigation of the hexarotor through an unknown world (paper sections 4
+//! and 5, Theorem 1; the experiments of Figs. 3 and 4).
+//!
+//! The closed loop ([`run_scenario`]) flies the true hexarotor with the IDA-PBC controller of
+//! eq. (stab_ctrl_law) built on the learned (or the true) Hamiltonian model, tracking the
+//! reference `x* = l(g, gbar)` of a reference governor (eq. governor, Definition 1) that moves
+//! along an A* path replanned on an occupancy map built from LiDAR scans, as fast as the dynamic
+//! safety margin `Delta E = (dbar(g, O) - r)^2 - 2 H_d / k_p` (eq. pbf, with the robot radius `r`
+//! subtracted so that Proposition 1 keeps the robot's sphere clear) allows. See the `runner`
+//! module for the loop, the margin with a robot radius and the sampled-time guard.
+//!
+//! `hamnav navigate --scenario forest|cluttered [--model learned|true] [--checkpoint DIR]
+//! [--config FILE] [--out DIR] [--no-log]` reads `configs/navigate-<scenario>.toml` (looked up in
+//! the working directory and its parents), trains the default model first when the learned model
+//! is asked for and no checkpoint exists (generating the data when it is missing), runs the loop
+//! with a progress bar in simulated time, and writes into the run folder (default
+//! `runs/navigate/<scenario>-<model>/`): `navigation.mcap` (Foxglove), `top_view`, `side_view`,
+//! `safety` and `heading` plots (PNG and SVG), and `summary.json`.
+
+mod config;
+mod outputs;
+mod runner;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, Result, bail};
+use hamnav_hamiltonian::{CHECKPOINT_JSON, NeuralHamiltonian};
+
+pub use config::{
+    DistanceSource, GoalConfig, LoggingConfig, MapSection, RatesConfig, RunConfig, SafetyConfig,
+    ScenarioConfig, StartConfig,
+};
+pub use outputs::{LiveLog, write_plots, write_summary};
+pub use runner::{
+    ControlSample, NavigationResult, NavigationStatus, RunOptions, StageTimes, Summary, load_scenario_assets,
+    map_bounds, run_scenario,
+};
+
+/// The default checkpoint folder (the default `hamnav train` run).
+pub const DEFAULT_CHECKPOINT: &str = "runs/train";
+
+/// The two experiments of the paper.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Scenario {
+    /// The forest of Fig. 4 (`configs/navigate-forest.toml`).
+    Forest,
+    /// The cluttered indoor world of Fig. 3 (`configs/navigate-cluttered.toml`).
+    Cluttered,
+}
+
+impl Scenario {
+    /// The scenario's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Forest => "forest",
+            Self::Cluttered => "cluttered",
+        }
+    }
+}
+
+/// Which model the controller is built on (the plant is always the true hexarotor).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModelChoice {
+    /// The learned SE(3) Hamiltonian model of a training run.
+    Learned,
+    /// The true rigid body of the scenario's URDF.
+    True,
+}
 
 /// Options of this command.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The experiment [configs/navigate-<scenario>.toml].
+    #[arg(long, value_enum, default_value = "forest")]
+    pub scenario: Scenario,
+    /// A scenario file instead of the experiment's default.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The model the controller is built on.
+    #[arg(long, value_enum, default_value = "learned")]
+    pub model: ModelChoice,
+    /// The training run (folder or its checkpoint.json) of the learned model [default:
+    /// runs/train, trained first if missing].
+    #[arg(long, value_name = "PATH")]
+    pub checkpoint: Option<PathBuf>,
+    /// The run folder [default: runs/navigate/<scenario>-<model>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// No MCAP log and no plots (summary.json only): to measure the loop without logging.
+    #[arg(long)]
+    pub no_log: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Generates the default dataset (if missing) and trains the default model into `checkpoint`,
+/// calling the `generate-data` and `train` commands' code.
+pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
+    let data = PathBuf::from(crate::train::DEFAULT_DATA);
+    if !data.exists() {
+        eprintln!(
+            "navigate: no trained model in {} and no dataset {}: generating the data first",
+            checkpoint.display(),
+            data.display()
+        );
+        let out = data.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("datasets"));
+        crate::generate::run(crate::generate::Args { config: None, out, seed: None })
+            .context("generating the default dataset")?;
+    }
+    eprintln!(
+        "navigate: no trained model in {}: training the default model (configs/train.toml)",
+        checkpoint.display()
+    );
+    let args = crate::train::Args {
+        config: None,
+        data,
+        test_data: None,
+        out: checkpoint.to_path_buf(),
+        resume: checkpoint.join(CHECKPOINT_JSON).exists(),
+        stop_after: None,
+        quiet,
+    };
+    let stop = AtomicBool::new(false);
+    match crate::train::run_training(&args, &stop)? {
+        crate::train::RunOutcome::Finished(m) => {
+            eprintln!(
+                "navigate: trained {} iterations in {:.1} s into {}",
+                m.iterations,
+                m.wall_s,
+                checkpoint.display()
+            );
+            Ok(())
+        }
+        other => bail!("training the default model did not finish: {other:?}"),
+    }
+}
+
+fn is_finished_run(dir: &Path) -> bool {
+    // A finished run has its metrics; a checkpoint alone may be a stopped run.
+    dir.join(CHECKPOINT_JSON).exists() && dir.join("metrics.json").exists()
+}
+
+/// Runs a scenario and writes every output into `out` (the MCAP log unless `no_log`, the plots
+/// unless `no_log`, and `summary.json`). Returns the result with `outputs_s` filled in.
+pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
+    config: &ScenarioConfig,
+    model: M,
+    model_label: &str,
+    out: &Path,
+    no_log: bool,
+    progress: bool,
+) -> Result<NavigationResult> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let options = RunOptions {
+        mcap_path: (!no_log).then(|| out.join("navigation.mcap")),
+        progress,
+        model_label: model_label.to_string(),
+    };
+    let mut result = run_scenario(config, model, &options)?;
+    let t = std::time::Instant::now();
+    if !no_log {
+        let (_, _, world) = load_scenario_assets(config)?;
+        write_plots(out, &world, &result, &config.start_m(), &config.goal_m())?;
+    }
+    result.summary.outputs_s = t.elapsed().as_secs_f64();
+    write_summary(out, &result)?;
+    Ok(result)
+}
+
+fn describe(result: &NavigationResult, out: &Path) -> String {
+    let s = &result.summary;
+    let st = &s.stage_seconds;
+    let budget = format!(
+        "lidar {:.2} s, mapping {:.2} s, distance {:.2} s, planning {:.2} s, governor {:.2} s, control {:.2} s, \
+         physics {:.2} s, truth check {:.2} s, logging {:.2} s",
+        st.lidar_s,
+        st.mapping_s,
+        st.distance_s,
+        st.planning_s,
+        st.governor_s,
+        st.control_s,
+        st.physics_s,
+        st.truth_check_s,
+        st.logging_s
+    );
+    format!(
+        "{} with the {} model: {} ({}). Flew {:.1} m (straight line {:.1} m) in {:.1} s of simulated time; \
+         least clearance {:.3} m beyond the robot radius {:.3} m; least Delta E {:.4} m^2 at t = {:.1} s \
+         ({} control steps with Delta E < 0); {} scans, {} plans ({} without a path). Loop wall time {:.2} s: \
+         {:.1}x real time ({:.1}x without logging). Compute per stage: {budget}. Results in {}",
+        s.scenario,
+        s.model,
+        s.status.as_str(),
+        s.message,
+        s.path_length_m,
+        s.straight_line_m,
+        s.sim_time_s,
+        s.min_clearance_m,
+        s.robot_radius_m,
+        s.min_delta_e,
+        s.min_delta_e_time_s,
+        s.negative_delta_e_steps,
+        s.scans,
+        s.plans,
+        s.plan_failures,
+        s.wall_s,
+        s.real_time_factor,
+        s.real_time_factor_without_logging,
+        out.display()
+    )
+}
 
 /// Runs the command.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this command is not implemented yet")
+pub fn run(args: Args) -> Result<()> {
+    let config_path = match &args.config {
+        Some(p) => p.clone(),
+        None => {
+            let rel = format!("configs/navigate-{}.toml", args.scenario.name());
+            crate::train::find_upwards(&rel).with_context(|| {
+                format!("{rel} not found in the working directory or its parents (pass --config)")
+            })?
+        }
+    };
+    let config = ScenarioConfig::from_file(&config_path)?;
+    let model_name = match args.model {
+        ModelChoice::Learned => "learned",
+        ModelChoice::True => "true",
+    };
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/navigate/{}-{model_name}", config.name)));
+    let progress = !args.quiet;
+    let result = match args.model {
+        ModelChoice::True => {
+            let (robot, _, _) = load_scenario_assets(&config)?;
+            run_and_write(&config, robot.rigid_body().clone(), model_name, &out, args.no_log, progress)?
+        }
+        ModelChoice::Learned => {
+            let checkpoint = args.checkpoint.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_CHECKPOINT));
+            if args.checkpoint.is_none() && !is_finished_run(&checkpoint) {
+                train_default_model(&checkpoint, args.quiet)?;
+            }
+            let model = NeuralHamiltonian::load(&checkpoint)
+                .with_context(|| format!("loading the learned model from {}", checkpoint.display()))?;
+            run_and_write(&config, model, model_name, &out, args.no_log, progress)?
+        }
+    };
+    println!("{}", describe(&result, &out));
+    if result.summary.status != NavigationStatus::Reached {
+        eprintln!("navigate: {}", result.summary.message);
+        std::process::exit(3);
+    }
+    Ok(())
 }

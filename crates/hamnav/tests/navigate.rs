@@ -1,0 +1,395 @@
+//! The closed navigation loop on small worlds with the true model: a small forest and a small
+//! cluttered room are crossed with the robot's sphere clear of the true world at every physics
+//! step and `Delta E >= 0` at every control step; runs are deterministic for a seed (with LiDAR
+//! noise); the run folder holds a Foxglove MCAP log, the plots and `summary.json`; bad input (a
+//! world file that does not parse, bad values, a start inside an obstacle or with
+//! `Delta E(x0) <= 0`, a goal inside an obstacle or behind a wall) ends with an error naming
+//! the file and field, or with a clear status, never a panic or a collision.
+
+use std::path::{Path, PathBuf};
+
+use hamnav::navigate::{
+    NavigationResult, NavigationStatus, RunOptions, ScenarioConfig, run_and_write, run_scenario,
+};
+use hamnav_hamiltonian::RigidBody;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hamnav-navigate-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn urdf() -> String {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/hexarotor.urdf");
+    p.canonicalize().unwrap().display().to_string()
+}
+
+fn truth() -> RigidBody {
+    hamnav_sim::Hexarotor::from_urdf_file(urdf()).unwrap().rigid_body().clone()
+}
+
+/// The common part of the small scenarios: a reduced LiDAR (8 x 120 over +-20 degrees) so that
+/// the debug-profile test stays fast, the paper's gains and governor.
+fn common(start: [f64; 3], goal: [f64; 3], extra: &str) -> String {
+    format!(
+        r#"
+name = "small"
+robot = "{urdf}"
+[start]
+position_m = {start:?}
+[goal]
+position_m = {goal:?}
+[rates]
+physics_hz = 480.0
+control_hz = 120.0
+planning_hz = 1.0
+[lidar]
+beams = 8
+azimuths = 120
+elevation_min_rad = -0.35
+elevation_max_rad = 0.35
+rate_hz = 10.0
+range_m = 15.0
+[map]
+voxel_size_m = 0.2
+inflation_margin_m = 0.3
+max_hit_range_m = 8.0
+[safety]
+distance = "scan"
+[run]
+timeout_s = 60.0
+no_path_timeout_s = 3.0
+{extra}
+"#,
+        urdf = urdf()
+    )
+}
+
+const SMALL_FOREST: &str = r#"
+[world]
+kind = "custom"
+ground_z_m = 0.0
+bounds = { min_m = [-2.0, -4.0, -0.5], max_m = [10.0, 4.0, 3.0] }
+[[world.primitive]]
+shape = "cylinder"
+position_m = [2.5, 0.3, 2.0]
+radius_m = 0.25
+length_m = 4.0
+[[world.primitive]]
+shape = "cylinder"
+position_m = [4.5, -0.9, 2.0]
+radius_m = 0.2
+length_m = 4.0
+[[world.primitive]]
+shape = "cylinder"
+position_m = [5.5, 1.0, 2.0]
+radius_m = 0.3
+length_m = 4.0
+[[world.primitive]]
+shape = "cylinder"
+position_m = [7.0, -0.2, 2.0]
+radius_m = 0.15
+length_m = 4.0
+"#;
+
+/// A room 10 m x 6 m x 3 m with a cross wall at x = 4 whose only opening is a 1.6 m door, and a
+/// pillar behind it.
+const SMALL_ROOM: &str = r#"
+[world]
+kind = "custom"
+ground_z_m = 0.0
+bounds = { min_m = [-1.0, -3.0, -0.2], max_m = [9.0, 3.0, 3.2] }
+[[world.primitive]]
+shape = "box"
+position_m = [4.0, -1.9, 1.5]
+size_m = [0.2, 2.2, 3.0]
+[[world.primitive]]
+shape = "box"
+position_m = [4.0, 2.2, 1.5]
+size_m = [0.2, 1.6, 3.0]
+[[world.primitive]]
+shape = "box"
+position_m = [4.0, 0.6, 2.7]
+size_m = [0.2, 1.6, 0.6]
+[[world.primitive]]
+shape = "box"
+position_m = [4.0, 0.0, 3.1]
+size_m = [12.0, 8.0, 0.2]
+[[world.primitive]]
+shape = "cylinder"
+position_m = [6.0, 0.6, 1.5]
+radius_m = 0.3
+length_m = 3.0
+"#;
+
+fn scenario(dir: &Path, text: &str) -> ScenarioConfig {
+    let file = dir.join("scenario.toml");
+    std::fs::write(&file, text).unwrap();
+    ScenarioConfig::from_file(&file).unwrap()
+}
+
+fn run(config: &ScenarioConfig) -> NavigationResult {
+    let options = RunOptions { mcap_path: None, progress: false, model_label: "true".into() };
+    run_scenario(config, truth(), &options).unwrap()
+}
+
+/// The invariants of every run that flew: the robot's sphere clear at every physics step
+/// (the per-control-interval minimum covers them all) and `Delta E >= 0` at every control step.
+fn assert_safe(res: &NavigationResult) {
+    let s = &res.summary;
+    assert!(s.physics_steps > 0);
+    // Four physics steps follow every control step but the last.
+    assert_eq!(s.physics_steps, (s.control_steps - 1) * 4);
+    for smp in &res.samples[..res.samples.len() - 1] {
+        assert!(
+            smp.min_true_distance_next_m > s.robot_radius_m,
+            "t = {}: d(p, O) = {} <= r = {}",
+            smp.t_s,
+            smp.min_true_distance_next_m,
+            s.robot_radius_m
+        );
+        assert!(smp.delta_e_m2 >= 0.0, "t = {}: Delta E = {}", smp.t_s, smp.delta_e_m2);
+    }
+    assert!(s.min_clearance_m > 0.0);
+    assert!(s.min_delta_e >= 0.0);
+    assert_eq!(s.negative_delta_e_steps, 0);
+}
+
+#[test]
+fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
+    let dir = temp_dir("forest");
+    let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
+    let out = dir.join("run");
+    let res = run_and_write(&config, truth(), "true", &out, false, false).unwrap();
+    let s = &res.summary;
+    assert_eq!(s.status, NavigationStatus::Reached, "{}", s.message);
+    assert_safe(&res);
+    let t = s.time_to_goal_s.unwrap();
+    assert!(t > 5.0 && t < 60.0, "{t}");
+    assert!(s.path_length_m >= 9.0 - 0.1 && s.path_length_m < 15.0, "{}", s.path_length_m);
+    // Every stage was timed.
+    let st = &s.stage_seconds;
+    for (name, v) in [
+        ("lidar", st.lidar_s),
+        ("mapping", st.mapping_s),
+        ("distance", st.distance_s),
+        ("planning", st.planning_s),
+        ("governor", st.governor_s),
+        ("control", st.control_s),
+        ("physics", st.physics_s),
+        ("logging", st.logging_s),
+    ] {
+        assert!(v > 0.0, "{name} = {v}");
+    }
+    // summary.json has the documented fields.
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(json["status"], "reached");
+    for key in [
+        "time_to_goal_s",
+        "path_length_m",
+        "min_clearance_m",
+        "min_delta_e",
+        "real_time_factor",
+        "stage_seconds",
+    ] {
+        assert!(!json[key].is_null(), "{key}");
+    }
+    for stem in ["top_view", "side_view", "safety", "heading"] {
+        for ext in ["png", "svg"] {
+            let p = out.join(format!("{stem}.{ext}"));
+            assert!(std::fs::metadata(&p).map(|m| m.len() > 1000).unwrap_or(false), "{}", p.display());
+        }
+    }
+    // The MCAP log opens and has the topics Foxglove shows.
+    let bytes = std::fs::read(out.join("navigation.mcap")).unwrap();
+    let mut topics = std::collections::BTreeMap::<String, (String, usize)>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+        topics.entry(m.channel.topic.clone()).or_insert((schema, 0)).1 += 1;
+    }
+    for (topic, schema) in [
+        ("/tf", "foxglove.FrameTransform"),
+        ("/robot/pose", "foxglove.PoseInFrame"),
+        ("/governor/reference", "foxglove.PoseInFrame"),
+        ("/governor/scene", "foxglove.SceneUpdate"),
+        ("/path", "foxglove.SceneUpdate"),
+        ("/lidar/points", "foxglove.PointCloud"),
+        ("/map/occupied_local", "foxglove.PointCloud"),
+        ("/map/occupied", "foxglove.PointCloud"),
+        ("/safety", "hamnav.Safety"),
+    ] {
+        let (s, n) = topics.get(topic).unwrap_or_else(|| panic!("no {topic} in {topics:?}"));
+        assert_eq!(s, schema, "{topic}");
+        assert!(*n > 0);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn small_cluttered_room_is_crossed_through_the_door_safely() {
+    let dir = temp_dir("room");
+    let config = scenario(&dir, &format!("{}{SMALL_ROOM}", common([1.0, 0.0, 1.5], [8.0, 0.0, 1.5], "")));
+    let res = run(&config);
+    assert_eq!(res.summary.status, NavigationStatus::Reached, "{}", res.summary.message);
+    assert_safe(&res);
+    // It went through the door (y in [-0.8, 0.6] at the wall, below the lintel at 2.4 m).
+    let at_wall = res
+        .samples
+        .iter()
+        .min_by(|a, b| (a.position_m.x - 4.0).abs().total_cmp(&(b.position_m.x - 4.0).abs()))
+        .unwrap();
+    assert!(
+        at_wall.position_m.y > -0.8 && at_wall.position_m.y < 1.4 && at_wall.position_m.z < 2.4,
+        "{:?}",
+        at_wall.position_m
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn runs_are_deterministic_for_a_seed_with_lidar_noise() {
+    let dir = temp_dir("determinism");
+    let text = format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], ""))
+        .replace("range_m = 15.0", "range_m = 15.0\nrange_noise_std_m = 0.01\nseed = 7");
+    let config = scenario(&dir, &text);
+    let a = run(&config);
+    let b = run(&config);
+    assert_eq!(a.summary.status, NavigationStatus::Reached, "{}", a.summary.message);
+    assert_safe(&a);
+    assert_eq!(a.samples, b.samples);
+    assert_eq!(a.summary.min_delta_e, b.summary.min_delta_e);
+    assert_eq!(a.summary.time_to_goal_s, b.summary.time_to_goal_s);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_world_file_that_does_not_parse_is_an_error_naming_it() {
+    let dir = temp_dir("bad-world");
+    std::fs::write(dir.join("broken.toml"), "kind = \"forest\"\nseed = [1, 2\n").unwrap();
+    let text = common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "[world]\nkind = \"file\"\npath = \"broken.toml\"\n");
+    let config = scenario(&dir, &text);
+    let err = run_scenario(&config, truth(), &RunOptions::default()).unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(msg.contains("broken.toml") && msg.contains("[world]"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_config_values_name_the_file_field_and_value() {
+    let dir = temp_dir("bad-values");
+    let file = dir.join("scenario.toml");
+    let base = format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], ""));
+    for (from, to, field, value) in [
+        ("control_hz = 120.0", "control_hz = 70.0", "rates.physics_hz", "480"),
+        ("planning_hz = 1.0", "planning_hz = -1.0", "rates.planning_hz", "-1"),
+        ("timeout_s = 60.0", "timeout_s = 0.0", "run.timeout_s", "0"),
+        ("[safety]", "[safety]\naccept_margin_m2 = -1.0", "safety.accept_margin_m2", "-1"),
+        ("beams = 8", "beams = 0", "beams", "0"),
+        ("[run]", "[governor]\nk_g = -2.0\n[run]", "k_g", "-2"),
+        ("voxel_size_m = 0.2", "voxel_size_m = 0.0", "voxel_size_m", "0"),
+        ("position_m = [9.0, 0.0, 1.5]", "position_m = [9.0, 0.0, nan]", "goal.position_m", "NaN"),
+        ("[run]", "[run]\nbogus = 1", "bogus", "unknown field"),
+    ] {
+        let text = base.replacen(from, to, 1);
+        assert_ne!(text, base, "{from}");
+        std::fs::write(&file, &text).unwrap();
+        let err = ScenarioConfig::from_file(&file).unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(
+            msg.contains("scenario.toml") && msg.contains(field) && msg.contains(value),
+            "{field}: {msg}"
+        );
+    }
+    // A start or goal outside the map bounds is bad input too.
+    let text = base.replacen("position_m = [9.0, 0.0, 1.5]", "position_m = [30.0, 0.0, 1.5]", 1);
+    let config = scenario(&dir, &text);
+    let msg = format!("{:#}", run_scenario(&config, truth(), &RunOptions::default()).unwrap_err());
+    assert!(msg.contains("goal.position_m") && msg.contains("30") && msg.contains("bounds"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_start_inside_an_obstacle_is_refused() {
+    let dir = temp_dir("start-inside");
+    // Inside the first trunk, and within the robot radius of it.
+    for start in [[2.5, 0.3, 1.5], [2.5, 0.3 + 0.25 + 0.02, 1.5]] {
+        let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common(start, [9.0, 0.0, 1.5], "")));
+        let res = run(&config);
+        assert_eq!(res.summary.status, NavigationStatus::UnsafeStart);
+        assert!(res.summary.message.contains("refused"), "{}", res.summary.message);
+        assert_eq!(res.summary.physics_steps, 0);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_start_with_no_safety_margin_is_refused() {
+    let dir = temp_dir("start-fast");
+    // 0.6 m in front of a trunk at 3 m/s towards it: 2 H_d / k_p = m v^2 / k_p = 0.97 m^2 > dbar^2.
+    let text = format!("{}{SMALL_FOREST}", common([1.65, 0.3, 1.5], [9.0, 0.0, 1.5], ""))
+        .replace("[goal]", "velocity_m_s = [3.0, 0.0, 0.0]\n[goal]");
+    let config = scenario(&dir, &text);
+    let res = run(&config);
+    assert_eq!(res.summary.status, NavigationStatus::UnsafeStart, "{}", res.summary.message);
+    assert!(res.summary.message.contains("Delta E(x0)"), "{}", res.summary.message);
+    assert!(res.summary.min_delta_e <= 0.0);
+    assert_eq!(res.summary.physics_steps, 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_goal_inside_an_obstacle_ends_with_no_path_and_the_robot_safe() {
+    let dir = temp_dir("goal-inside");
+    // The goal is on the axis of the last trunk (radius 0.15 m).
+    let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [7.0, -0.2, 1.5], "")));
+    let res = run(&config);
+    assert_eq!(
+        res.summary.status,
+        NavigationStatus::NoPath,
+        "{} ({} plans, {} failed, last at {:?})",
+        res.summary.message,
+        res.summary.plans,
+        res.summary.plan_failures,
+        res.plans.last().map(|p| (p.0, p.1.clone()))
+    );
+    assert!(res.summary.message.contains("no path"), "{}", res.summary.message);
+    assert_safe(&res);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_unreachable_goal_ends_with_no_path_and_the_robot_safe() {
+    let dir = temp_dir("goal-unreachable");
+    // A wall across the whole map (and beyond its bounds) between start and goal.
+    let world = r#"
+[world]
+kind = "custom"
+ground_z_m = 0.0
+bounds = { min_m = [-2.0, -3.0, 0.0], max_m = [8.0, 3.0, 3.0] }
+[[world.primitive]]
+shape = "box"
+position_m = [3.0, 0.0, 2.0]
+size_m = [0.3, 10.0, 6.0]
+"#;
+    let text = common([0.0, 0.0, 1.5], [6.0, 0.0, 1.5], world)
+        .replace("elevation_min_rad = -0.35", "elevation_min_rad = -0.8")
+        .replace("elevation_max_rad = 0.35", "elevation_max_rad = 0.8")
+        .replace("beams = 8", "beams = 16");
+    let config = scenario(&dir, &text);
+    let res = run(&config);
+    assert_eq!(
+        res.summary.status,
+        NavigationStatus::NoPath,
+        "{} ({} plans, {} failed, last at {:?})",
+        res.summary.message,
+        res.summary.plans,
+        res.summary.plan_failures,
+        res.plans.last().map(|p| (p.0, p.1.clone()))
+    );
+    assert_safe(&res);
+    assert!(res.samples.iter().all(|s| s.position_m.x < 3.0 - 0.15));
+    let _ = std::fs::remove_dir_all(&dir);
+}
