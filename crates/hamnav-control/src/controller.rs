@@ -40,9 +40,10 @@
 //!
 //! # Pseudo-inverse
 //!
-//! `B^dagger` is applied through a one-sided Jacobi singular value decomposition of `B(q)`
-//! (`u = V S^-1 U^T w`, equal to `(B^T B)^-1 B^T w` for full column rank but accurate to
-//! `cond(B) eps` rather than the normal equations' `cond(B)^2 eps`). When `cond(B) = sigma_max / sigma_min` exceeds
+//! `cond(B) = sigma_max / sigma_min` comes from a one-sided Jacobi singular value
+//! decomposition of `B(q)`. With six inputs `B^dagger = B^-1` is applied by an LU solve; with
+//! fewer, as `u = V S^-1 U^T w` from the decomposition (equal to `(B^T B)^-1 B^T w` but
+//! accurate to `cond(B) eps` rather than the normal equations' `cond(B)^2 eps`). When `cond(B) = sigma_max / sigma_min` exceeds
 //! `input_matrix.max_condition_number` (or `B` is rank deficient) the controller returns
 //! [`ControlError::IllConditionedInput`]. With fewer than six inputs the law is the paper's
 //! least-squares one and matching is not exact: [`ControllerOutput::matching_residual`] reports
@@ -50,7 +51,7 @@
 
 use hamnav_hamiltonian::{HamiltonianModel, ModelTerms, MomentumState, VelocityState};
 use hamnav_lie::{Vector12, pose_from_coords};
-use nalgebra::{Vector3, Vector6};
+use nalgebra::{Matrix6, Vector3, Vector6};
 
 use crate::energy::{
     DesiredEnergy, Reference, attitude_error_rad, coordinate_error, desired_energy, energy_radius_m,
@@ -59,6 +60,11 @@ use crate::energy::{
 use crate::error::ControlError;
 use crate::gains::{ControlConfig, Gains};
 use crate::svd::SmallSvd;
+
+/// Relative orthogonality of the columns at which the Jacobi iteration for the singular values
+/// of a square `B(q)` stops; the singular values are then accurate to a relative
+/// `5 * SINGULAR_VALUE_TOLERANCE / 2` (and `cond(B)` to twice that).
+pub const SINGULAR_VALUE_TOLERANCE: f64 = 1e-8;
 
 /// Everything one evaluation of the controller produces, so that the navigation loop never
 /// recomputes it. Fixed-size: evaluating does not allocate.
@@ -86,7 +92,8 @@ pub struct ControllerOutput {
     pub energy: DesiredEnergy,
     /// `H_d(x, x*)` in joules (the sum of [`Self::energy`]).
     pub desired_hamiltonian_j: f64,
-    /// Lemma 1's `dH_d/dt = -zeta^T K_d zeta` (W) along the closed loop of the model.
+    /// Lemma 1's `dH_d/dt = -zeta^T K_d zeta` (W) along the closed loop of the model (exact
+    /// when `B` is invertible, i.e. [`Self::matching_residual`] is zero).
     pub desired_hamiltonian_rate_w: f64,
     /// The truncated obstacle distance `dbar(p*, O)` the margin was computed with (m).
     pub obstacle_distance_m: f64,
@@ -287,11 +294,22 @@ impl<M: HamiltonianModel> Controller<M> {
         })
     }
 
-    /// `u = B^dagger w` through the SVD of `B`, with the condition check. Returns `u` padded
-    /// to six entries and `cond(B)`.
+    /// `u = B^dagger w` with the condition check. Returns `u` padded to six entries and
+    /// `cond(B)`.
+    ///
+    /// For a square `B` (six inputs) `B^dagger = B^-1`: the singular values come from a Jacobi
+    /// iteration stopped once the columns are orthogonal to [`SINGULAR_VALUE_TOLERANCE`]
+    /// (relative accuracy of the singular values 2.5 times that), and `u` from an LU solve
+    /// (accurate to `cond(B) eps`). With fewer inputs the full decomposition gives both.
     fn pseudo_inverse_solve(&self, w: &Vector6<f64>) -> Result<(Vector6<f64>, f64), ControlError> {
-        let svd = SmallSvd::new(&self.terms.b)
-            .ok_or(ControlError::NonFinite { what: "singular value decomposition of B(q)" })?;
+        let b = &self.terms.b;
+        let square = b.ncols() == 6;
+        let svd = if square {
+            SmallSvd::with_tolerance(b, SINGULAR_VALUE_TOLERANCE, false)
+        } else {
+            SmallSvd::new(b)
+        };
+        let svd = svd.ok_or(ControlError::NonFinite { what: "singular value decomposition of B(q)" })?;
         let largest = svd.largest();
         let smallest = svd.smallest();
         let max_condition_number = self.config.max_condition_number();
@@ -303,7 +321,14 @@ impl<M: HamiltonianModel> Controller<M> {
                 max_condition_number,
             });
         }
-        Ok((svd.solve(w), largest / smallest))
+        let u = if square {
+            let mut square_b = Matrix6::zeros();
+            square_b.copy_from(b);
+            square_b.lu().solve(w).ok_or(ControlError::NonFinite { what: "LU solve with B(q)" })?
+        } else {
+            svd.solve(w)
+        };
+        Ok((u, largest / smallest))
     }
 }
 

@@ -1,12 +1,13 @@
 //! A one-sided Jacobi (Hestenes) singular value decomposition of a 6 x m input matrix
-//! (m <= 6), for the pseudo-inverse `B^dagger = (B^T B)^-1 B^T` of eq. (stab_ctrl_law) and the
-//! condition number of `B(q)`.
+//! (m <= 6), for the condition number of `B(q)` and the pseudo-inverse
+//! `B^dagger = (B^T B)^-1 B^T` of eq. (stab_ctrl_law).
 //!
 //! Plane rotations `V` orthogonalize the columns of `A = B V`; then `sigma_k = |a_k|`,
 //! `u_k = a_k / sigma_k` and `B = U diag(sigma) V^T`, so `B^dagger w = sum_k v_k (a_k . w) /
-//! sigma_k^2`. Jacobi computes small singular values to high relative accuracy, and for the
-//! nearly orthogonal columns of a real input matrix it converges in two or three sweeps, which
-//! makes it several times faster than a general 6 x 6 SVD here. Fixed-size storage: no
+//! sigma_k^2`. Jacobi computes small singular values to high relative accuracy. It converges
+//! quadratically: one sweep (no rotation) for an orthogonal `B` such as the true model's
+//! `B = I`, six or seven (of 15 rotations each) for the matrices measured, a perturbed identity
+//! and a learned model's `B_theta` at its random initialization. Fixed-size storage: no
 //! allocation.
 
 use nalgebra::{Dyn, OMatrix, U6, Vector6};
@@ -25,6 +26,33 @@ pub(crate) struct SmallSvd {
     m: usize,
 }
 
+/// The column pairs of one sweep. For six columns, a round-robin order in which the three
+/// pairs of each round touch disjoint columns, so that their rotations overlap in the CPU
+/// (the iteration is latency bound); otherwise row-cyclic.
+fn pair_order(m: usize) -> &'static [(usize, usize)] {
+    #[rustfmt::skip]
+    const SIX: [(usize, usize); 15] = [
+        (0, 1), (2, 3), (4, 5),
+        (0, 2), (1, 4), (3, 5),
+        (0, 3), (1, 5), (2, 4),
+        (0, 4), (1, 3), (2, 5),
+        (0, 5), (1, 2), (3, 4),
+    ];
+    const FIVE: [(usize, usize); 10] =
+        [(0, 1), (0, 2), (0, 3), (0, 4), (1, 2), (1, 3), (1, 4), (2, 3), (2, 4), (3, 4)];
+    const FOUR: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
+    const THREE: [(usize, usize); 3] = [(0, 1), (0, 2), (1, 2)];
+    const TWO: [(usize, usize); 1] = [(0, 1)];
+    match m {
+        6 => &SIX,
+        5 => &FIVE,
+        4 => &FOUR,
+        3 => &THREE,
+        2 => &TWO,
+        _ => &[],
+    }
+}
+
 #[inline]
 fn dot(x: &[f64; 6], y: &[f64; 6]) -> f64 {
     x[0] * y[0] + x[1] * y[1] + x[2] * y[2] + x[3] * y[3] + x[4] * y[4] + x[5] * y[5]
@@ -40,9 +68,16 @@ fn rotate(x: &mut [f64; 6], y: &mut [f64; 6], c: f64, s: f64, len: usize) {
 }
 
 impl SmallSvd {
-    /// The decomposition of `b` (6 x m, 1 <= m <= 6, finite entries). `None` if the iteration
-    /// does not converge (it does for every finite matrix; `None` signals NaN or infinity).
-    pub(crate) fn new(b: &OMatrix<f64, U6, Dyn>) -> Option<Self> {
+    /// The decomposition of `b` (6 x m, 1 <= m <= 6, finite entries), iterated until every
+    /// pair of columns of `A` has `|a_i . a_j| <= tol |a_i| |a_j|`, with `V` accumulated when
+    /// `with_v`. `None` if the iteration does not converge (it does for every finite matrix;
+    /// `None` signals NaN or infinity).
+    ///
+    /// With `tol = m eps` the result is the full decomposition. With a larger `tol`,
+    /// `A^T A = D^(1/2) (I + E) D^(1/2)` with `|E_ij| <= tol`, so (Ostrowski) every singular
+    /// value `|a_k|` is within a relative `(m - 1) tol / 2` of an exact one; `B = A V^T` holds
+    /// to rounding either way.
+    pub(crate) fn with_tolerance(b: &OMatrix<f64, U6, Dyn>, tol: f64, with_v: bool) -> Option<Self> {
         let m = b.ncols().min(6);
         let mut a = [[0.0; 6]; 6];
         let mut v = [[0.0; 6]; 6];
@@ -52,26 +87,34 @@ impl SmallSvd {
             }
             v[j][j] = 1.0;
         }
-        let tol = f64::EPSILON * m as f64;
+        let tol = tol.max(f64::EPSILON * m as f64);
+        let tol2 = tol * tol;
+        let pairs = pair_order(m);
+        let mut norms = [0.0; 6];
         let mut converged = false;
         for _ in 0..MAX_SWEEPS {
+            // Squared column norms, refreshed every sweep and updated by each rotation.
+            for k in 0..m {
+                norms[k] = dot(&a[k], &a[k]);
+            }
             let mut rotated = false;
-            for i in 0..m {
-                for j in (i + 1)..m {
-                    let alpha = dot(&a[i], &a[i]);
-                    let beta = dot(&a[j], &a[j]);
-                    let gamma = dot(&a[i], &a[j]);
-                    if gamma.is_nan() || gamma.abs() <= tol * (alpha * beta).sqrt() {
-                        continue;
-                    }
-                    rotated = true;
-                    // The rotation that zeroes the (i, j) entry of A^T A.
-                    let zeta = (beta - alpha) / (2.0 * gamma);
-                    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
-                    let c = 1.0 / (1.0 + t * t).sqrt();
-                    let s = c * t;
-                    let (left, right) = a.split_at_mut(j);
-                    rotate(&mut left[i], &mut right[0], c, s, 6);
+            for &(i, j) in pairs {
+                let (alpha, beta) = (norms[i], norms[j]);
+                let gamma = dot(&a[i], &a[j]);
+                if gamma.is_nan() || gamma * gamma <= tol2 * alpha * beta {
+                    continue;
+                }
+                rotated = true;
+                // The rotation that zeroes the (i, j) entry of A^T A.
+                let zeta = (beta - alpha) / (2.0 * gamma);
+                let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                let c = 1.0 / (1.0 + t * t).sqrt();
+                let s = c * t;
+                norms[i] = alpha - t * gamma;
+                norms[j] = beta + t * gamma;
+                let (left, right) = a.split_at_mut(j);
+                rotate(&mut left[i], &mut right[0], c, s, 6);
+                if with_v {
                     let (left, right) = v.split_at_mut(j);
                     rotate(&mut left[i], &mut right[0], c, s, m);
                 }
@@ -94,6 +137,11 @@ impl SmallSvd {
         Some(Self { a, v, sigma, m })
     }
 
+    /// The full decomposition (to rounding).
+    pub(crate) fn new(b: &OMatrix<f64, U6, Dyn>) -> Option<Self> {
+        Self::with_tolerance(b, 0.0, true)
+    }
+
     /// The singular values (the first `m` entries; unordered).
     pub(crate) fn singular_values(&self) -> &[f64] {
         &self.sigma[..self.m]
@@ -110,7 +158,8 @@ impl SmallSvd {
     }
 
     /// `B^dagger w = V diag(sigma)^-1 U^T w`, padded with zeros to six entries. Requires every
-    /// singular value to be positive (full column rank).
+    /// singular value to be positive (full column rank) and the full decomposition
+    /// ([`Self::new`]).
     pub(crate) fn solve(&self, w: &Vector6<f64>) -> Vector6<f64> {
         let w = [w[0], w[1], w[2], w[3], w[4], w[5]];
         let mut u = Vector6::zeros();
@@ -208,6 +257,35 @@ mod tests {
                 let exact = bm.lu().solve(&w).expect("invertible");
                 assert!((u - exact).norm() <= 1e-9 * exact.norm(), "case {case}");
             }
+        }
+    }
+
+    #[test]
+    fn loose_tolerance_singular_values_are_within_it() {
+        let mut rng = ChaCha8Rng::seed_from_u64(10);
+        for case in 0..2000 {
+            let m = 1 + case % 6;
+            let b = random_b(&mut rng, m, if case % 2 == 0 { 1e3 } else { 3.0 });
+            let full = SmallSvd::new(&b).expect("finite");
+            let loose = SmallSvd::with_tolerance(&b, 1e-8, false).expect("finite");
+            let (mut f, mut l) = (full.singular_values().to_vec(), loose.singular_values().to_vec());
+            f.sort_by(|x, y| y.total_cmp(x));
+            l.sort_by(|x, y| y.total_cmp(x));
+            // Relative accuracy (m - 1) tol / 2, for the smallest singular values too.
+            let bound = (m as f64 - 1.0) * 1e-8 / 2.0 + 1e-14;
+            for (a, b) in f.iter().zip(&l) {
+                assert!((a - b).abs() <= bound * a, "case {case}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_pair_is_visited_once_per_sweep() {
+        for m in 1..=6 {
+            let mut seen: Vec<(usize, usize)> = pair_order(m).to_vec();
+            seen.sort();
+            let all: Vec<(usize, usize)> = (0..m).flat_map(|i| ((i + 1)..m).map(move |j| (i, j))).collect();
+            assert_eq!(seen, all, "m = {m}");
         }
     }
 
