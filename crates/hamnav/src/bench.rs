@@ -44,6 +44,17 @@ pub struct Args {
     pub min_time_s: f64,
 }
 
+/// CPU time (user + system) of this process so far, in seconds (Linux `/proc/self/stat`;
+/// `None` elsewhere).
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesized command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     match args.what {
@@ -71,14 +82,18 @@ fn bench_train(args: &Args) -> Result<()> {
     );
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let peak1 = matmul_peak_gflops(1024, 1, false, 5);
-    let peak = matmul_peak_gflops(1024, threads, false, 5);
-    let peak32 = matmul_peak_gflops(1024, threads, true, 5);
+    // Under contention a two-thread product can measure below one thread: take the better
+    // of the two-thread measurement and the one-thread peak times the threads as the peak.
+    let peak = matmul_peak_gflops(1024, threads, false, 5).max(peak1 * threads as f64);
+    let peak32 =
+        matmul_peak_gflops(1024, threads, true, 5).max(matmul_peak_gflops(1024, 1, true, 5) * threads as f64);
     println!(
-        "matmul peak (faer, 1024^3): f64 {peak1:.1} GFLOP/s on 1 thread, {peak:.1} GFLOP/s on {threads} threads; f32 {peak32:.1} GFLOP/s on {threads} threads"
+        "matmul peak (faer, 1024^3, best of 5; on {threads} threads the better of the measured product and {threads} x one thread): \
+         f64 {peak1:.1} GFLOP/s on 1 thread, {peak:.1} GFLOP/s on {threads} threads; f32 {peak32:.1} GFLOP/s on {threads} threads"
     );
     println!(
-        "{:<34} {:>9} {:>8} {:>11} {:>10} {:>9} {:>8}",
-        "config", "precision", "params", "s/iteration", "GFLOP/iter", "GFLOP/s", "of peak"
+        "{:<34} {:>9} {:>8} {:>11} {:>12} {:>10} {:>9} {:>8}",
+        "config", "precision", "params", "s/iteration", "CPU s/iter", "GFLOP/iter", "GFLOP/s", "of peak"
     );
     for path in &configs {
         let config = read_config(path)?;
@@ -99,6 +114,7 @@ fn bench_train(args: &Args) -> Result<()> {
             )?;
             let mut g = vec![0.0; model.num_params()];
             ev.evaluate(&model, Some(&mut g));
+            let cpu0 = process_cpu_s();
             let start = Instant::now();
             let mut n = 0;
             while n < args.iterations || start.elapsed().as_secs_f64() < args.min_time_s {
@@ -106,17 +122,22 @@ fn bench_train(args: &Args) -> Result<()> {
                 n += 1;
             }
             let s = start.elapsed().as_secs_f64() / n as f64;
+            let cpu = match (cpu0, process_cpu_s()) {
+                (Some(a), Some(b)) => format!("{:.3}", (b - a) / n as f64),
+                _ => "-".to_string(),
+            };
             let flops = matmul_flops(&config.model, data.len(), data.steps(), t.substeps, Some(t.gradient))?;
             let achieved = flops / s / 1e9;
             let p = if precision == Precision::F32 { peak32 } else { peak };
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("?");
             let tag = if precision == t.precision { "" } else { " (alt)" };
             println!(
-                "{:<34} {:>9} {:>8} {:>11.4} {:>10.2} {:>9.1} {:>7.0}%",
+                "{:<34} {:>9} {:>8} {:>11.4} {:>12} {:>10.2} {:>9.1} {:>7.0}%",
                 format!("{name}{tag}"),
                 format!("{precision:?}").to_lowercase(),
                 model.num_params(),
                 s,
+                cpu,
                 flops / 1e9,
                 achieved,
                 100.0 * achieved / p
@@ -125,6 +146,11 @@ fn bench_train(args: &Args) -> Result<()> {
     }
     println!(
         "reference (PyTorch, f64, paper sizes, adjoint): 8.5 s/iteration on this kind of machine; target <= 1.7 s/iteration"
+    );
+    println!(
+        "CPU s/iter is the process CPU time per iteration ({} threads): on an otherwise idle machine s/iteration \
+         approaches CPU s/iter / threads; a load average above {} means other processes share the cores",
+        threads, threads
     );
     Ok(())
 }
