@@ -81,6 +81,33 @@ impl Window {
 }
 
 /// A set of windows with a common control dimension and number of steps.
+///
+/// ```
+/// use hamnav_hamiltonian::{Dataset, DatasetMeta, ReadOptions, Window};
+/// use hamnav_lie::{Vector12, coords_from_pose};
+/// use nalgebra::{Matrix3, Vector3, Vector6};
+///
+/// // One window of N = 2 steps: a body drifting along x at 1 m/s, starting at x = 5 m.
+/// let q: Vec<Vector12> =
+///     (0..3).map(|k| coords_from_pose(&Vector3::new(5.0 + 0.1 * k as f64, 0.0, 1.0), &Matrix3::identity())).collect();
+/// let zeta = vec![Vector6::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0); 3];
+/// let u = vec![0.0, 0.0, 0.27, 0.0, 0.0, 0.0];
+/// let window = Window::from_world_samples(0, 0, vec![0.0, 0.1, 0.2], &q, zeta, u);
+/// assert!((window.q[2][0] - 0.2).abs() < 1e-12); // shifted to start at 0
+/// assert_eq!(window.position_offset_m, Vector3::new(5.0, 0.0, 1.0));
+///
+/// let dataset = Dataset { windows: vec![window] };
+/// let path = std::env::temp_dir().join(format!("hamnav-doc-{}.mcap", std::process::id()));
+/// dataset.write(&path, &DatasetMeta { robot: "box".into(), split: "train".into(), ..Default::default() })?;
+/// let (back, meta) = Dataset::read_with(&path, &ReadOptions::expecting_input_dim(6))?;
+/// assert_eq!(back, dataset);
+/// assert_eq!(meta.robot, "box");
+/// // A model with another input dimension gets a clear error.
+/// let err = Dataset::read_with(&path, &ReadOptions::expecting_input_dim(4)).unwrap_err();
+/// assert!(err.to_string().contains("6 control inputs (u), but 4 are expected"));
+/// # std::fs::remove_file(&path)?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct Dataset {
     /// The windows, sorted by `(flight, index)`.

@@ -40,7 +40,9 @@ fn energy_is_conserved_with_zero_input() {
         // Ten seconds of free fall and tumbling at 480 Hz: RK4's energy error is O(h^4).
         assert!(rel < 1e-8, "{integrator:?}: relative energy drift {rel:e}");
         if integrator == Integrator::LieRk4 {
-            assert!(orthonormality_error(&sim.rotation()) < 1e-13);
+            // Only rounding accumulates: a few ulps per step over 4800 steps.
+            let drift = orthonormality_error(&sim.rotation());
+            assert!(drift < 4.0 * f64::EPSILON * 4800.0, "LieRk4 rotation drift {drift:e}");
         }
     }
 }
@@ -162,5 +164,6 @@ fn invalid_settings_inputs_and_states_are_rejected() {
     let mut near = tumbling();
     near.q[3] += 1e-8;
     sim.reset(&near).unwrap();
-    assert!(orthonormality_error(&sim.rotation()) < 1e-15);
+    let residual = orthonormality_error(&sim.rotation());
+    assert!(residual < 16.0 * f64::EPSILON, "{residual:e}");
 }
