@@ -393,3 +393,22 @@ size_m = [0.3, 10.0, 6.0]
     assert!(res.samples.iter().all(|s| s.position_m.x < 3.0 - 0.15));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_shipped_scenarios_parse_and_their_start_and_goal_are_free() {
+    for name in ["forest", "cluttered"] {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../configs/navigate-{name}.toml"));
+        let config = ScenarioConfig::from_file(&file).unwrap();
+        assert_eq!(config.name, name);
+        let (robot, _, world) = hamnav::navigate::load_scenario_assets(&config).unwrap();
+        let bounds = hamnav::navigate::map_bounds(&config, &world);
+        for p in [config.start_m(), config.goal_m()] {
+            assert!(bounds.contains(&p), "{name}: {p:?}");
+            assert!(world.distance(&p) > robot.collision_radius_m() + 0.5, "{name}: {p:?}");
+        }
+        // The default sensor of the speed target: 16 x 360 over +-15 degrees, 10 Hz, 30 m.
+        assert_eq!((config.lidar.beams, config.lidar.azimuths), (16, 360));
+        assert!((config.lidar.elevation_max_rad - 15f64.to_radians()).abs() < 1e-12);
+        assert_eq!((config.lidar.rate_hz, config.lidar.range_m), (10.0, 30.0));
+    }
+}

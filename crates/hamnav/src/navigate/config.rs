@@ -415,6 +415,7 @@ impl ScenarioConfig {
             inflation_margin_m: m.inflation_margin_m,
             bounds: bounds.or(m.bounds),
             sensor: self.sensor_resolution(),
+            ..MapConfig::default()
         }
     }
 
