@@ -226,7 +226,9 @@ macro_rules! draw_with {
                 Style::Scatter => {
                     chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, color.filled())))?
                 }
-                Style::Dots => chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 1, color.filled())))?,
+                Style::Dots => {
+                    chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 1, color.filled())))?
+                }
             };
             if !s.label.is_empty() {
                 any_label = true;
