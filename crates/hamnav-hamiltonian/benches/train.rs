@@ -1,8 +1,11 @@
-//! Training hot path: seconds per full-batch iteration (loss + gradient) of the engine on a
-//! 432-window dataset for the paper's network sizes and a small network, f64 and f32.
+//! Training hot path (criterion): one full-batch iteration (loss + gradient by back-propagation
+//! through RK4) of the engine on a 432-window dataset, for small, medium and the paper's
+//! network sizes, f64 and f32.
 //! (`cargo xtask bench train` reports the same with GFLOP/s against a measured matmul peak.)
 
-use std::time::Instant;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
 
 use hamnav_hamiltonian::{
     Dataset, Dynamics, GradientMethod, Integrator, LossEvaluator, ModelConfig, NeuralHamiltonian, Precision,
@@ -48,35 +51,28 @@ fn dataset(windows: usize) -> Dataset {
     Dataset { windows: out }
 }
 
-fn main() {
+fn bench(c: &mut Criterion) {
     let d = dataset(432);
-    let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    let mut group = c.benchmark_group("train_iteration_432_windows");
+    group.sample_size(10).measurement_time(Duration::from_secs(10));
     for (name, config, chunk) in [
-        ("paper 400x3 / 400x2", ModelConfig::hexarotor(0.027, vec![400, 400, 400], 1e4, vec![400, 400]), 216),
-        ("small 32x2 / 32x2", ModelConfig::hexarotor(0.027, vec![32, 32], 1e4, vec![32, 32]), 108),
+        ("small_8x8", ModelConfig::hexarotor(0.027, vec![8, 8], 1e4, vec![8, 8]), 108),
+        ("medium_32x32", ModelConfig::hexarotor(0.027, vec![32, 32], 1e4, vec![32, 32]), 108),
+        ("paper_400", ModelConfig::hexarotor(0.027, vec![400, 400, 400], 1e4, vec![400, 400]), 216),
     ] {
         for precision in [Precision::F64, Precision::F32] {
-            let label = format!("{name} {precision:?}");
-            if !filter.is_empty() && !filter.iter().any(|f| label.contains(f.as_str())) {
-                continue;
-            }
             let model = NeuralHamiltonian::new(&config, 1).unwrap();
             let mut ev =
                 LossEvaluator::new(&config, &d, 1, Some(GradientMethod::Backprop), precision, 2, chunk)
                     .unwrap();
             let mut g = vec![0.0; model.num_params()];
-            ev.evaluate(&model, Some(&mut g));
-            let start = Instant::now();
-            let mut n = 0;
-            while n < 3 || start.elapsed().as_secs_f64() < 3.0 {
-                ev.evaluate(&model, Some(&mut g));
-                n += 1;
-            }
-            println!(
-                "{label:32} {:8.4} s/iteration ({} params)",
-                start.elapsed().as_secs_f64() / n as f64,
-                model.num_params()
-            );
+            group.bench_function(format!("{name}_{precision:?}"), |b| {
+                b.iter(|| ev.evaluate(&model, Some(&mut g)))
+            });
         }
     }
+    group.finish();
 }
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
