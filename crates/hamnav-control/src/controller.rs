@@ -40,10 +40,10 @@
 //!
 //! # Pseudo-inverse
 //!
-//! `cond(B) = sigma_max / sigma_min` comes from a one-sided Jacobi singular value
-//! decomposition of `B(q)`. With six inputs `B^dagger = B^-1` is applied by an LU solve; with
-//! fewer, as `u = V S^-1 U^T w` from the decomposition (equal to `(B^T B)^-1 B^T w` but
-//! accurate to `cond(B) eps` rather than the normal equations' `cond(B)^2 eps`). When `cond(B) = sigma_max / sigma_min` exceeds
+//! `B^dagger` is applied through a one-sided Jacobi singular value decomposition of `B(q)`
+//! (`u = V S^-1 U^T w`, equal to `(B^T B)^-1 B^T w` for full column rank but accurate to
+//! `cond(B) eps` rather than the normal equations' `cond(B)^2 eps`), which also gives
+//! `cond(B) = sigma_max / sigma_min`. When `cond(B) = sigma_max / sigma_min` exceeds
 //! `input_matrix.max_condition_number` (or `B` is rank deficient) the controller returns
 //! [`ControlError::IllConditionedInput`]. With fewer than six inputs the law is the paper's
 //! least-squares one and matching is not exact: [`ControllerOutput::matching_residual`] reports
@@ -51,7 +51,7 @@
 
 use hamnav_hamiltonian::{HamiltonianModel, ModelTerms, MomentumState, VelocityState};
 use hamnav_lie::{Vector12, pose_from_coords};
-use nalgebra::{Matrix6, Vector3, Vector6};
+use nalgebra::{Vector3, Vector6};
 
 use crate::energy::{
     DesiredEnergy, Reference, attitude_error_rad, coordinate_error, desired_energy, energy_radius_m,
@@ -60,11 +60,6 @@ use crate::energy::{
 use crate::error::ControlError;
 use crate::gains::{ControlConfig, Gains};
 use crate::svd::SmallSvd;
-
-/// Relative orthogonality of the columns at which the Jacobi iteration for the singular values
-/// of a square `B(q)` stops; the singular values are then accurate to a relative
-/// `5 * SINGULAR_VALUE_TOLERANCE / 2` (and `cond(B)` to twice that).
-pub const SINGULAR_VALUE_TOLERANCE: f64 = 1e-8;
 
 /// Everything one evaluation of the controller produces, so that the navigation loop never
 /// recomputes it. Fixed-size: evaluating does not allocate.
@@ -265,7 +260,7 @@ impl<M: HamiltonianModel> Controller<M> {
         let (input, input_condition_number) = self.pseudo_inverse_solve(&desired_wrench)?;
         let reached = terms.input_wrench(&input.as_slice()[..terms.input_dim()]);
         let matching_residual = (reached - desired_wrench).norm();
-        if !input.iter().all(|x| x.is_finite()) {
+        if !all_finite(input.as_slice()) {
             return Err(ControlError::NonFinite { what: "control input" });
         }
 
@@ -294,22 +289,11 @@ impl<M: HamiltonianModel> Controller<M> {
         })
     }
 
-    /// `u = B^dagger w` with the condition check. Returns `u` padded to six entries and
-    /// `cond(B)`.
-    ///
-    /// For a square `B` (six inputs) `B^dagger = B^-1`: the singular values come from a Jacobi
-    /// iteration stopped once the columns are orthogonal to [`SINGULAR_VALUE_TOLERANCE`]
-    /// (relative accuracy of the singular values 2.5 times that), and `u` from an LU solve
-    /// (accurate to `cond(B) eps`). With fewer inputs the full decomposition gives both.
+    /// `u = B^dagger w` through the SVD of `B`, with the condition check. Returns `u` padded
+    /// to six entries and `cond(B)`.
     fn pseudo_inverse_solve(&self, w: &Vector6<f64>) -> Result<(Vector6<f64>, f64), ControlError> {
-        let b = &self.terms.b;
-        let square = b.ncols() == 6;
-        let svd = if square {
-            SmallSvd::with_tolerance(b, SINGULAR_VALUE_TOLERANCE, false)
-        } else {
-            SmallSvd::new(b)
-        };
-        let svd = svd.ok_or(ControlError::NonFinite { what: "singular value decomposition of B(q)" })?;
+        let svd = SmallSvd::new(&self.terms.b)
+            .ok_or(ControlError::NonFinite { what: "singular value decomposition of B(q)" })?;
         let largest = svd.largest();
         let smallest = svd.smallest();
         let max_condition_number = self.config.max_condition_number();
@@ -321,19 +305,19 @@ impl<M: HamiltonianModel> Controller<M> {
                 max_condition_number,
             });
         }
-        let u = if square {
-            let mut square_b = Matrix6::zeros();
-            square_b.copy_from(b);
-            square_b.lu().solve(w).ok_or(ControlError::NonFinite { what: "LU solve with B(q)" })?
-        } else {
-            svd.solve(w)
-        };
-        Ok((u, largest / smallest))
+        Ok((svd.solve(w), largest / smallest))
     }
 }
 
+/// Whether every entry is finite: `x * 0` is 0 for a finite `x` and NaN otherwise (a sum that
+/// vectorizes, unlike a short-circuiting search).
+#[inline]
+fn all_finite(xs: &[f64]) -> bool {
+    xs.iter().fold(0.0, |acc, x| acc + x * 0.0) == 0.0
+}
+
 fn check_state(q: &Vector12, y: &Vector6<f64>, what: &'static str) -> Result<(), ControlError> {
-    if q.iter().all(|x| x.is_finite()) && y.iter().all(|x| x.is_finite()) {
+    if all_finite(q.as_slice()) && all_finite(y.as_slice()) {
         Ok(())
     } else {
         Err(ControlError::NonFinite { what })
@@ -341,13 +325,13 @@ fn check_state(q: &Vector12, y: &Vector6<f64>, what: &'static str) -> Result<(),
 }
 
 fn check_terms(terms: &ModelTerms) -> Result<(), ControlError> {
-    if !terms.m_inv.iter().all(|x| x.is_finite()) {
+    if !all_finite(terms.m_inv.as_slice()) {
         return Err(ControlError::NonFinite { what: "model M^-1(q)" });
     }
-    if !terms.b.iter().all(|x| x.is_finite()) {
+    if !all_finite(terms.b.as_slice()) {
         return Err(ControlError::NonFinite { what: "model B(q)" });
     }
-    if !(terms.potential.is_finite() && terms.grad_potential.iter().all(|x| x.is_finite())) {
+    if !(terms.potential.is_finite() && all_finite(terms.grad_potential.as_slice())) {
         return Err(ControlError::NonFinite { what: "model potential U(q) or dU/dq" });
     }
     Ok(())

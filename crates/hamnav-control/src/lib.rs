@@ -8,7 +8,7 @@ mod gains;
 mod regulation;
 mod svd;
 
-pub use controller::{Controller, ControllerOutput, SINGULAR_VALUE_TOLERANCE};
+pub use controller::{Controller, ControllerOutput};
 pub use energy::{
     DesiredEnergy, REFERENCE_ROTATION_TOLERANCE, Reference, attitude_error_rad, coordinate_error,
     desired_energy, energy_radius_m, safety_margin_m2,

@@ -69,15 +69,9 @@ fn rotate(x: &mut [f64; 6], y: &mut [f64; 6], c: f64, s: f64, len: usize) {
 
 impl SmallSvd {
     /// The decomposition of `b` (6 x m, 1 <= m <= 6, finite entries), iterated until every
-    /// pair of columns of `A` has `|a_i . a_j| <= tol |a_i| |a_j|`, with `V` accumulated when
-    /// `with_v`. `None` if the iteration does not converge (it does for every finite matrix;
-    /// `None` signals NaN or infinity).
-    ///
-    /// With `tol = m eps` the result is the full decomposition. With a larger `tol`,
-    /// `A^T A = D^(1/2) (I + E) D^(1/2)` with `|E_ij| <= tol`, so (Ostrowski) every singular
-    /// value `|a_k|` is within a relative `(m - 1) tol / 2` of an exact one; `B = A V^T` holds
-    /// to rounding either way.
-    pub(crate) fn with_tolerance(b: &OMatrix<f64, U6, Dyn>, tol: f64, with_v: bool) -> Option<Self> {
+    /// pair of columns of `A` has `|a_i . a_j| <= m eps |a_i| |a_j|`. `None` if the iteration
+    /// does not converge (it does for every finite matrix; `None` signals NaN or infinity).
+    pub(crate) fn new(b: &OMatrix<f64, U6, Dyn>) -> Option<Self> {
         let m = b.ncols().min(6);
         let mut a = [[0.0; 6]; 6];
         let mut v = [[0.0; 6]; 6];
@@ -87,7 +81,7 @@ impl SmallSvd {
             }
             v[j][j] = 1.0;
         }
-        let tol = tol.max(f64::EPSILON * m as f64);
+        let tol = f64::EPSILON * m as f64;
         let tol2 = tol * tol;
         let pairs = pair_order(m);
         let mut norms = [0.0; 6];
@@ -114,10 +108,8 @@ impl SmallSvd {
                 norms[j] = beta + t * gamma;
                 let (left, right) = a.split_at_mut(j);
                 rotate(&mut left[i], &mut right[0], c, s, 6);
-                if with_v {
-                    let (left, right) = v.split_at_mut(j);
-                    rotate(&mut left[i], &mut right[0], c, s, m);
-                }
+                let (left, right) = v.split_at_mut(j);
+                rotate(&mut left[i], &mut right[0], c, s, m);
             }
             if !rotated {
                 converged = true;
@@ -137,11 +129,6 @@ impl SmallSvd {
         Some(Self { a, v, sigma, m })
     }
 
-    /// The full decomposition (to rounding).
-    pub(crate) fn new(b: &OMatrix<f64, U6, Dyn>) -> Option<Self> {
-        Self::with_tolerance(b, 0.0, true)
-    }
-
     /// The singular values (the first `m` entries; unordered).
     pub(crate) fn singular_values(&self) -> &[f64] {
         &self.sigma[..self.m]
@@ -158,8 +145,7 @@ impl SmallSvd {
     }
 
     /// `B^dagger w = V diag(sigma)^-1 U^T w`, padded with zeros to six entries. Requires every
-    /// singular value to be positive (full column rank) and the full decomposition
-    /// ([`Self::new`]).
+    /// singular value to be positive (full column rank).
     pub(crate) fn solve(&self, w: &Vector6<f64>) -> Vector6<f64> {
         let w = [w[0], w[1], w[2], w[3], w[4], w[5]];
         let mut u = Vector6::zeros();
@@ -256,25 +242,6 @@ mod tests {
                 let bm = Matrix6::from_fn(|i, j| b[(i, j)]);
                 let exact = bm.lu().solve(&w).expect("invertible");
                 assert!((u - exact).norm() <= 1e-9 * exact.norm(), "case {case}");
-            }
-        }
-    }
-
-    #[test]
-    fn loose_tolerance_singular_values_are_within_it() {
-        let mut rng = ChaCha8Rng::seed_from_u64(10);
-        for case in 0..2000 {
-            let m = 1 + case % 6;
-            let b = random_b(&mut rng, m, if case % 2 == 0 { 1e3 } else { 3.0 });
-            let full = SmallSvd::new(&b).expect("finite");
-            let loose = SmallSvd::with_tolerance(&b, 1e-8, false).expect("finite");
-            let (mut f, mut l) = (full.singular_values().to_vec(), loose.singular_values().to_vec());
-            f.sort_by(|x, y| y.total_cmp(x));
-            l.sort_by(|x, y| y.total_cmp(x));
-            // Relative accuracy (m - 1) tol / 2, for the smallest singular values too.
-            let bound = (m as f64 - 1.0) * 1e-8 / 2.0 + 1e-14;
-            for (a, b) in f.iter().zip(&l) {
-                assert!((a - b).abs() <= bound * a, "case {case}: {a} vs {b}");
             }
         }
     }
