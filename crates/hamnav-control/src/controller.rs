@@ -43,7 +43,7 @@
 //! `B^dagger` is applied through a one-sided Jacobi singular value decomposition of `B(q)`
 //! (`u = V S^-1 U^T w`, equal to `(B^T B)^-1 B^T w` for full column rank but accurate to
 //! `cond(B) eps` rather than the normal equations' `cond(B)^2 eps`), which also gives
-//! `cond(B) = sigma_max / sigma_min`. When `cond(B) = sigma_max / sigma_min` exceeds
+//! `cond(B) = sigma_max / sigma_min`. When `cond(B)` exceeds
 //! `input_matrix.max_condition_number` (or `B` is rank deficient) the controller returns
 //! [`ControlError::IllConditionedInput`]. With fewer than six inputs the law is the paper's
 //! least-squares one and matching is not exact: [`ControllerOutput::matching_residual`] reports

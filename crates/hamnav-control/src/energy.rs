@@ -8,6 +8,10 @@
 //! `K_R = k_R I`. The pair is consistent: along `R' = R hat(w)`,
 //! `d/dt tr(K_R (I - R*^T R)) / 2 = -tr(K_R R*^T R hat(w)) / 2 = e_R^T w`, which is the step the
 //! proof of Lemma 1 needs (crate docs).
+//!
+//! `Delta E >= 0` is `H_d <= k_p dbar^2 / 2`, i.e. the energy radius `sqrt(2 H_d / k_p)` is at
+//! most `dbar` (Appendix B writes the set as `H_d <= 2 dbar^2 / k_p`, a slip: eq. (pbf) and the
+//! chain of inequalities in the same proof give `k_p dbar^2 / 2`).
 
 use hamnav_lie::{Vector12, is_rotation, pose_from_coords, vee};
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
