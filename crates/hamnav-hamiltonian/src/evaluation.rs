@@ -78,6 +78,10 @@ pub struct Evaluation {
     pub m_inv_linear_rel_err: f64,
     /// Max over every test flight of the relative Frobenius error of the scaled `B`.
     pub b_rel_err: Option<f64>,
+    /// The same for `B diag(sigma_u)` with `sigma_u` the RMS of each control on the test
+    /// flights: the relative error of the wrench that typical controls produce (entries of
+    /// `B` weighted by how much their input actually moves).
+    pub b_rel_err_control_weighted: Option<f64>,
     /// Max position error of the 1-s open-loop rollouts, m.
     pub rollout_pos_err_m: f64,
     /// Max attitude error of the rollouts, degrees.
@@ -194,6 +198,29 @@ pub fn evaluate_model(
     let t_v: Matrix3<f64> = t_minv.fixed_view::<3, 3>(0, 0).into_owned();
     let six = model.input_dim() == 6;
     let t_b = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(model.input_dim()));
+    let m_in = model.input_dim();
+    let mut rms = vec![0.0; m_in];
+    let mut count = 0usize;
+    for f in &flights {
+        for u in &f.controls {
+            for j in 0..m_in.min(u.len()) {
+                rms[j] += u[j] * u[j];
+            }
+            count += 1;
+        }
+    }
+    let weights: Vec<f64> = rms.iter().map(|s| (s / count.max(1) as f64).sqrt()).collect();
+    let weigh = |b: &OMatrix<f64, U6, Dyn>| {
+        let mut w = b.clone();
+        for j in 0..w.ncols() {
+            for i in 0..6 {
+                w[(i, j)] *= weights[j];
+            }
+        }
+        w
+    };
+    let t_bw = weigh(&t_b);
+    let mut bw_err: f64 = 0.0;
     let mut out = Vec::new();
     let mut lin_err: f64 = 0.0;
     for f in &flights {
@@ -206,7 +233,8 @@ pub fn evaluate_model(
             lin_err = lin_err.max((v - t_v).norm() / t_v.norm());
             if six {
                 let b = scale.input_matrix(&model.input_matrix(&x.q));
-                be = be.max((b - &t_b).norm() / t_b.norm());
+                be = be.max((&b - &t_b).norm() / t_b.norm());
+                bw_err = bw_err.max((weigh(&b) - &t_bw).norm() / t_bw.norm());
             }
         }
         let pre = f.prefix(rollout_s);
@@ -232,6 +260,7 @@ pub fn evaluate_model(
         j_inv_rel_err: max(&|f| f.j_inv_rel_err),
         m_inv_linear_rel_err: lin_err,
         b_rel_err: six.then(|| max(&|f| f.b_rel_err.unwrap_or(0.0))),
+        b_rel_err_control_weighted: six.then_some(bw_err),
         rollout_pos_err_m: max(&|f| f.rollout_pos_err_m),
         rollout_att_err_deg: max(&|f| f.rollout_att_err_deg),
         flights: out,

@@ -92,6 +92,9 @@ pub struct Metrics {
     pub j_inv_rel_err: f64,
     /// Max over every test flight of the relative Frobenius error of the scaled `B`.
     pub b_rel_err: Option<f64>,
+    /// The same for `B diag(control RMS)`: the relative error of the wrench typical controls
+    /// produce.
+    pub b_rel_err_control_weighted: Option<f64>,
     /// Max position error of the open-loop rollouts of held-out flights, m.
     pub rollout_pos_err_m: f64,
     /// Max attitude error of those rollouts, degrees.
@@ -279,6 +282,7 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         final_test_loss: final_rec.test_loss.unwrap_or(f64::NAN),
         j_inv_rel_err: evaluation.j_inv_rel_err,
         b_rel_err: evaluation.b_rel_err,
+        b_rel_err_control_weighted: evaluation.b_rel_err_control_weighted,
         rollout_pos_err_m: evaluation.rollout_pos_err_m,
         rollout_att_err_deg: evaluation.rollout_att_err_deg,
         rollout_s: config.evaluation.rollout_s,
@@ -483,7 +487,7 @@ pub fn run(args: Args) -> Result<()> {
             println!(
                 "trained {} iterations ({} params) in {:.1} s ({:.4} s/iteration)\n\
                  final loss: train {:.4e}, test {:.4e}\n\
-                 scaled J^-1 error {:.3}%, B error {}, gamma {:.4e}\n\
+                 scaled J^-1 error {:.3}%, B error {} (control-weighted {}), gamma {:.4e}\n\
                  {:.1}-s open-loop rollouts of {} held-out flights: position {:.2} mm, attitude {:.3} deg (max)\n\
                  results in {}",
                 m.iterations,
@@ -494,6 +498,9 @@ pub fn run(args: Args) -> Result<()> {
                 m.final_test_loss,
                 100.0 * m.j_inv_rel_err,
                 m.b_rel_err.map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b)),
+                m.evaluation
+                    .b_rel_err_control_weighted
+                    .map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b)),
                 m.gamma_angular,
                 m.rollout_s,
                 m.evaluation.flights.len(),
