@@ -33,10 +33,33 @@ fn poses(world: &World, a: Point3<f64>, b: Point3<f64>, count: usize) -> Vec<Pos
         .collect()
 }
 
+/// This process's CPU time in nanoseconds (Linux), which, unlike wall time, does not count
+/// the time other processes hold the core on a shared machine.
+fn cpu_time_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/self/schedstat").ok()?.split_whitespace().next()?.parse().ok()
+}
+
 fn bench_world(c: &mut Criterion, name: &str, world: &World, poses: &[Pose]) {
     let mut lidar = Lidar::new(LidarConfig::default()).expect("default lidar");
     let rays = lidar.config().rays_per_scan();
     let mut scan = Scan::with_capacity(rays);
+    // CPU time per scan over 20 passes along the poses, as a load-independent companion of
+    // criterion's wall-clock figures.
+    if let Some(start) = cpu_time_ns() {
+        let passes = 20;
+        for _ in 0..passes {
+            for pose in poses {
+                lidar.scan_into(world, pose, 0.0, &mut scan);
+            }
+        }
+        if let Some(end) = cpu_time_ns() {
+            let ms = (end - start) as f64 * 1e-6 / (passes * poses.len()) as f64;
+            eprintln!(
+                "{name}: {ms:.3} ms of CPU per {rays}-ray scan ({:.2} M rays/s)",
+                rays as f64 / ms * 1e-3
+            );
+        }
+    }
     let mut group = c.benchmark_group(format!("lidar_{name}"));
     group.throughput(Throughput::Elements(rays as u64));
     let mut i = 0;

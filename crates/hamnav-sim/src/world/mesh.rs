@@ -228,8 +228,8 @@ impl Triangle {
 
     /// Where the ray `o + t d` crosses the triangle (either side), if `0 <= t < max_t`
     /// (Moller-Trumbore). Edges are slightly inclusive so that rays do not slip between
-    /// neighbouring triangles.
-    #[inline]
+    /// neighbouring triangles. Not inlined, like `Solid::cast_ray`, to keep the BVH walk compact.
+    #[inline(never)]
     pub(crate) fn cast_ray(&self, o: &Vector3<f64>, d: &Vector3<f64>, max_t: f64) -> Option<f64> {
         const EDGE: f64 = 1e-12;
         let p = d.cross(&self.e2);

@@ -494,7 +494,11 @@ impl Solid {
     }
 
     /// First entry parameter in `[0, max_t)` of the ray `o + t d` (unit `d`).
-    #[inline]
+    ///
+    /// Never inlined: inlined into the packet walk of the BVH, this large match made the
+    /// walk's code 40 % slower (measured), and whether LLVM inlines it changed with unrelated
+    /// code elsewhere in the crate.
+    #[inline(never)]
     pub(crate) fn cast_ray(&self, o: &Vector3<f64>, d: &Vector3<f64>, max_t: f64) -> Option<f64> {
         match self {
             Solid::Sphere { c, r } => sphere_ray(c, *r, o, d, max_t),
