@@ -339,7 +339,7 @@ fn windowing_options() {
     let e = import_files(std::slice::from_ref(&p), &fixed3).unwrap_err().to_string();
     assert!(e.contains("log.csv: line 8, column `u0`: the control changes inside window 1"), "{e}");
     let e = import_files(
-        &[p.clone()],
+        std::slice::from_ref(&p),
         &ImportOptions { windowing: Windowing::Fixed, ..ImportOptions::default() },
     )
     .unwrap_err()
