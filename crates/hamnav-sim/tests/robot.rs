@@ -24,7 +24,12 @@ fn paper_hexarotor_from_the_config_urdf() {
         assert_eq!(r.radius_m, Some(0.0225));
         // Tilted by 20 degrees about the arm and 10 degrees outward.
         assert!((r.thrust_axis.z - 20f64.to_radians().cos() * 10f64.to_radians().cos()).abs() < 1e-12);
-        assert!((r.thrust_axis.dot(&r.position_m.normalize()) - 20f64.to_radians().cos() * 10f64.to_radians().sin()).abs() < 1e-12);
+        assert!(
+            (r.thrust_axis.dot(&r.position_m.normalize())
+                - 20f64.to_radians().cos() * 10f64.to_radians().sin())
+            .abs()
+                < 1e-12
+        );
     }
     // Fixed-tilt rotors pointing in different directions: the six thrust axes are distinct
     // and the allocation matrix has full rank (the robot is fully actuated, B = I).
