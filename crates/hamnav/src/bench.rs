@@ -85,15 +85,24 @@ fn bench_train(args: &Args) -> Result<()> {
     // Under contention a two-thread product can measure below one thread: take the better
     // of the two-thread measurement and the one-thread peak times the threads as the peak.
     let peak = matmul_peak_gflops(1024, threads, false, 5).max(peak1 * threads as f64);
-    let peak32 =
-        matmul_peak_gflops(1024, threads, true, 5).max(matmul_peak_gflops(1024, 1, true, 5) * threads as f64);
+    let peak32_1 = matmul_peak_gflops(1024, 1, true, 5);
+    let peak32 = matmul_peak_gflops(1024, threads, true, 5).max(peak32_1 * threads as f64);
     println!(
         "matmul peak (faer, 1024^3, best of 5; on {threads} threads the better of the measured product and {threads} x one thread): \
          f64 {peak1:.1} GFLOP/s on 1 thread, {peak:.1} GFLOP/s on {threads} threads; f32 {peak32:.1} GFLOP/s on {threads} threads"
     );
     println!(
-        "{:<34} {:>9} {:>8} {:>11} {:>12} {:>10} {:>9} {:>8}",
-        "config", "precision", "params", "s/iteration", "CPU s/iter", "GFLOP/iter", "GFLOP/s", "of peak"
+        "{:<34} {:>9} {:>8} {:>11} {:>12} {:>10} {:>9} {:>8} {:>12} {:>13}",
+        "config",
+        "precision",
+        "params",
+        "s/iteration",
+        "CPU s/iter",
+        "GFLOP/iter",
+        "GFLOP/s",
+        "of peak",
+        "GFLOP/CPU-s",
+        "of 1-core pk"
     );
     for path in &configs {
         let config = read_config(path)?;
@@ -122,17 +131,20 @@ fn bench_train(args: &Args) -> Result<()> {
                 n += 1;
             }
             let s = start.elapsed().as_secs_f64() / n as f64;
-            let cpu = match (cpu0, process_cpu_s()) {
-                (Some(a), Some(b)) => format!("{:.3}", (b - a) / n as f64),
-                _ => "-".to_string(),
+            let cpu_s = match (cpu0, process_cpu_s()) {
+                (Some(a), Some(b)) if b > a => Some((b - a) / n as f64),
+                _ => None,
             };
+            let cpu = cpu_s.map_or("-".to_string(), |c| format!("{c:.3}"));
             let flops = matmul_flops(&config.model, data.len(), data.steps(), t.substeps, Some(t.gradient))?;
             let achieved = flops / s / 1e9;
             let p = if precision == Precision::F32 { peak32 } else { peak };
+            let p1 = if precision == Precision::F32 { peak32_1 } else { peak1 };
+            let per_cpu = cpu_s.map(|c| flops / c / 1e9);
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("?");
             let tag = if precision == t.precision { "" } else { " (alt)" };
             println!(
-                "{:<34} {:>9} {:>8} {:>11.4} {:>12} {:>10.2} {:>9.1} {:>7.0}%",
+                "{:<34} {:>9} {:>8} {:>11.4} {:>12} {:>10.2} {:>9.1} {:>7.0}% {:>12} {:>13}",
                 format!("{name}{tag}"),
                 format!("{precision:?}").to_lowercase(),
                 model.num_params(),
@@ -140,7 +152,9 @@ fn bench_train(args: &Args) -> Result<()> {
                 cpu,
                 flops / 1e9,
                 achieved,
-                100.0 * achieved / p
+                100.0 * achieved / p,
+                per_cpu.map_or("-".to_string(), |g| format!("{g:.1}")),
+                per_cpu.map_or("-".to_string(), |g| format!("{:.0}%", 100.0 * g / p1)),
             );
         }
     }
@@ -149,7 +163,8 @@ fn bench_train(args: &Args) -> Result<()> {
     );
     println!(
         "CPU s/iter is the process CPU time per iteration ({} threads): on an otherwise idle machine s/iteration \
-         approaches CPU s/iter / threads; a load average above {} means other processes share the cores",
+         approaches CPU s/iter / threads; a load average above {} means other processes share the cores. \
+         GFLOP/CPU-s is the engine's product rate per busy core, against the one-core product peak",
         threads, threads
     );
     Ok(())
