@@ -689,8 +689,11 @@ impl Trainer {
             return StepOutcome::NonFinite { train_loss: loss, bad_gradients: bad };
         }
         let lr = self.config.learning_rate(self.iteration);
-        let test_loss =
-            if self.iteration.is_multiple_of(self.config.training.eval_every) { Some(self.test_loss()) } else { None };
+        let test_loss = if self.iteration.is_multiple_of(self.config.training.eval_every) {
+            Some(self.test_loss())
+        } else {
+            None
+        };
         self.history.push(LossRecord {
             iteration: self.iteration,
             train_loss: loss,
