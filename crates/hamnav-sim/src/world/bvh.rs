@@ -6,9 +6,10 @@
 //! grown by a millimetre so that the fast box tests are conservative (the exact test is the
 //! obstacle's own, in double precision). Rays travel in packets from one origin (neighbouring
 //! azimuths of a LiDAR beam): a packet walks the tree once, nearer child first, pruning by its
-//! rays' closest hits so far, with branch-free box tests over its rays. This is what makes a
-//! 5760-ray scan cost well under a millisecond; parry's general `Bvh` (one ray at a time,
-//! double precision) was measured 2-3 times slower on the same forest.
+//! rays' closest hits so far, with branch-free box tests over its rays. Against parry's
+//! general `Bvh` walked one ray at a time (same leaf tests, same slab test in double
+//! precision), an A/B in one binary measured 1.08 vs 1.45 ms of CPU per 5760-ray scan of the
+//! default forest and 0.72 vs 0.93 ms in the cluttered world.
 
 /// A child reference: an inner node, or a run of leaves in the item order.
 #[derive(Clone, Copy, Debug)]
