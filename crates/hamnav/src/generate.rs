@@ -46,8 +46,13 @@ pub struct InitialRanges {
     /// Position uniform in `[-h, h]` per axis (m).
     pub position_half_extent_m: [f64; 3],
     /// Orientation: a rotation about a uniform random axis by an angle uniform in
-    /// `[0, max_angle_deg]`.
+    /// `[0, max_angle_deg]`, applied after a heading (yaw about the world `e3`) uniform in
+    /// `[-yaw_half_range_deg, yaw_half_range_deg]`.
     pub max_angle_deg: f64,
+    /// Half range of the initial heading (degrees); 180 covers every heading, as a
+    /// navigating robot will fly them all.
+    #[serde(default)]
+    pub yaw_half_range_deg: f64,
     /// Body linear velocity uniform in `[-h, h]` per axis (m/s).
     pub linear_velocity_half_extent_m_s: [f64; 3],
     /// Body angular velocity uniform in `[-h, h]` per axis (rad/s).
@@ -60,8 +65,12 @@ pub struct InitialRanges {
 pub struct TargetRanges {
     /// Position uniform in `[-h, h]` per axis (m).
     pub position_half_extent_m: [f64; 3],
-    /// Orientation as for [`InitialRanges::max_angle_deg`].
+    /// Orientation as for [`InitialRanges::max_angle_deg`], after a heading that differs from
+    /// the initial heading by an angle uniform in `[-max_yaw_change_deg, max_yaw_change_deg]`.
     pub max_angle_deg: f64,
+    /// Largest change of heading between the initial and the desired pose (degrees).
+    #[serde(default)]
+    pub max_yaw_change_deg: f64,
 }
 
 /// The `generate-data` configuration (`configs/generate-data.toml`).
@@ -193,6 +202,12 @@ pub fn flight_setup(config: &GenerateConfig, flight: u32) -> (VelocityState, Pos
     let w0 = uniform_box(&mut rng, &config.initial.angular_velocity_half_extent_rad_s);
     let pd = uniform_box(&mut rng, &config.target.position_half_extent_m);
     let rd = random_tilt(&mut rng, config.target.max_angle_deg.to_radians());
+    // Headings are drawn last so that the draws above do not depend on them.
+    let yaw0 = (2.0 * rng.random::<f64>() - 1.0) * config.initial.yaw_half_range_deg.to_radians();
+    let yaw_d = yaw0 + (2.0 * rng.random::<f64>() - 1.0) * config.target.max_yaw_change_deg.to_radians();
+    let heading = |yaw: f64| so3_exp(&(Vector3::z() * yaw));
+    let r0 = heading(yaw0) * r0;
+    let rd = heading(yaw_d) * rd;
     (VelocityState::from_pose(&p0, &r0, &v0, &w0), Pose::new(rd, pd))
 }
 
