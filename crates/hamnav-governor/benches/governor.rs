@@ -1,6 +1,7 @@
-//! Benchmarks of the hot paths: scan insertion (32 x 1024 and 16 x 360 rays, 30 m range, in a
-//! synthetic forest, at 0.2 m and 0.1 m voxels), obstacle-distance queries (scan KD-tree and
-//! map), A* on a 50 m forest path, and one governor step.
+//! Benchmarks of the hot paths: scan insertion (32 x 1024 rays at 0.2 m and 0.1 m voxels, 16 x 360
+//! rays at 0.2 m, 30 m range, in a synthetic forest, clearing the whole 30 m and with the default
+//! clearing range; steady state and a 10-scan flight from an empty map), obstacle-distance
+//! queries (scan KD-tree and map), A* on a 50 m forest path, and one governor step.
 
 use std::hint::black_box;
 
@@ -29,37 +30,59 @@ fn sensor_of(p: &LidarPattern) -> SensorResolution {
 fn insertion(c: &mut Criterion) {
     let world = forest();
     let origin = Point3::new(0.0, 0.0, 2.0);
-    for (name, pattern) in [("32x1024", LidarPattern::os1_32()), ("16x360", LidarPattern::vlp16())] {
+    for (name, pattern, voxels) in
+        [("32x1024", LidarPattern::os1_32(), &[0.2, 0.1][..]), ("16x360", LidarPattern::vlp16(), &[0.2][..])]
+    {
         let (hits, misses) = pattern.scan(&world, &origin);
         let rays = (hits.len() + misses.len()) as u64;
         eprintln!("{name}: {} returns, {} no-returns", hits.len(), misses.len());
+        // A flight from an empty map: 10 scans 1 m apart (10 m/s at 10 Hz, KITTI-like motion).
+        let flight: Vec<_> = (0..10)
+            .map(|k| origin + nalgebra::Vector3::new(k as f64, 0.0, 0.0))
+            .filter(|o| world.distance(o) > 0.5)
+            .map(|o| {
+                let (h, m) = pattern.scan(&world, &o);
+                (o, h, m)
+            })
+            .collect();
+        let flight_rays: u64 = flight.iter().map(|(_, h, m)| (h.len() + m.len()) as u64).sum();
         let mut group = c.benchmark_group(format!("insert_scan_{name}"));
-        group.throughput(Throughput::Elements(rays));
-        group.sample_size(30);
-        for voxel in [0.2, 0.1] {
-            let cfg = MapConfig { voxel_size_m: voxel, sensor: sensor_of(&pattern), ..MapConfig::default() };
-            // Steady state: the map already holds this neighbourhood (the navigation loop's case).
-            let mut map = OccupancyMap::new(cfg).unwrap();
-            map.insert_scan(&origin, &hits, &misses).unwrap();
-            let stats = map.insert_scan(&origin, &hits, &misses).unwrap();
-            eprintln!(
-                "{name} @ {voxel} m: {} DDA visits, {} distinct voxels updated per scan",
-                stats.voxel_visits, stats.voxels_updated
-            );
-            group.bench_function(format!("steady_{voxel}m"), |b| {
-                b.iter(|| black_box(map.insert_scan(&origin, &hits, &misses).unwrap()))
-            });
-            // First scan into an empty map (allocates every chunk).
-            group.bench_function(format!("empty_map_{voxel}m"), |b| {
-                b.iter_batched(
-                    || OccupancyMap::new(cfg).unwrap(),
-                    |mut m| {
-                        m.insert_scan(&origin, &hits, &misses).unwrap();
-                        m
-                    },
-                    BatchSize::LargeInput,
-                )
-            });
+        group.sample_size(20);
+        for &voxel in voxels {
+            // Clearing the whole 30 m (the benchmark), and the default clearing range.
+            for (clear, label) in [(30.0, "clear30m"), (MapConfig::default().clear_range_m, "default")] {
+                let cfg = MapConfig {
+                    voxel_size_m: voxel,
+                    clear_range_m: clear,
+                    sensor: sensor_of(&pattern),
+                    ..MapConfig::default()
+                };
+                // Steady state: the map already holds this neighbourhood.
+                let mut map = OccupancyMap::new(cfg).unwrap();
+                map.insert_scan(&origin, &hits, &misses).unwrap();
+                let stats = map.insert_scan(&origin, &hits, &misses).unwrap();
+                eprintln!(
+                    "{name} @ {voxel} m, {label}: {} DDA visits, {} voxels changed per steady scan",
+                    stats.voxel_visits, stats.voxels_updated
+                );
+                group.throughput(Throughput::Elements(rays));
+                group.bench_function(format!("steady_{voxel}m_{label}"), |b| {
+                    b.iter(|| black_box(map.insert_scan(&origin, &hits, &misses).unwrap()))
+                });
+                group.throughput(Throughput::Elements(flight_rays));
+                group.bench_function(format!("flight_{}_scans_{voxel}m_{label}", flight.len()), |b| {
+                    b.iter_batched(
+                        || OccupancyMap::new(cfg).unwrap(),
+                        |mut m| {
+                            for (o, h, ms) in &flight {
+                                m.insert_scan(o, h, ms).unwrap();
+                            }
+                            m
+                        },
+                        BatchSize::LargeInput,
+                    )
+                });
+            }
         }
         group.finish();
     }

@@ -8,12 +8,27 @@ use std::time::Instant;
 use hamnav_governor::{LidarPattern, MapConfig, OccupancyMap, SyntheticForest};
 use nalgebra::Point3;
 
-/// CPU time of this thread, seconds (Linux `/proc/thread-self/schedstat`).
+/// CPU time of this thread, seconds (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`), so that the
+/// figures do not count time the thread waited for a core on a shared machine. (Not
+/// `/proc/thread-self/schedstat`: the kernel refreshes it for a running thread only at
+/// scheduler ticks, 4 ms here.)
 fn cpu_time_s() -> f64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()))
-        .map_or(f64::NAN, |ns| ns * 1e-9)
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+    unsafe extern "C" {
+        fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+    }
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    let mut ts = Timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec (64-bit Linux layout); libc is linked by std.
+    if unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    } else {
+        f64::NAN
+    }
 }
 
 fn main() -> Result<(), hamnav_governor::GovernorError> {
@@ -32,7 +47,7 @@ fn main() -> Result<(), hamnav_governor::GovernorError> {
     let scans: Vec<_> = origins.iter().map(|o| lidar.scan(&world, o)).collect();
     println!("{} trunks, {} scans of {} rays", world.trunks.len(), scans.len(), lidar.beams * lidar.azimuths);
     for (voxel, clear) in [(0.2, 30.0), (0.2, 10.0), (0.1, 30.0)] {
-        let cfg = MapConfig { voxel_size_m: voxel, no_return_clear_range_m: clear, ..MapConfig::default() };
+        let cfg = MapConfig { voxel_size_m: voxel, clear_range_m: clear, ..MapConfig::default() };
         let mut map = OccupancyMap::new(cfg)?;
         let t = Instant::now();
         let c0 = cpu_time_s();
@@ -42,7 +57,7 @@ fn main() -> Result<(), hamnav_governor::GovernorError> {
         let cpu = cpu_time_s() - c0;
         let dt = t.elapsed().as_secs_f64();
         println!(
-            "{voxel} m voxels, no-returns clear {clear} m: {} chunks, {} occupied voxels, {:.1} MiB, \
+            "{voxel} m voxels, clearing {clear} m: {} chunks, {} occupied voxels, {:.1} MiB, \
              {:.2} ms per scan ({:.2} ms CPU)",
             map.chunk_count(),
             map.occupied_count(),

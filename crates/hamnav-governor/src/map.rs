@@ -2,22 +2,64 @@
 //! replanning runs on, section 5).
 //!
 //! * Storage: chunks of 16^3 voxels in a hash map keyed by chunk coordinates, so only observed
-//!   space costs memory (4 KiB of log-odds per chunk, plus 8 KiB of inflation counts for chunks
-//!   near obstacles).
+//!   space costs memory (4 KiB of log-odds and two 512-byte bitmaps per chunk, plus 8 KiB of
+//!   inflation counts for chunks near obstacles). Inside a chunk voxels are laid out linearly,
+//!   `x + 16 y + 256 z`.
 //! * Log-odds per voxel as `i8` fixed point (1/16 per step) with clamping, OctoMap-style:
 //!   `l <- clamp(l + l_hit)` for a voxel with a return, `l <- clamp(l + l_miss)` for a voxel a ray
 //!   passed through. A voxel never updated is *unknown*; otherwise it is *occupied* when
 //!   `l > occupied_threshold` and *free* when not.
 //! * Ray clearing: every ray from the sensor origin is walked with 3D DDA (Amanatides-Woo); the
-//!   voxels it crosses before its endpoint are misses, the endpoint voxel is a hit. Rays with no
-//!   return (or beyond `max_range_m`) clear up to `no_return_clear_range_m`. Each voxel is updated
-//!   at most once per scan (hits win over misses), through per-chunk bitsets, as OctoMap does.
+//!   voxels it crosses before its endpoint are misses, the endpoint voxel is a hit. Clearing
+//!   stops at `clear_range_m` from the origin (OctoMap's `maxrange`, but for clearing only: a
+//!   return within `max_range_m` marks its voxel even when it lies farther); rays with no return
+//!   (or beyond `max_range_m`) clear up to `min(no_return_clear_range_m, clear_range_m)`. Each
+//!   voxel is updated at most once per scan (hits win over misses), as OctoMap does.
 //! * Inflation for planning: every occupied voxel adds one to a count in all voxels whose centre
 //!   lies within `robot_radius_m + inflation_margin_m` of its centre; counts change only when a
 //!   voxel switches between occupied and not, so inflation is incremental.
 //! * Obstacle distance (eq. dyO) from the map: see the `distance` module; the map keeps per chunk
 //!   the list of its occupied voxels and the largest sample-spacing error of the hits that fell
 //!   in it.
+//!
+//! # Insertion speed
+//!
+//! Almost all of a scan's work is the DDA walk over voxels that a miss cannot change: in a map
+//! that has seen the place before, nearly every voxel a ray crosses is already at the lower
+//! clamp. The insertion is built around that (measured on the development machine, a loaded
+//! 2-core AMD EPYC (Zen 1) VM, thread CPU time, `--example insert_profile`; before: 11.6 ms for
+//! a 16 x 360 forest scan with 30 m clearing, 13-15 ns per DDA step):
+//!
+//! * Each chunk keeps a bitmap of its voxels at the lower clamp. Per scan, the *scan window*
+//!   (the box of chunks holding every walk) copies these bitmaps into one mask, chunk after
+//!   chunk; a ray walks the mask with a DDA whose index moves by a constant within a chunk and by
+//!   a branch-free jump across chunk boundaries, so a step is a compare-and-add and a bit test,
+//!   and only voxels with a clear bit are looked up and updated (setting their bit, which is
+//!   also the once-per-scan deduplication: no hash set, no per-scan stamps to clear). Walks that
+//!   would leave the window (a box too large for one) go chunk by chunk through the chunks' own
+//!   bits; a test checks that both give the same map.
+//! * The axis choice of the DDA is a branch. A branch-free select (the textbook cure for the
+//!   mispredictions) measured slower here: 3.75 ns against 2.25 ns per step over the rays of a
+//!   forest scan, and 3.67 ns with two rays interleaved to hide its dependency chain (it is
+//!   instruction-bound); the mispredicted branch (about a third of the steps, by cachegrind's
+//!   model) is what is left of the step's cost.
+//! * Leaving the inner loop at every chunk boundary (a mispredicted exit and a chunk lookup,
+//!   some 80,000 times per 16 x 360 scan) cost a third of the time; a per-step lookup of the
+//!   chunk instead cost more than it saved; hence the copied mask.
+//! * The walk's length is counted exactly up front (`Dda::extent`, with a floating-point
+//!   quotient corrected by integer products instead of 64-bit divisions), the per-ray setup
+//!   uses one division per axis and no library `floor` (the x86-64 baseline has no `roundsd`):
+//!   together a fifth of the steady-state time before.
+//! * Not kept: prefetching a chunk's bitmap on entry, and an L1-resident mask in place of the
+//!   real one, changed nothing measurable (the walk is not memory-bound); skipping whole
+//!   clamped-free chunks does not apply (with a +-15 degree field of view hardly any chunk is
+//!   observed throughout: voxels above and below the beams stay unknown); a 4^3 brick layout
+//!   and per-voxel saturation checks (the earlier attempts) did not help either.
+//! * Work reduction with defined semantics: `clear_range_m` (default 10 m) bounds the clearing
+//!   while returns up to `max_range_m` (30 m) are still marked. With the planner's default
+//!   (unknown space free) clearing matters only to erase stale occupied voxels (spurious
+//!   returns, things that moved), and those matter where the robot is about to fly; with
+//!   unknown space blocked, raise it so that the planner sees free space far enough.
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -27,9 +69,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::distance::{ObstacleDistance, SensorResolution};
 use crate::error::{GovernorError, finite_point, non_negative, positive};
-use crate::grid::{
-    Aabb, Dda, T_ONE, VoxelIndex, dda_advance, dda_select, point_box_distance, voxel_center, voxel_of,
-};
+use crate::grid::{Aabb, Dda, VoxelIndex, point_box_distance, voxel_center, voxel_of};
 
 pub(crate) const CHUNK_BITS: i32 = 4;
 const CHUNK_SIDE: i32 = 1 << CHUNK_BITS;
@@ -74,6 +114,12 @@ pub struct MapConfig {
     pub max_range_m: f64,
     /// How far rays with no return clear free space, metres (0 disables).
     pub no_return_clear_range_m: f64,
+    /// Free space is cleared along each ray only up to this distance from the origin, metres
+    /// (OctoMap's `maxrange`, applied to clearing only): a return farther away (within
+    /// `max_range_m`) still marks its voxel occupied, and the voxels between this range and the
+    /// return are left as they are. 0 disables clearing. With unknown space blocked in the
+    /// planner, this bounds how far ahead it sees free space.
+    pub clear_range_m: f64,
     /// Robot radius for inflation, metres.
     pub robot_radius_m: f64,
     /// Extra inflation margin, metres.
@@ -95,6 +141,7 @@ impl Default for MapConfig {
             occupied_threshold: 0.0,
             max_range_m: 30.0,
             no_return_clear_range_m: 30.0,
+            clear_range_m: 10.0,
             robot_radius_m: 0.15,
             inflation_margin_m: 0.15,
             bounds: None,
@@ -127,6 +174,7 @@ impl MapConfig {
         )?;
         positive("max_range_m", self.max_range_m)?;
         non_negative("no_return_clear_range_m", self.no_return_clear_range_m)?;
+        non_negative("clear_range_m", self.clear_range_m)?;
         non_negative("robot_radius_m", self.robot_radius_m)?;
         non_negative("inflation_margin_m", self.inflation_margin_m)?;
         if let Some(b) = &self.bounds {
@@ -188,9 +236,26 @@ impl std::ops::DerefMut for LogOdds {
     }
 }
 
-/// Per-scan update flags of a chunk, cache-line aligned.
+/// One bit per voxel of a chunk (bit `l % 64` of word `l / 64` for local index `l`, so that
+/// word `w` holds the rows `y = 4 (w % 4) ..= 4 (w % 4) + 3` of layer `z = w / 4`, 16 bits
+/// each), cache-line aligned.
 #[repr(C, align(64))]
-struct Seen([u64; WORDS]);
+struct Bits([u64; WORDS]);
+
+impl Bits {
+    #[inline(always)]
+    fn get(&self, l: usize) -> bool {
+        self.0[l >> 6] & (1u64 << (l & 63)) != 0
+    }
+    #[inline(always)]
+    fn set(&mut self, l: usize) {
+        self.0[l >> 6] |= 1u64 << (l & 63);
+    }
+    #[inline(always)]
+    fn unset(&mut self, l: usize) {
+        self.0[l >> 6] &= !(1u64 << (l & 63));
+    }
+}
 
 struct Chunk {
     key: [i32; 3],
@@ -200,9 +265,12 @@ struct Chunk {
     occupied: Vec<u16>,
     /// Largest sample-spacing error (metres) of the hits that fell in this chunk.
     spacing_error_m: f32,
-    /// Voxels updated in the current scan (cleared after it).
-    seen: Seen,
-    /// Whether the chunk is in the current scan's touched list.
+    /// Voxels at the lower clamp: a miss changes none of them (the scan mask starts from these).
+    at_min: Bits,
+    /// Voxels updated in the current scan by a hit (or by a miss, on the path without a scan
+    /// mask); cleared after the scan.
+    seen: Bits,
+    /// Whether the chunk is in the current scan's list of chunks with `seen` bits.
     touched: bool,
     /// Whether the chunk is listed in its super-chunk's list of chunks with occupied voxels.
     indexed: bool,
@@ -216,9 +284,21 @@ impl Chunk {
             inflation: None,
             occupied: Vec::new(),
             spacing_error_m: 0.0,
-            seen: Seen([0; WORDS]),
+            at_min: Bits([0; WORDS]),
+            seen: Bits([0; WORDS]),
             touched: false,
             indexed: false,
+        }
+    }
+
+    /// Writes log-odds `new` at local index `l`, keeping the lower-clamp bitmap in step.
+    #[inline]
+    fn write(&mut self, l: usize, new: i8, min_q: i8) {
+        self.log_odds[l] = new;
+        if new == min_q {
+            self.at_min.set(l);
+        } else {
+            self.at_min.unset(l);
         }
     }
 }
@@ -256,22 +336,22 @@ pub(crate) fn chunk_of(v: VoxelIndex) -> [i32; 3] {
     [v[0] >> CHUNK_BITS, v[1] >> CHUNK_BITS, v[2] >> CHUNK_BITS]
 }
 
+/// The local index of voxel `v` in its chunk: `x + 16 y + 256 z` for chunk-local coordinates
+/// (linear, so that a row of 16 voxels along x is 16 consecutive bits of a bitmap).
 #[inline]
 pub(crate) fn local_of(v: VoxelIndex) -> usize {
-    // Blocked layout: 4^3 bricks of 64 voxels (one cache line of log-odds, one word of `seen`),
-    // 4^3 bricks per chunk, so that a ray touches few cache lines.
-    let (x, y, z) = (v[0] & CHUNK_MASK, v[1] & CHUNK_MASK, v[2] & CHUNK_MASK);
-    (((x >> 2) << 6) | ((y >> 2) << 8) | ((z >> 2) << 10) | (x & 3) | ((y & 3) << 2) | ((z & 3) << 4))
-        as usize
+    let m = CHUNK_MASK as usize;
+    (v[0] as usize & m) | ((v[1] as usize & m) << CHUNK_BITS) | ((v[2] as usize & m) << (2 * CHUNK_BITS))
 }
 
 #[inline]
 pub(crate) fn voxel_from(key: [i32; 3], local: usize) -> VoxelIndex {
     let l = local as i32;
-    let x = (((l >> 6) & 3) << 2) | (l & 3);
-    let y = (((l >> 8) & 3) << 2) | ((l >> 2) & 3);
-    let z = (((l >> 10) & 3) << 2) | ((l >> 4) & 3);
-    [(key[0] << CHUNK_BITS) | x, (key[1] << CHUNK_BITS) | y, (key[2] << CHUNK_BITS) | z]
+    [
+        (key[0] << CHUNK_BITS) | (l & CHUNK_MASK),
+        (key[1] << CHUNK_BITS) | ((l >> CHUNK_BITS) & CHUNK_MASK),
+        (key[2] << CHUNK_BITS) | (l >> (2 * CHUNK_BITS)),
+    ]
 }
 
 #[derive(Default)]
@@ -297,6 +377,107 @@ impl ChunkStore {
     }
 }
 
+/// The scan window: the box of chunks that holds every walk and every hit of one scan, with
+/// the slot of each chunk (a dense array instead of hashing) and the scan mask, one bit per
+/// voxel of the box: set when a miss there is to be skipped, because the voxel is at the
+/// lower clamp (a miss changes nothing) or was already updated in this scan (one update per
+/// voxel per scan). The mask is built by copying the chunks' lower-clamp bitmaps; rays walk
+/// it without chunk lookups, and only voxels with a clear bit take the update path, which
+/// sets it.
+#[derive(Default)]
+struct ScanWindow {
+    /// Lowest chunk of the box.
+    lo: [i32; 3],
+    /// Box size in chunks (all 0: no window).
+    dims: [usize; 3],
+    /// Per chunk of the box (x fastest), its slot in the store or `EMPTY`.
+    slots: Vec<u32>,
+    /// The scan mask, chunk by chunk: the 4096 bits of box chunk `s` (x fastest) from bit
+    /// `4096 s`, each chunk's in the layout of [`local_of`].
+    mask: Vec<u64>,
+}
+
+impl ScanWindow {
+    const EMPTY: u32 = u32::MAX;
+    /// At most this many mask bits (16 MiB); a larger box takes the path without a window.
+    const MAX_BITS: u64 = 1 << 27;
+
+    /// Covers chunks `lo ..= hi` and builds the slots and the mask from the store, or covers
+    /// nothing when the box is larger than `max_bits` voxels. Returns whether it covers.
+    fn cover(&mut self, lo: [i32; 3], hi: [i32; 3], store: &ChunkStore, max_bits: u64) -> bool {
+        let dims: [i64; 3] = std::array::from_fn(|k| (hi[k] as i64 - lo[k] as i64 + 1).max(0));
+        let chunks = dims.iter().product::<i64>() as u64;
+        if chunks == 0 || chunks * CHUNK_VOXELS as u64 > max_bits {
+            self.dims = [0; 3];
+            return false;
+        }
+        self.lo = lo;
+        self.dims = dims.map(|d| d as usize);
+        self.slots.clear();
+        self.slots.resize(chunks as usize, Self::EMPTY);
+        let words = chunks as usize * WORDS;
+        self.mask.clear();
+        self.mask.resize(words, 0);
+        for s in 0..self.slots.len() {
+            let key = self.key_of(s);
+            if let Some(ci) = store.find(key) {
+                self.slots[s] = ci;
+                self.mask[WORDS * s..WORDS * (s + 1)].copy_from_slice(&store.chunks[ci as usize].at_min.0);
+            }
+        }
+        true
+    }
+
+    /// The chunk key of box chunk `s`.
+    #[inline]
+    fn key_of(&self, s: usize) -> [i32; 3] {
+        let (d0, d1) = (self.dims[0], self.dims[1]);
+        [self.lo[0] + (s % d0) as i32, self.lo[1] + (s / d0 % d1) as i32, self.lo[2] + (s / (d0 * d1)) as i32]
+    }
+
+    /// The box-relative coordinates of voxel `v`, if it lies in the box.
+    #[inline]
+    fn relative(&self, v: VoxelIndex) -> Option<[usize; 3]> {
+        let mut r = [0usize; 3];
+        for k in 0..3 {
+            let d = v[k] as i64 - ((self.lo[k] as i64) << CHUNK_BITS);
+            if d < 0 || d >= (self.dims[k] << CHUNK_BITS) as i64 {
+                return None;
+            }
+            r[k] = d as usize;
+        }
+        Some(r)
+    }
+
+    /// The box chunk of box-relative voxel `r`.
+    #[inline(always)]
+    fn block(&self, r: [usize; 3]) -> usize {
+        let b = CHUNK_BITS as usize;
+        (r[0] >> b) + self.dims[0] * ((r[1] >> b) + self.dims[1] * (r[2] >> b))
+    }
+
+    /// The mask bit of box-relative voxel `r`.
+    #[inline(always)]
+    fn bit(&self, r: [usize; 3]) -> usize {
+        let m = CHUNK_MASK as usize;
+        CHUNK_VOXELS * self.block(r)
+            + ((r[0] & m) | ((r[1] & m) << CHUNK_BITS) | ((r[2] & m) << (2 * CHUNK_BITS)))
+    }
+
+    /// The slot of the chunk holding box-relative voxel `r`, created in `store` if needed.
+    #[inline(always)]
+    fn chunk(&mut self, r: [usize; 3], store: &mut ChunkStore) -> u32 {
+        let s = self.block(r);
+        let ci = self.slots[s];
+        if ci != Self::EMPTY {
+            return ci;
+        }
+        let ci = store.get_or_create(self.key_of(s));
+        self.slots[s] = ci;
+        ci
+    }
+}
+
 /// Parameters of a per-scan update, copied out of the map for the hot loops.
 #[derive(Clone, Copy)]
 struct UpdateParams {
@@ -307,99 +488,252 @@ struct UpdateParams {
     threshold_q: i16,
 }
 
-/// Applies one scan: each voxel at most once (a per-chunk `seen` bitset, cleared after the
-/// scan), hits first so that they win over misses, misses fused into the DDA walk.
+/// Applies one scan: each voxel at most once, hits first so that they win over misses,
+/// misses fused into the DDA walk, and a miss on a voxel at the lower clamp skipped (it would
+/// change nothing). With a scan window the walks test the window's mask; without one (a box
+/// too large for it) they go chunk by chunk and test the chunks' `seen` and `at_min` bits.
 struct Updater<'a> {
     store: &'a mut ChunkStore,
+    window: &'a mut ScanWindow,
     touched: &'a mut Vec<u32>,
     transitions: &'a mut Vec<(VoxelIndex, bool)>,
     p: UpdateParams,
-    visits: usize,
+    visits: u64,
     updated: usize,
 }
 
 impl<'a> Updater<'a> {
+    /// The chunk with key `key`, created if needed.
     #[inline]
     fn chunk_index(&mut self, key: [i32; 3]) -> u32 {
-        let ci = self.store.get_or_create(key);
-        let chunk = &mut self.store.chunks[ci as usize];
+        let v = [key[0] << CHUNK_BITS, key[1] << CHUNK_BITS, key[2] << CHUNK_BITS];
+        match self.window.relative(v) {
+            Some(r) => self.window.chunk(r, self.store),
+            None => self.store.get_or_create(key),
+        }
+    }
+
+    /// Marks `chunk` as having `seen` bits to clear after the scan.
+    #[inline]
+    fn touch(touched: &mut Vec<u32>, chunk: &mut Chunk, ci: u32) {
         if !chunk.touched {
             chunk.touched = true;
-            self.touched.push(ci);
+            touched.push(ci);
         }
-        ci
     }
 
     /// A return in voxel `v`.
     fn hit(&mut self, v: VoxelIndex, spacing_error_m: f32) {
         let ci = self.chunk_index(chunk_of(v));
+        let p = self.p;
         let chunk = &mut self.store.chunks[ci as usize];
         chunk.spacing_error_m = chunk.spacing_error_m.max(spacing_error_m);
         let l = local_of(v);
-        let (w, bit) = (l >> 6, 1u64 << (l & 63));
-        if chunk.seen.0[w] & bit != 0 {
+        if chunk.seen.get(l) {
             return;
         }
-        chunk.seen.0[w] |= bit;
-        self.updated += 1;
+        chunk.seen.set(l);
+        Self::touch(self.touched, chunk, ci);
+        // Misses skip this voxel from now on: hits win.
+        if let Some(r) = self.window.relative(v) {
+            let b = self.window.bit(r);
+            self.window.mask[b >> 6] |= 1u64 << (b & 63);
+        }
         let old = chunk.log_odds[l];
         let base = if old == UNKNOWN { 0 } else { old as i16 };
-        let new = (base + self.p.hit_q).min(self.p.max_q);
-        chunk.log_odds[l] = new as i8;
+        let new = (base + p.hit_q).min(p.max_q);
+        if new as i8 != old {
+            self.updated += 1;
+            chunk.write(l, new as i8, p.min_q as i8);
+        }
         // UNKNOWN (-128) is below every threshold, so `old > threshold` means "was occupied".
-        if (old as i16) <= self.p.threshold_q && new > self.p.threshold_q {
+        if (old as i16) <= p.threshold_q && new > p.threshold_q {
             chunk.occupied.push(l as u16);
             self.transitions.push((v, true));
         }
     }
 
-    /// Misses along `a -> b` (the last voxel too when `include_last`), walking chunk by chunk.
-    fn trace(&mut self, a: &Point3<f64>, b: &Point3<f64>, inv_voxel: f64, include_last: bool) {
-        let Some(mut dda) = Dda::new(a, b, inv_voxel) else {
-            return;
-        };
+    /// A miss on local voxel `l` of `chunk`, which is not at the lower clamp and was not
+    /// updated in this scan.
+    #[inline(always)]
+    fn miss(chunk: &mut Chunk, l: usize, p: &UpdateParams, transitions: &mut Vec<(VoxelIndex, bool)>) {
+        let old = chunk.log_odds[l];
+        let base = if old == UNKNOWN { 0 } else { old as i16 };
+        let new = (base + p.miss_q).max(p.min_q);
+        chunk.write(l, new as i8, p.min_q as i8);
+        if old as i16 > p.threshold_q && new <= p.threshold_q {
+            freed(chunk, l, transitions);
+        }
+    }
+
+    /// Misses along `walk`: every voxel it visits, but the last one unless `INCLUDE_LAST`.
+    #[inline(always)]
+    fn trace<const INCLUDE_LAST: bool>(&mut self, walk: &Walk) {
+        self.visits += walk.steps + INCLUDE_LAST as u64;
+        let inside = self.window.relative(walk.dda.idx).zip(self.window.relative(walk.far));
+        match inside {
+            Some((start, _)) => self.walk_mask::<INCLUDE_LAST>(walk, start),
+            None => self.walk_chunks::<INCLUDE_LAST>(walk),
+        }
+    }
+
+    /// [`Self::trace`] on the scan window's mask, from box-relative voxel `start` (the walk's
+    /// box lies in the window). A step is the DDA's compare-and-add, a (branch-free) move of
+    /// the mask index within or across chunks, and a bit test; only voxels with a clear bit go
+    /// to their chunk.
+    ///
+    /// The axis choice is a plain branch, not a branch-free select: along a ray the pattern of
+    /// axes is nearly periodic, the branch predictor learns much of it, and speculation then
+    /// runs the steps without waiting for the compare chain. Measured on the development
+    /// machine (AMD EPYC, Zen 1) over the rays of a 16 x 360 forest scan, with the per-voxel
+    /// bit test: branchy 2.25 ns per step, branch-free 3.75 ns (instruction-bound: two rays
+    /// interleaved gave 3.67 ns). Walking chunk by chunk instead (leaving the loop at every
+    /// chunk boundary, some 80,000 times per scan) cost 5 ns per step in all.
+    #[inline(never)]
+    fn walk_mask<const INCLUDE_LAST: bool>(&mut self, walk: &Walk, start: [usize; 3]) {
+        let dda = &walk.dda;
+        let mut left = walk.steps;
+        let dt = dda.dt;
+        let mut t = dda.t;
         let p = self.p;
-        // Counters in locals (not through `self`), so that they stay in registers.
-        let mut visits = 0usize;
+        // Per axis: the mask-index move of a step inside a chunk and of a step into the next
+        // chunk (wrapping: a negative move is a large unsigned add), and the chunk-local
+        // coordinate from which a step leaves the chunk.
+        let dims = self.window.dims;
+        let block = [1, dims[0], dims[0] * dims[1]].map(|b| b * CHUNK_VOXELS);
+        let mv = |k: usize| {
+            let inner = 1usize << (CHUNK_BITS as usize * k);
+            let across = block[k] - CHUNK_MASK as usize * inner;
+            if dda.step[k] < 0 {
+                (inner.wrapping_neg(), across.wrapping_neg(), 0)
+            } else {
+                (inner, across, CHUNK_MASK as usize)
+            }
+        };
+        let ((ix, jx, ex), (iy, jy, ey), (iz, jz, ez)) = (mv(0), mv(1), mv(2));
+        let m = CHUNK_MASK as usize;
+        let (sx, sy, sz) =
+            (dda.step[0] as isize as usize, dda.step[1] as isize as usize, dda.step[2] as isize as usize);
+        let mut r = start;
+        let mut i = self.window.bit(r);
         let mut updated = 0usize;
         loop {
-            let key = chunk_of(dda.idx);
+            if (INCLUDE_LAST || left != 0) && self.window.mask[i >> 6] & (1u64 << (i & 63)) == 0 {
+                self.window.mask[i >> 6] |= 1u64 << (i & 63);
+                updated += 1;
+                let ci = self.window.chunk(r, self.store);
+                let chunk = &mut self.store.chunks[ci as usize];
+                let l = (r[0] & m) | ((r[1] & m) << CHUNK_BITS) | ((r[2] & m) << (2 * CHUNK_BITS));
+                Self::miss(chunk, l, &p, self.transitions);
+            }
+            if left == 0 {
+                break;
+            }
+            left -= 1;
+            // Ties as in `dda_select`: z before y before x.
+            if t[0] < t[1] && t[0] < t[2] {
+                t[0] += dt[0];
+                i = i.wrapping_add(if r[0] & m == ex { jx } else { ix });
+                r[0] = r[0].wrapping_add(sx);
+            } else if t[0] >= t[1] && t[1] < t[2] {
+                t[1] += dt[1];
+                i = i.wrapping_add(if r[1] & m == ey { jy } else { iy });
+                r[1] = r[1].wrapping_add(sy);
+            } else {
+                t[2] += dt[2];
+                i = i.wrapping_add(if r[2] & m == ez { jz } else { iz });
+                r[2] = r[2].wrapping_add(sz);
+            }
+        }
+        self.updated += updated;
+    }
+
+    /// [`Self::trace`] without the window's mask: chunk by chunk, each looked up when the walk
+    /// enters it, testing the chunk's `seen` and `at_min` bits (the reference the masked walk
+    /// is tested against, and the path for a scan box too large for a window).
+    #[inline(never)]
+    fn walk_chunks<const INCLUDE_LAST: bool>(&mut self, walk: &Walk) {
+        let dda = &walk.dda;
+        let mut left = walk.steps;
+        let dt = dda.dt;
+        let mut t = dda.t;
+        let mut idx = dda.idx;
+        let p = self.p;
+        'chunks: loop {
+            let key = chunk_of(idx);
             let ci = self.chunk_index(key);
             let chunk = &mut self.store.chunks[ci as usize];
+            let (mut x, mut y, mut z) = (idx[0] & CHUNK_MASK, idx[1] & CHUNK_MASK, idx[2] & CHUNK_MASK);
             loop {
-                let (sx, sy, sz, t) = dda_select(&dda.t);
-                let last = t > T_ONE || dda.steps_left == 0;
-                if !last || include_last {
-                    visits += 1;
-                    let l = local_of(dda.idx);
-                    let (w, bit) = (l >> 6, 1u64 << (l & 63));
-                    if chunk.seen.0[w] & bit == 0 {
-                        chunk.seen.0[w] |= bit;
-                        updated += 1;
-                        let old = chunk.log_odds[l];
-                        let base = if old == UNKNOWN { 0 } else { old as i16 };
-                        let new = (base + p.miss_q).max(p.min_q);
-                        chunk.log_odds[l] = new as i8;
-                        if old as i16 > p.threshold_q && new <= p.threshold_q {
-                            if let Some(pos) = chunk.occupied.iter().position(|&x| x as usize == l) {
-                                chunk.occupied.swap_remove(pos);
-                            }
-                            self.transitions.push((dda.idx, false));
-                        }
-                    }
+                let l = (x | (y << CHUNK_BITS) | (z << (2 * CHUNK_BITS))) as usize;
+                if (INCLUDE_LAST || left != 0) && !chunk.at_min.get(l) && !chunk.seen.get(l) {
+                    chunk.seen.set(l);
+                    Self::touch(self.touched, chunk, ci);
+                    self.updated += 1;
+                    Self::miss(chunk, l, &p, self.transitions);
                 }
-                if last {
-                    self.visits += visits;
-                    self.updated += updated;
-                    return;
+                if left == 0 {
+                    break 'chunks;
                 }
-                dda.steps_left -= 1;
-                dda_advance(&mut dda, sx, sy, sz);
-                if chunk_of(dda.idx) != key {
+                left -= 1;
+                if t[0] < t[1] && t[0] < t[2] {
+                    t[0] += dt[0];
+                    x += dda.step[0];
+                } else if t[0] >= t[1] && t[1] < t[2] {
+                    t[1] += dt[1];
+                    y += dda.step[1];
+                } else {
+                    t[2] += dt[2];
+                    z += dda.step[2];
+                }
+                if (x | y | z) as u32 > CHUNK_MASK as u32 {
                     break;
                 }
             }
+            idx = [(key[0] << CHUNK_BITS) + x, (key[1] << CHUNK_BITS) + y, (key[2] << CHUNK_BITS) + z];
         }
+    }
+}
+
+/// Bookkeeping for a voxel that a miss turned from occupied to free (rare: kept out of the
+/// walk's loop).
+#[cold]
+#[inline(never)]
+fn freed(chunk: &mut Chunk, l: usize, transitions: &mut Vec<(VoxelIndex, bool)>) {
+    if let Some(pos) = chunk.occupied.iter().position(|&x| x as usize == l) {
+        chunk.occupied.swap_remove(pos);
+    }
+    transitions.push((voxel_from(chunk.key, l), false));
+}
+
+/// A DDA walk with its number of steps and the far corner of its box (see [`Dda::extent`]).
+struct Walk {
+    dda: Dda,
+    steps: u64,
+    far: VoxelIndex,
+}
+
+/// Per-scan buffers, kept between scans to save the allocations.
+#[derive(Default)]
+struct ScanScratch {
+    /// Hit voxels and the sample-spacing error of their returns.
+    hit_voxels: Vec<(VoxelIndex, f32)>,
+    /// Walks up to a return (its voxel excluded).
+    hit_walks: Vec<Walk>,
+    /// Walks that only clear (their last voxel included).
+    clear_walks: Vec<Walk>,
+    /// Bounding box of the walks' boxes and the hits.
+    lo: VoxelIndex,
+    hi: VoxelIndex,
+}
+
+impl ScanScratch {
+    fn clear(&mut self) {
+        self.hit_voxels.clear();
+        self.hit_walks.clear();
+        self.clear_walks.clear();
+        self.lo = [i32::MAX; 3];
+        self.hi = [i32::MIN; 3];
     }
 }
 
@@ -413,6 +747,10 @@ pub struct OccupancyMap {
     max_q: i16,
     threshold_q: i16,
     store: ChunkStore,
+    window: ScanWindow,
+    /// Largest scan window, voxels (a knob for tests of the path without a window).
+    max_window_bits: u64,
+    scratch: ScanScratch,
     touched: Vec<u32>,
     transitions: Vec<(VoxelIndex, bool)>,
     kernel: Vec<[i32; 3]>,
@@ -462,6 +800,9 @@ impl OccupancyMap {
             threshold_q: q(config.occupied_threshold),
             config,
             store: ChunkStore::default(),
+            window: ScanWindow::default(),
+            max_window_bits: ScanWindow::MAX_BITS,
+            scratch: ScanScratch::default(),
             touched: Vec::new(),
             transitions: Vec::new(),
             kernel,
@@ -615,9 +956,12 @@ impl OccupancyMap {
 
     /// Inserts one scan taken from `origin` (world frame): `hits` are returns, `no_returns` are
     /// points along rays that returned nothing (e.g. the ray's endpoint at maximum range; only
-    /// their direction matters: each such ray clears `min(no_return_clear_range_m, max_range_m)`).
-    /// Returns beyond `max_range_m` clear the same length and mark nothing. Non-finite points
-    /// are skipped and counted (LiDAR drivers report no-returns as NaN). Errors only for a
+    /// their direction matters). Free space is cleared along every ray up to `clear_range_m`
+    /// from the origin: a return within that range clears its whole ray, a farther one (up to
+    /// `max_range_m`) clears the first `clear_range_m` and still marks its voxel. Rays with no
+    /// return, and returns beyond `max_range_m` (they mark nothing), clear
+    /// `min(no_return_clear_range_m, clear_range_m, max_range_m)`. Non-finite points are
+    /// skipped and counted (LiDAR drivers report no-returns as NaN). Errors only for a
     /// non-finite `origin`.
     pub fn insert_scan(
         &mut self,
@@ -629,22 +973,35 @@ impl OccupancyMap {
         let mut stats = InsertStats::default();
         let inv = self.inv_voxel;
         let max_range = self.config.max_range_m;
-        let clear_range = self.config.no_return_clear_range_m.min(max_range);
+        let clear_range = self.config.clear_range_m.min(max_range);
+        let no_return_range = self.config.no_return_clear_range_m.min(clear_range);
         let bounds = self.config.bounds;
         let spacing_per_m = self.config.sensor.spacing_error_per_m() as f32;
-        let clip = |a: &Point3<f64>, b: &Point3<f64>| -> Option<(Point3<f64>, Point3<f64>, bool)> {
+        // The part of the ray origin + s d, s in [0, 1], inside the bounds, as parameters.
+        let clip = |d: &nalgebra::Vector3<f64>| -> Option<(f64, f64)> {
             match &bounds {
-                None => Some((*a, *b, true)),
-                Some(bx) => {
-                    let (t0, t1) = bx.clip_segment(a, b)?;
-                    let d = b - a;
-                    Some((a + d * t0, a + d * t1, t1 >= 1.0))
-                }
+                None => Some((0.0, 1.0)),
+                Some(bx) => bx.clip_segment(origin, &(origin + d)),
             }
         };
-        // Classify the rays first: returns (inside range and bounds) and clearing-only rays.
-        let mut hit_rays: Vec<(Point3<f64>, Point3<f64>, VoxelIndex, f32)> = Vec::with_capacity(hits.len());
-        let mut clear_rays: Vec<(Point3<f64>, Point3<f64>)> = Vec::with_capacity(no_returns.len());
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.clear();
+        let ScanScratch { hit_voxels, hit_walks, clear_walks, lo, hi } = &mut scratch;
+        // The walk along the ray origin + s d for s in [s0, s1] (`end` for s1 = 1, so that a
+        // walk to a return ends exactly at the return).
+        let mut walk =
+            |s0: f64, s1: f64, d: &nalgebra::Vector3<f64>, end: &Point3<f64>, out: &mut Vec<Walk>| {
+                let a = if s0 == 0.0 { *origin } else { origin + d * s0 };
+                let b = if s1 == 1.0 { *end } else { origin + d * s1 };
+                if let Some(dda) = Dda::new(&a, &b, inv) {
+                    let (steps, far) = dda.extent();
+                    for k in 0..3 {
+                        lo[k] = lo[k].min(dda.idx[k]).min(far[k]);
+                        hi[k] = hi[k].max(dda.idx[k]).max(far[k]);
+                    }
+                    out.push(Walk { dda, steps, far });
+                }
+            };
         for p in hits {
             if !p.iter().all(|v| v.is_finite()) {
                 stats.skipped += 1;
@@ -657,31 +1014,41 @@ impl OccupancyMap {
                 continue;
             }
             if range > max_range {
-                if clear_range > 0.0
-                    && let Some((a, b, _)) = clip(origin, &(origin + d * (clear_range / range)))
+                let d = d * (no_return_range / range);
+                if no_return_range > 0.0
+                    && let Some((s0, s1)) = clip(&d)
                 {
-                    clear_rays.push((a, b));
+                    walk(s0, s1, &d, &(origin + d), clear_walks);
                 }
                 stats.clearing_rays += 1;
                 continue;
             }
-            let Some((a, b, reaches_end)) = clip(origin, p) else {
+            let Some((s0, s1)) = clip(&d) else {
                 stats.skipped += 1;
                 continue;
             };
+            // Clearing stops at clear_range from the origin (parameter sc along the ray).
+            let sc = clear_range / range;
             match voxel_of(p, inv) {
-                Some(v) if reaches_end => {
-                    hit_rays.push((a, b, v, spacing_per_m * range as f32));
+                Some(v) if s1 >= 1.0 => {
+                    hit_voxels.push((v, spacing_per_m * range as f32));
                     stats.hits += 1;
+                    if sc >= 1.0 {
+                        walk(s0, 1.0, &d, p, hit_walks);
+                    } else if s0 < sc {
+                        walk(s0, sc, &d, p, clear_walks);
+                    }
                 }
                 Some(_) => {
-                    clear_rays.push((a, b));
+                    if s0 < s1.min(sc) {
+                        walk(s0, s1.min(sc), &d, p, clear_walks);
+                    }
                     stats.clearing_rays += 1;
                 }
                 None => stats.skipped += 1,
             }
         }
-        if clear_range > 0.0 {
+        if no_return_range > 0.0 {
             for p in no_returns {
                 if !p.iter().all(|v| v.is_finite()) {
                     stats.skipped += 1;
@@ -693,11 +1060,22 @@ impl OccupancyMap {
                     stats.skipped += 1;
                     continue;
                 }
-                if let Some((a, b, _)) = clip(origin, &(origin + d * (clear_range / len))) {
-                    clear_rays.push((a, b));
+                let d = d * (no_return_range / len);
+                if let Some((s0, s1)) = clip(&d) {
+                    walk(s0, s1, &d, &(origin + d), clear_walks);
                     stats.clearing_rays += 1;
                 }
             }
+        }
+        // The scan window: the box of every walk's box and every hit.
+        for &(v, _) in hit_voxels.iter() {
+            for k in 0..3 {
+                lo[k] = lo[k].min(v[k]);
+                hi[k] = hi[k].max(v[k]);
+            }
+        }
+        if lo[0] <= hi[0] {
+            self.window.cover(chunk_of(*lo), chunk_of(*hi), &self.store, self.max_window_bits);
         }
         let params = UpdateParams {
             hit_q: self.hit_q,
@@ -711,6 +1089,7 @@ impl OccupancyMap {
         {
             let mut up = Updater {
                 store: &mut self.store,
+                window: &mut self.window,
                 touched: &mut touched,
                 transitions: &mut transitions,
                 p: params,
@@ -718,28 +1097,30 @@ impl OccupancyMap {
                 updated: 0,
             };
             // Hits first, so that a voxel with a return is not also counted as a miss.
-            for &(_, _, v, err) in &hit_rays {
+            for &(v, err) in hit_voxels.iter() {
                 up.hit(v, err);
             }
-            for (a, b, _, _) in &hit_rays {
-                up.trace(a, b, inv, false);
+            for w in hit_walks.iter() {
+                up.trace::<false>(w);
             }
-            for (a, b) in &clear_rays {
-                up.trace(a, b, inv, true);
+            for w in clear_walks.iter() {
+                up.trace::<true>(w);
             }
-            stats.voxel_visits = up.visits + hit_rays.len();
+            stats.voxel_visits = up.visits as usize + hit_voxels.len();
             stats.voxels_updated = up.updated;
         }
+        self.window.dims = [0; 3];
         for &ci in &touched {
             let chunk = &mut self.store.chunks[ci as usize];
-            chunk.seen = Seen([0; WORDS]);
+            chunk.seen = Bits([0; WORDS]);
             chunk.touched = false;
         }
         touched.clear();
         self.touched = touched;
-        for &(_, _, _, err) in &hit_rays {
+        for &(_, err) in hit_voxels.iter() {
             self.max_spacing_error_m = self.max_spacing_error_m.max(err);
         }
+        self.scratch = scratch;
         for &(v, now_occ) in &transitions {
             self.reindex(chunk_of(v));
             if now_occ {
@@ -769,7 +1150,7 @@ impl OccupancyMap {
         let l = local_of(v);
         let old = chunk.log_odds[l];
         let new = if occupied { self.max_q } else { self.min_q };
-        chunk.log_odds[l] = new as i8;
+        chunk.write(l, new as i8, self.min_q as i8);
         let was_occ = old != UNKNOWN && old as i16 > self.threshold_q;
         let now_occ = new > self.threshold_q;
         if was_occ != now_occ {
@@ -952,5 +1333,76 @@ pub(crate) struct CellCache {
 impl Default for CellCache {
     fn default() -> Self {
         Self { key: [i32::MIN; 3], chunk: None }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{LidarPattern, SyntheticForest};
+
+    /// Every chunk's log-odds and occupied list, by key.
+    fn contents(map: &OccupancyMap) -> std::collections::BTreeMap<[i32; 3], (Vec<i8>, Vec<u16>)> {
+        map.store
+            .chunks
+            .iter()
+            .map(|c| {
+                let mut occ = c.occupied.clone();
+                occ.sort_unstable();
+                (c.key, (c.log_odds.to_vec(), occ))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_scan_mask_walk_equals_the_chunk_walk() {
+        // The same scans through the scan window's mask and, with the window disabled, chunk by
+        // chunk through the chunks' own bits: the same map, the same statistics.
+        let world = SyntheticForest::random(
+            3,
+            (-12.0, 12.0),
+            (-12.0, 12.0),
+            0.05,
+            &[Point3::new(0.0, 0.0, 1.5)],
+            1.0,
+        );
+        let lidar = LidarPattern { range_m: 15.0, azimuths: 180, beams: 12, ..LidarPattern::vlp16() };
+        let bounds = Aabb::new(Point3::new(-9.0, -9.0, -0.3), Point3::new(9.0, 9.0, 3.0));
+        for (cfg, label) in [
+            (MapConfig { clear_range_m: 30.0, ..MapConfig::default() }, "full clearing"),
+            (
+                MapConfig {
+                    voxel_size_m: 0.1,
+                    clear_range_m: 4.0,
+                    max_range_m: 12.0,
+                    ..MapConfig::default()
+                },
+                "short",
+            ),
+            (MapConfig { bounds: Some(bounds), ..MapConfig::default() }, "bounds"),
+        ] {
+            let mut masked = OccupancyMap::new(cfg).unwrap();
+            let mut chunked = OccupancyMap::new(cfg).unwrap();
+            chunked.max_window_bits = 0;
+            for k in 0..8 {
+                let o = Point3::new(-3.0 + 0.8 * k as f64, 0.3 * (k % 3) as f64, 1.5 + 0.1 * k as f64);
+                let (mut hits, misses) = lidar.scan(&world, &o);
+                hits.push(o + nalgebra::Vector3::new(0.9, -0.4, 0.2));
+                let a = masked.insert_scan(&o, &hits, &misses).unwrap();
+                assert!(!masked.window.slots.is_empty(), "{label}: the window was not used");
+                let b = chunked.insert_scan(&o, &hits, &misses).unwrap();
+                assert_eq!(a, b, "{label}, scan {k}");
+                assert!(a.voxels_updated > 0 && a.voxel_visits > a.voxels_updated);
+            }
+            assert_eq!(contents(&masked), contents(&chunked), "{label}");
+            assert_eq!(masked.occupied_voxels(), chunked.occupied_voxels(), "{label}");
+            for c in &masked.store.chunks {
+                // The lower-clamp bits are exactly the voxels at the lower clamp.
+                for l in 0..CHUNK_VOXELS {
+                    assert_eq!(c.at_min.get(l), c.log_odds[l] as i16 == masked.min_q, "{label}");
+                    assert!(!c.seen.get(l) && !c.touched, "{label}: per-scan flags left set");
+                }
+            }
+        }
     }
 }

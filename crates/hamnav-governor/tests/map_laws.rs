@@ -82,8 +82,16 @@ fn dda_visits_exactly_the_voxels_the_segment_crosses() {
     });
 }
 
+/// Rays in these tests are up to 14 m long and cleared in full (the default clearing range is
+/// 10 m; `clear_range_m` has its own test).
 fn small_config(s: f64) -> MapConfig {
-    MapConfig { voxel_size_m: s, robot_radius_m: 0.2, inflation_margin_m: 0.1, ..MapConfig::default() }
+    MapConfig {
+        voxel_size_m: s,
+        robot_radius_m: 0.2,
+        inflation_margin_m: 0.1,
+        clear_range_m: 30.0,
+        ..MapConfig::default()
+    }
 }
 
 #[test]
@@ -304,4 +312,226 @@ fn a_forest_scan_maps_trunks_and_ground() {
     }
     assert_eq!(map.state(&o), VoxelState::Free);
     assert!(map.memory_bytes() > 0 && map.chunk_count() > 0);
+}
+
+/// The update rules of `insert_scan` written out literally (no bounds): the voxel of every
+/// return within `max_range_m` gets one hit; every voxel the walks cross gets one miss, unless
+/// it got a hit in the same scan; walks end at the return (excluded) when it lies within
+/// `clear_range_m`, else at `clear_range_m` (included); rays without a return and returns
+/// beyond `max_range_m` walk `min(no_return_clear_range_m, clear_range_m, max_range_m)`. Log-odds
+/// in 1/16 steps, clamped. Returns the voxels whose log-odds changed.
+struct Reference {
+    q: HashMap<VoxelIndex, i32>,
+    hit: i32,
+    miss: i32,
+    min: i32,
+    max: i32,
+}
+
+impl Reference {
+    fn new(cfg: &MapConfig) -> Self {
+        let q = |v: f32| (v * 16.0).round() as i32;
+        Self {
+            q: HashMap::new(),
+            hit: q(cfg.log_odds_hit),
+            miss: q(cfg.log_odds_miss),
+            min: q(cfg.log_odds_min),
+            max: q(cfg.log_odds_max),
+        }
+    }
+
+    fn insert(
+        &mut self,
+        cfg: &MapConfig,
+        o: &Point3<f64>,
+        hits: &[Point3<f64>],
+        no_returns: &[Point3<f64>],
+    ) -> usize {
+        let s = cfg.voxel_size_m;
+        let vox =
+            |p: &Point3<f64>| [(p.x / s).floor() as i32, (p.y / s).floor() as i32, (p.z / s).floor() as i32];
+        let clear = cfg.clear_range_m.min(cfg.max_range_m);
+        let no_return = cfg.no_return_clear_range_m.min(clear);
+        let mut hit_set = BTreeSet::new();
+        let mut miss_set = BTreeSet::new();
+        let mut walk = |a: &Point3<f64>, b: &Point3<f64>, include_last: bool| {
+            let w = segment_voxels(a, b, s);
+            let n = if include_last { w.len() } else { w.len().saturating_sub(1) };
+            miss_set.extend(w[..n].iter().copied());
+        };
+        for p in hits.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
+            let d = p - o;
+            let range = d.norm();
+            if range <= 0.0 {
+                continue;
+            }
+            if range > cfg.max_range_m {
+                if no_return > 0.0 {
+                    walk(o, &(o + d * (no_return / range)), true);
+                }
+                continue;
+            }
+            hit_set.insert(vox(p));
+            let sc = clear / range;
+            if sc >= 1.0 {
+                walk(o, p, false);
+            } else if sc > 0.0 {
+                walk(o, &(o + d * sc), true);
+            }
+        }
+        if no_return > 0.0 {
+            for p in no_returns.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
+                let d = p - o;
+                let len = d.norm();
+                if len > 0.0 {
+                    let d = d * (no_return / len);
+                    walk(o, &(o + d), true);
+                }
+            }
+        }
+        let mut changed = 0;
+        for v in &hit_set {
+            let old = self.q.get(v).copied();
+            let new = (old.unwrap_or(0) + self.hit).min(self.max);
+            changed += usize::from(old != Some(new));
+            self.q.insert(*v, new);
+        }
+        for v in miss_set.difference(&hit_set) {
+            let old = self.q.get(v).copied();
+            let new = (old.unwrap_or(0) + self.miss).max(self.min);
+            changed += usize::from(old != Some(new));
+            self.q.insert(*v, new);
+        }
+        changed
+    }
+
+    fn occupied(&self, threshold: f32) -> Vec<VoxelIndex> {
+        let t = (threshold * 16.0).round() as i32;
+        let mut v: Vec<VoxelIndex> = self.q.iter().filter(|(_, q)| **q > t).map(|(v, _)| *v).collect();
+        v.sort_unstable();
+        v
+    }
+}
+
+#[test]
+fn the_map_follows_the_update_rules_exactly() {
+    // Forest scans from a moving sensor (some from the same place, as in a hover), spurious and
+    // out-of-range returns, NaN points; clearing ranges shorter and longer than the returns.
+    run(
+        16,
+        (0u64..1000, prop_oneof![Just(0.2), Just(0.37)], prop_oneof![Just(2.5), Just(6.0), Just(40.0)]),
+        |(seed, s, clear)| {
+            let world = SyntheticForest::random(
+                seed,
+                (-8.0, 8.0),
+                (-8.0, 8.0),
+                0.06,
+                &[Point3::new(0.0, 0.0, 1.5)],
+                1.0,
+            );
+            let cfg = MapConfig {
+                voxel_size_m: s,
+                max_range_m: 9.0,
+                no_return_clear_range_m: 7.0,
+                clear_range_m: clear,
+                ..small_config(s)
+            };
+            let mut map = OccupancyMap::new(cfg).unwrap();
+            let mut reference = Reference::new(&cfg);
+            let lidar = LidarPattern { range_m: 12.0, azimuths: 120, beams: 8, ..LidarPattern::vlp16() };
+            let origins = [
+                Point3::new(0.0, 0.0, 1.5),
+                Point3::new(0.0, 0.0, 1.5),
+                Point3::new(0.7, -0.3, 1.6),
+                Point3::new(1.9, 0.4, 2.2),
+                Point3::new(1.9, 0.4, 2.2),
+                Point3::new(-1.2, 1.1, 1.2),
+            ];
+            for (i, o) in origins.iter().enumerate() {
+                let (mut hits, misses) = lidar.scan(&world, o);
+                hits.push(o + Vector3::new(1.3, 0.4 * i as f64, 0.1));
+                hits.push(Point3::new(f64::NAN, 0.0, 0.0));
+                let stats = map.insert_scan(o, &hits, &misses).unwrap();
+                let changed = reference.insert(&cfg, o, &hits, &misses);
+                prop_assert_eq!(stats.voxels_updated, changed, "scan {}", i);
+                prop_assert_eq!(
+                    map.occupied_voxels(),
+                    reference.occupied(cfg.occupied_threshold),
+                    "scan {}",
+                    i
+                );
+            }
+            for (v, q) in &reference.q {
+                prop_assert_eq!(map.log_odds_at(*v), Some(*q as f32 / 16.0), "voxel {:?}", v);
+            }
+            // Nothing else was observed.
+            let (lo, hi) = (
+                map.voxel_index(&Point3::new(-13.0, -13.0, -1.0)).unwrap(),
+                map.voxel_index(&Point3::new(13.0, 13.0, 6.0)).unwrap(),
+            );
+            let mut known = 0;
+            for x in lo[0]..=hi[0] {
+                for y in lo[1]..=hi[1] {
+                    for z in lo[2]..=hi[2] {
+                        known += usize::from(map.log_odds_at([x, y, z]).is_some());
+                    }
+                }
+            }
+            prop_assert_eq!(known, reference.q.len());
+            // Inflation still equals a recomputation.
+            for (v, n) in brute_inflation(&map) {
+                prop_assert_eq!(map.inflation_count_at(v), n, "voxel {:?}", v);
+            }
+            Ok(())
+        },
+    );
+}
+
+#[test]
+fn clearing_stops_at_the_clearing_range_and_farther_returns_still_mark() {
+    let cfg = MapConfig {
+        clear_range_m: 5.0,
+        max_range_m: 20.0,
+        no_return_clear_range_m: 30.0,
+        ..small_config(0.2)
+    };
+    let o = Point3::new(0.1, 0.1, 0.1);
+    let mut map = OccupancyMap::new(cfg).unwrap();
+    // A return at 8 m: cleared up to 5 m, unknown from 5 m to the return, the return occupied.
+    let far = Point3::new(8.05, 0.1, 0.1);
+    let stats = map.insert_scan(&o, &[far], &[]).unwrap();
+    assert_eq!((stats.hits, stats.clearing_rays, stats.newly_occupied), (1, 0, 1));
+    assert_eq!(map.state(&Point3::new(4.9, 0.1, 0.1)), VoxelState::Free);
+    assert_eq!(map.state(&Point3::new(5.3, 0.1, 0.1)), VoxelState::Unknown);
+    assert_eq!(map.state(&Point3::new(7.9, 0.1, 0.1)), VoxelState::Unknown);
+    assert_eq!(map.state(&far), VoxelState::Occupied);
+    // A return within range clears its whole ray and marks its voxel.
+    let near = Point3::new(0.1, 3.05, 0.1);
+    map.insert_scan(&o, &[near], &[]).unwrap();
+    assert_eq!(map.state(&Point3::new(0.1, 2.9, 0.1)), VoxelState::Free);
+    assert_eq!(map.state(&near), VoxelState::Occupied);
+    // A ray without a return clears min(no_return_clear_range_m, clear_range_m).
+    map.insert_scan(&o, &[], &[Point3::new(0.1, 0.1, 25.0)]).unwrap();
+    assert_eq!(map.state(&Point3::new(0.1, 0.1, 4.9)), VoxelState::Free);
+    assert_eq!(map.state(&Point3::new(0.1, 0.1, 5.3)), VoxelState::Unknown);
+    // A stale occupied voxel beyond the clearing range stays; within it, misses clear it.
+    let ghost = Point3::new(6.05, 0.1, 0.1);
+    map.set_voxel(map.voxel_index(&ghost).unwrap(), true);
+    for _ in 0..20 {
+        map.insert_scan(&o, &[far], &[]).unwrap();
+    }
+    assert_eq!(map.state(&ghost), VoxelState::Occupied);
+    let mut near_cfg = cfg;
+    near_cfg.clear_range_m = 30.0;
+    let mut full = OccupancyMap::new(near_cfg).unwrap();
+    full.set_voxel(full.voxel_index(&ghost).unwrap(), true);
+    for _ in 0..20 {
+        full.insert_scan(&o, &[far], &[]).unwrap();
+    }
+    assert_eq!(full.state(&ghost), VoxelState::Free);
+    // Clearing disabled: only returns are marked.
+    let mut none = OccupancyMap::new(MapConfig { clear_range_m: 0.0, ..cfg }).unwrap();
+    let stats = none.insert_scan(&o, &[far, near], &[Point3::new(0.1, 0.1, 25.0)]).unwrap();
+    assert_eq!((stats.voxels_updated, stats.voxel_visits), (2, 2));
+    assert_eq!(none.state(&Point3::new(4.9, 0.1, 0.1)), VoxelState::Unknown);
 }
