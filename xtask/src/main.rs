@@ -23,6 +23,7 @@ const COMMANDS: &[(&str, &str)] = &[
     ("train", "train the SE(3) Hamiltonian neural ODE on a dataset"),
     ("navigate", "fly the hexarotor safely through an unknown world (the main job)"),
     ("bench", "performance experiments (e.g. `bench train`)"),
+    ("experiment", "experiments behind the issues' claims (e.g. `experiment learned-control`)"),
 ];
 
 fn usage() -> String {

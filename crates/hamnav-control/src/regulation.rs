@@ -400,7 +400,9 @@ fn continuous_step<P: HamiltonianModel, M: HamiltonianModel>(
 }
 
 /// The distribution of the random regulation problems: start positions and reference
-/// positions uniform in a ball, uniform (Haar) start and reference orientations, and body
+/// positions uniform in a ball, uniform (Haar) start and reference orientations (or, with
+/// `max_tilt_rad < pi`, a uniform heading composed with a rotation of at most `max_tilt_rad`
+/// about a uniform axis, the orientations a learned model was trained on), and body
 /// velocities uniform in balls.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrialDistribution {
@@ -410,12 +412,35 @@ pub struct TrialDistribution {
     pub max_speed_m_s: f64,
     /// Radius of the ball of start angular velocities (rad/s).
     pub max_rate_rad_s: f64,
+    /// Largest rotation away from a level pose of the start and reference orientations (rad);
+    /// `pi` or more draws them uniformly from SO(3).
+    pub max_tilt_rad: f64,
 }
 
 impl TrialDistribution {
-    /// The issue's: positions within 2 m, velocities up to 1 m/s and 2 rad/s.
+    /// The issue's: positions within 2 m, velocities up to 1 m/s and 2 rad/s, any orientation.
     pub fn paper_hexarotor() -> Self {
-        Self { max_position_m: 2.0, max_speed_m_s: 1.0, max_rate_rad_s: 2.0 }
+        Self {
+            max_position_m: 2.0,
+            max_speed_m_s: 1.0,
+            max_rate_rad_s: 2.0,
+            max_tilt_rad: std::f64::consts::PI,
+        }
+    }
+
+    fn orientation(&self, rng: &mut ChaCha8Rng) -> nalgebra::Matrix3<f64> {
+        if self.max_tilt_rad >= std::f64::consts::PI {
+            return random_rotation(rng);
+        }
+        let axis = loop {
+            let v = in_ball(rng, 1.0);
+            if v.norm() > 1e-6 {
+                break v.normalize();
+            }
+        };
+        let tilt = hamnav_lie::so3_exp(&(axis * (rng.random::<f64>() * self.max_tilt_rad)));
+        let yaw = (rng.random::<f64>() * 2.0 - 1.0) * std::f64::consts::PI;
+        hamnav_lie::so3_exp(&(Vector3::z() * yaw)) * tilt
     }
 
     /// Trial `index` of the stream seeded by `seed`; it depends only on `(seed, index)`.
@@ -423,11 +448,11 @@ impl TrialDistribution {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(index);
         let position = in_ball(&mut rng, self.max_position_m);
-        let rotation = random_rotation(&mut rng);
+        let rotation = self.orientation(&mut rng);
         let v = in_ball(&mut rng, self.max_speed_m_s);
         let w = in_ball(&mut rng, self.max_rate_rad_s);
         let ref_position = in_ball(&mut rng, self.max_position_m);
-        let ref_rotation = random_rotation(&mut rng);
+        let ref_rotation = self.orientation(&mut rng);
         let start = VelocityState::from_pose(&position, &rotation, &v, &w);
         // random_rotation returns an exact rotation (to rounding), within tolerance.
         let reference = match Reference::new(ref_position, ref_rotation) {

@@ -25,6 +25,8 @@ pub enum Command {
     Navigate(crate::navigate::Args),
     /// Performance experiments.
     Bench(crate::bench::Args),
+    /// Experiments too heavy for the test suite (e.g. `experiment learned-control`).
+    Experiment(crate::experiment::Args),
 }
 
 /// Runs a parsed command line.
@@ -35,5 +37,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => crate::train::run(args),
         Command::Navigate(args) => crate::navigate::run(args),
         Command::Bench(args) => crate::bench::run(args),
+        Command::Experiment(args) => crate::experiment::run(args),
     }
 }

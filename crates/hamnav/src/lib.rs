@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod cli;
+pub mod experiment;
 pub mod foxglove;
 pub mod generate;
 pub mod import;

@@ -1,0 +1,208 @@
+//! `hamnav experiment`: experiments behind the issues' claims that are too heavy for the test
+//! suite.
+//!
+//! `learned-control` is the convergence test of section 4.1 (Lemma 1) with the *learned*
+//! model in the controller and the *true* rigid body as the plant: from seeded random initial
+//! states the IDA-PBC law of eq. (stab_ctrl_law), evaluated on `M_theta^-1`, `B_theta` and
+//! `U_theta`, regulates the true hexarotor to random reference poses. It reports the final
+//! position and attitude errors and whether `H_d` (with the learned model) decreased.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use hamnav_control::{ControlConfig, RegulationSettings, RegulationStatus, TrialDistribution, run_trials};
+use hamnav_hamiltonian::NeuralHamiltonian;
+use hamnav_sim::Hexarotor;
+use serde::Serialize;
+
+use crate::train::find_upwards;
+
+/// Options of this command.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Which experiment.
+    #[command(subcommand)]
+    pub experiment: Experiment,
+}
+
+/// The experiments.
+#[derive(Debug, clap::Subcommand)]
+pub enum Experiment {
+    /// The learned model's controller regulating the true hexarotor from random states.
+    LearnedControl(LearnedControlArgs),
+}
+
+/// Options of `learned-control`.
+#[derive(Debug, clap::Args)]
+pub struct LearnedControlArgs {
+    /// The training run (or its checkpoint.json) whose model the controller uses.
+    #[arg(long, value_name = "DIR", default_value = "runs/train")]
+    pub checkpoint: PathBuf,
+    /// The controller gains [default: configs/control.toml].
+    #[arg(long, value_name = "FILE")]
+    pub control: Option<PathBuf>,
+    /// The robot [default: configs/hexarotor.urdf].
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Number of random trials.
+    #[arg(long, default_value_t = 200)]
+    pub trials: u64,
+    /// Seed of the trial stream.
+    #[arg(long, default_value_t = 4)]
+    pub seed: u64,
+    /// Largest tilt of the start and reference orientations (degrees); the default is the
+    /// range of the generated training flights (every heading, tilts up to 60 degrees); 180
+    /// draws orientations uniformly from SO(3).
+    #[arg(long, default_value_t = 60.0)]
+    pub max_tilt_deg: f64,
+    /// Length of every run (s).
+    #[arg(long, default_value_t = 20.0)]
+    pub duration_s: f64,
+    /// Required final position error (m).
+    #[arg(long, default_value_t = 0.01)]
+    pub position_tolerance_m: f64,
+    /// Required final attitude error (degrees).
+    #[arg(long, default_value_t = 1.0)]
+    pub attitude_tolerance_deg: f64,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Where to write the JSON report.
+    #[arg(long, value_name = "FILE", default_value = "runs/experiments/learned-control.json")]
+    pub out: PathBuf,
+}
+
+/// The JSON report of `learned-control`.
+#[derive(Debug, Serialize)]
+pub struct LearnedControlReport {
+    /// The checkpoint used.
+    pub checkpoint: String,
+    /// Number of trials.
+    pub trials: u64,
+    /// Trials that ended within both tolerances.
+    pub converged: u64,
+    /// Worst final position error (m).
+    pub max_final_position_error_m: f64,
+    /// Median final position error (m).
+    pub median_final_position_error_m: f64,
+    /// Worst final attitude error (degrees).
+    pub max_final_attitude_error_deg: f64,
+    /// Worst settling time of the converged trials (s).
+    pub max_settling_time_s: f64,
+    /// Largest increase of the learned `H_d` over one control step, relative to its start value.
+    pub max_relative_hd_increase: f64,
+    /// Trials whose controller failed (e.g. an ill-conditioned learned `B`).
+    pub control_failures: u64,
+    /// Settings.
+    pub max_tilt_deg: f64,
+    /// Length of every run (s).
+    pub duration_s: f64,
+    /// Required final position error (m).
+    pub position_tolerance_m: f64,
+    /// Wall time (s).
+    pub wall_s: f64,
+}
+
+fn default_file(given: &Option<PathBuf>, rel: &str) -> Result<PathBuf> {
+    match given {
+        Some(p) => Ok(p.clone()),
+        None => find_upwards(rel).with_context(|| format!("cannot find {rel} in this folder or its parents")),
+    }
+}
+
+/// Runs `learned-control` and returns its report.
+pub fn learned_control(args: &LearnedControlArgs) -> Result<LearnedControlReport> {
+    if args.trials == 0 || !(args.duration_s > 0.0) || !(args.max_tilt_deg >= 0.0) {
+        bail!("--trials, --duration-s must be positive and --max-tilt-deg non-negative");
+    }
+    let start = std::time::Instant::now();
+    let model = NeuralHamiltonian::load(&args.checkpoint).with_context(|| {
+        format!(
+            "cannot load the learned model from {} (run `cargo xtask train` first)",
+            args.checkpoint.display()
+        )
+    })?;
+    let robot = Hexarotor::from_urdf_file(default_file(&args.robot, "configs/hexarotor.urdf")?)?;
+    let control = ControlConfig::from_toml_file(&default_file(&args.control, "configs/control.toml")?)?;
+    let distribution = TrialDistribution {
+        max_tilt_rad: args.max_tilt_deg.to_radians(),
+        ..TrialDistribution::paper_hexarotor()
+    };
+    let settings = RegulationSettings {
+        duration_s: args.duration_s,
+        position_tolerance_m: args.position_tolerance_m,
+        attitude_tolerance_rad: args.attitude_tolerance_deg.to_radians(),
+        ..RegulationSettings::paper_hexarotor()
+    };
+    let results = run_trials(
+        robot.rigid_body(),
+        &model,
+        &control,
+        &distribution,
+        args.seed,
+        args.trials,
+        &settings,
+        args.threads,
+    )?;
+    let mut position_errors: Vec<f64> = results.iter().map(|(_, o)| o.final_position_error_m).collect();
+    position_errors.sort_by(f64::total_cmp);
+    let converged = results.iter().filter(|(_, o)| o.status == RegulationStatus::Converged).count() as u64;
+    let control_failures =
+        results.iter().filter(|(_, o)| matches!(o.status, RegulationStatus::ControlFailed { .. })).count()
+            as u64;
+    let max_of = |f: &dyn Fn(&hamnav_control::RegulationOutcome) -> f64| {
+        results.iter().map(|(_, o)| f(o)).fold(0.0f64, f64::max)
+    };
+    Ok(LearnedControlReport {
+        checkpoint: args.checkpoint.display().to_string(),
+        trials: args.trials,
+        converged,
+        max_final_position_error_m: max_of(&|o| o.final_position_error_m),
+        median_final_position_error_m: position_errors[position_errors.len() / 2],
+        max_final_attitude_error_deg: max_of(&|o| o.final_attitude_error_rad).to_degrees(),
+        max_settling_time_s: max_of(&|o| o.settling_time_s.unwrap_or(0.0)),
+        max_relative_hd_increase: max_of(&|o| {
+            o.max_desired_hamiltonian_increase_j / o.initial_desired_hamiltonian_j.max(f64::MIN_POSITIVE)
+        }),
+        control_failures,
+        max_tilt_deg: args.max_tilt_deg,
+        duration_s: args.duration_s,
+        position_tolerance_m: args.position_tolerance_m,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    match args.experiment {
+        Experiment::LearnedControl(args) => {
+            let report = learned_control(&args)?;
+            if let Some(dir) = args.out.parent() {
+                std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            }
+            std::fs::write(&args.out, serde_json::to_string_pretty(&report)?)
+                .with_context(|| format!("cannot write {}", args.out.display()))?;
+            println!(
+                "learned-control: {}/{} trials converged within {:.1} mm and {:.2} deg in {:.0} s \
+                 (worst final error {:.3} mm, {:.4} deg; median {:.3} mm; {} controller failures; \
+                 max H_d rise per step {:.1e} of H_d(0)); {:.1} s wall; report in {}",
+                report.converged,
+                report.trials,
+                args.position_tolerance_m * 1e3,
+                args.attitude_tolerance_deg,
+                args.duration_s,
+                report.max_final_position_error_m * 1e3,
+                report.max_final_attitude_error_deg,
+                report.median_final_position_error_m * 1e3,
+                report.control_failures,
+                report.max_relative_hd_increase,
+                report.wall_s,
+                args.out.display()
+            );
+            if report.converged < report.trials {
+                bail!("{} of {} trials did not converge", report.trials - report.converged, report.trials);
+            }
+            Ok(())
+        }
+    }
+}
