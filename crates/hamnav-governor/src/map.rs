@@ -50,11 +50,17 @@
 //!   quotient corrected by integer products instead of 64-bit divisions), the per-ray setup
 //!   uses one division per axis and no library `floor` (the x86-64 baseline has no `roundsd`):
 //!   together a fifth of the steady-state time before.
-//! * Not kept: prefetching a chunk's bitmap on entry, and an L1-resident mask in place of the
-//!   real one, changed nothing measurable (the walk is not memory-bound); skipping whole
-//!   clamped-free chunks does not apply (with a +-15 degree field of view hardly any chunk is
-//!   observed throughout: voxels above and below the beams stay unknown); a 4^3 brick layout
-//!   and per-voxel saturation checks (the earlier attempts) did not help either.
+//! * Inflation (a quarter of a scan into new space at 0.1 m): the ball kernel is applied as runs
+//!   along x, consecutive counters updated as slices (10% faster on a fresh 0.1 m scan).
+//! * Not kept, measured: prefetching a chunk's bitmap on entry, and an L1-resident mask in place
+//!   of the real one, changed nothing (the walk is not memory-bound); a branch-free x/y choice
+//!   with a branch only for the rare z steps was 7% faster in isolation and 2-5% slower in the
+//!   map; applying a scan's occupancy transitions in space order (for cache reuse of
+//!   overlapping inflation kernels) and a per-call table of the chunks around an inflated voxel
+//!   were both slower than the plain loop (ray order already keeps neighbours together);
+//!   skipping whole clamped-free chunks does not apply (with a +-15 degree field of view hardly
+//!   any chunk is observed throughout: voxels above and below the beams stay unknown); a 4^3
+//!   brick layout and per-voxel saturation checks (earlier attempts) did not help either.
 //! * Work reduction with defined semantics: `clear_range_m` (default 10 m) bounds the clearing
 //!   while returns up to `max_range_m` (30 m) are still marked. With the planner's default
 //!   (unknown space free) clearing matters only to erase stale occupied voxels (spurious
@@ -431,8 +437,7 @@ impl ScanWindow {
     /// The chunk key of box chunk `s`.
     #[inline]
     fn key_of(&self, s: usize) -> [i32; 3] {
-        let (d0, d1) = (self.dims[0], self.dims[1]);
-        [self.lo[0] + (s % d0) as i32, self.lo[1] + (s / d0 % d1) as i32, self.lo[2] + (s / (d0 * d1)) as i32]
+        box_key(self.lo, self.dims, s)
     }
 
     /// The box-relative coordinates of voxel `v`, if it lies in the box.
@@ -476,6 +481,25 @@ impl ScanWindow {
         self.slots[s] = ci;
         ci
     }
+}
+
+/// A kernel (offsets in `dz`, `dy`, `dx` order) as runs along x: `[dy, dz, first dx, last dx]`.
+fn kernel_runs(kernel: &[[i32; 3]]) -> Vec<[i32; 4]> {
+    let mut runs: Vec<[i32; 4]> = Vec::new();
+    for o in kernel {
+        match runs.last_mut() {
+            Some(r) if r[0] == o[1] && r[1] == o[2] && r[3] + 1 == o[0] => r[3] = o[0],
+            _ => runs.push([o[1], o[2], o[0], o[0]]),
+        }
+    }
+    runs
+}
+
+/// The chunk key of chunk `s` (x fastest) of the box of `dims` chunks from chunk `lo`.
+#[inline]
+fn box_key(lo: [i32; 3], dims: [usize; 3], s: usize) -> [i32; 3] {
+    let (d0, d1) = (dims[0], dims[1]);
+    [lo[0] + (s % d0) as i32, lo[1] + (s / d0 % d1) as i32, lo[2] + (s / (d0 * d1)) as i32]
 }
 
 /// Parameters of a per-scan update, copied out of the map for the hot loops.
@@ -612,37 +636,39 @@ impl<'a> Updater<'a> {
         };
         let ((ix, jx, ex), (iy, jy, ey), (iz, jz, ez)) = (mv(0), mv(1), mv(2));
         let m = CHUNK_MASK as usize;
-        let (sx, sy, sz) =
-            (dda.step[0] as isize as usize, dda.step[1] as isize as usize, dda.step[2] as isize as usize);
-        let mut r = start;
-        let mut i = self.window.bit(r);
+        let b = CHUNK_BITS as usize;
+        let mut i = self.window.bit(start);
         let mut updated = 0usize;
+        let window_lo = self.window.lo;
+        let ScanWindow { slots, mask, .. } = &mut *self.window;
         loop {
-            if (INCLUDE_LAST || left != 0) && self.window.mask[i >> 6] & (1u64 << (i & 63)) == 0 {
-                self.window.mask[i >> 6] |= 1u64 << (i & 63);
+            if (INCLUDE_LAST || left != 0) && mask[i >> 6] & (1u64 << (i & 63)) == 0 {
+                mask[i >> 6] |= 1u64 << (i & 63);
                 updated += 1;
-                let ci = self.window.chunk(r, self.store);
-                let chunk = &mut self.store.chunks[ci as usize];
-                let l = (r[0] & m) | ((r[1] & m) << CHUNK_BITS) | ((r[2] & m) << (2 * CHUNK_BITS));
-                Self::miss(chunk, l, &p, self.transitions);
+                // Mask bit i: box chunk i / 4096, local index i % 4096.
+                let s = i >> (3 * b);
+                let mut ci = slots[s];
+                if ci == ScanWindow::EMPTY {
+                    ci = self.store.get_or_create(box_key(window_lo, dims, s));
+                    slots[s] = ci;
+                }
+                Self::miss(&mut self.store.chunks[ci as usize], i & (CHUNK_VOXELS - 1), &p, self.transitions);
             }
             if left == 0 {
                 break;
             }
             left -= 1;
-            // Ties as in `dda_select`: z before y before x.
+            // Ties as in `dda_select`: z before y before x. The chunk-local coordinates are bit
+            // fields of the mask index.
             if t[0] < t[1] && t[0] < t[2] {
                 t[0] += dt[0];
-                i = i.wrapping_add(if r[0] & m == ex { jx } else { ix });
-                r[0] = r[0].wrapping_add(sx);
+                i = i.wrapping_add(if i & m == ex { jx } else { ix });
             } else if t[0] >= t[1] && t[1] < t[2] {
                 t[1] += dt[1];
-                i = i.wrapping_add(if r[1] & m == ey { jy } else { iy });
-                r[1] = r[1].wrapping_add(sy);
+                i = i.wrapping_add(if (i >> b) & m == ey { jy } else { iy });
             } else {
                 t[2] += dt[2];
-                i = i.wrapping_add(if r[2] & m == ez { jz } else { iz });
-                r[2] = r[2].wrapping_add(sz);
+                i = i.wrapping_add(if (i >> (2 * b)) & m == ez { jz } else { iz });
             }
         }
         self.updated += updated;
@@ -722,7 +748,7 @@ struct ScanScratch {
     hit_walks: Vec<Walk>,
     /// Walks that only clear (their last voxel included).
     clear_walks: Vec<Walk>,
-    /// Bounding box of the walks' boxes and the hits.
+    /// Bounding box of the walks' boxes.
     lo: VoxelIndex,
     hi: VoxelIndex,
 }
@@ -754,6 +780,8 @@ pub struct OccupancyMap {
     touched: Vec<u32>,
     transitions: Vec<(VoxelIndex, bool)>,
     kernel: Vec<[i32; 3]>,
+    /// The kernel as runs along x: `[dy, dz, first dx, last dx]`.
+    kernel_runs: Vec<[i32; 4]>,
     /// Super-chunks (8^3 chunks) -> chunks with occupied voxels, for distance queries.
     supers: KeyMap<Vec<u32>>,
     occupied_count: usize,
@@ -805,6 +833,7 @@ impl OccupancyMap {
             scratch: ScanScratch::default(),
             touched: Vec::new(),
             transitions: Vec::new(),
+            kernel_runs: kernel_runs(&kernel),
             kernel,
             supers: KeyMap::default(),
             occupied_count: 0,
@@ -1067,13 +1096,8 @@ impl OccupancyMap {
                 }
             }
         }
-        // The scan window: the box of every walk's box and every hit.
-        for &(v, _) in hit_voxels.iter() {
-            for k in 0..3 {
-                lo[k] = lo[k].min(v[k]);
-                hi[k] = hi[k].max(v[k]);
-            }
-        }
+        // The scan window: the box of every walk's box. (A hit outside it is looked up by
+        // hashing; no walk reaches it, so it needs no mask bit to win over misses.)
         if lo[0] <= hi[0] {
             self.window.cover(chunk_of(*lo), chunk_of(*hi), &self.store, self.max_window_bits);
         }
@@ -1200,20 +1224,35 @@ impl OccupancyMap {
         &self.kernel
     }
 
+    /// Adds (or removes) occupied voxel `v`'s contribution to the inflation counts, run by run
+    /// of the kernel (consecutive counters in the linear layout, updated as slices).
     fn inflate(&mut self, v: VoxelIndex, add: bool) {
+        let Self { kernel_runs, store, .. } = self;
         let mut cached_key = [i32::MIN; 3];
         let mut cached = 0u32;
-        for o in &self.kernel {
-            let t = [v[0] + o[0], v[1] + o[1], v[2] + o[2]];
-            let key = chunk_of(t);
-            if key != cached_key {
-                cached_key = key;
-                cached = self.store.get_or_create(key);
+        for &[dy, dz, x0, x1] in kernel_runs.iter() {
+            let (ty, tz) = (v[1] + dy, v[2] + dz);
+            let mut x = v[0] + x0;
+            while x <= v[0] + x1 {
+                // The part of the run inside one chunk.
+                let end = (v[0] + x1).min(x | CHUNK_MASK);
+                let key = chunk_of([x, ty, tz]);
+                if key != cached_key {
+                    cached_key = key;
+                    cached = store.get_or_create(key);
+                }
+                let inf = store.chunks[cached as usize]
+                    .inflation
+                    .get_or_insert_with(|| Box::new([0u16; CHUNK_VOXELS]));
+                let l = local_of([x, ty, tz]);
+                let run = &mut inf[l..=l + (end - x) as usize];
+                if add {
+                    run.iter_mut().for_each(|c| *c = c.saturating_add(1));
+                } else {
+                    run.iter_mut().for_each(|c| *c = c.saturating_sub(1));
+                }
+                x = end + 1;
             }
-            let chunk = &mut self.store.chunks[cached as usize];
-            let inf = chunk.inflation.get_or_insert_with(|| Box::new([0u16; CHUNK_VOXELS]));
-            let l = local_of(t);
-            inf[l] = if add { inf[l].saturating_add(1) } else { inf[l].saturating_sub(1) };
         }
     }
 
