@@ -57,9 +57,12 @@ fn insertion(c: &mut Criterion) {
                     sensor: sensor_of(&pattern),
                     ..MapConfig::default()
                 };
-                // Steady state: the map already holds this neighbourhood.
+                // Steady state: the map already holds this neighbourhood (misses reach the lower
+                // clamp after five scans).
                 let mut map = OccupancyMap::new(cfg).unwrap();
-                map.insert_scan(&origin, &hits, &misses).unwrap();
+                for _ in 0..8 {
+                    map.insert_scan(&origin, &hits, &misses).unwrap();
+                }
                 let stats = map.insert_scan(&origin, &hits, &misses).unwrap();
                 eprintln!(
                     "{name} @ {voxel} m, {label}: {} DDA visits, {} voxels changed per steady scan",

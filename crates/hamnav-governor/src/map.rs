@@ -27,8 +27,10 @@
 //! Almost all of a scan's work is the DDA walk over voxels that a miss cannot change: in a map
 //! that has seen the place before, nearly every voxel a ray crosses is already at the lower
 //! clamp. The insertion is built around that (measured on the development machine, a loaded
-//! 2-core AMD EPYC (Zen 1) VM, thread CPU time, `--example insert_profile`; before: 11.6 ms for
-//! a 16 x 360 forest scan with 30 m clearing, 13-15 ns per DDA step):
+//! 2-core AMD EPYC (Zen 1) VM, thread CPU time, `--example insert_profile`; a 16 x 360 forest
+//! scan at 0.2 m with 30 m clearing went from 10.5-11.6 ms (13-15 ns per DDA step) to 3.4 ms
+//! (4.2 ns), 2.1 ms with the default 10 m clearing; 32 x 1024 with 30 m clearing from 53 to
+//! 17 ms at 0.2 m and from 123 to 33 ms at 0.1 m):
 //!
 //! * Each chunk keeps a bitmap of its voxels at the lower clamp. Per scan, the *scan window*
 //!   (the box of chunks holding every walk) copies these bitmaps into one mask, chunk after
