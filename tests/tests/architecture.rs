@@ -28,7 +28,8 @@ fn internal_deps(manifest: &Path) -> BTreeSet<String> {
     deps
 }
 
-const LIBRARIES: [&str; 5] = ["hamnav-lie", "hamnav-hamiltonian", "hamnav-control", "hamnav-governor", "hamnav-sim"];
+const LIBRARIES: [&str; 5] =
+    ["hamnav-lie", "hamnav-hamiltonian", "hamnav-control", "hamnav-governor", "hamnav-sim"];
 
 fn allowed(krate: &str) -> &'static [&'static str] {
     match krate {
@@ -89,12 +90,19 @@ fn libraries_are_documented() {
         let readme = std::fs::read_to_string(dir.join("README.md")).unwrap_or_default();
         assert!(readme.contains("```rust"), "{krate}/README.md needs a doc-tested example");
         let lib = std::fs::read_to_string(dir.join("src/lib.rs")).unwrap_or_default();
-        assert!(lib.starts_with("#![doc = include_str!(\"../README.md\")]"), "{krate}/src/lib.rs must use its README as crate docs");
+        assert!(
+            lib.starts_with("#![doc = include_str!(\"../README.md\")]"),
+            "{krate}/src/lib.rs must use its README as crate docs"
+        );
         let mut files = Vec::new();
         rust_files(&dir.join("src"), &mut files);
         for file in files.iter().filter(|f| !f.ends_with("lib.rs")) {
             let text = std::fs::read_to_string(file).unwrap_or_default();
-            assert!(text.trim_start().starts_with("//!"), "{} must start with a //! module doc", file.display());
+            assert!(
+                text.trim_start().starts_with("//!"),
+                "{} must start with a //! module doc",
+                file.display()
+            );
         }
     }
 }
