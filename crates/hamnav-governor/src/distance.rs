@@ -9,35 +9,61 @@
 //! Let `o` be the sensor origin, `g` the query point, `P` the returns within range `R`, and let
 //! the sensor sample azimuth in steps of `h` and elevation in steps of `v` (radians). Every
 //! direction inside the field of view lies within the angle `theta = sqrt(h^2 + v^2) / 2` of a
-//! beam (the centre of a cell of four neighbouring beams is the farthest from them).
+//! beam (the centre of a cell of four neighbouring beams is the farthest from them; azimuth
+//! steps shrink by `cos(elevation)` on the sphere, so this is an upper bound).
 //!
-//! 1. *Angular resolution.* Let `x` be a point of the sensed surface `S` (the surface visible from
-//!    `o` inside the field of view and range) at range `rho = |x - o|`. Assume (A) that within a
-//!    beam cell the surface is one smooth patch, hit by the beam nearest to `x`, whose normal makes
-//!    an angle of at most `phi_max` with the viewing ray (`max_incidence_rad`). The beam's return
-//!    `y` then lies within `|x - y| <= rho theta / cos(phi_max)` of `x`: an angular offset `theta` at
-//!    range `rho` spans an arc `rho theta` across the ray, stretched by `1 / cos(phi)` along an
-//!    inclined surface. Write `k = theta / cos(phi_max)` ([`SensorResolution::spacing_error_per_m`]).
+//! 1. *Angular resolution.* The *sensed surface* `S` of a scan is the part of the obstacles'
+//!    surface that is visible from `o`, inside the field of view and range, and satisfies
+//!    assumption (A): within a beam cell the surface is one planar patch (smooth at the scale of
+//!    the beam spacing: no edge, no obstacle thinner than the beam spacing), hit by the beam
+//!    nearest to `x` (no occlusion in between), whose normal makes an angle of at most `phi_max`
+//!    with the viewing ray (`max_incidence_rad`). Let `x` in `S` be at range `rho = |x - o|` and
+//!    `y` the return of the nearest beam, at angle `alpha <= theta` from `x`. In the triangle
+//!    `o x y` the angle at `x` lies within `phi_max` of a right angle (`x y` runs in the patch),
+//!    so the angle at `y` is at least `pi/2 - phi_max - theta` and, by the law of sines,
+//!    `|x - y| = rho sin(alpha) / sin(angle at y) <= k' rho` with
+//!    `k' = sin(theta) / cos(phi_max + theta)` ([`SensorResolution::spacing_error_per_m`]; the
+//!    first-order `theta / cos(phi_max)` is slightly smaller, hence not an upper bound).
 //! 2. *From the nearest sample to the surface.* Let `d* = min_{y in P} |g - y|` and let the true
-//!    distance `d = d(g, S)` be attained at `x`. Then `d* <= |g - y| <= d + k rho` with
-//!    `rho <= |g - o| + d <= |g - o| + d*`, hence
-//!    `d >= d* - k (|g - o| + d*)`.
+//!    distance `d = d(g, S)` be attained at `x`. If `d >= d*` there is nothing to show;
+//!    otherwise `d* <= |g - y| <= d + k' rho` with `rho <= |g - o| + d < |g - o| + d*`, hence
+//!    `d >= d* - k' (|g - o| + d*)`.
 //! 3. *Range.* Only surfaces within `R` of `o` are sensed; every point within `R - |g - o|` of `g`
 //!    is within `R` of `o`. So the scan distance is
-//!    `dbar = min(max(0, d* - k (|g - o| + d*)), R - |g - o|, beta)` (and `min(R - |g - o|, beta)`
-//!    when there is no return).
-//! 4. *Voxels.* A map voxel stands for a surface somewhere inside its box `B` (up to half a
-//!    voxel diagonal, `sqrt(3) s / 2`, from its centre), so the map measures `d(g, B)`, the
-//!    distance to the nearest occupied voxel's box, which is a lower bound for every surface point
-//!    inside `B` and at least `|g - c| - sqrt(3) s / 2` for the centre `c`. A surface point between
-//!    samples lies within `k rho_hit` of a return that fell in some occupied box, so the map's
-//!    distance is `min_B (d(g, B) - e_B)` with `e_B` the largest `k rho_hit` of the hits in `B`'s
-//!    chunk, clamped to `[0, beta]`.
+//!    `dbar = min(max(0, d* - k' (|g - o| + d*)), R - |g - o|, beta)` (and `min(R - |g - o|, beta)`
+//!    when there is no return). Under (A) this holds for every scan, with no further assumption.
+//! 4. *Voxels.* The map keeps, per occupied voxel `v`, the smallest range `rho_v` at which `v`
+//!    received a return (rounded up to a 1/254 of the map's `max_range_m`, in a byte). A return
+//!    `y` at range `rho_y` covers the sensed points `x` of its beam cell within
+//!    `|x - y| <= k' rho_x` and `rho_x <= rho_y + |x - y|`, so within
+//!    `e(rho_y) = k' rho_y / (1 - k')` ([`SensorResolution::return_error_per_m`]). A voxel's
+//!    box `B_v` holds its returns, so for a point `x` within `e_v = e(rho_v)` of `B_v`,
+//!    `d(g, x) >= d(g, B_v) - e_v`; the map's distance is
+//!    `dbar = clamp(min_v (d(g, B_v) - e_v), 0, beta)`, the box distance being at least
+//!    `|g - c_v| - sqrt(3) s / 2` for the centre `c_v` and voxel edge `s`.
 //!
-//! Not covered (the caller must handle these): surfaces outside the field of view (a 16-beam
-//! LiDAR sees +-15 degrees: the map keeps what earlier scans saw), occluded surfaces, obstacles
-//! thinner than the beam spacing or edges inside a beam cell (which break (A)), and range noise
-//! (add its bound as a margin).
+//! What the map's bound covers, exactly: every surface point within `e_v` of an occupied box
+//! `B_v`. By (A) that includes every point that the scan which gave `v` its nearest return
+//! sensed next to that return. A point sensed only from farther away (its own covering return
+//! lies in some voxel `v` with an error `e(rho) > e_v`) is covered only under assumption (M):
+//! *over the flight, the surface around a voxel was sampled at least as densely as by the
+//! voxel's nearest observation*. (M) holds where the nearer scans saw the surface around `v`,
+//! which is the usual case for a robot flying toward what it passes (successive scans from
+//! positions `delta` apart also fill the beam gaps to about `delta`); it can fail at the edges
+//! of the nearer views (field-of-view boundary, occlusion boundaries), and there the bound
+//! exceeds the distance to such a point by at most `e(rho_far) - e_v <= e(max_range_m) - e_v`
+//! (a lower `max_range_m`, the returns that mark voxels, caps it). The previous design took
+//! per 3.2 m chunk the largest error of any return in it: valid under (A) alone, but one grazing
+//! 30 m ground return made every voxel of its chunk more than a metre "closer".
+//!
+//! Not covered (the caller must handle these): surfaces never sensed (outside the field of view
+//! of every scan so far, occluded, beyond range): a 16-beam LiDAR sees +-15 degrees, so the
+//! ground and box tops right below, and slabs right above, are known only from earlier scans
+//! (the map), as in the paper, where `dbar` is the distance to the sensed points; surfaces that
+//! break (A) (edges inside a beam cell, obstacles thinner than the beam spacing, incidence beyond
+//! `phi_max`: a horizontal surface seen by a level +-15 degree LiDAR is always seen at 75 degrees
+//! or more, so for the map it rests on (M) and on the voxel boxes alone); and range noise (add
+//! its bound as a margin).
 
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
@@ -109,6 +135,15 @@ impl SensorResolution {
                 reason: "must be in [0, pi/2)",
             });
         }
+        let k = self.spacing_error_per_m();
+        if !(k.is_finite() && k < 0.5) {
+            return Err(GovernorError::OutOfRange {
+                field: "sensor.max_incidence_rad",
+                value: a,
+                reason: "with half the beam-cell diagonal it must stay well below pi/2 (the spacing error \
+                         sin(theta) / cos(phi_max + theta) must be below 0.5 m per metre of range)",
+            });
+        }
         Ok(())
     }
 
@@ -118,10 +153,19 @@ impl SensorResolution {
         0.5 * self.horizontal_step_rad.hypot(self.vertical_step_rad)
     }
 
-    /// `k = theta / cos(phi_max)`: a sensed surface point at range `rho` lies within `k rho` of a
-    /// return (see the module docs).
+    /// `k' = sin(theta) / cos(phi_max + theta)`: a sensed surface point at range `rho` lies
+    /// within `k' rho` of a return (see the module docs). Infinite when `phi_max + theta >= pi/2`.
     pub fn spacing_error_per_m(&self) -> f64 {
-        self.half_cell_diagonal_rad() / self.max_incidence_rad.cos()
+        let theta = self.half_cell_diagonal_rad();
+        let c = (self.max_incidence_rad + theta).cos();
+        if c > 0.0 { theta.sin() / c } else { f64::INFINITY }
+    }
+
+    /// `k' / (1 - k')`: the sensed surface points that a return at range `rho` covers lie within
+    /// `rho k' / (1 - k')` of it (the map's per-voxel error; see the module docs).
+    pub fn return_error_per_m(&self) -> f64 {
+        let k = self.spacing_error_per_m();
+        if k < 1.0 { k / (1.0 - k) } else { f64::INFINITY }
     }
 }
 

@@ -271,8 +271,11 @@ struct Chunk {
     inflation: Option<Box<[u16; CHUNK_VOXELS]>>,
     /// Local indices of the occupied voxels.
     occupied: Vec<u16>,
-    /// Largest sample-spacing error (metres) of the hits that fell in this chunk.
-    spacing_error_m: f32,
+    /// Per voxel, the smallest range of a return that fell in it, quantized (see
+    /// [`RangeCode`]); allocated with the chunk's first return.
+    range_q: Option<Box<[u8; CHUNK_VOXELS]>>,
+    /// An upper bound of `range_q` over the occupied voxels (for pruning distance queries).
+    range_bound_q: u8,
     /// Voxels at the lower clamp: a miss changes none of them (the scan mask starts from these).
     at_min: Bits,
     /// Voxels updated in the current scan by a hit (or by a miss, on the path without a scan
@@ -291,7 +294,8 @@ impl Chunk {
             log_odds: Box::new(LogOdds([UNKNOWN; CHUNK_VOXELS])),
             inflation: None,
             occupied: Vec::new(),
-            spacing_error_m: 0.0,
+            range_q: None,
+            range_bound_q: 0,
             at_min: Bits([0; WORDS]),
             seen: Bits([0; WORDS]),
             touched: false,
@@ -308,6 +312,47 @@ impl Chunk {
         } else {
             self.at_min.unset(l);
         }
+    }
+}
+
+/// The per-voxel record of the obstacle-distance error bound: the smallest range at which a
+/// voxel received a return, rounded *up* to a multiple of `max_range_m / 254` and stored in a
+/// byte (1..=254), with the distance error `e(rho) = k' rho / (1 - k')` of each code
+/// precomputed (see the `distance` module). Code 0 is exact (a prior from
+/// [`OccupancyMap::set_voxel`]), 255 is "no return" (and costs the largest error if it is ever
+/// read for an occupied voxel).
+#[derive(Debug, Clone)]
+struct RangeCode {
+    inv_step: f64,
+    error_m: Box<[f64; 256]>,
+}
+
+impl RangeCode {
+    const NONE: u8 = 255;
+    const EXACT: u8 = 0;
+    const LARGEST: u8 = 254;
+
+    fn new(max_range_m: f64, return_error_per_m: f64) -> Self {
+        let step = max_range_m / Self::LARGEST as f64;
+        let mut error_m = Box::new([0.0; 256]);
+        for (q, e) in error_m.iter_mut().enumerate() {
+            *e = return_error_per_m * step * q.min(Self::LARGEST as usize) as f64;
+        }
+        error_m[Self::NONE as usize] = return_error_per_m * max_range_m;
+        Self { inv_step: 1.0 / step, error_m }
+    }
+
+    /// The code of a return at `range_m` (in `(0, max_range_m]`): rounded up, so that the
+    /// decoded range is never below the true one.
+    #[inline]
+    fn encode(&self, range_m: f64) -> u8 {
+        (range_m * self.inv_step * (1.0 + 1e-12)).ceil().clamp(1.0, Self::LARGEST as f64) as u8
+    }
+
+    /// The distance error of code `q`, metres.
+    #[inline(always)]
+    fn error_m(&self, q: u8) -> f64 {
+        self.error_m[q as usize]
     }
 }
 
@@ -526,6 +571,8 @@ struct Updater<'a> {
     p: UpdateParams,
     visits: u64,
     updated: usize,
+    /// The map-wide upper bound of the occupied voxels' range codes.
+    range_bound_q: u8,
 }
 
 impl<'a> Updater<'a> {
@@ -548,14 +595,18 @@ impl<'a> Updater<'a> {
         }
     }
 
-    /// A return in voxel `v`.
-    fn hit(&mut self, v: VoxelIndex, spacing_error_m: f32) {
+    /// A return in voxel `v` at quantized range `range_q`.
+    fn hit(&mut self, v: VoxelIndex, range_q: u8) {
         let ci = self.chunk_index(chunk_of(v));
         let p = self.p;
         let chunk = &mut self.store.chunks[ci as usize];
-        chunk.spacing_error_m = chunk.spacing_error_m.max(spacing_error_m);
         let l = local_of(v);
+        let ranges = chunk.range_q.get_or_insert_with(|| Box::new([RangeCode::NONE; CHUNK_VOXELS]));
+        ranges[l] = ranges[l].min(range_q);
+        let nearest_q = ranges[l];
         if chunk.seen.get(l) {
+            // A second return in this voxel in this scan: the log-odds were updated once; if
+            // the voxel is occupied, the bound already covers its (now smaller) range.
             return;
         }
         chunk.seen.set(l);
@@ -576,6 +627,10 @@ impl<'a> Updater<'a> {
         if (old as i16) <= p.threshold_q && new > p.threshold_q {
             chunk.occupied.push(l as u16);
             self.transitions.push((v, true));
+        }
+        if new > p.threshold_q && nearest_q > chunk.range_bound_q {
+            chunk.range_bound_q = nearest_q;
+            self.range_bound_q = self.range_bound_q.max(nearest_q);
         }
     }
 
@@ -731,6 +786,10 @@ fn freed(chunk: &mut Chunk, l: usize, transitions: &mut Vec<(VoxelIndex, bool)>)
     if let Some(pos) = chunk.occupied.iter().position(|&x| x as usize == l) {
         chunk.occupied.swap_remove(pos);
     }
+    // Its returns are stale (the space is free now): a later return starts afresh.
+    if let Some(r) = chunk.range_q.as_mut() {
+        r[l] = RangeCode::NONE;
+    }
     transitions.push((voxel_from(chunk.key, l), false));
 }
 
@@ -744,8 +803,8 @@ struct Walk {
 /// Per-scan buffers, kept between scans to save the allocations.
 #[derive(Default)]
 struct ScanScratch {
-    /// Hit voxels and the sample-spacing error of their returns.
-    hit_voxels: Vec<(VoxelIndex, f32)>,
+    /// Hit voxels and the quantized ranges of their returns.
+    hit_voxels: Vec<(VoxelIndex, u8)>,
     /// Walks up to a return (its voxel excluded).
     hit_walks: Vec<Walk>,
     /// Walks that only clear (their last voxel included).
@@ -787,7 +846,10 @@ pub struct OccupancyMap {
     /// Super-chunks (8^3 chunks) -> chunks with occupied voxels, for distance queries.
     supers: KeyMap<Vec<u32>>,
     occupied_count: usize,
-    max_spacing_error_m: f32,
+    /// The per-voxel range quantization and its distance errors.
+    range_code: RangeCode,
+    /// An upper bound of the range codes of all occupied voxels.
+    range_bound_q: u8,
     scans: u64,
 }
 
@@ -821,6 +883,7 @@ impl OccupancyMap {
                 }
             }
         }
+        let range_code = RangeCode::new(config.max_range_m, config.sensor.return_error_per_m());
         Ok(Self {
             inv_voxel: 1.0 / s,
             hit_q: q(config.log_odds_hit).max(1),
@@ -839,7 +902,8 @@ impl OccupancyMap {
             kernel,
             supers: KeyMap::default(),
             occupied_count: 0,
-            max_spacing_error_m: 0.0,
+            range_code,
+            range_bound_q: 0,
             scans: 0,
         })
     }
@@ -891,6 +955,9 @@ impl OccupancyMap {
             total += CHUNK_VOXELS;
             if c.inflation.is_some() {
                 total += CHUNK_VOXELS * 2;
+            }
+            if c.range_q.is_some() {
+                total += CHUNK_VOXELS;
             }
             total += c.occupied.capacity() * 2;
         }
@@ -1007,7 +1074,7 @@ impl OccupancyMap {
         let clear_range = self.config.clear_range_m.min(max_range);
         let no_return_range = self.config.no_return_clear_range_m.min(clear_range);
         let bounds = self.config.bounds;
-        let spacing_per_m = self.config.sensor.spacing_error_per_m() as f32;
+        let range_code = &self.range_code;
         // The part of the ray origin + s d, s in [0, 1], inside the bounds, as parameters.
         let clip = |d: &nalgebra::Vector3<f64>| -> Option<(f64, f64)> {
             match &bounds {
@@ -1062,7 +1129,7 @@ impl OccupancyMap {
             let sc = clear_range / range;
             match voxel_of(p, inv) {
                 Some(v) if s1 >= 1.0 => {
-                    hit_voxels.push((v, spacing_per_m * range as f32));
+                    hit_voxels.push((v, range_code.encode(range)));
                     stats.hits += 1;
                     if sc >= 1.0 {
                         walk(s0, 1.0, &d, p, hit_walks);
@@ -1121,10 +1188,11 @@ impl OccupancyMap {
                 p: params,
                 visits: 0,
                 updated: 0,
+                range_bound_q: self.range_bound_q,
             };
             // Hits first, so that a voxel with a return is not also counted as a miss.
-            for &(v, err) in hit_voxels.iter() {
-                up.hit(v, err);
+            for &(v, range_q) in hit_voxels.iter() {
+                up.hit(v, range_q);
             }
             for w in hit_walks.iter() {
                 up.trace::<false>(w);
@@ -1134,6 +1202,7 @@ impl OccupancyMap {
             }
             stats.voxel_visits = up.visits as usize + hit_voxels.len();
             stats.voxels_updated = up.updated;
+            self.range_bound_q = up.range_bound_q;
         }
         self.window.dims = [0; 3];
         for &ci in &touched {
@@ -1143,9 +1212,6 @@ impl OccupancyMap {
         }
         touched.clear();
         self.touched = touched;
-        for &(_, err) in hit_voxels.iter() {
-            self.max_spacing_error_m = self.max_spacing_error_m.max(err);
-        }
         self.scratch = scratch;
         for &(v, now_occ) in &transitions {
             self.reindex(chunk_of(v));
@@ -1177,6 +1243,9 @@ impl OccupancyMap {
         let old = chunk.log_odds[l];
         let new = if occupied { self.max_q } else { self.min_q };
         chunk.write(l, new as i8, self.min_q as i8);
+        // A prior is exact (no sample-spacing error); a voxel set free forgets its returns.
+        let ranges = chunk.range_q.get_or_insert_with(|| Box::new([RangeCode::NONE; CHUNK_VOXELS]));
+        ranges[l] = if occupied { RangeCode::EXACT } else { RangeCode::NONE };
         let was_occ = old != UNKNOWN && old as i16 > self.threshold_q;
         let now_occ = new > self.threshold_q;
         if was_occ != now_occ {
@@ -1259,10 +1328,16 @@ impl OccupancyMap {
     }
 
     /// The obstacle distance `dbar(p, O) = min(d, beta_m)` (eq. dyO) from the occupied voxels of
-    /// the map, made conservative: the distance to the nearest occupied voxel's *box* (a lower
-    /// bound for any surface inside it), less the largest sample-spacing error of the hits in that
-    /// voxel's chunk (a surface between LiDAR samples can lie in voxels no ray hit). See the
-    /// `distance` module for the derivation. `beta_m` must be > 0.
+    /// the map, made conservative voxel by voxel: `min_v (d(p, B_v) - e_v)` clamped to
+    /// `[0, beta_m]`, with `d(p, B_v)` the distance to voxel `v`'s box (a lower bound for any
+    /// surface point inside it) and `e_v = k' rho_v / (1 - k')` the sample-spacing error of the
+    /// nearest return `v` received (range `rho_v`, rounded up to the 1/254 of `max_range_m`):
+    /// the surface next to `v` that the sensor saw from there lies within `e_v` of the box. See
+    /// the `distance` module for the derivation and its assumptions. `beta_m` must be > 0.
+    ///
+    /// The search visits the chunks around `p`, then super-chunks ring by ring, pruning with the
+    /// chunks' (and the map's) largest `e_v`, and stops as soon as no unvisited voxel can beat
+    /// the best value (or it reaches 0).
     pub fn obstacle_distance(&self, p: &Point3<f64>, beta_m: f64) -> Result<ObstacleDistance, GovernorError> {
         finite_point("p", p)?;
         positive("beta_m", beta_m)?;
@@ -1274,38 +1349,54 @@ impl OccupancyMap {
         let pc = chunk_of(pv);
         let ps = [pc[0] >> SUPER_BITS, pc[1] >> SUPER_BITS, pc[2] >> SUPER_BITS];
         let ss = cs * (1 << SUPER_BITS) as f64;
-        let max_err = self.max_spacing_error_m as f64;
-        let mut best_cons = f64::INFINITY;
-        let mut best_raw = f64::INFINITY;
-        let mut best_err = 0.0;
-        let mut best_voxel: Option<VoxelIndex> = None;
+        let codes = &self.range_code;
+        let max_err = codes.error_m(self.range_bound_q);
+        let mut best = BestVoxel::default();
         let max_ring = ((beta_m + max_err) / ss).ceil() as i32 + 1;
-        let mut visit_chunk = |ci: u32, best_cons: &mut f64| {
+        let visit_chunk = |ci: u32, best: &mut BestVoxel| {
             let c = &self.store.chunks[ci as usize];
-            let err = c.spacing_error_m as f64;
             let key = c.key;
             let lo = Point3::new(key[0] as f64 * cs, key[1] as f64 * cs, key[2] as f64 * cs);
             let hi = lo + nalgebra::Vector3::repeat(cs);
-            if point_box_distance(p, &lo, &hi) - err >= *best_cons {
+            if point_box_distance(p, &lo, &hi) - codes.error_m(c.range_bound_q) >= best.value_m {
                 return;
             }
+            // The query relative to the chunk's corner, in voxels.
+            let rel = (p - lo) / s;
+            let ranges = c.range_q.as_deref();
             for &l in &c.occupied {
-                let v = voxel_from(key, l as usize);
-                let vlo = Point3::new(v[0] as f64 * s, v[1] as f64 * s, v[2] as f64 * s);
-                let vhi = vlo + nalgebra::Vector3::repeat(s);
-                let d = point_box_distance(p, &vlo, &vhi);
-                if d - err < *best_cons {
-                    *best_cons = d - err;
-                    best_raw = d;
-                    best_err = err;
-                    best_voxel = Some(v);
+                let l = l as usize;
+                let e = codes.error_m(ranges.map_or(RangeCode::NONE, |r| r[l]));
+                let limit = best.value_m + e;
+                if limit <= 0.0 {
+                    continue;
+                }
+                let m = CHUNK_MASK as usize;
+                let b = CHUNK_BITS as usize;
+                let cell = [(l & m) as f64, ((l >> b) & m) as f64, (l >> (2 * b)) as f64];
+                let mut d2 = 0.0;
+                for k in 0..3 {
+                    let t = (cell[k] - rel[k]).max(rel[k] - cell[k] - 1.0).max(0.0);
+                    d2 += t * t;
+                }
+                let d2 = d2 * s * s;
+                if d2 < limit * limit {
+                    let d = d2.sqrt();
+                    if d - e < best.value_m {
+                        *best = BestVoxel {
+                            value_m: d - e,
+                            box_m: d,
+                            error_m: e,
+                            voxel: Some(voxel_from(key, l)),
+                        };
+                    }
                 }
             }
         };
         // Stage 1: the chunks within two chunk rings (most queries end here); stage 2: the
-        // super-chunk lists, pruned by the best distance so far.
+        // super-chunk lists, pruned by the best value so far.
         const NEAR_RINGS: i32 = 2;
-        for k in 0..=NEAR_RINGS {
+        'near: for k in 0..=NEAR_RINGS {
             for dz in -k..=k {
                 for dy in -k..=k {
                     for dx in -k..=k {
@@ -1313,27 +1404,30 @@ impl OccupancyMap {
                             && let Some(ci) = self.store.find([pc[0] + dx, pc[1] + dy, pc[2] + dz])
                             && !self.store.chunks[ci as usize].occupied.is_empty()
                         {
-                            visit_chunk(ci, &mut best_cons);
+                            visit_chunk(ci, &mut best);
+                            if best.value_m <= 0.0 {
+                                break 'near;
+                            }
                         }
                     }
                 }
             }
         }
-        let near_done = NEAR_RINGS as f64 * cs - max_err >= best_cons.min(beta_m);
-        let mut visit_super = |sk: [i32; 3], best_cons: &mut f64| {
+        let near_done = best.value_m <= 0.0 || NEAR_RINGS as f64 * cs - max_err >= best.value_m.min(beta_m);
+        let visit_super = |sk: [i32; 3], best: &mut BestVoxel| {
             let Some(list) = self.supers.get(&pack_key(sk)) else { return };
             let lo = Point3::new(sk[0] as f64 * ss, sk[1] as f64 * ss, sk[2] as f64 * ss);
             let hi = lo + nalgebra::Vector3::repeat(ss);
-            if point_box_distance(p, &lo, &hi) - max_err >= *best_cons {
+            if point_box_distance(p, &lo, &hi) - max_err >= best.value_m {
                 return;
             }
             for &ci in list {
-                visit_chunk(ci, best_cons);
+                visit_chunk(ci, best);
             }
         };
         for k in 0..=if near_done { -1 } else { max_ring } {
             let lower = (k - 1).max(0) as f64 * ss - max_err;
-            if lower >= best_cons.min(beta_m) {
+            if lower >= best.value_m.min(beta_m) || best.value_m <= 0.0 {
                 break;
             }
             for dz in -k..=k {
@@ -1341,26 +1435,57 @@ impl OccupancyMap {
                     let on_face = dz.abs() == k || dy.abs() == k;
                     if on_face {
                         for dx in -k..=k {
-                            visit_super([ps[0] + dx, ps[1] + dy, ps[2] + dz], &mut best_cons);
+                            visit_super([ps[0] + dx, ps[1] + dy, ps[2] + dz], &mut best);
                         }
                     } else {
-                        visit_super([ps[0] - k, ps[1] + dy, ps[2] + dz], &mut best_cons);
+                        visit_super([ps[0] - k, ps[1] + dy, ps[2] + dz], &mut best);
                         if k != 0 {
-                            visit_super([ps[0] + k, ps[1] + dy, ps[2] + dz], &mut best_cons);
+                            visit_super([ps[0] + k, ps[1] + dy, ps[2] + dz], &mut best);
                         }
                     }
                 }
             }
         }
-        Ok(match best_voxel {
+        Ok(match best.voxel {
             None => ObstacleDistance::none(beta_m),
             Some(v) => ObstacleDistance {
-                distance_m: best_cons.clamp(0.0, beta_m),
-                nearest_sample_m: best_raw,
-                error_bound_m: best_err,
+                distance_m: best.value_m.clamp(0.0, beta_m),
+                nearest_sample_m: best.box_m,
+                error_bound_m: best.error_m,
                 nearest_point: Some(self.voxel_center(v)),
             },
         })
+    }
+
+    /// The sample-spacing error `e_v` that [`Self::obstacle_distance`] subtracts for voxel `v`
+    /// (metres; `None` unless `v` is occupied): from the smallest range at which `v` received a
+    /// return (rounded up to the map's range quantum), 0 for a prior set by [`Self::set_voxel`].
+    pub fn voxel_error_m(&self, v: VoxelIndex) -> Option<f64> {
+        let ci = self.store.find(chunk_of(v))?;
+        let c = &self.store.chunks[ci as usize];
+        let l = local_of(v);
+        if self.classify(c.log_odds[l]) != VoxelState::Occupied {
+            return None;
+        }
+        Some(self.range_code.error_m(c.range_q.as_ref().map_or(RangeCode::NONE, |r| r[l])))
+    }
+}
+
+/// The best voxel of a distance query so far.
+#[derive(Debug, Clone, Copy)]
+struct BestVoxel {
+    /// `d(p, B_v) - e_v`.
+    value_m: f64,
+    /// `d(p, B_v)`.
+    box_m: f64,
+    /// `e_v`.
+    error_m: f64,
+    voxel: Option<VoxelIndex>,
+}
+
+impl Default for BestVoxel {
+    fn default() -> Self {
+        Self { value_m: f64::INFINITY, box_m: f64::INFINITY, error_m: 0.0, voxel: None }
     }
 }
 

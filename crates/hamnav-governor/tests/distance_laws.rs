@@ -157,3 +157,176 @@ fn empty_scans_and_bad_inputs() {
     let map = OccupancyMap::new(MapConfig::default()).unwrap();
     assert_eq!(map.obstacle_distance(&o, 7.0).unwrap().distance_m, 7.0);
 }
+
+/// The box distance from `g` to voxel `v`'s box.
+fn box_distance(v: &hamnav_governor::VoxelIndex, s: f64, g: &Point3<f64>) -> f64 {
+    let lo = [v[0] as f64 * s, v[1] as f64 * s, v[2] as f64 * s];
+    (0..3).map(|k| (lo[k] - g[k]).max(g[k] - (lo[k] + s)).max(0.0).powi(2)).sum::<f64>().sqrt()
+}
+
+#[test]
+fn spacing_error_bounds_the_offset_between_a_surface_point_and_its_return() {
+    // The triangle argument of the module docs, checked on random planar patches: `x` on a plane
+    // whose normal makes at most phi_max with the ray o -> x, `y` where a ray at angle
+    // alpha <= theta from o -> x meets the plane. Then |x - y| <= k' rho_x and
+    // |x - y| <= k' rho_y / (1 - k') (the map's per-return error).
+    let sensor = SensorResolution::default();
+    let theta = sensor.half_cell_diagonal_rad();
+    let k = sensor.spacing_error_per_m();
+    let e = sensor.return_error_per_m();
+    assert!(k > theta / sensor.max_incidence_rad.cos(), "k' is above the first-order value");
+    let worst = Cell::new(0.0f64);
+    let case =
+        (1.0..30.0f64, 0.0..1.0f64, 0.0..std::f64::consts::TAU, 0.0..1.0f64, 0.0..std::f64::consts::TAU);
+    run(2000, case, |(rho, inc, inc_az, off, off_az)| {
+        // Ray o -> x along +z, x at range rho.
+        let x = nalgebra::Vector3::new(0.0, 0.0, rho);
+        let phi = inc * sensor.max_incidence_rad;
+        // The normal faces the sensor, tilted by phi from the ray.
+        let n = nalgebra::Vector3::new(phi.sin() * inc_az.cos(), phi.sin() * inc_az.sin(), -phi.cos());
+        let alpha = off * theta;
+        let dir = nalgebra::Vector3::new(alpha.sin() * off_az.cos(), alpha.sin() * off_az.sin(), alpha.cos());
+        let t = n.dot(&x) / n.dot(&dir);
+        prop_assert!(t > 0.0);
+        let y = dir * t;
+        let dist = (x - y).norm();
+        worst.set(worst.get().max(dist / rho / k));
+        prop_assert!(dist <= k * rho * (1.0 + 1e-12), "|x - y| = {dist} > k' rho = {}", k * rho);
+        prop_assert!(dist <= e * y.norm() * (1.0 + 1e-12), "|x - y| = {dist} > e(rho_y) = {}", e * y.norm());
+        Ok(())
+    });
+    assert!(worst.get() > 0.8, "worst random |x - y| / (k' rho) = {}", worst.get());
+    // The first-order value theta / cos(phi_max) is not a bound at the extreme tilt.
+    let phi = sensor.max_incidence_rad;
+    let x = nalgebra::Vector3::new(0.0, 0.0, 10.0);
+    let n = nalgebra::Vector3::new(phi.sin(), 0.0, -phi.cos());
+    let dir = nalgebra::Vector3::new(theta.sin(), 0.0, theta.cos());
+    let y = dir * (n.dot(&x) / n.dot(&dir));
+    assert!((x - y).norm() > theta / phi.cos() * 10.0);
+    // ... and k' is tight there (the extreme tilt and offset attain 99 % of it).
+    assert!((x - y).norm() <= k * 10.0 * (1.0 + 1e-12));
+    assert!((x - y).norm() > 0.99 * k * 10.0, "{} vs {}", (x - y).norm(), k * 10.0);
+}
+
+#[test]
+fn map_distance_is_the_per_voxel_bound_of_brute_force() {
+    // Several scans along a flight: the map's distance is exactly
+    // clamp(min_v (d(g, B_v) - e_v), 0, beta) over its occupied voxels, e_v the error of v's
+    // nearest return (the pruned search loses nothing).
+    let world = SyntheticForest::random(5, (-20.0, 20.0), (-20.0, 20.0), 0.05, &[Point3::origin()], 1.5);
+    let lidar = LidarPattern::vlp16();
+    let sensor = resolution(&lidar);
+    let mut map = OccupancyMap::new(MapConfig { sensor, ..MapConfig::default() }).unwrap();
+    for i in 0..5 {
+        let o = Point3::new(-6.0 + 3.0 * i as f64, 0.5 * i as f64, 1.5);
+        let (hits, misses) = lidar.scan(&world, &o);
+        map.insert_scan(&o, &hits, &misses).unwrap();
+    }
+    let s = map.voxel_size_m();
+    let occupied = map.occupied_voxels();
+    assert!(occupied.len() > 500, "{} occupied voxels", occupied.len());
+    let errors: Vec<f64> = occupied.iter().map(|v| map.voxel_error_m(*v).unwrap()).collect();
+    let e_max = sensor.return_error_per_m() * map.config().max_range_m;
+    assert!(errors.iter().all(|e| (0.0..=e_max + 1e-12).contains(e)));
+    run(150, (-20.0..20.0f64, -20.0..20.0f64, -1.0..8.0f64, 0.5..30.0f64), |(x, y, z, beta)| {
+        let g = Point3::new(x, y, z);
+        let best = occupied
+            .iter()
+            .zip(&errors)
+            .map(|(v, e)| box_distance(v, s, &g) - e)
+            .fold(f64::INFINITY, f64::min);
+        let d = map.obstacle_distance(&g, beta).unwrap();
+        let expected = best.clamp(0.0, beta);
+        prop_assert!(
+            (d.distance_m - expected).abs() <= 1e-9,
+            "map {} != brute force {expected}",
+            d.distance_m
+        );
+        if best < beta && best > 0.0 {
+            // The reported voxel attains the minimum (ties aside).
+            prop_assert!((d.nearest_sample_m - d.error_bound_m - best).abs() <= 1e-9);
+        }
+        Ok(())
+    });
+}
+
+#[test]
+fn voxel_error_follows_the_nearest_return() {
+    let sensor = SensorResolution::default();
+    let config = MapConfig { sensor, ..MapConfig::default() };
+    let quantum = config.max_range_m / 254.0;
+    let e = sensor.return_error_per_m();
+    let mut map = OccupancyMap::new(config).unwrap();
+    // A wall point P seen from 2 m, then the same voxel seen from 25 m, and a neighbour Q
+    // (same 3.2 m chunk) seen only from 25 m.
+    let p = Point3::new(10.1, 0.1, 1.1);
+    let q = Point3::new(12.7, 0.1, 1.1);
+    let near = Point3::new(8.1, 0.1, 1.1);
+    let far = Point3::new(-14.9, 0.1, 1.1);
+    map.insert_scan(&near, &[p], &[]).unwrap();
+    let vp = map.voxel_index(&p).unwrap();
+    let vq = map.voxel_index(&q).unwrap();
+    let ep = map.voxel_error_m(vp).unwrap();
+    assert!(ep >= e * 2.0 && ep <= e * (2.0 + quantum) + 1e-12, "e_P = {ep}");
+    map.insert_scan(&far, &[p, q], &[]).unwrap();
+    // The farther return does not raise P's error; Q gets the error of a 26 m return.
+    assert_eq!(map.voxel_error_m(vp).unwrap(), ep);
+    let eq = map.voxel_error_m(vq).unwrap();
+    assert!(eq >= e * 27.6 - 1e-12 && eq <= e * (27.6 + quantum) + 1e-12, "e_Q = {eq}");
+    // Next to P the distance loses only P's small error, not the chunk's largest (the previous
+    // design's 27.6 m error, more than a metre, would pin it at zero).
+    let g = Point3::new(10.1, 0.7, 1.1);
+    let d = map.obstacle_distance(&g, 30.0).unwrap();
+    let box_p = box_distance(&vp, map.voxel_size_m(), &g);
+    assert!((d.distance_m - (box_p - ep)).abs() < 1e-12, "{} vs {}", d.distance_m, box_p - ep);
+    assert!(d.distance_m > 0.35, "{}", d.distance_m);
+    // A free voxel has no error; a prior is exact; clearing a voxel forgets its returns.
+    assert_eq!(map.voxel_error_m(map.voxel_index(&g).unwrap()), None);
+    let v = map.voxel_index(&Point3::new(0.1, 5.1, 1.1)).unwrap();
+    map.set_voxel(v, true);
+    assert_eq!(map.voxel_error_m(v), Some(0.0));
+    map.set_voxel(vq, false);
+    map.set_voxel(vq, true);
+    assert_eq!(map.voxel_error_m(vq), Some(0.0));
+}
+
+#[test]
+fn map_distance_is_a_lower_bound_along_a_flight() {
+    // Assumption (M) of the module docs holds for a robot flying toward what it passes: over a
+    // flight of scans 1 m apart, the map's distance never exceeds the distance to the surface
+    // sensed (ten times finer) from any of the scan origins.
+    let lidar = LidarPattern::vlp16();
+    let fine = LidarPattern { beams: 151, azimuths: 3600, ..lidar };
+    let sensor = resolution(&lidar);
+    let start = Point3::new(-12.0, 0.0, 1.5);
+    let world = SyntheticForest::random(21, (-20.0, 20.0), (-12.0, 12.0), 0.05, &[start], 1.8);
+    let mut map = OccupancyMap::new(MapConfig { sensor, ..MapConfig::default() }).unwrap();
+    let mut fine_hits = Vec::new();
+    let mut origins = Vec::new();
+    let mut o = start;
+    for _ in 0..12 {
+        if world.distance(&o) > 0.6 {
+            let (hits, misses) = lidar.scan(&world, &o);
+            map.insert_scan(&o, &hits, &misses).unwrap();
+            fine_hits.extend(fine.scan(&world, &o).0);
+            origins.push(o);
+        }
+        o.x += 1.0;
+    }
+    assert!(origins.len() >= 8);
+    let mut checked = 0;
+    for (i, o) in origins.iter().enumerate() {
+        for j in 0..8 {
+            let a = j as f64 * 0.785 + i as f64 * 0.3;
+            let g = o + nalgebra::Vector3::new(0.8 * a.cos(), 0.8 * a.sin(), 0.3 * (j as f64 / 8.0 - 0.5));
+            if world.distance(&g) < 0.05 {
+                continue;
+            }
+            let sensed = fine_hits.iter().map(|h| (h - g).norm()).fold(f64::INFINITY, f64::min).min(30.0);
+            let m = map.obstacle_distance(&g, 30.0).unwrap();
+            assert!(m.distance_m <= sensed, "map {} > sensed {} at {g}", m.distance_m, sensed);
+            checked += 1;
+        }
+    }
+    assert!(checked >= 40);
+}
