@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::adam::Adam;
+use crate::lm::LmState;
 use crate::neural::NeuralHamiltonian;
 use crate::train_error::TrainError;
 use crate::trainer::{LossRecord, TrainConfig, Trainer};
@@ -55,6 +56,9 @@ pub struct CheckpointMeta {
     pub model_sha256: String,
     /// SHA-256 of `optimizer.safetensors`.
     pub optimizer_sha256: String,
+    /// The Levenberg-Marquardt state (schedules with that phase).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lm: Option<LmState>,
 }
 
 /// A loaded checkpoint.
@@ -152,6 +156,7 @@ pub fn save_checkpoint(dir: &Path, trainer: &Trainer) -> Result<(), TrainError> 
         adam_epsilon: adam.epsilon,
         model_sha256: sha256_hex(&model_bytes),
         optimizer_sha256: sha256_hex(&opt_bytes),
+        lm: trainer.lm_state(),
     };
     let json_path = dir.join(CHECKPOINT_JSON);
     let json = serde_json::to_vec_pretty(&meta)
@@ -261,6 +266,21 @@ impl Trainer {
         test: &crate::dataset::Dataset,
     ) -> Result<Self, TrainError> {
         let Checkpoint { meta, model, adam } = ckpt;
-        Trainer::resume(config, model, adam, meta.iteration, meta.history, &meta.dataset_hash, train, test)
+        let mut t = Trainer::resume(
+            config,
+            model,
+            adam,
+            meta.iteration,
+            meta.history,
+            &meta.dataset_hash,
+            train,
+            test,
+        )?;
+        if t.lm.is_some()
+            && let Some(state) = meta.lm
+        {
+            t.lm = Some(state);
+        }
+        Ok(t)
     }
 }

@@ -11,7 +11,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::kernels::Scalar;
-use crate::mlp::{Passes, Tape};
+use crate::mlp::{Grad, Passes, Tape};
 use crate::neural::{
     BHead, Heads, MassHead, NET_INPUT, PotHead, TRIL, lower_adjoint, lower_from, psd_block, rows_of,
     spd_inverse,
@@ -316,7 +316,7 @@ pub(crate) fn stage_reverse<T: Scalar>(
     u: &[f64],
     k_hat: &[f64],
     y_hat: &mut [f64],
-    grad: &mut [T],
+    mut grad: Grad<'_, T>,
     sc: &mut Scratch<T>,
 ) {
     let n = tape.n;
@@ -383,7 +383,7 @@ pub(crate) fn stage_reverse<T: Scalar>(
         }
         if let PotHead::Learned { w_offset, .. } = &heads.pot {
             for i in 0..3 {
-                grad[w_offset + i] += T::from_f64(g_p_hat[i]);
+                grad.add(s, n, w_offset + i, T::from_f64(g_p_hat[i]));
             }
         }
         for i in 0..3 {
@@ -463,7 +463,7 @@ pub(crate) fn stage_reverse<T: Scalar>(
                         params,
                         &sc.out_hat,
                         &sc.out_dot_hat[b],
-                        grad,
+                        grad.reborrow(),
                         &mut sc.x_hat,
                         &mut sc.x_dot_hat[b],
                     );
@@ -479,7 +479,7 @@ pub(crate) fn stage_reverse<T: Scalar>(
     if let (Some(t), PotHead::Learned { net, .. }) = (&mut tape.pot, &heads.pot) {
         let zero = vec![T::ZERO; n];
         let mut xdh: [T; 0] = [];
-        t.reverse(net, params, &zero, &[], grad, &mut sc.x_hat, &mut xdh);
+        t.reverse(net, params, &zero, &[], grad.reborrow(), &mut sc.x_hat, &mut xdh);
         for s in 0..n {
             for j in 0..NET_INPUT {
                 tape.glue[s].q_hat[3 + j] += sc.x_hat[NET_INPUT * s + j].to_f64();
@@ -488,7 +488,7 @@ pub(crate) fn stage_reverse<T: Scalar>(
     }
     if let (Some(t), BHead::Learned { net, .. }) = (&mut tape.b, &heads.b) {
         let mut xdh: [T; 0] = [];
-        t.reverse(net, params, &sc.b_hat, &[], grad, &mut sc.x_hat, &mut xdh);
+        t.reverse(net, params, &sc.b_hat, &[], grad.reborrow(), &mut sc.x_hat, &mut xdh);
         for s in 0..n {
             for j in 0..NET_INPUT {
                 tape.glue[s].q_hat[3 + j] += sc.x_hat[NET_INPUT * s + j].to_f64();
@@ -540,6 +540,69 @@ pub(crate) fn rotation_loss(r_pred: &Matrix3<f64>, r: &Matrix3<f64>) -> (f64, Ma
     let denom = s * s + c * c;
     let gx = (hamnav_lie::hat(&v) * (c * kappa) - Matrix3::identity() * (theta * s)) / denom;
     (theta * theta, gx * r)
+}
+
+/// The rotation residual `phi = log(R_pred R^T)^vee` (so that `c_R = |phi|^2`, the same
+/// `theta` as [`rotation_loss`]) and the gradient of each component in `R_pred`.
+///
+/// With `v = vee(X)`, `c = (tr X - 1) / 2`, `s = |v|`, `theta = atan2(s, c)` and
+/// `kappa = theta / s`: `phi = kappa v` and
+/// `d phi_k = kappa dv_k + v_k (beta v.dv - dc / (s^2 + c^2))` with
+/// `beta = c / (s^2 (s^2 + c^2)) - theta / s^3` (a series for small `s`, where the two terms
+/// cancel: `beta = -2/(3 c^3) + 4 s^2/(5 c^5) + O(s^4)`).
+pub(crate) fn rotation_residual(
+    r_pred: &Matrix3<f64>,
+    r: &Matrix3<f64>,
+) -> (Vector3<f64>, [Matrix3<f64>; 3]) {
+    let x = r_pred * r.transpose();
+    let v = hamnav_lie::vee(&x);
+    let c = (x.trace() - 1.0) * 0.5;
+    let s = v.norm();
+    let theta = s.atan2(c);
+    let kappa = if s > 1e-150 { theta / s } else { 1.0 / c };
+    let denom = s * s + c * c;
+    let beta = if s < 1e-3 && c > 0.0 {
+        let c2 = c * c;
+        -2.0 / (3.0 * c2 * c) + 4.0 * s * s / (5.0 * c2 * c2 * c)
+    } else {
+        c / (s * s * denom) - theta / (s * s * s)
+    };
+    let mut grads = [Matrix3::zeros(); 3];
+    for (k, g) in grads.iter_mut().enumerate() {
+        let mut a = v * (v[k] * beta);
+        a[k] += kappa;
+        let gx = (hamnav_lie::hat(&a) - Matrix3::identity() * (v[k] / denom)) * 0.5;
+        *g = gx * r;
+    }
+    (v * kappa, grads)
+}
+
+/// Residuals per predicted sample: position (3), rotation log (3), velocity (6).
+pub(crate) const RESIDUALS: usize = 12;
+
+/// The residuals `r` (12) of one predicted sample against the data, with
+/// `|r|^2 = c_p + c_R + c_zeta`, and their gradients in the predicted state (`12 x 18`, row
+/// `k` at `seed[18 k..18 (k + 1)]`). Returns `|r|^2`.
+pub(crate) fn sample_residuals(pred: &[f64], data: &[f64], r: &mut [f64], seed: &mut [f64]) -> f64 {
+    seed[..RESIDUALS * Y].fill(0.0);
+    for i in 0..3 {
+        r[i] = pred[i] - data[i];
+        seed[Y * i + i] = 1.0;
+    }
+    for i in 0..6 {
+        r[6 + i] = pred[12 + i] - data[12 + i];
+        seed[Y * (6 + i) + 12 + i] = 1.0;
+    }
+    let (phi, grads) = rotation_residual(&rot_of(pred), &rot_of(data));
+    for k in 0..3 {
+        r[3 + k] = phi[k];
+        for i in 0..3 {
+            for j in 0..3 {
+                seed[Y * (3 + k) + 3 + 3 * i + j] = grads[k][(i, j)];
+            }
+        }
+    }
+    r[..RESIDUALS].iter().map(|x| x * x).sum()
 }
 
 /// The loss of one predicted sample against the data: `c_p + c_R + c_zeta`, and its
@@ -598,6 +661,13 @@ pub(crate) struct Workspace<T> {
     dloss: Vec<f64>,
     /// The parameter gradient of the last [`loss_and_gradient`].
     pub grad: Vec<T>,
+    /// Per-sample parameter gradients (`params x n`), allocated by the first
+    /// [`gauss_newton_products`].
+    grad_ps: Vec<T>,
+    /// Residuals `(steps x n x 12)` and their gradients in the predicted state
+    /// `(steps x n x 12 x 18)` of the last [`gauss_newton_products`].
+    res: Vec<f64>,
+    res_seed: Vec<f64>,
 }
 
 impl<T: Scalar> Workspace<T> {
@@ -617,6 +687,9 @@ impl<T: Scalar> Workspace<T> {
             tmp: vec![0.0; Y * n],
             dloss: vec![0.0; Y * n * batch.steps],
             grad: vec![T::ZERO; heads.num_params],
+            grad_ps: Vec::new(),
+            res: Vec::new(),
+            res_seed: Vec::new(),
         }
     }
 
@@ -678,8 +751,9 @@ fn rk4_reverse<T: Scalar>(
     u: &[f64],
     h: &[f64],
     base: usize,
+    per_sample: bool,
 ) {
-    let Workspace { tapes, scratch, kh, yh, tmp, grad, .. } = ws;
+    let Workspace { tapes, scratch, kh, yh, tmp, grad, grad_ps, .. } = ws;
     let n = h.len();
     for s in 0..n {
         for i in 0..Y {
@@ -691,7 +765,8 @@ fn rk4_reverse<T: Scalar>(
         }
     }
     for stage in (0..4).rev() {
-        stage_reverse(heads, params, &mut tapes[base + stage], u, &kh[stage], tmp, grad, scratch);
+        let sink = if per_sample { Grad::PerSample(&mut grad_ps[..]) } else { Grad::Sum(&mut grad[..]) };
+        stage_reverse(heads, params, &mut tapes[base + stage], u, &kh[stage], tmp, sink, scratch);
         for s in 0..n {
             let c = match stage {
                 3 => h[s],
@@ -758,7 +833,7 @@ pub(crate) fn loss_and_gradient<T: Scalar>(
                     h[s] = batch.dt[step * n + s] / sub as f64;
                 }
                 for i in (0..sub).rev() {
-                    rk4_reverse(heads, params, ws, &batch.u, &h, 4 * (step * sub + i));
+                    rk4_reverse(heads, params, ws, &batch.u, &h, 4 * (step * sub + i), false);
                 }
             }
         }
@@ -818,7 +893,7 @@ pub(crate) fn loss_and_gradient<T: Scalar>(
                             &batch.u,
                             &scaled,
                             &mut ka[stage],
-                            &mut ws.grad,
+                            Grad::Sum(&mut ws.grad),
                             &mut ws.scratch,
                         );
                         for s in 0..n {
@@ -837,6 +912,89 @@ pub(crate) fn loss_and_gradient<T: Scalar>(
                     }
                 }
             }
+        }
+    }
+    loss
+}
+
+/// The Gauss-Newton products of `batch` for the residuals of [`sample_residuals`] (12 per
+/// window and step, `loss = |r|^2`, the paper's loss exactly): adds `J^T J` (lower triangle
+/// of a `params x params` column-major matrix) to `jtj` and `J^T r` to `jtr`, and returns the
+/// loss. The rows of `J` come from one reverse sweep per residual component and step through
+/// the kept RK4 tapes, with per-window parameter gradients.
+pub(crate) fn gauss_newton_products(
+    heads: &Heads,
+    params: &[f64],
+    batch: &Batch,
+    ws: &mut Workspace<f64>,
+    substeps: usize,
+    jtj: &mut [f64],
+    jtr: &mut [f64],
+) -> f64 {
+    let n = batch.n;
+    let steps = batch.steps;
+    let np = heads.num_params;
+    let sub = substeps.max(1);
+    debug_assert!(ws.keeps_tapes() >= 4 * sub * steps);
+    if ws.grad_ps.len() != np * n {
+        ws.grad_ps = vec![0.0; np * n];
+    }
+    ws.res.resize(steps * n * RESIDUALS, 0.0);
+    ws.res_seed.resize(steps * n * RESIDUALS * Y, 0.0);
+    ws.y.copy_from_slice(batch.state(0));
+    let mut h = vec![0.0; n];
+    let mut loss = 0.0;
+    for step in 0..steps {
+        for s in 0..n {
+            h[s] = batch.dt[step * n + s] / sub as f64;
+        }
+        for i in 0..sub {
+            rk4_step(heads, params, params, ws, &batch.u, &h, 4 * (step * sub + i));
+        }
+        let data = batch.state(step + 1);
+        for s in 0..n {
+            let at = step * n + s;
+            loss += sample_residuals(
+                &ws.y[Y * s..Y * (s + 1)],
+                &data[Y * s..Y * (s + 1)],
+                &mut ws.res[at * RESIDUALS..(at + 1) * RESIDUALS],
+                &mut ws.res_seed[at * RESIDUALS * Y..(at + 1) * RESIDUALS * Y],
+            );
+        }
+    }
+    let mut rk = vec![0.0; n];
+    for step in 0..steps {
+        for c in 0..RESIDUALS {
+            ws.grad_ps.fill(0.0);
+            for s in 0..n {
+                let at = step * n + s;
+                ws.yh[Y * s..Y * (s + 1)]
+                    .copy_from_slice(&ws.res_seed[(at * RESIDUALS + c) * Y..(at * RESIDUALS + c + 1) * Y]);
+                rk[s] = ws.res[at * RESIDUALS + c];
+            }
+            for st in (0..=step).rev() {
+                for s in 0..n {
+                    h[s] = batch.dt[st * n + s] / sub as f64;
+                }
+                for i in (0..sub).rev() {
+                    rk4_reverse(heads, params, ws, &batch.u, &h, 4 * (st * sub + i), true);
+                }
+            }
+            crate::kernels::syrk_lower(jtj, np, &ws.grad_ps, n);
+            crate::kernels::gemm(
+                jtr,
+                np,
+                1,
+                true,
+                &ws.grad_ps,
+                np,
+                n,
+                crate::kernels::Op::N,
+                &rk,
+                n,
+                1,
+                crate::kernels::Op::N,
+            );
         }
     }
     loss

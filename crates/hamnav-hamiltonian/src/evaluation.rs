@@ -280,3 +280,98 @@ pub fn rollout_pair(
     let true_states = rollout(truth, &pre.states[0], &pre.t_s, &pre.controls, method)?;
     Ok((pre, learned, true_states))
 }
+
+/// Percentiles of a set of values (nearest rank).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Spread {
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl Spread {
+    /// The spread of `values` (NaN counts as the largest; all NaN for an empty set).
+    pub fn of(values: &mut [f64]) -> Self {
+        if values.is_empty() {
+            return Self { p50: f64::NAN, p90: f64::NAN, p99: f64::NAN, max: f64::NAN };
+        }
+        values.sort_by(|a, b| a.total_cmp(b));
+        let rank =
+            |p: f64| values[(((p * values.len() as f64).ceil() as usize).max(1) - 1).min(values.len() - 1)];
+        Self { p50: rank(0.5), p90: rank(0.9), p99: rank(0.99), max: values[values.len() - 1] }
+    }
+}
+
+/// The learned `J^-1(R)` and `B(R)` over random orientations, against the (constant) truth
+/// after the scale fitted on the test flights: how far from the orientations of the data the
+/// model can be trusted.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RotationSweep {
+    /// Orientations evaluated.
+    pub samples: usize,
+    /// The largest tilt (angle between the body and world z axes) of the sampled set, degrees
+    /// (180 for the whole of SO(3)).
+    pub max_tilt_deg: f64,
+    /// The seed of the orientations.
+    pub seed: u64,
+    /// Relative Frobenius error of the scaled `J^-1`.
+    pub j_inv_rel_err: Spread,
+    /// Relative Frobenius error of the scaled `B` (None when `B` is not 6 x 6).
+    pub b_rel_err: Option<Spread>,
+    /// Condition number of the scaled `B` (its largest over its smallest singular value;
+    /// infinite when rank deficient).
+    pub b_cond: Spread,
+}
+
+/// Evaluates `model` at `samples` orientations drawn uniformly (Haar measure) from the
+/// rotations whose tilt is at most `max_tilt_deg` (rejection sampling with
+/// [`hamnav_lie::random_rotation`], seeded by `seed`; 180 degrees is the whole of SO(3)),
+/// scaled by `scale` (from [`fit_scales`] on the test flights), against `truth` with
+/// `B = I`.
+pub fn rotation_sweep(
+    model: &NeuralHamiltonian,
+    truth: &RigidBody,
+    scale: &ScaleFit,
+    samples: usize,
+    max_tilt_deg: f64,
+    seed: u64,
+) -> RotationSweep {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let t_j: Matrix3<f64> = truth.m_inv().fixed_view::<3, 3>(3, 3).into_owned();
+    let m = model.input_dim();
+    let t_b = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(m));
+    let min_cos = max_tilt_deg.to_radians().cos();
+    let (mut je, mut be, mut cond) = (Vec::new(), Vec::new(), Vec::new());
+    let mut terms = crate::model::ModelTerms::new(m);
+    while je.len() < samples {
+        let r = hamnav_lie::random_rotation(&mut rng);
+        if max_tilt_deg < 180.0 && r[(2, 2)] < min_cos {
+            continue;
+        }
+        let q = hamnav_lie::coords_from_pose(&nalgebra::Vector3::zeros(), &r);
+        model.evaluate(&q, &mut terms);
+        let j = scale.block(1, &terms.m_inv.fixed_view::<3, 3>(3, 3).into_owned());
+        je.push((j - t_j).norm() / t_j.norm());
+        let b = scale.input_matrix(&terms.b);
+        if m == 6 {
+            be.push((&b - &t_b).norm() / t_b.norm());
+        }
+        let sv = b.clone().svd(false, false).singular_values;
+        let (hi, lo) = sv.iter().fold((0.0f64, f64::INFINITY), |(h, l), s| (h.max(*s), l.min(*s)));
+        cond.push(if lo > 0.0 { hi / lo } else { f64::INFINITY });
+    }
+    RotationSweep {
+        samples,
+        max_tilt_deg,
+        seed,
+        j_inv_rel_err: Spread::of(&mut je),
+        b_rel_err: (m == 6).then(|| Spread::of(&mut be)),
+        b_cond: Spread::of(&mut cond),
+    }
+}

@@ -108,6 +108,30 @@ pub(crate) fn gemm<T: Scalar>(
     clear_upper_avx_state();
 }
 
+/// `dst (p x p) += g g^T` on the lower triangle (diagonal included) for a column-major
+/// `p x n` matrix `g`: the Gauss-Newton matrix `J^T J` from per-sample Jacobian rows. Runs
+/// on the calling thread.
+pub(crate) fn syrk_lower(dst: &mut [f64], p: usize, g: &[f64], n: usize) {
+    use faer::linalg::matmul::triangular::{BlockStructure, matmul};
+    if p == 0 || n == 0 {
+        return;
+    }
+    let gm = MatRef::from_column_major_slice(&g[..p * n], p, n);
+    let dm = MatMut::from_column_major_slice_mut(&mut dst[..p * p], p, p);
+    matmul(
+        dm,
+        BlockStructure::TriangularLower,
+        Accum::Add,
+        gm,
+        BlockStructure::Rectangular,
+        gm.transpose(),
+        BlockStructure::Rectangular,
+        1.0,
+        Par::Seq,
+    );
+    clear_upper_avx_state();
+}
+
 /// faer's kernels may leave the upper halves of the AVX registers dirty, which makes the
 /// following SSE-encoded scalar code (libm) pay state-transition penalties on some CPUs
 /// (measured 17-34x on an AVX-512 Xeon); `vzeroupper` after each product avoids that.

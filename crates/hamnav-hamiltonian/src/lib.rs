@@ -10,6 +10,7 @@ mod error;
 mod evaluation;
 mod import;
 mod kernels;
+mod lm;
 mod mlp;
 mod model;
 mod neural;
@@ -30,12 +31,16 @@ pub use dataset::{
 pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk4};
 pub use engine::GradientMethod;
 pub use error::ModelError;
-pub use evaluation::{Evaluation, FlightEvaluation, ScaleFit, evaluate_model, fit_scales, rollout_pair};
+pub use evaluation::{
+    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, evaluate_model, fit_scales, rollout_pair,
+    rotation_sweep,
+};
 pub use import::{
     DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable, VelocityFrame,
     Windowing, import_files, read_samples,
 };
 pub use kernels::{Scalar, matmul_peak_gflops};
+pub use lm::{LmConfig, LmState};
 pub use mlp::MlpLayout;
 pub use model::{HamiltonianModel, ModelTerms};
 pub use neural::{InputMatrixConfig, MassBlockConfig, ModelConfig, NeuralHamiltonian, PotentialConfig};
@@ -43,6 +48,6 @@ pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
 pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
 pub use train_error::TrainError;
 pub use trainer::{
-    EvaluationConfig, LossEvaluator, LossRecord, Precision, Schedule, StepOutcome, TrainConfig, Trainer,
-    TrainingConfig, TruthConfig, check_dataset, dataset_hash, matmul_flops,
+    EvaluationConfig, LossEvaluator, LossRecord, Optimizer, Precision, Schedule, StepOutcome, TrainConfig,
+    Trainer, TrainingConfig, TruthConfig, check_dataset, dataset_hash, matmul_flops,
 };

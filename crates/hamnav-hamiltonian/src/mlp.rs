@@ -112,27 +112,23 @@ pub(crate) struct SingleActs {
 }
 
 impl MlpLayout {
-    fn act_offsets(&self) -> Vec<usize> {
-        let mut off = vec![0];
-        for l in 0..self.layers() {
-            off.push(off[l] + self.sizes[l]);
-        }
-        off
-    }
-
     /// Forward pass of one sample; keeps the activations in `acts` for the derivative passes.
+    /// Allocates only when `acts` is smaller than this network needs (the first call).
     pub(crate) fn forward_single(&self, params: &[f64], x: &[f64], acts: &mut SingleActs, out: &mut [f64]) {
-        let off = self.act_offsets();
-        let total = off[self.layers()];
-        acts.acts.resize(total, 0.0);
+        let layers = self.layers();
+        let total: usize = self.sizes[..layers].iter().sum();
+        if acts.acts.len() < total {
+            acts.acts.resize(total, 0.0);
+        }
         acts.acts[..self.input()].copy_from_slice(x);
-        for l in 0..self.layers() {
+        let mut off = 0;
+        for l in 0..layers {
             let (ni, no) = (self.sizes[l], self.sizes[l + 1]);
             let w = &params[self.weight_offset(l)..][..ni * no];
             let b = &params[self.bias_offset(l)..][..no];
-            let last = l + 1 == self.layers();
-            let (inp, rest) = acts.acts.split_at_mut(off[l + 1]);
-            let a_in = &inp[off[l]..];
+            let last = l + 1 == layers;
+            let (inp, rest) = acts.acts.split_at_mut(off + ni);
+            let a_in = &inp[off..];
             for i in 0..no {
                 let mut s = b[i];
                 for j in 0..ni {
@@ -144,7 +140,16 @@ impl MlpLayout {
                     rest[i] = tanh_f64(s);
                 }
             }
+            off += ni;
         }
+    }
+
+    /// Makes sure the scratch vectors hold `n` entries (allocating only the first time).
+    fn scratch(v: &mut Vec<f64>, n: usize) -> &mut [f64] {
+        if v.len() < n {
+            v.resize(n, 0.0);
+        }
+        &mut v[..n]
     }
 
     /// The JVP `(d out / dx) x_dot` at the sample of the last [`Self::forward_single`].
@@ -155,30 +160,33 @@ impl MlpLayout {
         x_dot: &[f64],
         out_dot: &mut [f64],
     ) {
-        let off = self.act_offsets();
+        let maxw = self.sizes.iter().copied().max().unwrap_or(0);
         let SingleActs { acts, tmp, tmp2 } = acts;
-        tmp.clear();
-        tmp.extend_from_slice(x_dot);
+        let mut cur = Self::scratch(tmp, maxw);
+        let mut next = Self::scratch(tmp2, maxw);
+        cur[..x_dot.len()].copy_from_slice(x_dot);
+        let mut off = 0;
         for l in 0..self.layers() {
             let (ni, no) = (self.sizes[l], self.sizes[l + 1]);
             let w = &params[self.weight_offset(l)..][..ni * no];
             let last = l + 1 == self.layers();
-            tmp2.clear();
-            tmp2.resize(no, 0.0);
+            let nx = &mut next[..no];
+            nx.fill(0.0);
             for j in 0..ni {
-                let t = tmp[j];
+                let t = cur[j];
                 for i in 0..no {
-                    tmp2[i] += w[i + j * no] * t;
+                    nx[i] += w[i + j * no] * t;
                 }
             }
+            off += ni;
             if last {
-                out_dot.copy_from_slice(tmp2);
+                out_dot.copy_from_slice(nx);
             } else {
-                let a = &acts[off[l + 1]..][..no];
+                let a = &acts[off..][..no];
                 for i in 0..no {
-                    tmp2[i] *= 1.0 - a[i] * a[i];
+                    nx[i] *= 1.0 - a[i] * a[i];
                 }
-                std::mem::swap(tmp, tmp2);
+                std::mem::swap(&mut cur, &mut next);
             }
         }
     }
@@ -191,30 +199,33 @@ impl MlpLayout {
         out_bar: &[f64],
         x_bar: &mut [f64],
     ) {
-        let off = self.act_offsets();
+        let maxw = self.sizes.iter().copied().max().unwrap_or(0);
         let SingleActs { acts, tmp, tmp2 } = acts;
-        tmp.clear();
-        tmp.extend_from_slice(out_bar);
+        let mut cur = Self::scratch(tmp, maxw);
+        let mut next = Self::scratch(tmp2, maxw);
+        cur[..out_bar.len()].copy_from_slice(out_bar);
+        // Offset of a_l in `acts`: the sum of the widths below layer l.
+        let mut off: usize = self.sizes[..self.layers()].iter().sum();
         for l in (0..self.layers()).rev() {
             let (ni, no) = (self.sizes[l], self.sizes[l + 1]);
             let w = &params[self.weight_offset(l)..][..ni * no];
-            tmp2.clear();
-            tmp2.resize(ni, 0.0);
+            off -= ni;
+            let nx = &mut next[..ni];
             for j in 0..ni {
                 let mut s = 0.0;
                 for i in 0..no {
-                    s += w[i + j * no] * tmp[i];
+                    s += w[i + j * no] * cur[i];
                 }
-                tmp2[j] = s;
+                nx[j] = s;
             }
             if l == 0 {
-                x_bar.copy_from_slice(tmp2);
+                x_bar.copy_from_slice(nx);
             } else {
-                let a = &acts[off[l]..][..ni];
+                let a = &acts[off..][..ni];
                 for j in 0..ni {
-                    tmp2[j] *= 1.0 - a[j] * a[j];
+                    nx[j] *= 1.0 - a[j] * a[j];
                 }
-                std::mem::swap(tmp, tmp2);
+                std::mem::swap(&mut cur, &mut next);
             }
         }
     }
@@ -231,6 +242,41 @@ pub(crate) struct Passes {
     pub cotangent: bool,
     /// The input JVP (tangent) pass.
     pub tangent: bool,
+}
+
+/// Where a reverse pass puts the parameter gradient: summed over the batch (training), or
+/// per sample (the rows of the Jacobian that the Gauss-Newton phase needs), sample `s`'s
+/// gradient at `[s * params, (s + 1) * params)` of a `params x n` column-major buffer.
+pub(crate) enum Grad<'a, T> {
+    /// `grad += sum over samples` (layout of the parameters).
+    Sum(&'a mut [T]),
+    /// Per-sample gradients, `n` contiguous parameter vectors.
+    PerSample(&'a mut [T]),
+}
+
+impl<T> Grad<'_, T> {
+    /// A shorter-lived handle on the same storage.
+    pub(crate) fn reborrow(&mut self) -> Grad<'_, T> {
+        match self {
+            Grad::Sum(g) => Grad::Sum(g),
+            Grad::PerSample(g) => Grad::PerSample(g),
+        }
+    }
+
+    /// Adds `value` to parameter `index` of sample `s` (of `n`).
+    #[inline]
+    pub(crate) fn add(&mut self, s: usize, n: usize, index: usize, value: T)
+    where
+        T: Scalar,
+    {
+        match self {
+            Grad::Sum(g) => g[index] += value,
+            Grad::PerSample(g) => {
+                let p = g.len() / n;
+                g[s * p + index] += value;
+            }
+        }
+    }
 }
 
 /// Everything one batched evaluation of a network keeps for its reverse pass. Column blocks
@@ -403,7 +449,7 @@ impl<T: Scalar> Tape<T> {
         params: &[T],
         out_hat: &[T],
         out_dot_hat: &[T],
-        grad: &mut [T],
+        mut grad: Grad<'_, T>,
         x_hat: &mut [T],
         x_dot_hat: &mut [T],
     ) {
@@ -431,11 +477,40 @@ impl<T: Scalar> Tape<T> {
                 gemm(tmp, ni, ntf * n, false, w, no, ni, Op::T, src, no, ntf * n, Op::N);
             }
             // Weight and bias gradients of this layer.
-            {
-                let gw = &mut grad[layout.weight_offset(l)..][..ni * no];
-                gemm(gw, no, ni, true, &self.left[l], no, nb * n, Op::N, &self.right[l], ni, nb * n, Op::T);
-                let gb = &mut grad[layout.bias_offset(l)..][..no];
-                row_sums(gb, &self.left[l][fwd * no * n..(fwd + 1) * no * n], no);
+            match grad.reborrow() {
+                Grad::Sum(grad) => {
+                    let gw = &mut grad[layout.weight_offset(l)..][..ni * no];
+                    gemm(
+                        gw,
+                        no,
+                        ni,
+                        true,
+                        &self.left[l],
+                        no,
+                        nb * n,
+                        Op::N,
+                        &self.right[l],
+                        ni,
+                        nb * n,
+                        Op::T,
+                    );
+                    let gb = &mut grad[layout.bias_offset(l)..][..no];
+                    row_sums(gb, &self.left[l][fwd * no * n..(fwd + 1) * no * n], no);
+                }
+                Grad::PerSample(grad) => {
+                    per_sample_outer(
+                        grad,
+                        n,
+                        nb,
+                        fwd,
+                        &self.left[l],
+                        &self.right[l],
+                        no,
+                        ni,
+                        layout.weight_offset(l),
+                        layout.bias_offset(l),
+                    );
+                }
             }
             let tmp = &self.tmp[..ni * ntf * n];
             let (adot_hat, a_hat) = tmp.split_at((ntf - 1) * ni * n);
@@ -455,6 +530,41 @@ impl<T: Scalar> Tape<T> {
                 let zdot_hat: &mut [T] = if self.passes.tangent { &mut head[tf * ni * n..] } else { &mut [] };
                 reverse_hidden(zdot_hat, z_hat, a, adot, extra, adot_hat, a_hat);
             }
+        }
+    }
+}
+
+/// The per-sample weight and bias gradients of one layer: for sample `s`,
+/// `W_hat_s += sum_b left[:, b n + s] right[:, b n + s]^T` and `b_hat_s += left[:, fwd n + s]`.
+#[allow(clippy::too_many_arguments)]
+fn per_sample_outer<T: Scalar>(
+    grad: &mut [T],
+    n: usize,
+    blocks: usize,
+    fwd: usize,
+    left: &[T],
+    right: &[T],
+    no: usize,
+    ni: usize,
+    w_offset: usize,
+    b_offset: usize,
+) {
+    let p = grad.len() / n;
+    for s in 0..n {
+        let gs = &mut grad[s * p..(s + 1) * p];
+        for b in 0..blocks {
+            let lc = &left[(b * n + s) * no..][..no];
+            let rc = &right[(b * n + s) * ni..][..ni];
+            let gw = &mut gs[w_offset..w_offset + ni * no];
+            for (col, &r) in gw.chunks_exact_mut(no).zip(rc) {
+                for (g, &l) in col.iter_mut().zip(lc) {
+                    *g += l * r;
+                }
+            }
+        }
+        let lc = &left[(fwd * n + s) * no..][..no];
+        for (g, &l) in gs[b_offset..b_offset + no].iter_mut().zip(lc) {
+            *g += l;
         }
     }
 }
@@ -529,7 +639,7 @@ mod tests {
         let mut grad = vec![0.0; layout.num_params()];
         let mut xh = vec![0.0; 4 * n];
         let mut xdh = vec![0.0; 4 * n];
-        tape.reverse(&layout, &p, &oh, &odh, &mut grad, &mut xh, &mut xdh);
+        tape.reverse(&layout, &p, &oh, &odh, Grad::Sum(&mut grad), &mut xh, &mut xdh);
         let total = |p: &[f64], x: &[f64], xd: &[f64], ob: &[f64]| -> f64 {
             (0..n)
                 .map(|s| objective(&layout, p, &x[4 * s..][..4], &xd[4 * s..][..4], &ob[3 * s..][..3], &c))

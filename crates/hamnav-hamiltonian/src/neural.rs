@@ -667,12 +667,20 @@ impl NeuralHamiltonian {
 
     /// `B(q)` as a 6 x inputs matrix.
     pub fn input_matrix(&self, q: &Vector12) -> OMatrix<f64, U6, Dyn> {
-        let m = self.heads.inputs;
+        let mut b = OMatrix::<f64, U6, Dyn>::zeros(self.heads.inputs);
+        self.input_matrix_into(q, &mut b);
+        b
+    }
+
+    /// `B(q)` into `b` (6 x inputs, no allocation).
+    fn input_matrix_into(&self, q: &Vector12, b: &mut OMatrix<f64, U6, Dyn>) {
+        let dst = b.as_mut_slice();
         match &self.heads.b {
-            BHead::Known(v) => OMatrix::<f64, U6, Dyn>::from_column_slice_generic(U6, Dyn(m), v),
+            BHead::Known(v) => dst.copy_from_slice(v),
             BHead::Learned { net, entry_scale } => self.with_net(net, q, |s| {
-                let v: Vec<f64> = s.out.iter().zip(entry_scale).map(|(o, e)| o * e).collect();
-                OMatrix::<f64, U6, Dyn>::from_column_slice_generic(U6, Dyn(m), &v)
+                for ((d, o), e) in dst.iter_mut().zip(&s.out).zip(entry_scale) {
+                    *d = o * e;
+                }
             }),
         }
     }
@@ -695,12 +703,11 @@ impl HamiltonianModel for NeuralHamiltonian {
 
     fn evaluate(&self, q: &Vector12, out: &mut ModelTerms) {
         out.m_inv = self.inverse_mass(q);
-        let b = self.input_matrix(q);
-        if out.b.ncols() == b.ncols() {
-            out.b.copy_from(&b);
-        } else {
-            out.b = b;
+        if out.b.ncols() != self.heads.inputs {
+            // Storage made for another model: the only allocating case.
+            out.b = OMatrix::<f64, U6, Dyn>::zeros(self.heads.inputs);
         }
+        self.input_matrix_into(q, &mut out.b);
         let p = Vector3::new(q[0], q[1], q[2]);
         out.grad_potential = Vector12::zeros();
         match &self.heads.pot {

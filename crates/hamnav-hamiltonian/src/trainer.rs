@@ -9,8 +9,11 @@ use sha2::{Digest, Sha256};
 
 use crate::adam::Adam;
 use crate::dataset::Dataset;
-use crate::engine::{Batch, GradientMethod, LossOptions, Workspace, Y, loss_and_gradient};
+use crate::engine::{
+    Batch, GradientMethod, LossOptions, Workspace, Y, gauss_newton_products, loss_and_gradient,
+};
 use crate::kernels::Scalar;
+use crate::lm::{DampedSystem, LmConfig, LmState};
 use crate::neural::{Heads, ModelConfig, NeuralHamiltonian};
 use crate::rollout::RolloutMethod;
 use crate::train_error::TrainError;
@@ -42,6 +45,9 @@ fn default_checkpoint_every() -> u64 {
 fn default_rollout_s() -> f64 {
     1.0
 }
+fn default_rotation_samples() -> usize {
+    4096
+}
 
 /// The floating-point type of the networks.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -68,12 +74,30 @@ pub enum Schedule {
     Exponential,
 }
 
+/// The optimizer schedule.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Optimizer {
+    /// Full-batch Adam for `iterations` (the paper's).
+    #[default]
+    Adam,
+    /// Adam for `iterations`, then Levenberg-Marquardt on the same loss for
+    /// `lm.iterations` (see [`LmConfig`]).
+    AdamThenLm,
+}
+
 /// Optimization settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainingConfig {
     /// Number of Adam iterations (full batch).
     pub iterations: u64,
+    /// The optimizer schedule.
+    #[serde(default)]
+    pub optimizer: Optimizer,
+    /// The Levenberg-Marquardt phase of `optimizer = "adam-then-lm"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lm: Option<LmConfig>,
     /// Initial learning rate.
     pub learning_rate: f64,
     /// Learning-rate schedule.
@@ -162,6 +186,13 @@ pub struct EvaluationConfig {
     /// The true vehicle (`B = I`).
     #[serde(default)]
     pub truth: TruthConfig,
+    /// Random orientations of the extrapolation check (`metrics.json`'s `so3_*` and
+    /// `tilt90_*` fields, [`crate::rotation_sweep`]), per set.
+    #[serde(default = "default_rotation_samples")]
+    pub rotation_samples: usize,
+    /// Seed of those orientations.
+    #[serde(default)]
+    pub rotation_seed: u64,
 }
 
 impl Default for EvaluationConfig {
@@ -170,6 +201,8 @@ impl Default for EvaluationConfig {
             rollout_s: default_rollout_s(),
             rollout: RolloutMethod::default(),
             truth: TruthConfig::default(),
+            rotation_samples: default_rotation_samples(),
+            rotation_seed: 0,
         }
     }
 }
@@ -232,6 +265,47 @@ impl TrainConfig {
         if t.checkpoint_every == 0 {
             return Err(TrainError::config("training.checkpoint_every", 0, "must be at least 1"));
         }
+        match (t.optimizer, &t.lm) {
+            (Optimizer::Adam, Some(_)) => {
+                return Err(TrainError::config(
+                    "training.lm",
+                    "(table)",
+                    "is only used with optimizer = \"adam-then-lm\"",
+                ));
+            }
+            (Optimizer::AdamThenLm, None) => {
+                return Err(TrainError::config(
+                    "training.optimizer",
+                    "adam-then-lm",
+                    "needs a [training.lm] table (at least `iterations`)",
+                ));
+            }
+            (Optimizer::AdamThenLm, Some(lm)) => {
+                pos("training.lm.initial_damping", lm.initial_damping)?;
+                if lm.max_trials == 0 {
+                    return Err(TrainError::config("training.lm.max_trials", 0, "must be at least 1"));
+                }
+                let p = Heads::resolve(&self.model)?.num_params;
+                if p > lm.max_params {
+                    return Err(TrainError::config(
+                        "training.lm.max_params",
+                        lm.max_params,
+                        format!(
+                            "the model has {p} parameters: Levenberg-Marquardt needs a {p} x {p} J^T J \
+                             (raise max_params or use optimizer = \"adam\")"
+                        ),
+                    ));
+                }
+                if t.gradient != GradientMethod::Backprop {
+                    return Err(TrainError::config(
+                        "training.gradient",
+                        "adjoint",
+                        "the Levenberg-Marquardt phase differentiates through the solver (backprop)",
+                    ));
+                }
+            }
+            (Optimizer::Adam, None) => {}
+        }
         pos("evaluation.rollout_s", self.evaluation.rollout_s)?;
         Heads::resolve(&self.model)?;
         Ok(())
@@ -267,8 +341,11 @@ pub struct LossRecord {
     pub train_loss: f64,
     /// Test loss at those parameters, when it was measured.
     pub test_loss: Option<f64>,
-    /// Learning rate of the step that followed.
+    /// Learning rate of the step that followed (0 for a Levenberg-Marquardt step).
     pub learning_rate: f64,
+    /// Damping `lambda` of the Levenberg-Marquardt step that followed (None for Adam).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping: Option<f64>,
 }
 
 /// The outcome of one iteration.
@@ -478,6 +555,8 @@ pub struct LossEvaluator {
     engine: Engine,
     pool: rayon::ThreadPool,
     opts: LossOptions,
+    /// Each chunk's share of `J^T J` and `J^T r` (Gauss-Newton), made on first use.
+    gn_parts: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
 impl LossEvaluator {
@@ -500,7 +579,67 @@ impl LossEvaluator {
             .num_threads(threads.max(1))
             .build()
             .map_err(|e| TrainError::config("training.threads", threads, e.to_string()))?;
-        Ok(Self { heads, engine, pool, opts: LossOptions { substeps: substeps.max(1), gradient } })
+        Ok(Self {
+            heads,
+            engine,
+            pool,
+            opts: LossOptions { substeps: substeps.max(1), gradient },
+            gn_parts: Vec::new(),
+        })
+    }
+
+    /// The Gauss-Newton products of the loss, which is the sum of squares `|r|^2` of 12
+    /// residuals per window and step (position error, `log(R_pred R^T)^vee`, velocity error):
+    /// writes `J^T J` (`params x params`, column-major, symmetric) into `jtj` and `J^T r`
+    /// (half the loss gradient) into `jtr`, and returns the loss. `J` is the exact Jacobian
+    /// of the residuals in the parameters (back-propagation through the solver). None when
+    /// the evaluator was not made for f64 back-propagation.
+    pub fn gauss_newton(
+        &mut self,
+        model: &NeuralHamiltonian,
+        jtj: &mut [f64],
+        jtr: &mut [f64],
+    ) -> Option<f64> {
+        let Engine::F64(chunked) = &mut self.engine else { return None };
+        if self.opts.gradient != Some(GradientMethod::Backprop) {
+            return None;
+        }
+        let p = self.heads.num_params;
+        if self.gn_parts.len() != chunked.batches.len() {
+            self.gn_parts = chunked.batches.iter().map(|_| (vec![0.0; p * p], vec![0.0; p])).collect();
+        }
+        let (heads, sub, params) = (&self.heads, self.opts.substeps, model.params());
+        let Chunked { batches, work, .. } = chunked;
+        let parts = &mut self.gn_parts;
+        let losses: Vec<f64> = self.pool.install(|| {
+            use rayon::prelude::*;
+            work.par_iter_mut()
+                .zip(batches.par_iter())
+                .zip(parts.par_iter_mut())
+                .map(|((ws, b), (h, g))| {
+                    h.fill(0.0);
+                    g.fill(0.0);
+                    gauss_newton_products(heads, params, b, ws, sub, h, g)
+                })
+                .collect()
+        });
+        jtj[..p * p].fill(0.0);
+        jtr[..p].fill(0.0);
+        for (h, g) in &self.gn_parts {
+            for (a, b) in jtj.iter_mut().zip(h) {
+                *a += b;
+            }
+            for (a, b) in jtr.iter_mut().zip(g) {
+                *a += b;
+            }
+        }
+        // Mirror the lower triangle.
+        for j in 0..p {
+            for i in 0..j {
+                jtj[i + j * p] = jtj[j + i * p];
+            }
+        }
+        Some(losses.iter().sum())
     }
 
     /// The loss at `model`'s parameters, and the gradient into `grad` when one was asked for.
@@ -524,6 +663,9 @@ pub struct Trainer {
     grad: Vec<f64>,
     decay_mask: Vec<bool>,
     net_mask: Vec<bool>,
+    /// The Levenberg-Marquardt state and its engine.
+    pub(crate) lm: Option<LmState>,
+    gn: Option<LossEvaluator>,
 }
 
 impl Trainer {
@@ -608,6 +750,19 @@ impl Trainer {
             t.chunk_windows,
         )?;
         let grad = vec![0.0; model.num_params()];
+        let lm = config.training.lm.as_ref().map(LmState::new);
+        let gn = match &config.training.lm {
+            Some(_) => Some(LossEvaluator::new(
+                &config.model,
+                train,
+                t.substeps,
+                Some(GradientMethod::Backprop),
+                Precision::F64,
+                t.threads,
+                t.chunk_windows,
+            )?),
+            None => None,
+        };
         let decay_mask = model.weight_mask();
         let net_mask = model.network_mask();
         Ok(Self {
@@ -619,9 +774,11 @@ impl Trainer {
             adam,
             iteration,
             history,
+            lm,
             train: trainer_eval,
             test: test_eval,
             grad,
+            gn,
         })
     }
 
@@ -645,9 +802,21 @@ impl Trainer {
         self.iteration
     }
 
-    /// Whether all configured iterations are done.
+    /// All iterations of the schedule: Adam's plus the Levenberg-Marquardt phase's.
+    pub fn total_iterations(&self) -> u64 {
+        let t = &self.config.training;
+        t.iterations + t.lm.as_ref().map_or(0, |lm| lm.iterations)
+    }
+
+    /// Whether all configured iterations are done (or the Levenberg-Marquardt phase found no
+    /// further decrease).
     pub fn finished(&self) -> bool {
-        self.iteration >= self.config.training.iterations
+        self.iteration >= self.total_iterations() || self.lm.is_some_and(|s| s.converged)
+    }
+
+    /// The Levenberg-Marquardt state, when the schedule has that phase.
+    pub fn lm_state(&self) -> Option<LmState> {
+        self.lm
     }
 
     /// The loss history.
@@ -670,9 +839,18 @@ impl Trainer {
         self.train.evaluate(&self.model, None)
     }
 
-    /// One full-batch Adam iteration. The test loss is measured (at the parameters before the
-    /// update) every `eval_every` iterations and recorded with the training loss.
+    /// One iteration of the schedule: full-batch Adam for the first `iterations`, then one
+    /// Levenberg-Marquardt step. The test loss is measured (at the parameters before the
+    /// update) every `eval_every` Adam iterations and at every Levenberg-Marquardt step, and
+    /// recorded with the training loss.
     pub fn step(&mut self) -> StepOutcome {
+        if self.iteration >= self.config.training.iterations && self.lm.is_some() {
+            return self.lm_step();
+        }
+        self.adam_step()
+    }
+
+    fn adam_step(&mut self) -> StepOutcome {
         let mut loss = self.train.evaluate(&self.model, Some(&mut self.grad));
         let l2 = self.config.training.l2;
         if l2 > 0.0 {
@@ -699,9 +877,65 @@ impl Trainer {
             train_loss: loss,
             test_loss,
             learning_rate: lr,
+            damping: None,
         });
         let decay = self.config.training.weight_decay;
         self.adam.step_decayed(self.model.params_mut(), &self.grad, lr, decay, &self.decay_mask);
+        self.iteration += 1;
+        StepOutcome::Updated { train_loss: loss }
+    }
+
+    /// One Levenberg-Marquardt step (the loss is the paper's, with no `l2` term): the exact
+    /// `J^T J` and `J^T r`, then damped solves until the loss decreases.
+    fn lm_step(&mut self) -> StepOutcome {
+        let (Some(mut state), Some(lm)) = (self.lm, self.config.training.lm.clone()) else {
+            return self.adam_step();
+        };
+        let Some(gn) = self.gn.as_mut() else { return self.adam_step() };
+        let p = self.model.num_params();
+        let mut jtj = vec![0.0; p * p];
+        let mut jtr = vec![0.0; p];
+        let Some(loss) = gn.gauss_newton(&self.model, &mut jtj, &mut jtr) else { return self.adam_step() };
+        let bad =
+            jtr.iter().filter(|g| !g.is_finite()).count() + usize::from(jtj.iter().any(|x| !x.is_finite()));
+        if !loss.is_finite() || bad > 0 {
+            return StepOutcome::NonFinite { train_loss: loss, bad_gradients: bad };
+        }
+        let test_loss = Some(self.test_loss());
+        self.history.push(LossRecord {
+            iteration: self.iteration,
+            train_loss: loss,
+            test_loss,
+            learning_rate: 0.0,
+            damping: Some(state.damping),
+        });
+        let system = DampedSystem::new(&jtj, p);
+        let Some(gn) = self.gn.as_mut() else { return self.adam_step() };
+        let mut accepted = None;
+        for _ in 0..lm.max_trials {
+            let Some(delta) = system.solve(&jtr, state.damping) else {
+                state.update(-1.0);
+                continue;
+            };
+            let mut trial = self.model.clone();
+            for (a, d) in trial.params_mut().iter_mut().zip(&delta) {
+                *a += d;
+            }
+            let new_loss = gn.evaluate(&trial, None);
+            let predicted = system.predicted_decrease(&jtr, &delta);
+            let rho = if predicted > 0.0 { (loss - new_loss) / predicted } else { -1.0 };
+            if new_loss.is_finite() && new_loss < loss {
+                state.update(rho.max(1e-12));
+                accepted = Some(trial);
+                break;
+            }
+            state.update(-1.0);
+        }
+        match accepted {
+            Some(trial) => self.model = trial,
+            None => state.converged = true,
+        }
+        self.lm = Some(state);
         self.iteration += 1;
         StepOutcome::Updated { train_loss: loss }
     }
@@ -715,6 +949,7 @@ impl Trainer {
             train_loss,
             test_loss,
             learning_rate: self.config.learning_rate(self.iteration),
+            damping: None,
         };
         if self.history.last().map(|r| r.iteration) == Some(self.iteration) {
             self.history.pop();

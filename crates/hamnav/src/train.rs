@@ -17,8 +17,8 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{
     CHECKPOINT_JSON, Dataset, Evaluation, Flight, HamiltonianModel, LossRecord, NeuralHamiltonian, RigidBody,
-    StepOutcome, TrainConfig, Trainer, evaluate_model, flights_from_windows, load_checkpoint, rollout_pair,
-    save_checkpoint, write_atomic,
+    RotationSweep, StepOutcome, TrainConfig, Trainer, evaluate_model, flights_from_windows, load_checkpoint,
+    rollout_pair, rotation_sweep, save_checkpoint, write_atomic,
 };
 use nalgebra::Matrix3;
 use serde::Serialize;
@@ -119,6 +119,31 @@ pub struct Metrics {
     pub test_windows: usize,
     /// SHA-256 of the train and test data.
     pub dataset_hash: String,
+    /// Largest tilt (angle between the body and world z axes) in the train and test data,
+    /// degrees: the orientations the model has seen (every heading is flown).
+    pub data_max_tilt_deg: f64,
+    /// Over uniformly random orientations of the whole of SO(3) (upside down included), after
+    /// the test flights' scale: 99th percentile and largest relative error of `J^-1`.
+    pub so3_j_inv_rel_err_p99: f64,
+    /// The same, largest.
+    pub so3_j_inv_rel_err_max: f64,
+    /// Over SO(3): 99th percentile of the relative error of `B`.
+    pub so3_b_rel_err_p99: Option<f64>,
+    /// The same, largest.
+    pub so3_b_rel_err_max: Option<f64>,
+    /// Over SO(3): 99th percentile of the condition number of `B`.
+    pub so3_b_cond_p99: f64,
+    /// The same, largest.
+    pub so3_b_cond_max: f64,
+    /// Over random orientations tilted at most 90 degrees (any heading): largest relative
+    /// error of `J^-1`.
+    pub tilt90_j_inv_rel_err_max: f64,
+    /// The same for `B`.
+    pub tilt90_b_rel_err_max: Option<f64>,
+    /// The same, largest condition number of `B`.
+    pub tilt90_b_cond_max: f64,
+    /// The full orientation sweeps (SO(3), tilt <= 90 degrees, tilt <= the data's).
+    pub rotation_sweeps: Vec<RotationSweep>,
     /// The full evaluation (per flight).
     pub evaluation: Evaluation,
 }
@@ -194,7 +219,7 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         })?
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let total = trainer.config().training.iterations;
+    let total = trainer.total_iterations();
     let every = trainer.config().training.checkpoint_every;
     let show = !args.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let bar = if show { indicatif::ProgressBar::new(total) } else { indicatif::ProgressBar::hidden() };
@@ -275,6 +300,27 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
     )
     .context("evaluating the learned model on the test flights")?;
     let flights = flights_from_windows(&test)?;
+    let data_max_tilt_deg = train
+        .windows
+        .iter()
+        .chain(&test.windows)
+        .flat_map(|w| w.q.iter())
+        .map(|q| q[11].clamp(-1.0, 1.0).acos().to_degrees())
+        .fold(0.0f64, f64::max);
+    let e = &config.evaluation;
+    let sweeps: Vec<RotationSweep> = [180.0, 90.0, data_max_tilt_deg]
+        .iter()
+        .map(|&tilt| {
+            rotation_sweep(
+                trainer.model(),
+                &truth,
+                &evaluation.scale,
+                e.rotation_samples,
+                tilt,
+                e.rotation_seed,
+            )
+        })
+        .collect();
     write_plots(&args.out, trainer.history(), trainer.model(), &truth, &flights, &evaluation, &config)?;
     let metrics = Metrics {
         iterations: trainer.iteration(),
@@ -295,6 +341,17 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         train_windows: train.len(),
         test_windows: test.len(),
         dataset_hash: trainer.dataset_hash().to_string(),
+        data_max_tilt_deg,
+        so3_j_inv_rel_err_p99: sweeps[0].j_inv_rel_err.p99,
+        so3_j_inv_rel_err_max: sweeps[0].j_inv_rel_err.max,
+        so3_b_rel_err_p99: sweeps[0].b_rel_err.map(|s| s.p99),
+        so3_b_rel_err_max: sweeps[0].b_rel_err.map(|s| s.max),
+        so3_b_cond_p99: sweeps[0].b_cond.p99,
+        so3_b_cond_max: sweeps[0].b_cond.max,
+        tilt90_j_inv_rel_err_max: sweeps[1].j_inv_rel_err.max,
+        tilt90_b_rel_err_max: sweeps[1].b_rel_err.map(|s| s.max),
+        tilt90_b_cond_max: sweeps[1].b_cond.max,
+        rotation_sweeps: sweeps,
         evaluation,
     };
     let json = serde_json::to_vec_pretty(&metrics)?;
@@ -304,10 +361,11 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
 
 /// Writes `loss_log.csv` (atomically).
 pub fn write_loss_log(dir: &Path, history: &[LossRecord]) -> Result<()> {
-    let mut s = String::from("iteration,train_loss,test_loss,learning_rate\n");
+    let mut s = String::from("iteration,train_loss,test_loss,learning_rate,lm_damping\n");
     for r in history {
         let t = r.test_loss.map_or(String::new(), |t| format!("{t:e}"));
-        s.push_str(&format!("{},{:e},{},{:e}\n", r.iteration, r.train_loss, t, r.learning_rate));
+        let d = r.damping.map_or(String::new(), |d| format!("{d:e}"));
+        s.push_str(&format!("{},{:e},{},{:e},{}\n", r.iteration, r.train_loss, t, r.learning_rate, d));
     }
     write_atomic(&dir.join("loss_log.csv"), s.as_bytes())?;
     Ok(())
@@ -484,11 +542,15 @@ pub fn run(args: Args) -> Result<()> {
     }
     match run_training(&args, &stop)? {
         RunOutcome::Finished(m) => {
+            let pct = |x: Option<f64>| x.map_or("n/a".to_string(), |b| format!("{:.2}%", 100.0 * b));
             println!(
                 "trained {} iterations ({} params) in {:.1} s ({:.4} s/iteration)\n\
                  final loss: train {:.4e}, test {:.4e}\n\
                  scaled J^-1 error {:.3}%, B error {} (control-weighted {}), gamma {:.4e}\n\
                  {:.1}-s open-loop rollouts of {} held-out flights: position {:.2} mm, attitude {:.3} deg (max)\n\
+                 away from the data (tilts up to {:.0} deg, every heading): over random orientations tilted <= 90 deg, \
+                 J^-1 error {:.2}% and B error {} at most, cond(B) <= {:.3}; over all of SO(3), \
+                 J^-1 error {:.2}% (p99) / {:.2}% (max), B error {} (p99) / {} (max), cond(B) {:.3} (p99) / {:.3} (max)\n\
                  results in {}",
                 m.iterations,
                 m.params,
@@ -506,6 +568,16 @@ pub fn run(args: Args) -> Result<()> {
                 m.evaluation.flights.len(),
                 1e3 * m.rollout_pos_err_m,
                 m.rollout_att_err_deg,
+                m.data_max_tilt_deg,
+                100.0 * m.tilt90_j_inv_rel_err_max,
+                pct(m.tilt90_b_rel_err_max),
+                m.tilt90_b_cond_max,
+                100.0 * m.so3_j_inv_rel_err_p99,
+                100.0 * m.so3_j_inv_rel_err_max,
+                pct(m.so3_b_rel_err_p99),
+                pct(m.so3_b_rel_err_max),
+                m.so3_b_cond_p99,
+                m.so3_b_cond_max,
                 args.out.display()
             );
             Ok(())

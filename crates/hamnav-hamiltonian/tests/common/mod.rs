@@ -130,3 +130,49 @@ pub fn with_inputs(d: &Dataset, inputs: usize) -> Dataset {
     }
     d
 }
+
+/// A model of structure `config` (a hexarotor structure: known mass, learned `J^-1` and 6 x 6
+/// `B`) that equals the true rigid body: the output layers' weights are zero and their biases
+/// give `J^-1` and `B = I`.
+pub fn truth_model(config: &ModelConfig) -> NeuralHamiltonian {
+    let model = NeuralHamiltonian::new(config, 1).unwrap();
+    let body = RigidBody::paper_hexarotor();
+    let (
+        MassBlockConfig::Learned { hidden: jh, scale: js, epsilon, .. },
+        InputMatrixConfig::Learned { hidden: bh, .. },
+    ) = (&config.angular_mass, &config.input_matrix)
+    else {
+        panic!("truth_model needs a learned J^-1 and B");
+    };
+    let j_inv = body.m_inv();
+    let b_last = format!("input_matrix.{}", bh.len());
+    let j_last = format!("angular_mass.{}", jh.len());
+    let mut tensors = model.tensors();
+    for (name, _, v) in tensors.iter_mut() {
+        if *name == format!("{j_last}.weight") || *name == format!("{b_last}.weight") {
+            v.fill(0.0);
+        } else if *name == format!("{j_last}.bias") {
+            v.fill(0.0);
+            for k in 0..3 {
+                v[k] = (j_inv[(3 + k, 3 + k)] / js - epsilon).sqrt();
+            }
+        } else if *name == format!("{b_last}.bias") {
+            v.fill(0.0);
+            for i in 0..6 {
+                v[i + 6 * i] = 1.0;
+            }
+        }
+    }
+    let m = NeuralHamiltonian::from_tensors(config, &tensors).unwrap();
+    // Scale the B outputs so that B = I exactly (B_ii = entry_scale * o_ii).
+    let q = coords_from_pose(&Vector3::zeros(), &so3_exp(&Vector3::new(0.1, 0.2, 0.3)));
+    let b = m.input_matrix(&q);
+    for (name, _, v) in tensors.iter_mut() {
+        if *name == format!("{b_last}.bias") {
+            for i in 0..6 {
+                v[i + 6 * i] /= b[(i, i)];
+            }
+        }
+    }
+    NeuralHamiltonian::from_tensors(config, &tensors).unwrap()
+}
