@@ -112,8 +112,15 @@ fn default_file(given: &Option<PathBuf>, rel: &str) -> Result<PathBuf> {
 
 /// Runs `learned-control` and returns its report.
 pub fn learned_control(args: &LearnedControlArgs) -> Result<LearnedControlReport> {
-    if args.trials == 0 || !(args.duration_s > 0.0) || !(args.max_tilt_deg >= 0.0) {
-        bail!("--trials, --duration-s must be positive and --max-tilt-deg non-negative");
+    let duration_ok = args.duration_s.is_finite() && args.duration_s > 0.0;
+    let tilt_ok = args.max_tilt_deg.is_finite() && args.max_tilt_deg >= 0.0;
+    if args.trials == 0 || !duration_ok || !tilt_ok {
+        bail!(
+            "--trials ({}), --duration-s ({}) must be positive and --max-tilt-deg ({}) non-negative",
+            args.trials,
+            args.duration_s,
+            args.max_tilt_deg
+        );
     }
     let start = std::time::Instant::now();
     let model = NeuralHamiltonian::load(&args.checkpoint).with_context(|| {
