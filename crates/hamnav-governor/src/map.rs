@@ -1469,6 +1469,39 @@ impl OccupancyMap {
         }
         Some(self.range_code.error_m(c.range_q.as_ref().map_or(RangeCode::NONE, |r| r[l])))
     }
+
+    /// The centres of the occupied voxels whose centre lies within `radius_m` of `p` (unsorted;
+    /// found through the distance index, so the cost grows with the voxels nearby, not with the
+    /// map). `out` is cleared first; nothing is found for a non-finite `p` or a negative or NaN
+    /// radius.
+    pub fn occupied_centers_within(&self, p: &Point3<f64>, radius_m: f64, out: &mut Vec<Point3<f64>>) {
+        out.clear();
+        if radius_m.is_nan() || radius_m < 0.0 || !p.iter().all(|v| v.is_finite()) {
+            return;
+        }
+        let s = self.config.voxel_size_m;
+        let ss = s * (CHUNK_SIDE << SUPER_BITS) as f64;
+        let r2 = radius_m * radius_m;
+        let lo = (p - nalgebra::Vector3::repeat(radius_m)) / ss;
+        let hi = (p + nalgebra::Vector3::repeat(radius_m)) / ss;
+        let (lo, hi) = (lo.map(|v| v.floor() as i32), hi.map(|v| v.floor() as i32));
+        for sz in lo.z..=hi.z {
+            for sy in lo.y..=hi.y {
+                for sx in lo.x..=hi.x {
+                    let Some(list) = self.supers.get(&pack_key([sx, sy, sz])) else { continue };
+                    for &ci in list {
+                        let c = &self.store.chunks[ci as usize];
+                        for &l in &c.occupied {
+                            let center = self.voxel_center(voxel_from(c.key, l as usize));
+                            if (center - p).norm_squared() <= r2 {
+                                out.push(center);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// The best voxel of a distance query so far.

@@ -330,3 +330,31 @@ fn map_distance_is_a_lower_bound_along_a_flight() {
     }
     assert!(checked >= 40);
 }
+
+#[test]
+fn occupied_centers_within_a_radius_equal_brute_force() {
+    let world = SyntheticForest::random(9, (-15.0, 15.0), (-15.0, 15.0), 0.05, &[Point3::origin()], 1.5);
+    let lidar = LidarPattern::vlp16();
+    let mut map =
+        OccupancyMap::new(MapConfig { sensor: resolution(&lidar), ..MapConfig::default() }).unwrap();
+    for o in [Point3::new(0.0, 0.0, 1.5), Point3::new(-4.0, 2.0, 1.0)] {
+        let (hits, misses) = lidar.scan(&world, &o);
+        map.insert_scan(&o, &hits, &misses).unwrap();
+    }
+    let centers: Vec<Point3<f64>> = map.occupied_voxels().into_iter().map(|v| map.voxel_center(v)).collect();
+    let key = |p: &Point3<f64>| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
+    run(60, (-20.0..20.0f64, -20.0..20.0f64, -2.0..6.0f64, 0.0..25.0f64), |(x, y, z, r)| {
+        let p = Point3::new(x, y, z);
+        let mut out = Vec::new();
+        map.occupied_centers_within(&p, r, &mut out);
+        let mut got: Vec<_> = out.iter().map(key).collect();
+        let mut want: Vec<_> = centers.iter().filter(|c| (*c - p).norm_squared() <= r * r).map(key).collect();
+        got.sort_unstable();
+        want.sort_unstable();
+        prop_assert_eq!(got, want);
+        Ok(())
+    });
+    let mut out = vec![Point3::origin()];
+    map.occupied_centers_within(&Point3::new(0.0, 0.0, 1.0), f64::NAN, &mut out);
+    assert!(out.is_empty());
+}
