@@ -33,8 +33,8 @@ pub use config::{
 };
 pub use outputs::{LiveLog, write_plots, write_summary};
 pub use runner::{
-    ControlSample, NavigationResult, NavigationStatus, RunOptions, StageTimes, Summary, load_scenario_assets,
-    map_bounds, run_scenario,
+    ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE, RunOptions,
+    StageTimes, Summary, load_scenario_assets, map_bounds, run_scenario,
 };
 
 /// The default checkpoint folder (the default `hamnav train` run).
@@ -164,9 +164,49 @@ pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
         let (_, _, world) = load_scenario_assets(config)?;
         write_plots(out, &world, &result, &config.start_m(), &config.goal_m())?;
     }
+    if let Some(trace) = std::env::var_os("HAMNAV_NAVIGATE_TRACE") {
+        write_trace(Path::new(&trace), &result)?;
+    }
     result.summary.outputs_s = t.elapsed().as_secs_f64();
     write_summary(out, &result)?;
     Ok(result)
+}
+
+/// Writes one CSV line per control step (a debugging aid: `HAMNAV_NAVIGATE_TRACE=FILE`).
+fn write_trace(path: &Path, result: &NavigationResult) -> Result<()> {
+    use std::fmt::Write as _;
+    let mut text = String::from(
+        "t_s,x_m,y_m,z_m,gx_m,gy_m,gz_m,gbar_x_m,gbar_y_m,gbar_z_m,speed_m_s,dbar_m,d_true_m,delta_e_m2,energy_m2,status,accepted\n",
+    );
+    for s in &result.samples {
+        let _ = writeln!(
+            text,
+            "{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.6},{:.6},{:?},{}",
+            s.t_s,
+            s.position_m.x,
+            s.position_m.y,
+            s.position_m.z,
+            s.governor_m.x,
+            s.governor_m.y,
+            s.governor_m.z,
+            s.projected_goal_m.x,
+            s.projected_goal_m.y,
+            s.projected_goal_m.z,
+            s.speed_m_s,
+            s.sensed_distance_m,
+            s.true_distance_m,
+            s.delta_e_m2,
+            s.energy_m2,
+            s.governor_status,
+            s.move_accepted
+        );
+    }
+    let _ = writeln!(
+        text,
+        "# last plan: {:?}",
+        result.plans.last().map(|(t, p)| (t, p.iter().take(8).map(|q| [q.x, q.y, q.z]).collect::<Vec<_>>()))
+    );
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
 fn describe(result: &NavigationResult, out: &Path) -> String {
@@ -189,7 +229,7 @@ fn describe(result: &NavigationResult, out: &Path) -> String {
         "{} with the {} model: {} ({}). Flew {:.1} m (straight line {:.1} m) in {:.1} s of simulated time; \
          least clearance {:.3} m beyond the robot radius {:.3} m; least Delta E {:.4} m^2 at t = {:.1} s \
          ({} control steps with Delta E < 0); {} scans, {} plans ({} without a path). Loop wall time {:.2} s: \
-         {:.1}x real time ({:.1}x without logging). Compute per stage: {budget}. Results in {}",
+         {:.1}x real time ({:.1}x without logging; {:.1}x in the loop's CPU time, {:.2} s). Compute per stage: {budget}. Results in {}",
         s.scenario,
         s.model,
         s.status.as_str(),
@@ -208,6 +248,8 @@ fn describe(result: &NavigationResult, out: &Path) -> String {
         s.wall_s,
         s.real_time_factor,
         s.real_time_factor_without_logging,
+        s.real_time_factor_cpu,
+        s.cpu_s,
         out.display()
     )
 }

@@ -56,7 +56,7 @@ voxel_size_m = 0.2
 inflation_margin_m = 0.3
 max_hit_range_m = 8.0
 [safety]
-distance = "scan"
+distance = "scan_and_map"
 [run]
 timeout_s = 60.0
 no_path_timeout_s = 3.0
@@ -202,13 +202,59 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
             assert!(std::fs::metadata(&p).map(|m| m.len() > 1000).unwrap_or(false), "{}", p.display());
         }
     }
-    // The MCAP log opens and has the topics Foxglove shows.
-    let bytes = std::fs::read(out.join("navigation.mcap")).unwrap();
-    let mut topics = std::collections::BTreeMap::<String, (String, usize)>::new();
+    // The MCAP log reads back: its summary section, every topic Foxglove shows with its
+    // schema, message counts that match the run, and JSON payloads.
+    check_mcap(&out.join("navigation.mcap"), s);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Reads an MCAP log back with the mcap crate's readers and checks it against the run's summary.
+fn check_mcap(path: &Path, s: &hamnav::navigate::Summary) {
+    let bytes = std::fs::read(path).unwrap();
+    // The summary section: statistics and channels agree with the message stream.
+    let summary = mcap::read::Summary::read(&bytes).unwrap().expect("a summary section");
+    let stats = summary.stats.as_ref().expect("statistics");
+    let mut topics = std::collections::BTreeMap::<String, (String, u64)>::new();
+    let mut last_time = std::collections::BTreeMap::<String, u64>::new();
+    let mut total = 0u64;
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
+        total += 1;
         let schema = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+        assert_eq!(m.channel.message_encoding, "json", "{}", m.channel.topic);
+        let json: serde_json::Value = serde_json::from_slice(&m.data)
+            .unwrap_or_else(|e| panic!("{}: message does not parse as JSON: {e}", m.channel.topic));
+        assert!(json.is_object(), "{}: {json}", m.channel.topic);
+        // Log times never go back on a channel.
+        let last = last_time.entry(m.channel.topic.clone()).or_insert(0);
+        assert!(m.log_time >= *last, "{}: log time {} after {}", m.channel.topic, m.log_time, *last);
+        *last = m.log_time;
+        match m.channel.topic.as_str() {
+            "/safety" => {
+                for key in ["delta_e_m2", "energy_m2", "sensed_distance_m", "true_distance_m", "speed_m_s"] {
+                    assert!(json[key].is_number(), "/safety {key}: {json}");
+                }
+                assert!(json["delta_e_m2"].as_f64().unwrap() >= 0.0, "{json}");
+            }
+            "/robot/pose" | "/governor/reference" => {
+                assert!(json["pose"]["position"]["x"].is_number(), "{json}");
+                assert!(json["pose"]["orientation"]["w"].is_number(), "{json}");
+            }
+            "/lidar/points" | "/map/occupied" | "/map/occupied_local" => {
+                assert!(json["point_stride"].as_u64().unwrap_or(0) > 0, "{json}");
+                assert!(json["fields"].as_array().is_some_and(|f| !f.is_empty()), "{json}");
+            }
+            _ => {}
+        }
         topics.entry(m.channel.topic.clone()).or_insert((schema, 0)).1 += 1;
+    }
+    assert_eq!(stats.message_count, total);
+    let mut by_topic = std::collections::BTreeMap::new();
+    for (id, n) in &stats.channel_message_counts {
+        by_topic.insert(summary.channels[id].topic.clone(), *n);
+    }
+    for (topic, (_, n)) in &topics {
+        assert_eq!(by_topic.get(topic), Some(n), "{topic}");
     }
     for (topic, schema) in [
         ("/tf", "foxglove.FrameTransform"),
@@ -221,11 +267,22 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
         ("/map/occupied", "foxglove.PointCloud"),
         ("/safety", "hamnav.Safety"),
     ] {
-        let (s, n) = topics.get(topic).unwrap_or_else(|| panic!("no {topic} in {topics:?}"));
-        assert_eq!(s, schema, "{topic}");
-        assert!(*n > 0);
+        let (sn, n) = topics.get(topic).unwrap_or_else(|| panic!("no {topic} in {topics:?}"));
+        assert_eq!(sn, schema, "{topic}");
+        assert!(*n > 0, "{topic}");
     }
-    let _ = std::fs::remove_dir_all(&dir);
+    // One control log every 1/30 s of the 120 Hz loop, one scan in five, the final map once.
+    let control_logs = s.control_steps.div_ceil(4);
+    for topic in ["/tf", "/robot/pose", "/governor/reference", "/governor/scene", "/safety"] {
+        let n = topics[topic].1;
+        assert!(
+            n + 1 >= control_logs && n <= control_logs + 1,
+            "{topic}: {n} messages, {control_logs} expected"
+        );
+    }
+    let scans = topics["/lidar/points"].1;
+    assert!(scans + 1 >= s.scans / 5 && scans <= s.scans / 5 + 2, "{scans} scans logged of {}", s.scans);
+    assert_eq!(topics["/map/occupied"].1, 1);
 }
 
 #[test]
@@ -410,5 +467,78 @@ fn the_shipped_scenarios_parse_and_their_start_and_goal_are_free() {
         assert_eq!((config.lidar.beams, config.lidar.azimuths), (16, 360));
         assert!((config.lidar.elevation_max_rad - 15f64.to_radians()).abs() < 1e-12);
         assert_eq!((config.lidar.rate_hz, config.lidar.range_m), (10.0, 30.0));
+        // Neither experiment can be flown in a straight line: the robot must weave and replan.
+        let (a, b) = (config.start_m(), config.goal_m());
+        let blocked = (0..=2000)
+            .map(|i| a + (b - a) * (i as f64 / 2000.0))
+            .filter(|p| world.distance(p) <= robot.collision_radius_m())
+            .count();
+        assert!(blocked > 0, "{name}: the straight line from start to goal is free");
+        if name == "forest" {
+            // Trees block the straight line at several places along it, not just once.
+            let mut hits = 0;
+            let mut inside = false;
+            for i in 0..=2000 {
+                let p = a + (b - a) * (i as f64 / 2000.0);
+                let now = world.distance(&p) <= robot.collision_radius_m() + 0.3;
+                hits += usize::from(now && !inside);
+                inside = now;
+            }
+            assert!(hits >= 4, "{name}: the straight line meets only {hits} trees");
+        }
     }
+}
+
+/// The true model, except that past `x = fail_beyond_x_m` its input matrix `B(q)` is badly
+/// conditioned (as a badly trained model's might be, far from its data): the controller
+/// refuses to invert it.
+struct FailsBeyond {
+    inner: RigidBody,
+    fail_beyond_x_m: f64,
+}
+
+impl hamnav_hamiltonian::HamiltonianModel for FailsBeyond {
+    fn input_dim(&self) -> usize {
+        self.inner.input_dim()
+    }
+    fn evaluate(&self, q: &hamnav_lie::Vector12, out: &mut hamnav_hamiltonian::ModelTerms) {
+        self.inner.evaluate(q, out);
+        if q[0] > self.fail_beyond_x_m {
+            // One input direction all but lost: cond(B) ~ 1e9.
+            out.b.column_mut(0).scale_mut(1e-9);
+        }
+    }
+    fn kinetic_gradient(&self, q: &hamnav_lie::Vector12, p: &nalgebra::Vector6<f64>) -> hamnav_lie::Vector12 {
+        self.inner.kinetic_gradient(q, p)
+    }
+    fn m_inv_rate(&self, q: &hamnav_lie::Vector12, q_dot: &hamnav_lie::Vector12) -> nalgebra::Matrix6<f64> {
+        self.inner.m_inv_rate(q, q_dot)
+    }
+}
+
+#[test]
+fn a_controller_failure_mid_flight_ends_the_run_with_a_status_and_its_outputs() {
+    let dir = temp_dir("controller-error");
+    let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
+    let out = dir.join("run");
+    let model = FailsBeyond { inner: truth(), fail_beyond_x_m: 1.0 };
+    let res = run_and_write(&config, model, "failing", &out, false, false).unwrap();
+    let s = &res.summary;
+    assert_eq!(s.status, NavigationStatus::ControllerError, "{}", s.message);
+    assert!(s.message.contains("controller failed"), "{}", s.message);
+    assert!(s.time_to_goal_s.is_none());
+    // It flew until the failure, safely, and stopped where B(q) collapsed.
+    assert!(s.sim_time_s > 0.5, "{}", s.sim_time_s);
+    let last = res.samples.last().unwrap();
+    assert!(last.position_m.x > 0.9 && last.position_m.x < 1.2, "{:?}", last.position_m);
+    assert!(s.min_clearance_m > 0.0);
+    assert!(res.samples.iter().all(|smp| smp.delta_e_m2 >= 0.0));
+    // The outputs are there: summary.json with the status, the plots, a readable MCAP log.
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(json["status"], "controller_error");
+    assert!(out.join("top_view.png").exists());
+    let bytes = std::fs::read(out.join("navigation.mcap")).unwrap();
+    assert!(mcap::read::Summary::read(&bytes).unwrap().is_some());
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -56,7 +56,7 @@ impl Default for ForestConfig {
             origin_m: Vector2::zeros(),
             size_m: Vector2::new(80.0, 40.0),
             ground_z_m: 0.0,
-            density_per_m2: 0.05,
+            density_per_m2: 0.16,
             min_gap_m: 1.5,
             trunk_radius_m: [0.12, 0.35],
             trunk_height_m: [3.5, 6.0],

@@ -137,9 +137,10 @@ pub struct MapSection {
     /// How far rays with no return clear free space, metres.
     pub no_return_clear_range_m: f64,
     /// Returns farther than this mark nothing (their rays only clear free space), metres
-    /// [default: the LiDAR range]. The map's conservative distance subtracts, per map chunk, the
-    /// largest sample-spacing error `k rho` of the hits in it, so far returns (the ground seen at
-    /// grazing incidence 30 m away) would make every nearby distance useless.
+    /// [default: the LiDAR range]. The map's conservative distance subtracts, per occupied
+    /// voxel, the sample-spacing error `k' rho_v / (1 - k')` of the voxel's nearest return, so a
+    /// voxel seen only from far away costs a large error; the current scan covers far surfaces
+    /// anyway, and fewer marked voxels keep the mapping cheap.
     pub max_hit_range_m: Option<f64>,
     /// Planning inflation beyond the robot radius, metres.
     pub inflation_margin_m: f64,

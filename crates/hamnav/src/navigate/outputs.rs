@@ -127,13 +127,10 @@ impl LiveLog {
     /// Occupied voxels within `radius_m` of `p` (`/map/occupied_local`, a point cloud of voxel
     /// centres).
     pub fn voxels(&mut self, t_s: f64, map: &OccupancyMap, p: &Point3<f64>, radius_m: f64) -> Result<()> {
-        let r2 = radius_m * radius_m;
-        let pts: Vec<Point3<f64>> = map
-            .occupied_voxels()
-            .into_iter()
-            .map(|v| map.voxel_center(v))
-            .filter(|c| (c - p).norm_squared() <= r2)
-            .collect();
+        let mut pts = Vec::new();
+        map.occupied_centers_within(p, radius_m, &mut pts);
+        // Sorted, so that the log is the same from run to run.
+        pts.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z)));
         self.log.point_cloud("/map/occupied_local", t_s, WORLD, &pts)
     }
 

@@ -60,6 +60,10 @@ pub enum NavigationStatus {
     UnsafeStart,
     /// The planner found no path to the goal for `run.no_path_timeout_s`.
     NoPath,
+    /// The controller could not compute an input (e.g. a learned model's `B(q)` badly
+    /// conditioned or `M^-1(q)` not positive definite at a state the flight reached): the run
+    /// stops there, with its outputs.
+    ControllerError,
 }
 
 impl NavigationStatus {
@@ -71,6 +75,7 @@ impl NavigationStatus {
             Self::Collision => "collision",
             Self::UnsafeStart => "unsafe_start",
             Self::NoPath => "no_path",
+            Self::ControllerError => "controller_error",
         }
     }
 }
@@ -148,10 +153,37 @@ pub struct ControlSample {
     pub move_accepted: bool,
 }
 
+/// A control step whose `Delta E` came out negative: where it happened and what the navigator
+/// and the true world knew there (`summary.json`, the first [`MAX_NEGATIVE_EVENTS`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct NegativeDeltaE {
+    /// Time, s.
+    pub t_s: f64,
+    /// `Delta E` of the reference in force, m^2.
+    pub delta_e_m2: f64,
+    /// The governor `g` (the reference in force), m.
+    pub governor_m: [f64; 3],
+    /// `dbar(g, O)` used this step (before the robot radius), m.
+    pub sensed_distance_m: f64,
+    /// `dbar(g, O)` of the previous control step (same `g` unless the governor moved), m.
+    pub previous_sensed_distance_m: f64,
+    /// The current scan's conservative distance at `g`, m.
+    pub scan_distance_m: f64,
+    /// The map's conservative distance at `g`, m.
+    pub map_distance_m: f64,
+    /// The true distance `d(g, O)` (not seen by the navigator), m.
+    pub true_governor_distance_m: f64,
+    /// Whether a scan arrived at this step.
+    pub new_scan: bool,
+}
+
+/// How many negative-`Delta E` steps `summary.json` lists.
+pub const MAX_NEGATIVE_EVENTS: usize = 20;
+
 /// `summary.json`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
-    /// "reached", "timeout", "collision", "unsafe_start" or "no_path".
+    /// "reached", "timeout", "collision", "unsafe_start", "no_path" or "controller_error".
     pub status: NavigationStatus,
     /// A sentence about how the run ended.
     pub message: String,
@@ -181,6 +213,8 @@ pub struct Summary {
     pub min_delta_e_time_s: f64,
     /// Control steps with `Delta E < 0`.
     pub negative_delta_e_steps: u64,
+    /// The first of them, with the sensed and true distances at the governor.
+    pub negative_delta_e_events: Vec<NegativeDeltaE>,
     /// Mean and largest speed, m/s.
     pub mean_speed_m_s: f64,
     /// Largest speed, m/s.
@@ -197,6 +231,11 @@ pub struct Summary {
     pub plans: u64,
     /// Planning queries without a path.
     pub plan_failures: u64,
+    /// Control steps per governor status ("tracking", "path_end_in_reach", "holding_no_margin",
+    /// "holding_path_out_of_reach", "holding_no_path").
+    pub governor_status_steps: std::collections::BTreeMap<String, u64>,
+    /// The governor's final position, m.
+    pub final_governor_m: [f64; 3],
     /// Governor moves rejected by the sampled-time guard (the governor held instead).
     pub governor_moves_rejected: u64,
     /// Governor moves applied after shortening the step.
@@ -221,6 +260,11 @@ pub struct Summary {
     pub real_time_factor: f64,
     /// Simulated time over loop wall time less the logging stage.
     pub real_time_factor_without_logging: f64,
+    /// CPU time of the loop's thread (from the first scan to the end), s: the loop runs on one
+    /// core, and on a shared machine this does not count the time it waited for one.
+    pub cpu_s: f64,
+    /// Simulated time over the loop's CPU time (logging included).
+    pub real_time_factor_cpu: f64,
     /// Whether the MCAP log was written during the loop.
     pub logging: bool,
     /// Compute seconds per stage.
@@ -259,6 +303,30 @@ pub struct RunOptions {
     pub model_label: String,
 }
 
+/// CPU time of the calling thread, seconds (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`; NaN where
+/// that clock is not available).
+fn thread_cpu_s() -> f64 {
+    #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+    {
+        #[repr(C)]
+        struct Timespec {
+            tv_sec: i64,
+            tv_nsec: i64,
+        }
+        unsafe extern "C" {
+            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+        }
+        const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+        let mut ts = Timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: `ts` is a valid, writable timespec (the 64-bit Linux layout); libc is linked
+        // by std.
+        if unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
+            return ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9;
+        }
+    }
+    f64::NAN
+}
+
 struct Timer(Instant);
 
 impl Timer {
@@ -293,6 +361,14 @@ impl Sensing {
             d = d.min(self.map.obstacle_distance(g, self.beta_m)?.distance_m);
         }
         Ok((d - self.noise_margin_m).max(0.0))
+    }
+
+    /// The current scan's and the map's conservative distances at `g` (for diagnostics).
+    fn parts(&self, g: &Point3<f64>) -> Result<(f64, f64)> {
+        Ok((
+            self.field.distance(g, self.beta_m)?.distance_m,
+            self.map.obstacle_distance(g, self.beta_m)?.distance_m,
+        ))
     }
 
     /// `max(dbar - r, 0)`, the distance the safety margin uses.
@@ -380,6 +456,7 @@ fn empty_result(
             min_delta_e: f64::NAN,
             min_delta_e_time_s: 0.0,
             negative_delta_e_steps: 0,
+            negative_delta_e_events: Vec::new(),
             mean_speed_m_s: 0.0,
             max_speed_m_s: 0.0,
             final_goal_distance_m: (goal - start).norm(),
@@ -388,6 +465,8 @@ fn empty_result(
             scans: 0,
             plans: 0,
             plan_failures: 0,
+            governor_status_steps: Default::default(),
+            final_governor_m: [config.start_m().x, config.start_m().y, config.start_m().z],
             governor_moves_rejected: 0,
             governor_moves_shortened: 0,
             occupied_voxels: 0,
@@ -400,6 +479,8 @@ fn empty_result(
             wall_s: 0.0,
             real_time_factor: 0.0,
             real_time_factor_without_logging: 0.0,
+            cpu_s: 0.0,
+            real_time_factor_cpu: 0.0,
             logging: false,
             stage_seconds: StageTimes::default(),
             outputs_s: 0.0,
@@ -484,6 +565,7 @@ pub fn run_scenario<M: HamiltonianModel>(
 
     let mut times = StageTimes::default();
     let loop_start = Instant::now();
+    let cpu_start = thread_cpu_s();
     let mut log = match &options.mcap_path {
         Some(p) => {
             let t = Timer::start();
@@ -525,7 +607,19 @@ pub fn run_scenario<M: HamiltonianModel>(
     let dbar0 = sensing.sensed(&start)?;
     t.stop(&mut times.distance_s);
     let reference0 = reference_of(&governor)?;
-    let out0 = controller.compute(sim.state(), &reference0, Sensing::margin_distance(dbar0, r))?;
+    let out0 = match controller.compute(sim.state(), &reference0, Sensing::margin_distance(dbar0, r)) {
+        Ok(o) => o,
+        Err(e) => {
+            if let Some(l) = log {
+                l.finish(&sensing.map)?;
+            }
+            let message = format!("the controller failed at the start (t = 0 s): {e}");
+            let mut res =
+                empty_result(config, options, NavigationStatus::ControllerError, message, r, bounds, d0);
+            res.summary.scans = 1;
+            return Ok(res);
+        }
+    };
     if out0.safety_margin_m2 <= 0.0 {
         let message = format!(
             "refused: Delta E(x0) = {:.4} m^2 <= 0 (sensed dbar(g0) = {dbar0:.3} m, less the robot radius {r:.3} m, \
@@ -563,11 +657,14 @@ pub fn run_scenario<M: HamiltonianModel>(
     let mut replan_now = true;
     let mut d_now = d0;
     let mut k: u64 = 0;
+    let mut events: Vec<NegativeDeltaE> = Vec::new();
+    let mut prev_dbar = dbar0;
 
     'steps: loop {
         let t_s = sim.time_s();
         // Sensing at the LiDAR rate (the first scan was taken before the loop).
-        if k > 0 && k.is_multiple_of(n_scan) {
+        let new_scan = k > 0 && k.is_multiple_of(n_scan);
+        if new_scan {
             let t = Timer::start();
             lidar.scan_into(&world, &sim.pose(), t_s, &mut scan);
             t.stop(&mut times.lidar_s);
@@ -621,12 +718,38 @@ pub fn run_scenario<M: HamiltonianModel>(
         t.stop(&mut times.distance_s);
         let t = Timer::start();
         let x = *sim.state();
-        let out = controller
-            .compute(&x, &reference, Sensing::margin_distance(dbar, r))
-            .with_context(|| format!("controller at t = {t_s:.3} s"))?;
+        let computed = controller.compute(&x, &reference, Sensing::margin_distance(dbar, r));
         t.stop(&mut times.control_s);
+        let out = match computed {
+            Ok(o) => o,
+            Err(e) => {
+                status = NavigationStatus::ControllerError;
+                message = format!(
+                    "the controller failed at t = {t_s:.3} s at [{:.3}, {:.3}, {:.3}]: {e}; stopped there",
+                    x.position()[0],
+                    x.position()[1],
+                    x.position()[2]
+                );
+                break 'steps;
+            }
+        };
         let p = Point3::from(x.position());
         let speed = x.zeta.fixed_rows::<3>(0).norm();
+        if out.safety_margin_m2 < 0.0 && events.len() < MAX_NEGATIVE_EVENTS {
+            let (scan_d, map_d) = sensing.parts(&g)?;
+            events.push(NegativeDeltaE {
+                t_s,
+                delta_e_m2: out.safety_margin_m2,
+                governor_m: [g.x, g.y, g.z],
+                sensed_distance_m: dbar,
+                previous_sensed_distance_m: prev_dbar,
+                scan_distance_m: scan_d,
+                map_distance_m: map_d,
+                true_governor_distance_m: world.distance(&g),
+                new_scan,
+            });
+        }
+        prev_dbar = dbar;
 
         // Termination checks.
         let to_goal = (p - goal).norm();
@@ -709,9 +832,16 @@ pub fn run_scenario<M: HamiltonianModel>(
                 let td = Timer::start();
                 let dbar_c = sensing.sensed(&governor.position())?;
                 td.stop(&mut times.distance_s);
-                let out_c = controller
-                    .compute(&x, &candidate, Sensing::margin_distance(dbar_c, r))
-                    .with_context(|| format!("controller at t = {t_s:.3} s"))?;
+                let out_c = match controller.compute(&x, &candidate, Sensing::margin_distance(dbar_c, r)) {
+                    Ok(o) => o,
+                    Err(e) => {
+                        status = NavigationStatus::ControllerError;
+                        message = format!(
+                            "the controller failed at t = {t_s:.3} s (governor candidate): {e}; stopped there"
+                        );
+                        break 'steps;
+                    }
+                };
                 if out_c.safety_margin_m2 >= config.safety.accept_margin_m2 {
                     applied = out_c;
                     reference = candidate;
@@ -769,6 +899,15 @@ pub fn run_scenario<M: HamiltonianModel>(
             t.stop(&mut times.physics_s);
             let t = Timer::start();
             let q = Point3::from(sim.position_m());
+            if !q.iter().all(|c| c.is_finite()) {
+                status = NavigationStatus::ControllerError;
+                message = format!(
+                    "the simulated state is not finite at t = {:.3} s after the input u = {:?}; stopped there",
+                    sim.time_s(),
+                    applied.u()
+                );
+                break 'steps;
+            }
             let d = world.distance(&q);
             t.stop(&mut times.truth_check_s);
             flown += (q - prev_p).norm();
@@ -844,6 +983,7 @@ pub fn run_scenario<M: HamiltonianModel>(
         min_delta_e: min_de,
         min_delta_e_time_s: min_de_t,
         negative_delta_e_steps: negative,
+        negative_delta_e_events: events,
         mean_speed_m_s: mean_speed,
         max_speed_m_s: max_speed,
         final_goal_distance_m: final_goal,
@@ -852,6 +992,17 @@ pub fn run_scenario<M: HamiltonianModel>(
         scans,
         plans: plans_run,
         plan_failures,
+        governor_status_steps: {
+            let mut m = std::collections::BTreeMap::new();
+            for smp in &samples {
+                *m.entry(status_name(smp.governor_status).to_string()).or_insert(0) += 1;
+            }
+            m
+        },
+        final_governor_m: {
+            let g = governor.position();
+            [g.x, g.y, g.z]
+        },
         governor_moves_rejected: rejected,
         governor_moves_shortened: shortened,
         occupied_voxels: occupied_voxels.len(),
@@ -864,6 +1015,8 @@ pub fn run_scenario<M: HamiltonianModel>(
         wall_s: wall_total,
         real_time_factor: sim_time / wall_total.max(1e-12),
         real_time_factor_without_logging: sim_time / (wall_total - times.logging_s).max(1e-12),
+        cpu_s: thread_cpu_s() - cpu_start,
+        real_time_factor_cpu: sim_time / (thread_cpu_s() - cpu_start).max(1e-12),
         logging: options.mcap_path.is_some(),
         stage_seconds: times,
         outputs_s: 0.0,
@@ -877,6 +1030,16 @@ pub fn run_scenario<M: HamiltonianModel>(
         voxel_size_m: config.map.voxel_size_m,
         bounds,
     })
+}
+
+fn status_name(s: GovernorStatus) -> &'static str {
+    match s {
+        GovernorStatus::Tracking => "tracking",
+        GovernorStatus::PathEndInReach => "path_end_in_reach",
+        GovernorStatus::HoldingNoMargin => "holding_no_margin",
+        GovernorStatus::HoldingPathOutOfReach => "holding_path_out_of_reach",
+        GovernorStatus::HoldingNoPath => "holding_no_path",
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
