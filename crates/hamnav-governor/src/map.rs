@@ -19,8 +19,9 @@
 //!   lies within `robot_radius_m + inflation_margin_m` of its centre; counts change only when a
 //!   voxel switches between occupied and not, so inflation is incremental.
 //! * Obstacle distance (eq. dyO) from the map: see the `distance` module; the map keeps per chunk
-//!   the list of its occupied voxels and the largest sample-spacing error of the hits that fell
-//!   in it.
+//!   the list of its occupied voxels and, per voxel, the smallest range at which it received a
+//!   return (one byte, rounded up; allocated with the chunk's first return), whose
+//!   sample-spacing error `k' rho_v / (1 - k')` the distance subtracts for that voxel alone.
 //!
 //! # Insertion speed
 //!
