@@ -751,7 +751,7 @@ fn rk4_reverse<T: Scalar>(
     u: &[f64],
     h: &[f64],
     base: usize,
-    per_sample: bool,
+    per_sample: Option<usize>,
 ) {
     let Workspace { tapes, scratch, kh, yh, tmp, grad, grad_ps, .. } = ws;
     let n = h.len();
@@ -765,7 +765,14 @@ fn rk4_reverse<T: Scalar>(
         }
     }
     for stage in (0..4).rev() {
-        let sink = if per_sample { Grad::PerSample(&mut grad_ps[..]) } else { Grad::Sum(&mut grad[..]) };
+        let sink = match per_sample {
+            // Block `c` of the per-sample gradients: `params x n` at `c params n`.
+            Some(c) => {
+                let len = grad.len() * n;
+                Grad::PerSample(&mut grad_ps[c * len..(c + 1) * len])
+            }
+            None => Grad::Sum(&mut grad[..]),
+        };
         stage_reverse(heads, params, &mut tapes[base + stage], u, &kh[stage], tmp, sink, scratch);
         for s in 0..n {
             let c = match stage {
@@ -833,7 +840,7 @@ pub(crate) fn loss_and_gradient<T: Scalar>(
                     h[s] = batch.dt[step * n + s] / sub as f64;
                 }
                 for i in (0..sub).rev() {
-                    rk4_reverse(heads, params, ws, &batch.u, &h, 4 * (step * sub + i), false);
+                    rk4_reverse(heads, params, ws, &batch.u, &h, 4 * (step * sub + i), None);
                 }
             }
         }
@@ -936,8 +943,8 @@ pub(crate) fn gauss_newton_products(
     let np = heads.num_params;
     let sub = substeps.max(1);
     debug_assert!(ws.keeps_tapes() >= 4 * sub * steps);
-    if ws.grad_ps.len() != np * n {
-        ws.grad_ps = vec![0.0; np * n];
+    if ws.grad_ps.len() != RESIDUALS * np * n {
+        ws.grad_ps = vec![0.0; RESIDUALS * np * n];
     }
     ws.res.resize(steps * n * RESIDUALS, 0.0);
     ws.res_seed.resize(steps * n * RESIDUALS * Y, 0.0);
@@ -962,40 +969,44 @@ pub(crate) fn gauss_newton_products(
             );
         }
     }
-    let mut rk = vec![0.0; n];
+    // The Jacobian rows of one step, `params x (12 n)` (component-major: column `c n + s`),
+    // and the matching residuals: one `syrk` with a 12n-wide inner dimension per step (the
+    // `params x params` accumulator is read and written once per step, not once per row block).
+    let mut rk = vec![0.0; RESIDUALS * n];
     for step in 0..steps {
+        ws.grad_ps.fill(0.0);
         for c in 0..RESIDUALS {
-            ws.grad_ps.fill(0.0);
             for s in 0..n {
                 let at = step * n + s;
                 ws.yh[Y * s..Y * (s + 1)]
                     .copy_from_slice(&ws.res_seed[(at * RESIDUALS + c) * Y..(at * RESIDUALS + c + 1) * Y]);
-                rk[s] = ws.res[at * RESIDUALS + c];
+                rk[c * n + s] = ws.res[at * RESIDUALS + c];
             }
             for st in (0..=step).rev() {
                 for s in 0..n {
                     h[s] = batch.dt[st * n + s] / sub as f64;
                 }
                 for i in (0..sub).rev() {
-                    rk4_reverse(heads, params, ws, &batch.u, &h, 4 * (st * sub + i), true);
+                    rk4_reverse(heads, params, ws, &batch.u, &h, 4 * (st * sub + i), Some(c));
                 }
             }
-            crate::kernels::syrk_lower(jtj, np, &ws.grad_ps, n);
-            crate::kernels::gemm(
-                jtr,
-                np,
-                1,
-                true,
-                &ws.grad_ps,
-                np,
-                n,
-                crate::kernels::Op::N,
-                &rk,
-                n,
-                1,
-                crate::kernels::Op::N,
-            );
         }
+        let cols = RESIDUALS * n;
+        crate::kernels::syrk_lower(jtj, np, &ws.grad_ps, cols);
+        crate::kernels::gemm(
+            jtr,
+            np,
+            1,
+            true,
+            &ws.grad_ps,
+            np,
+            cols,
+            crate::kernels::Op::N,
+            &rk,
+            cols,
+            1,
+            crate::kernels::Op::N,
+        );
     }
     loss
 }

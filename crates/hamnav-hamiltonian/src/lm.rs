@@ -44,6 +44,12 @@ pub struct LmConfig {
     /// The largest model the phase accepts: `J^T J` has `params^2` entries.
     #[serde(default = "default_max_params")]
     pub max_params: usize,
+    /// Ridge `l2 |w|^2` on the networks' weights (not biases) added to the loss in this
+    /// phase. The weights only shape how the outputs vary with the orientation; the ridge
+    /// keeps the learned `J^-1(R)` and `B(R)` from fitting the last, integrator-sized
+    /// residuals with orientation-dependent wiggles that do not hold on unseen orientations.
+    #[serde(default)]
+    pub l2: f64,
 }
 
 /// The state of the Levenberg-Marquardt phase (checkpointed, so that a resumed run
@@ -148,8 +154,13 @@ mod tests {
 
     #[test]
     fn nielsen_update_shrinks_on_good_steps_and_grows_on_rejections() {
-        let mut s =
-            LmState::new(&LmConfig { iterations: 1, initial_damping: 1.0, max_trials: 3, max_params: 10 });
+        let mut s = LmState::new(&LmConfig {
+            iterations: 1,
+            initial_damping: 1.0,
+            max_trials: 3,
+            max_params: 10,
+            l2: 0.0,
+        });
         s.update(1.0);
         assert!((s.damping - 1.0 / 3.0).abs() < 1e-15);
         s.update(-1.0);

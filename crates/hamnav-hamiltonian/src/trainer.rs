@@ -282,6 +282,9 @@ impl TrainConfig {
             }
             (Optimizer::AdamThenLm, Some(lm)) => {
                 pos("training.lm.initial_damping", lm.initial_damping)?;
+                if !(lm.l2.is_finite() && lm.l2 >= 0.0) {
+                    return Err(TrainError::config("training.lm.l2", lm.l2, "must be non-negative"));
+                }
                 if lm.max_trials == 0 {
                     return Err(TrainError::config("training.lm.max_trials", 0, "must be at least 1"));
                 }
@@ -885,8 +888,9 @@ impl Trainer {
         StepOutcome::Updated { train_loss: loss }
     }
 
-    /// One Levenberg-Marquardt step (the loss is the paper's, with no `l2` term): the exact
-    /// `J^T J` and `J^T r`, then damped solves until the loss decreases.
+    /// One Levenberg-Marquardt step on the paper's loss plus `lm.l2 |w|^2` on the network
+    /// weights (not the Adam phase's `l2`): the exact `J^T J` and `J^T r`, then damped
+    /// solves until that objective decreases.
     fn lm_step(&mut self) -> StepOutcome {
         let (Some(mut state), Some(lm)) = (self.lm, self.config.training.lm.clone()) else {
             return self.adam_step();
@@ -895,7 +899,23 @@ impl Trainer {
         let p = self.model.num_params();
         let mut jtj = vec![0.0; p * p];
         let mut jtr = vec![0.0; p];
-        let Some(loss) = gn.gauss_newton(&self.model, &mut jtj, &mut jtr) else { return self.adam_step() };
+        let Some(mut loss) = gn.gauss_newton(&self.model, &mut jtj, &mut jtr) else {
+            return self.adam_step();
+        };
+        // The ridge on the network weights: residuals sqrt(l2) w, so `l2 |w|^2` in the
+        // objective, `l2 w` in `J^T r` and `l2` on the diagonal of `J^T J`.
+        let ridge = |model: &NeuralHamiltonian, mask: &[bool]| -> f64 {
+            model.params().iter().zip(mask).filter(|(_, m)| **m).map(|(w, _)| lm.l2 * w * w).sum()
+        };
+        if lm.l2 > 0.0 {
+            for (i, w) in self.model.params().iter().enumerate() {
+                if self.decay_mask[i] {
+                    jtj[i + i * p] += lm.l2;
+                    jtr[i] += lm.l2 * w;
+                }
+            }
+            loss += ridge(&self.model, &self.decay_mask);
+        }
         let bad =
             jtr.iter().filter(|g| !g.is_finite()).count() + usize::from(jtj.iter().any(|x| !x.is_finite()));
         if !loss.is_finite() || bad > 0 {
@@ -921,7 +941,7 @@ impl Trainer {
             for (a, d) in trial.params_mut().iter_mut().zip(&delta) {
                 *a += d;
             }
-            let new_loss = gn.evaluate(&trial, None);
+            let new_loss = gn.evaluate(&trial, None) + ridge(&trial, &self.decay_mask);
             let predicted = system.predicted_decrease(&jtr, &delta);
             let rho = if predicted > 0.0 { (loss - new_loss) / predicted } else { -1.0 };
             if new_loss.is_finite() && new_loss < loss {

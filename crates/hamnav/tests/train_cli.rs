@@ -1,5 +1,6 @@
 //! `hamnav train` end to end on small simulated datasets: an interrupted and resumed run
-//! equals an uninterrupted one bit for bit, a diverging run stops on the non-finite loss and
+//! equals an uninterrupted one bit for bit (Adam, and Adam then Levenberg-Marquardt stopped
+//! inside either phase), a diverging run stops on the non-finite loss and
 //! keeps its last good checkpoint, corrupt checkpoints and a dataset with the wrong control
 //! dimension give clear errors naming the file, and the run folder holds the metrics, loss
 //! log and plots.
@@ -187,6 +188,45 @@ fn stopped_and_resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
     // A second fresh run into the same folder is refused.
     let err = run_training(&args, &no_stop()).unwrap_err();
     assert!(format!("{err:#}").contains("--resume"), "{err:#}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_run_resumed_inside_the_levenberg_marquardt_phase_equals_an_uninterrupted_one() {
+    // 3 Adam iterations, then up to 4 Levenberg-Marquardt steps; stopped once in the Adam
+    // phase and once in the Levenberg-Marquardt phase (its damping is checkpointed).
+    let dir = temp_dir("resume-lm");
+    let args = setup(&dir, 3, 1e-2, 6);
+    let config = std::fs::read_to_string(dir.join("train.toml")).unwrap().replace(
+        "iterations = 3\n",
+        "iterations = 3\noptimizer = \"adam-then-lm\"\nlm = { iterations = 4, l2 = 1e-6 }\n",
+    );
+    std::fs::write(dir.join("train.toml"), config).unwrap();
+    let full = Args { out: dir.join("full"), ..args.clone() };
+    let RunOutcome::Finished(m) = run_training(&full, &no_stop()).unwrap() else { panic!("not finished") };
+    assert!(m.iterations > 3 && m.iterations <= 7, "{}", m.iterations);
+    let full_ckpt = load_checkpoint(dir.join("full")).unwrap();
+    // Every Levenberg-Marquardt step decreases the training loss (or ends the phase).
+    let lm: Vec<_> = full_ckpt.meta.history.iter().filter(|r| r.damping.is_some()).collect();
+    assert!(!lm.is_empty());
+    for pair in lm.windows(2) {
+        assert!(pair[1].train_loss < pair[0].train_loss, "{pair:?}");
+    }
+    let part = Args { stop_after: Some(2), ..args.clone() };
+    assert_eq!(run_training(&part, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 2 });
+    let again = Args { stop_after: Some(3), resume: true, config: None, ..args.clone() };
+    assert_eq!(run_training(&again, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 5 });
+    assert!(load_checkpoint(dir.join("run")).unwrap().meta.lm.is_some());
+    let rest = Args { resume: true, config: None, ..args.clone() };
+    assert!(matches!(run_training(&rest, &no_stop()).unwrap(), RunOutcome::Finished(_)));
+    for file in ["model.safetensors", "loss_log.csv"] {
+        let a = std::fs::read(dir.join("full").join(file)).unwrap();
+        let b = std::fs::read(dir.join("run").join(file)).unwrap();
+        assert!(a == b, "{file} differs");
+    }
+    let b = load_checkpoint(dir.join("run")).unwrap();
+    assert_eq!(full_ckpt.meta.history, b.meta.history);
+    assert_eq!(full_ckpt.meta.lm, b.meta.lm);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
