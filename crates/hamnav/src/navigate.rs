@@ -15,7 +15,11 @@
 //! is asked for and no checkpoint exists (generating the data when it is missing), runs the loop
 //! with a progress bar in simulated time, and writes into the run folder (default
 //! `runs/navigate/<scenario>-<model>/`): `navigation.mcap` (Foxglove), `top_view`, `side_view`,
-//! `safety` and `heading` plots (PNG and SVG), and `summary.json`.
+//! `safety` and `heading` plots (PNG and SVG), and `summary.json`. A run that ends because the
+//! controller failed (e.g. a learned `B(q)` badly conditioned) has the status
+//! `controller_error` and writes its outputs like any other. `HAMNAV_NAVIGATE_TRACE=FILE` also
+//! writes one CSV line per control step (robot, governor, `gbar`, `dbar`, true distance,
+//! `Delta E`, governor status), for debugging a run.
 
 mod config;
 mod outputs;

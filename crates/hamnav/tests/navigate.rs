@@ -467,6 +467,11 @@ fn the_shipped_scenarios_parse_and_their_start_and_goal_are_free() {
         assert_eq!((config.lidar.beams, config.lidar.azimuths), (16, 360));
         assert!((config.lidar.elevation_max_rad - 15f64.to_radians()).abs() < 1e-12);
         assert_eq!((config.lidar.rate_hz, config.lidar.range_m), (10.0, 30.0));
+        if name == "cluttered" {
+            // Planning stays inside the room: above the ceiling (z = 5 m) nothing is ever seen,
+            // and with unknown space free A* would route over it.
+            assert!(bounds.max_m.z <= 5.0 && bounds.min_m.x >= 0.0 && bounds.max_m.x <= 30.0, "{bounds:?}");
+        }
         // Neither experiment can be flown in a straight line: the robot must weave and replan.
         let (a, b) = (config.start_m(), config.goal_m());
         let blocked = (0..=2000)
