@@ -547,3 +547,16 @@ fn a_controller_failure_mid_flight_ends_the_run_with_a_status_and_its_outputs() 
     assert!(mcap::read::Summary::read(&bytes).unwrap().is_some());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_steep_climb_in_open_space_reaches_the_goal() {
+    // The goal 1.5 m above the start and 0.4 m ahead: the path is one steep segment, whose lifted
+    // heading R* (eq. rotRg, c1 along gbar - g) pitches the reference up by 75 degrees; with the
+    // margin of open space the sampled-time guard lets the governor climb.
+    let dir = temp_dir("climb");
+    let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.0], [0.4, 0.0, 2.5], "")));
+    let res = run(&config);
+    assert_eq!(res.summary.status, NavigationStatus::Reached, "{}", res.summary.message);
+    assert_safe(&res);
+    let _ = std::fs::remove_dir_all(&dir);
+}
