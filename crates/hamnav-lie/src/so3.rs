@@ -96,8 +96,9 @@ pub fn so3_left_jacobian_inv(w: &Vector3<f64>) -> Matrix3<f64> {
     let b = if theta < SMALL_ANGLE {
         1.0 / 12.0 + theta2 / 720.0 + theta2 * theta2 / 30240.0
     } else {
-        let (s, c) = theta.sin_cos();
-        1.0 / theta2 - (1.0 + c) / (2.0 * theta * s)
+        // (1 + cos) / sin = cot(theta / 2), evaluated without the cancellation of 1 + cos
+        // near pi (which cost 1e-9 relative accuracy at pi - 2e-8).
+        1.0 / theta2 - 1.0 / (2.0 * theta * (0.5 * theta).tan())
     };
     let k = hat(w);
     Matrix3::identity() - k * 0.5 + k * k * b

@@ -10,7 +10,7 @@ use hamnav_lie::{
     so3_left_jacobian, so3_left_jacobian_inv, so3_log, so3_right_jacobian, so3_right_jacobian_inv, vee,
 };
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestRunner};
+use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use rand::SeedableRng;
 
 const CASES: u32 = 512;
@@ -21,7 +21,10 @@ where
     S::Value: std::fmt::Debug,
 {
     let count = std::cell::Cell::new(0usize);
-    let mut runner = TestRunner::new(Config { cases: CASES, ..Config::default() });
+    // A fixed seed: CI runs the same examples every time (a failure reproduces exactly).
+    let config = Config { cases: CASES, failure_persistence: None, ..Config::default() };
+    let rng = TestRng::deterministic_rng(RngAlgorithm::ChaCha);
+    let mut runner = TestRunner::new_with_rng(config, rng);
     let result = runner.run(&strategy, |v| {
         count.set(count.get() + 1);
         law(v)
@@ -121,6 +124,27 @@ fn log_near_pi() {
             Ok(())
         },
     );
+}
+
+#[test]
+fn se3_log_near_pi() {
+    // Rotation angles within 1e-6 of pi (down to the example that once failed, pi - 1.9e-8 with
+    // a 1.4 m translation): exp(log T) must give back the translation to 1e-9 relative.
+    check(
+        "se3 exp(log T) = T near pi",
+        (vec3(3.0), vec3(1.0).prop_filter("nonzero", |v| v.norm() > 1e-3), 0.0..1e-6f64),
+        |(rho, axis, d)| {
+            let phi = axis.normalize() * (PI - d);
+            let t = se3_exp(&Vector6::new(rho.x, rho.y, rho.z, phi.x, phi.y, phi.z));
+            let back = se3_exp(&se3_log(&t));
+            prop_assert!((back.rotation - t.rotation).amax() < 1e-12);
+            prop_assert!((back.translation - t.translation).norm() < 1e-9 * (1.0 + t.translation.norm()));
+            Ok(())
+        },
+    );
+    let t = se3_exp(&Vector6::new(-1.3940046517576663, 0.0, 0.0, 0.0, 0.0, 3.141592634937925));
+    let back = se3_exp(&se3_log(&t));
+    assert!((back.translation - t.translation).norm() < 1e-9 * (1.0 + t.translation.norm()));
 }
 
 #[test]
