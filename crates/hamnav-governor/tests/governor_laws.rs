@@ -10,7 +10,7 @@ use hamnav_governor::{
 use hamnav_lie::is_rotation;
 use nalgebra::{Matrix3, Point3, Vector3};
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestRunner};
+use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
 fn point() -> impl Strategy<Value = Point3<f64>> {
     (-5.0..5.0f64, -5.0..5.0f64, -5.0..5.0f64).prop_map(|(x, y, z)| Point3::new(x, y, z))
@@ -22,7 +22,9 @@ fn polyline() -> impl Strategy<Value = Vec<Point3<f64>>> {
 
 fn run<S: Strategy>(cases: u32, strategy: S, test: impl Fn(S::Value) -> Result<(), TestCaseError>) {
     let ran = Cell::new(0u32);
-    let mut runner = TestRunner::new(Config { cases, failure_persistence: None, ..Config::default() });
+    // A fixed seed: CI runs the same examples every time (a failure reproduces exactly).
+    let config = Config { cases, failure_persistence: None, ..Config::default() };
+    let mut runner = TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha));
     let result = runner.run(&strategy, |v| {
         ran.set(ran.get() + 1);
         test(v)

@@ -11,11 +11,13 @@ use hamnav_governor::{
 use nalgebra::Point3;
 use pathfinding::prelude::dijkstra;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestRunner};
+use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
 fn run<S: Strategy>(cases: u32, strategy: S, test: impl Fn(S::Value) -> Result<(), TestCaseError>) {
     let ran = Cell::new(0u32);
-    let mut runner = TestRunner::new(Config { cases, failure_persistence: None, ..Config::default() });
+    // A fixed seed: CI runs the same examples every time (a failure reproduces exactly).
+    let config = Config { cases, failure_persistence: None, ..Config::default() };
+    let mut runner = TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha));
     if let Err(e) = runner.run(&strategy, |v| {
         ran.set(ran.get() + 1);
         test(v)
