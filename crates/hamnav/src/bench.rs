@@ -12,7 +12,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use hamnav_hamiltonian::{
-    Dataset, LossEvaluator, NeuralHamiltonian, Precision, matmul_flops, matmul_peak_gflops,
+    Dataset, GradientMethod, LossEvaluator, NeuralHamiltonian, Precision, TrainConfig, matmul_flops,
+    matmul_peak_gflops,
 };
 
 use crate::train::{DEFAULT_DATA, find_upwards, read_config};
@@ -157,6 +158,9 @@ fn bench_train(args: &Args) -> Result<()> {
                 per_cpu.map_or("-".to_string(), |g| format!("{:.0}%", 100.0 * g / p1)),
             );
         }
+        if t.lm.is_some() {
+            lm_products(args, path, &config, &data)?;
+        }
     }
     println!(
         "reference (PyTorch, f64, paper sizes, adjoint): 8.5 s/iteration on this kind of machine; target <= 1.7 s/iteration"
@@ -166,6 +170,45 @@ fn bench_train(args: &Args) -> Result<()> {
          approaches CPU s/iter / threads; a load average above {} means other processes share the cores. \
          GFLOP/CPU-s is the engine's product rate per busy core, against the one-core product peak",
         threads, threads
+    );
+    Ok(())
+}
+
+/// Times the Gauss-Newton products of a configuration with a Levenberg-Marquardt phase: one
+/// `J^T J` and `J^T r` over the whole dataset, the cost of one step of that phase (the damped
+/// solves and trial losses come on top).
+fn lm_products(args: &Args, path: &std::path::Path, config: &TrainConfig, data: &Dataset) -> Result<()> {
+    let t = &config.training;
+    let model = NeuralHamiltonian::new(&config.model, config.seed)?;
+    let mut ev = LossEvaluator::new(
+        &config.model,
+        data,
+        t.substeps,
+        Some(GradientMethod::Backprop),
+        Precision::F64,
+        t.threads,
+        t.chunk_windows,
+    )?;
+    let p = model.num_params();
+    let (mut jtj, mut jtr) = (vec![0.0; p * p], vec![0.0; p]);
+    ev.gauss_newton(&model, &mut jtj, &mut jtr).context("Gauss-Newton products need f64 back-propagation")?;
+    let cpu0 = process_cpu_s();
+    let start = Instant::now();
+    let mut n = 0;
+    while n < args.iterations || start.elapsed().as_secs_f64() < args.min_time_s {
+        ev.gauss_newton(&model, &mut jtj, &mut jtr);
+        n += 1;
+    }
+    let s = start.elapsed().as_secs_f64() / n as f64;
+    let cpu = match (cpu0, process_cpu_s()) {
+        (Some(a), Some(b)) if b > a => format!("{:.3}", (b - a) / n as f64),
+        _ => "-".to_string(),
+    };
+    let rows = 12 * data.len() * data.steps();
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("?");
+    println!(
+        "{name}: Levenberg-Marquardt products J^T J and J^T r ({rows} residuals x {p} params) in {s:.4} s \
+         ({cpu} CPU s) per step"
     );
     Ok(())
 }
