@@ -349,6 +349,10 @@ pub struct LossRecord {
     /// Damping `lambda` of the Levenberg-Marquardt step that followed (None for Adam).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub damping: Option<f64>,
+    /// The objective the Levenberg-Marquardt step decreases at those parameters: the training
+    /// loss plus `lm.l2 |w|^2` (None for Adam).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub objective: Option<f64>,
 }
 
 /// The outcome of one iteration.
@@ -881,6 +885,7 @@ impl Trainer {
             test_loss,
             learning_rate: lr,
             damping: None,
+            objective: None,
         });
         let decay = self.config.training.weight_decay;
         self.adam.step_decayed(self.model.params_mut(), &self.grad, lr, decay, &self.decay_mask);
@@ -899,9 +904,10 @@ impl Trainer {
         let p = self.model.num_params();
         let mut jtj = vec![0.0; p * p];
         let mut jtr = vec![0.0; p];
-        let Some(mut loss) = gn.gauss_newton(&self.model, &mut jtj, &mut jtr) else {
+        let Some(data_loss) = gn.gauss_newton(&self.model, &mut jtj, &mut jtr) else {
             return self.adam_step();
         };
+        let mut loss = data_loss;
         // The ridge on the network weights: residuals sqrt(l2) w, so `l2 |w|^2` in the
         // objective, `l2 w` in `J^T r` and `l2` on the diagonal of `J^T J`.
         let ridge = |model: &NeuralHamiltonian, mask: &[bool]| -> f64 {
@@ -924,10 +930,11 @@ impl Trainer {
         let test_loss = Some(self.test_loss());
         self.history.push(LossRecord {
             iteration: self.iteration,
-            train_loss: loss,
+            train_loss: data_loss,
             test_loss,
             learning_rate: 0.0,
             damping: Some(state.damping),
+            objective: Some(loss),
         });
         let system = DampedSystem::new(&jtj, p);
         let Some(gn) = self.gn.as_mut() else { return self.adam_step() };
@@ -957,7 +964,7 @@ impl Trainer {
         }
         self.lm = Some(state);
         self.iteration += 1;
-        StepOutcome::Updated { train_loss: loss }
+        StepOutcome::Updated { train_loss: data_loss }
     }
 
     /// Records the losses at the final parameters (after the last update).
@@ -970,6 +977,7 @@ impl Trainer {
             test_loss,
             learning_rate: self.config.learning_rate(self.iteration),
             damping: None,
+            objective: None,
         };
         if self.history.last().map(|r| r.iteration) == Some(self.iteration) {
             self.history.pop();

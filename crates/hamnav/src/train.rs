@@ -361,11 +361,18 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
 
 /// Writes `loss_log.csv` (atomically).
 pub fn write_loss_log(dir: &Path, history: &[LossRecord]) -> Result<()> {
-    let mut s = String::from("iteration,train_loss,test_loss,learning_rate,lm_damping\n");
+    let mut s = String::from("iteration,train_loss,test_loss,learning_rate,lm_damping,lm_objective\n");
+    let opt = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:e}"));
     for r in history {
-        let t = r.test_loss.map_or(String::new(), |t| format!("{t:e}"));
-        let d = r.damping.map_or(String::new(), |d| format!("{d:e}"));
-        s.push_str(&format!("{},{:e},{},{:e},{}\n", r.iteration, r.train_loss, t, r.learning_rate, d));
+        s.push_str(&format!(
+            "{},{:e},{},{:e},{},{}\n",
+            r.iteration,
+            r.train_loss,
+            opt(r.test_loss),
+            r.learning_rate,
+            opt(r.damping),
+            opt(r.objective)
+        ));
     }
     write_atomic(&dir.join("loss_log.csv"), s.as_bytes())?;
     Ok(())

@@ -206,11 +206,13 @@ fn a_run_resumed_inside_the_levenberg_marquardt_phase_equals_an_uninterrupted_on
     let RunOutcome::Finished(m) = run_training(&full, &no_stop()).unwrap() else { panic!("not finished") };
     assert!(m.iterations > 3 && m.iterations <= 7, "{}", m.iterations);
     let full_ckpt = load_checkpoint(dir.join("full")).unwrap();
-    // Every Levenberg-Marquardt step decreases the training loss (or ends the phase).
+    // Every Levenberg-Marquardt step decreases its objective (the loss plus the ridge), or
+    // ends the phase.
     let lm: Vec<_> = full_ckpt.meta.history.iter().filter(|r| r.damping.is_some()).collect();
     assert!(!lm.is_empty());
     for pair in lm.windows(2) {
-        assert!(pair[1].train_loss < pair[0].train_loss, "{pair:?}");
+        let (a, b) = (pair[0].objective.unwrap(), pair[1].objective.unwrap());
+        assert!(b < a && a >= pair[0].train_loss, "{pair:?}");
     }
     let part = Args { stop_after: Some(2), ..args.clone() };
     assert_eq!(run_training(&part, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 2 });
