@@ -199,15 +199,20 @@ fn ranges(panel: &Panel) -> ((f64, f64), (f64, f64)) {
 }
 
 macro_rules! draw_with {
-    ($area:expr, $panel:expr, $xr:expr, $yr:expr) => {{
+    ($area:expr, $panel:expr, $xr:expr, $yr:expr, $panel_x_span:expr, $panel_y_span:expr) => {{
         let mut chart = ChartBuilder::on($area)
             .caption(&$panel.title, ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(38)
             .y_label_area_size(72)
             .build_cartesian_2d($xr, $yr)?;
+        let (x_span, y_span, log_y) = ($panel_x_span, $panel_y_span, $panel.log_y);
+        let x_fmt = move |v: &f64| tick_label(*v, x_span);
+        let y_fmt = move |v: &f64| if log_y { log_tick_label(*v) } else { tick_label(*v, y_span) };
         chart
             .configure_mesh()
+            .x_label_formatter(&x_fmt)
+            .y_label_formatter(&y_fmt)
             .x_desc(&$panel.x_label)
             .y_desc(&$panel.y_label)
             .label_style(("sans-serif", 13))
@@ -248,21 +253,80 @@ macro_rules! draw_with {
     }};
 }
 
+/// A tick label with as many decimals as an axis of extent `span` needs to tell its ticks
+/// apart (about a tenth of the span), in scientific notation for very large or small values.
+fn tick_label(v: f64, span: f64) -> String {
+    let step = (span / 10.0).abs();
+    if v == 0.0 || !v.is_finite() || !(step > 0.0 && step.is_finite()) {
+        return if v == 0.0 { "0".into() } else { format!("{v}") };
+    }
+    let a = v.abs();
+    if !(1e-3..1e5).contains(&a) {
+        // Significant digits to resolve `step` at the magnitude of `v`.
+        let digits = ((a / step).log10().ceil() as i64).clamp(1, 12) as usize;
+        return trim_exponent(&format!("{:.*e}", digits - 1, v));
+    }
+    let decimals = (-step.log10()).ceil().clamp(0.0, 12.0) as usize;
+    format!("{v:.decimals$}")
+}
+
+/// A tick label on a logarithmic axis: two significant digits at most, e.g. `1e-4`, `2.5e-3`.
+fn log_tick_label(v: f64) -> String {
+    if !(v.is_finite() && v > 0.0) {
+        return format!("{v}");
+    }
+    if (1e-2..1e4).contains(&v) {
+        let decimals = (1.0 - v.log10().floor()).max(0.0) as usize;
+        let text = format!("{v:.decimals$}");
+        return if text.contains('.') {
+            text.trim_end_matches('0').trim_end_matches('.').into()
+        } else {
+            text
+        };
+    }
+    trim_exponent(&format!("{v:.1e}"))
+}
+
+/// `1.0e-4` -> `1e-4`, `2.50e3` -> `2.5e3`.
+fn trim_exponent(text: &str) -> String {
+    match text.split_once('e') {
+        Some((mantissa, exponent)) if mantissa.contains('.') => {
+            format!("{}e{exponent}", mantissa.trim_end_matches('0').trim_end_matches('.'))
+        }
+        _ => text.into(),
+    }
+}
+
 fn draw_panel<DB: DrawingBackend>(
     panel: &Panel,
     area: &DrawingArea<DB, Shift>,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let ((x0, x1), (y0, y1)) = ranges(panel);
     if panel.log_y {
-        draw_with!(area, panel, x0..x1, (y0..y1).log_scale());
+        draw_with!(area, panel, x0..x1, (y0..y1).log_scale(), x1 - x0, y1 - y0);
     } else {
-        draw_with!(area, panel, x0..x1, y0..y1);
+        draw_with!(area, panel, x0..x1, y0..y1, x1 - x0, y1 - y0);
     }
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn tick_labels_tell_close_ticks_apart_and_stay_short() {
+        use super::{log_tick_label, tick_label};
+        // An axis spanning 1.00000 .. 1.00004 (the learned B's diagonal): distinct labels.
+        let labels: Vec<String> = (0..5).map(|k| tick_label(1.0 + 1e-5 * k as f64, 4e-5)).collect();
+        assert_eq!(labels, ["1.000000", "1.000010", "1.000020", "1.000030", "1.000040"]);
+        assert_eq!(tick_label(20.0, 100.0), "20");
+        assert_eq!(tick_label(0.25, 0.5), "0.25");
+        assert_eq!(tick_label(2.0e-5, 1e-4), "2e-5");
+        assert_eq!(log_tick_label(9.99999999e-5), "1e-4");
+        assert_eq!(log_tick_label(0.5), "0.5");
+        assert_eq!(log_tick_label(100.0), "100");
+        assert_eq!(log_tick_label(2.5e-7), "2.5e-7");
+    }
+
     use super::*;
 
     #[test]
