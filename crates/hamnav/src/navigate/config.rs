@@ -142,13 +142,21 @@ pub struct MapSection {
     /// voxel seen only from far away costs a large error; the current scan covers far surfaces
     /// anyway, and fewer marked voxels keep the mapping cheap.
     pub max_hit_range_m: Option<f64>,
-    /// Planning inflation beyond the robot radius, metres.
+    /// Planning inflation beyond the robot radius, metres [default: 0.4]. The path must keep
+    /// more room than the conservative `dbar` gives away (voxel boxes, the sample-spacing
+    /// error), or `Delta E` stays near zero along it and the governor crawls: with 0.2 m voxels
+    /// and an 8 x 90 LiDAR a 0.15 m margin stalled a 5 m flight past a pillar, 0.4 m reached
+    /// the goal in 15 s.
     pub inflation_margin_m: f64,
     /// Mapping and planning bounds [default: the world's bounds grown by `bounds_margin_m`].
     pub bounds: Option<Aabb>,
     /// Growth of the world's bounds when `bounds` is not given, metres.
     pub bounds_margin_m: f64,
 }
+
+/// The app's default planning inflation beyond the robot radius (see
+/// [`MapSection::inflation_margin_m`]).
+pub const DEFAULT_INFLATION_MARGIN_M: f64 = 0.4;
 
 impl Default for MapSection {
     fn default() -> Self {
@@ -162,7 +170,7 @@ impl Default for MapSection {
             occupied_threshold: m.occupied_threshold,
             no_return_clear_range_m: m.no_return_clear_range_m,
             max_hit_range_m: None,
-            inflation_margin_m: m.inflation_margin_m,
+            inflation_margin_m: DEFAULT_INFLATION_MARGIN_M,
             bounds: None,
             bounds_margin_m: 1.0,
         }
