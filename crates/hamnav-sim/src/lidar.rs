@@ -1,8 +1,11 @@
 //! A spinning multi-beam LiDAR: the point clouds `P(t) = {y_i(t)}` of the paper's section 5.
 //!
 //! The default is a VLP-16: 16 beams evenly spread over +-15 degrees of elevation, 360 azimuths
-//! (1 degree), 10 Hz, range `beta = 30 m` (the paper's sensing range in eq. (dyO)). Each ray is
-//! cast against the world's BVH; a scan is taken at one instant (no motion distortion). Ranges
+//! (1 degree), 10 Hz, range `beta = 30 m` (the paper's sensing range in eq. (dyO)). In worlds of
+//! analytic obstacles the whole ray grid is cast at once, obstacle by obstacle, nearest first,
+//! each against the rays of its angular footprint (exactly the ranges of a cast of every ray
+//! against every obstacle); with meshes, rays go in packets through the world's BVH. A scan
+//! is taken at one instant (no motion distortion). Ranges
 //! can carry seeded Gaussian noise and returns can drop out. The scan's points are all that
 //! the navigator learns of the world; rays with no return tell it where space is free up to
 //! the range, and the angular resolution bounds how far an obstacle can hide between rays.
@@ -13,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::world::{World, rotation_from_rpy};
+use crate::world::{GridScratch, RayGrid, World, rotation_from_rpy};
 
 /// The sensor's pose on the robot: `body_from_sensor`. The sensor's x axis is azimuth 0,
 /// its z axis the spin axis (elevation 90 degrees).
@@ -247,7 +250,16 @@ pub struct Lidar {
     config: LidarConfig,
     body_from_sensor: Pose,
     directions: Vec<Vector3<f64>>,
+    /// Beam elevations (ascending), first azimuth and azimuth step of the ray grid, radians.
+    elevations_rad: Vec<f64>,
+    azimuth_start_rad: f64,
+    azimuth_step_rad: f64,
     rng: ChaCha8Rng,
+    /// Reused buffers of a whole-grid cast: world directions, closest hits, hit flags.
+    world_directions: Vec<Vector3<f64>>,
+    best: Vec<f64>,
+    found: Vec<bool>,
+    scratch: GridScratch,
 }
 
 impl Lidar {
@@ -276,11 +288,21 @@ impl Lidar {
                 directions.push(Vector3::new(ce * ca, ce * sa, se));
             }
         }
+        let rays = directions.len();
+        let mut scratch = GridScratch::default();
+        scratch.reserve(4096, rays);
         Ok(Lidar {
             body_from_sensor: config.mount.body_from_sensor(),
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             config,
             directions,
+            elevations_rad: elevations,
+            azimuth_start_rad: start,
+            azimuth_step_rad: step,
+            world_directions: Vec::with_capacity(rays),
+            best: Vec::with_capacity(rays),
+            found: Vec::with_capacity(rays),
+            scratch,
         })
     }
 
@@ -318,6 +340,44 @@ impl Lidar {
         scan.range_m = range;
         scan.horizontal_resolution_rad = self.config.horizontal_resolution_rad();
         scan.vertical_resolution_rad = self.config.vertical_resolution_rad();
+        // The whole grid at once (worlds of analytic obstacles), else packets of rays.
+        self.world_directions.clear();
+        self.world_directions.extend(self.directions.iter().map(|d| rot * d));
+        let grid = RayGrid {
+            elevations_rad: &self.elevations_rad,
+            azimuth_start_rad: self.azimuth_start_rad,
+            azimuth_step_rad: self.azimuth_step_rad,
+            azimuths: self.config.azimuths,
+        };
+        if world.cast_grid(
+            &origin,
+            &rot,
+            &grid,
+            &self.world_directions,
+            range,
+            &mut self.best,
+            &mut self.found,
+            &mut self.scratch,
+        ) {
+            for (k, dir) in self.world_directions.iter().enumerate() {
+                if self.found[k] {
+                    let t = self.best[k];
+                    if dropout > 0.0 && self.rng.random::<f64>() < dropout {
+                        scan.dropped += 1;
+                        continue;
+                    }
+                    let t = if noise > 0.0 {
+                        (t + noise * standard_normal(&mut self.rng)).clamp(0.0, range)
+                    } else {
+                        t
+                    };
+                    scan.points.push(Point3::from(origin + dir * t));
+                } else {
+                    scan.no_return_directions.push(*dir);
+                }
+            }
+            return;
+        }
         for row in self.directions.chunks(self.config.azimuths) {
             for packet in row.chunks(PACKET) {
                 // Rotate into the world; a short last packet repeats its last ray.

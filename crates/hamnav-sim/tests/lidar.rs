@@ -266,3 +266,141 @@ fn bad_lidar_configs_are_rejected_with_the_field() {
     assert_eq!((c.beams, c.range_m, c.azimuths), (32, 50.0, 360));
     assert!(toml::from_str::<LidarConfig>("beam = 32").is_err());
 }
+
+/// The scan a cast of every ray against every obstacle (no culling, no BVH) gives, in the
+/// order `scan_into` lists it: the reference of the whole-grid cast, compared bit for bit.
+fn brute_force_scan(
+    world: &World,
+    lidar: &Lidar,
+    world_from_body: &Pose,
+) -> (Vec<Point3<f64>>, Vec<Vector3<f64>>) {
+    let world_from_sensor = world_from_body.compose(&lidar.config().mount.body_from_sensor());
+    let o = Point3::from(world_from_sensor.translation);
+    let (mut points, mut misses) = (Vec::new(), Vec::new());
+    for d in lidar.ray_directions() {
+        let d = world_from_sensor.rotation * d;
+        match brute_force_cast_ray(world, &o, &d, lidar.config().range_m) {
+            Some(t) => points.push(Point3::from(o.coords + d * t)),
+            None => misses.push(d),
+        }
+    }
+    (points, misses)
+}
+
+/// A random world of every primitive shape (turned, some long and thin, some large) around
+/// the origin, over a ground plane.
+fn random_world(rng: &mut impl rand::Rng) -> World {
+    let mut primitives = Vec::new();
+    for k in 0..60 {
+        let position_m = Point3::new(
+            rng.random_range(-25.0..25.0),
+            rng.random_range(-25.0..25.0),
+            rng.random_range(-2.0..8.0),
+        );
+        let rpy_rad = Vector3::new(
+            rng.random_range(-3.2..3.2),
+            rng.random_range(-1.6..1.6),
+            rng.random_range(-3.2..3.2),
+        );
+        let radius_m = rng.random_range(0.05..2.0);
+        let length_m = rng.random_range(0.1..12.0);
+        primitives.push(match k % 5 {
+            0 => Primitive::Sphere { position_m, radius_m },
+            1 => Primitive::Box {
+                position_m,
+                rpy_rad,
+                size_m: Vector3::new(
+                    rng.random_range(0.05..15.0),
+                    rng.random_range(0.05..3.0),
+                    rng.random_range(0.05..6.0),
+                ),
+            },
+            2 => Primitive::Cylinder { position_m, rpy_rad, radius_m, length_m },
+            3 => Primitive::Capsule { position_m, rpy_rad, radius_m, length_m },
+            _ => Primitive::Cone { position_m, rpy_rad, radius_m, length_m },
+        });
+    }
+    World::new(Some(-3.0), primitives, Vec::new(), None).expect("random world")
+}
+
+#[test]
+fn whole_scans_equal_a_brute_force_cast_bit_for_bit() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let forest = World::forest(&ForestConfig::default()).expect("forest");
+    let cluttered = World::cluttered(&ClutteredConfig::default()).expect("cluttered");
+    let configs = [
+        LidarConfig::default(),
+        // A coarse, wide, tilted sensor with a partial field of view and a long range.
+        LidarConfig {
+            beams: 7,
+            azimuths: 97,
+            horizontal_fov_rad: 200f64.to_radians(),
+            elevation_min_rad: -80f64.to_radians(),
+            elevation_max_rad: 85f64.to_radians(),
+            range_m: 60.0,
+            mount: SensorMount {
+                translation_m: Vector3::new(0.1, -0.05, 0.2),
+                rpy_rad: Vector3::new(0.3, -0.7, 1.0),
+            },
+            ..LidarConfig::default()
+        },
+        // Straight up and down, one azimuth; one beam.
+        LidarConfig {
+            beams: 3,
+            azimuths: 1,
+            horizontal_fov_rad: 1.0,
+            elevation_min_rad: -std::f64::consts::FRAC_PI_2,
+            elevation_max_rad: std::f64::consts::FRAC_PI_2,
+            ..LidarConfig::default()
+        },
+        LidarConfig { beams: 1, azimuths: 720, range_m: 10.0, ..LidarConfig::default() },
+    ];
+    let mut scan = Scan::default();
+    let mut compared = 0;
+    for (c, config) in configs.iter().enumerate() {
+        let mut lidar = Lidar::new(config.clone()).expect("lidar");
+        let scans = if c == 0 { 6 } else { 4 };
+        for _ in 0..scans {
+            let mut cases = Vec::new();
+            for world in [&forest, &cluttered] {
+                let b = world.bounds();
+                let at = pose(
+                    rng.random_range(b.min_m.x..b.max_m.x),
+                    rng.random_range(b.min_m.y..b.max_m.y),
+                    rng.random_range(0.3..4.0),
+                    rng.random_range(-0.5..0.5),
+                    rng.random_range(-0.5..0.5),
+                    rng.random_range(-3.2..3.2),
+                );
+                cases.push((world.clone(), at));
+            }
+            let at = pose(
+                rng.random_range(-10.0..10.0),
+                rng.random_range(-10.0..10.0),
+                rng.random_range(-1.0..5.0),
+                rng.random_range(-3.2..3.2),
+                rng.random_range(-1.6..1.6),
+                rng.random_range(-3.2..3.2),
+            );
+            cases.push((random_world(&mut rng), at));
+            for (world, at) in &cases {
+                lidar.scan_into(world, at, 0.0, &mut scan);
+                let (points, misses) = brute_force_scan(world, &lidar, at);
+                let same = scan.points == points && scan.no_return_directions == misses;
+                if !same {
+                    let first = scan.points.iter().zip(&points).position(|(a, b)| a != b);
+                    let p = first.map(|i| (scan.points[i], points[i]));
+                    panic!(
+                        "{} at {at:?}, config {c}: {} vs {} returns; first differing: {p:?}",
+                        world.description(),
+                        scan.points.len(),
+                        points.len()
+                    );
+                }
+                compared += points.len() + misses.len();
+            }
+        }
+    }
+    assert!(compared > 100_000, "{compared}");
+}

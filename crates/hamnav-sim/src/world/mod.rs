@@ -9,6 +9,7 @@
 mod bvh;
 mod cluttered;
 mod forest;
+mod grid;
 mod mesh;
 mod primitive;
 
@@ -25,6 +26,7 @@ use mesh::Triangle;
 pub use primitive::{Primitive, TriangleMesh, rotation_from_rpy};
 
 use bvh::Bvh;
+pub(crate) use grid::{GridScratch, RayGrid};
 use primitive::Solid;
 
 /// An axis-aligned box, metres.
@@ -248,6 +250,9 @@ pub struct World {
     triangles: Vec<Triangle>,
     /// Ray casts: items `0..solids.len()` are the solids, the rest the triangles.
     ray_bvh: Bvh,
+    /// Whole-scan casts: balls covering each solid (see `grid`).
+    covers: Vec<grid::Cover>,
+    pieces: Vec<grid::Piece>,
     /// Distances: items `0..solids.len()` are the solids, the rest whole meshes (their own
     /// parry BVH finds the nearest triangle and tells inside from outside).
     distance_bvh: Bvh,
@@ -306,6 +311,7 @@ impl World {
             .chain(triangles.iter().map(|t| to_box(&t.aabb())))
             .collect();
         let ray_bvh = Bvh::new(&ray_boxes);
+        let (covers, pieces) = grid::covers(&solids);
         let bounds = bounds.unwrap_or_else(|| {
             let mut lo = Vector3::repeat(f64::INFINITY);
             let mut hi = Vector3::repeat(f64::NEG_INFINITY);
@@ -339,6 +345,8 @@ impl World {
             meshes,
             triangles,
             ray_bvh,
+            covers,
+            pieces,
             distance_bvh,
             bounds,
         })
@@ -529,6 +537,49 @@ impl World {
             }
         });
         std::array::from_fn(|r| (found[r] || ground_hit[r]).then_some(best[r]))
+    }
+
+    /// Casts a LiDAR's whole ray grid from `o` (see `grid`): `dirs` are the rays in the
+    /// world frame, `rot` turns the grid's frame into the world. `hits[k]` is ray `k`'s
+    /// first hit before `max_t`, as [`World::cast_ray`]. Returns `false`, touching nothing,
+    /// for worlds with meshes (their triangles are cast by packets).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn cast_grid(
+        &self,
+        o: &Vector3<f64>,
+        rot: &nalgebra::Matrix3<f64>,
+        grid: &RayGrid<'_>,
+        dirs: &[Vector3<f64>],
+        max_t: f64,
+        best: &mut Vec<f64>,
+        found: &mut Vec<bool>,
+        scratch: &mut GridScratch,
+    ) -> bool {
+        if !self.triangles.is_empty() {
+            return false;
+        }
+        best.clear();
+        found.clear();
+        best.resize(dirs.len(), max_t);
+        found.resize(dirs.len(), false);
+        if let Some(g) = self.ground_z_m {
+            if o.z <= g {
+                best.fill(0.0);
+                found.fill(true);
+                return true;
+            }
+            for (k, d) in dirs.iter().enumerate() {
+                if d.z < 0.0 {
+                    let t = (g - o.z) / d.z;
+                    if t < best[k] {
+                        best[k] = t;
+                        found[k] = true;
+                    }
+                }
+            }
+        }
+        grid::cast_grid(&self.solids, &self.covers, &self.pieces, o, rot, grid, dirs, best, found, scratch);
+        true
     }
 
     /// The signed distance from `point` to the obstacles, metres (see the type's docs): for

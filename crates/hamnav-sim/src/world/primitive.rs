@@ -471,6 +471,35 @@ impl Solid {
         }
     }
 
+    /// A cylinder containing the solid: the points `s + v` with `s` on the segment from `a`
+    /// to `b` and `v` perpendicular to it, `|v| <= r` (a ball of radius `r` if `a == b`).
+    pub(crate) fn bounding_cylinder(&self) -> (Vector3<f64>, Vector3<f64>, f64) {
+        match *self {
+            Solid::Sphere { c, r } => (c, c, r),
+            Solid::Box { c, rot, h, .. } => {
+                let k = if h.x >= h.y && h.x >= h.z {
+                    0
+                } else if h.y >= h.z {
+                    1
+                } else {
+                    2
+                };
+                let axis = rot.column(k) * h[k];
+                let r = (h.norm_squared() - h[k] * h[k]).max(0.0).sqrt();
+                (c - axis, c + axis, r)
+            }
+            Solid::Cylinder { c, u, h, r } => (c - u * h, c + u * h, r),
+            Solid::Capsule { a, b, r } => {
+                // The end caps reach `r` beyond the segment's ends.
+                let ab = b - a;
+                let len = ab.norm();
+                let e = if len > 0.0 { ab / len } else { Vector3::z() };
+                (a - e * r, b + e * r, r)
+            }
+            Solid::Cone { b, u, h, r } => (b, b + u * h, r),
+        }
+    }
+
     /// Axis-aligned bounding box.
     pub(crate) fn aabb(&self) -> (Vector3<f64>, Vector3<f64>) {
         match *self {
