@@ -160,9 +160,9 @@ pub(crate) fn cast_grid(
                     for (k, shift) in [-tau, 0.0, tau].into_iter().enumerate() {
                         let a = (azimuth - spread + shift - grid.azimuth_start_rad) / grid.azimuth_step_rad;
                         let b = (azimuth + spread + shift - grid.azimuth_start_rad) / grid.azimuth_step_rad;
-                        // One extra column each side: the cone test below is the exact cut.
-                        let j0 = (a.floor() - 1.0).max(0.0);
-                        let j1 = (b.ceil() + 2.0).min(n_az as f64);
+                        // The columns in [a, b] (the padded spread covers the rounding).
+                        let j0 = a.ceil().max(0.0);
+                        let j1 = (b.floor() + 1.0).min(n_az as f64);
                         if j0 < j1 {
                             out[k] = (j0 as usize, j1 as usize);
                         }
@@ -185,7 +185,7 @@ pub(crate) fn cast_grid(
                             continue;
                         }
                         scratch.stamp[k] = id;
-                        if let Some(t) = solid.cast_ray(o, d, best[k]) {
+                        if let Some(t) = solid.cast_ray_inlined(o, d, best[k]) {
                             best[k] = t;
                             found[k] = true;
                         }

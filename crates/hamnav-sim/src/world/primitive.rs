@@ -529,6 +529,13 @@ impl Solid {
     /// code elsewhere in the crate.
     #[inline(never)]
     pub(crate) fn cast_ray(&self, o: &Vector3<f64>, d: &Vector3<f64>, max_t: f64) -> Option<f64> {
+        self.cast_ray_inlined(o, d, max_t)
+    }
+
+    /// [`Solid::cast_ray`], inlined (for the whole-grid cast, whose loop over one obstacle's
+    /// rays keeps the match's branch predictable).
+    #[inline(always)]
+    pub(crate) fn cast_ray_inlined(&self, o: &Vector3<f64>, d: &Vector3<f64>, max_t: f64) -> Option<f64> {
         match self {
             Solid::Sphere { c, r } => sphere_ray(c, *r, o, d, max_t),
             Solid::Box { c, rot, h, aligned } => {
