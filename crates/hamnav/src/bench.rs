@@ -92,6 +92,16 @@ fn bench_train(args: &Args) -> Result<()> {
         "matmul peak (faer, 1024^3, best of 5; on {threads} threads the better of the measured product and {threads} x one thread): \
          f64 {peak1:.1} GFLOP/s on 1 thread, {peak:.1} GFLOP/s on {threads} threads; f32 {peak32:.1} GFLOP/s on {threads} threads"
     );
+    // Every core running its own one-thread product at the same time: what the cores deliver
+    // together when all are busy (shared caches, memory and the host's scheduling included),
+    // which the one-thread peak times the threads can overstate.
+    let concurrent = concurrent_peak_gflops(threads, false);
+    let concurrent32 = concurrent_peak_gflops(threads, true);
+    println!(
+        "matmul peak with all {threads} cores busy at once (one 1024^3 product per core, summed): f64 {concurrent:.1} GFLOP/s \
+         ({:.1} per core), f32 {concurrent32:.1} GFLOP/s",
+        concurrent / threads as f64
+    );
     println!(
         "{:<34} {:>9} {:>8} {:>11} {:>12} {:>10} {:>9} {:>8} {:>12} {:>13}",
         "config",
@@ -157,6 +167,15 @@ fn bench_train(args: &Args) -> Result<()> {
                 per_cpu.map_or("-".to_string(), |g| format!("{g:.1}")),
                 per_cpu.map_or("-".to_string(), |g| format!("{:.0}%", 100.0 * g / p1)),
             );
+            let busy = if precision == Precision::F32 { concurrent32 } else { concurrent };
+            if busy > 0.0 && t.threads == threads {
+                println!(
+                    "{:<34} the products alone need {:.3} s/iteration at the all-cores-busy peak ({:.0}% of it achieved)",
+                    "",
+                    flops / busy / 1e9,
+                    100.0 * achieved / busy
+                );
+            }
         }
         if t.lm.is_some() {
             lm_products(args, path, &config, &data)?;
@@ -177,6 +196,15 @@ fn bench_train(args: &Args) -> Result<()> {
 /// Times the Gauss-Newton products of a configuration with a Levenberg-Marquardt phase: one
 /// `J^T J` and `J^T r` over the whole dataset, the cost of one step of that phase (the damped
 /// solves and trial losses come on top).
+/// The summed rate of `threads` one-thread products running at the same time.
+fn concurrent_peak_gflops(threads: usize, f32_: bool) -> f64 {
+    std::thread::scope(|scope| {
+        let handles: Vec<_> =
+            (0..threads).map(|_| scope.spawn(move || matmul_peak_gflops(1024, 1, f32_, 5))).collect();
+        handles.into_iter().map(|h| h.join().unwrap_or(0.0)).sum()
+    })
+}
+
 fn lm_products(args: &Args, path: &std::path::Path, config: &TrainConfig, data: &Dataset) -> Result<()> {
     let t = &config.training;
     let model = NeuralHamiltonian::new(&config.model, config.seed)?;
