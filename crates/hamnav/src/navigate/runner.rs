@@ -751,56 +751,32 @@ pub fn run_scenario<M: HamiltonianModel>(
         }
         prev_dbar = dbar;
 
-        // Termination checks.
+        // Termination checks: the run ends with one last sample at the held reference.
         let to_goal = (p - goal).norm();
-        if to_goal <= config.goal.position_tolerance_m && speed <= config.goal.velocity_tolerance_m_s {
-            status = NavigationStatus::Reached;
+        let ending = if to_goal <= config.goal.position_tolerance_m
+            && speed <= config.goal.velocity_tolerance_m_s
+        {
             time_to_goal = Some(t_s);
-            message = format!("reached the goal in {t_s:.2} s ({to_goal:.3} m from it at {speed:.3} m/s)");
-            samples.push(sample(
-                t_s,
-                &x,
-                speed,
-                &governor,
-                &g,
-                0.0,
-                dbar,
-                &out,
-                k_p,
-                d_now,
-                GovernorStatus::PathEndInReach,
-                true,
-            ));
-            break;
-        }
-        if k >= max_steps {
-            status = NavigationStatus::Timeout;
-            message = format!("timeout after {t_s:.1} s, {to_goal:.2} m from the goal");
-            samples.push(sample(
-                t_s,
-                &x,
-                speed,
-                &governor,
-                &g,
-                0.0,
-                dbar,
-                &out,
-                k_p,
-                d_now,
-                GovernorStatus::HoldingNoPath,
-                false,
-            ));
-            break;
-        }
-        if let Some(since) = no_path_since
+            let text = format!("reached the goal in {t_s:.2} s ({to_goal:.3} m from it at {speed:.3} m/s)");
+            Some((NavigationStatus::Reached, text, GovernorStatus::PathEndInReach, true))
+        } else if k >= max_steps {
+            let text = format!("timeout after {t_s:.1} s, {to_goal:.2} m from the goal");
+            Some((NavigationStatus::Timeout, text, GovernorStatus::HoldingNoPath, false))
+        } else if let Some(since) = no_path_since
             && t_s - since >= config.run.no_path_timeout_s
         {
-            status = NavigationStatus::NoPath;
-            message = format!(
+            let text = format!(
                 "no path to the goal for {:.1} s (planner: {:?}); stopped safely {to_goal:.2} m from the goal",
                 t_s - since,
                 last_plan_status
             );
+            Some((NavigationStatus::NoPath, text, GovernorStatus::HoldingNoPath, false))
+        } else {
+            None
+        };
+        if let Some((end_status, text, governor_status, accepted)) = ending {
+            status = end_status;
+            message = text;
             samples.push(sample(
                 t_s,
                 &x,
@@ -812,8 +788,8 @@ pub fn run_scenario<M: HamiltonianModel>(
                 &out,
                 k_p,
                 d_now,
-                GovernorStatus::HoldingNoPath,
-                false,
+                governor_status,
+                accepted,
             ));
             break;
         }
