@@ -360,21 +360,8 @@ impl Lidar {
             &mut self.scratch,
         ) {
             for (k, dir) in self.world_directions.iter().enumerate() {
-                if self.found[k] {
-                    let t = self.best[k];
-                    if dropout > 0.0 && self.rng.random::<f64>() < dropout {
-                        scan.dropped += 1;
-                        continue;
-                    }
-                    let t = if noise > 0.0 {
-                        (t + noise * standard_normal(&mut self.rng)).clamp(0.0, range)
-                    } else {
-                        t
-                    };
-                    scan.points.push(Point3::from(origin + dir * t));
-                } else {
-                    scan.no_return_directions.push(*dir);
-                }
+                let hit = self.found[k].then_some(self.best[k]);
+                record(scan, &mut self.rng, &origin, dir, hit, noise, dropout);
             }
             return;
         }
@@ -391,25 +378,34 @@ impl Lidar {
                 let hits = world.cast_packet(&origin, &d, range);
                 for (r, hit) in hits.iter().enumerate().take(packet.len()) {
                     let dir = Vector3::new(d[0][r], d[1][r], d[2][r]);
-                    match *hit {
-                        Some(t) => {
-                            if dropout > 0.0 && self.rng.random::<f64>() < dropout {
-                                scan.dropped += 1;
-                                continue;
-                            }
-                            let t = if noise > 0.0 {
-                                (t + noise * standard_normal(&mut self.rng)).clamp(0.0, range)
-                            } else {
-                                t
-                            };
-                            scan.points.push(Point3::from(origin + dir * t));
-                        }
-                        None => scan.no_return_directions.push(dir),
-                    }
+                    record(scan, &mut self.rng, &origin, &dir, *hit, noise, dropout);
                 }
             }
         }
     }
+}
+
+/// Records one ray of a scan: a return at range `hit` (subject to dropout and range noise,
+/// clamped to `[0, scan.range_m]`), or a no-return direction.
+fn record(
+    scan: &mut Scan,
+    rng: &mut ChaCha8Rng,
+    origin: &Vector3<f64>,
+    dir: &Vector3<f64>,
+    hit: Option<f64>,
+    noise: f64,
+    dropout: f64,
+) {
+    let Some(t) = hit else {
+        scan.no_return_directions.push(*dir);
+        return;
+    };
+    if dropout > 0.0 && rng.random::<f64>() < dropout {
+        scan.dropped += 1;
+        return;
+    }
+    let t = if noise > 0.0 { (t + noise * standard_normal(rng)).clamp(0.0, scan.range_m) } else { t };
+    scan.points.push(Point3::from(origin + dir * t));
 }
 
 /// Rays cast together (neighbouring azimuths of one beam).
