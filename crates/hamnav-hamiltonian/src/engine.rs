@@ -531,15 +531,34 @@ pub(crate) fn stage_reverse<T: Scalar>(
 /// For `X = R_pred R^T` (not exactly a rotation under RK4), `theta = atan2(|vee X|, (tr X - 1)/2)`
 /// as in [`hamnav_lie::so3_log`].
 pub(crate) fn rotation_loss(r_pred: &Matrix3<f64>, r: &Matrix3<f64>) -> (f64, Matrix3<f64>) {
-    let x = r_pred * r.transpose();
-    let v = hamnav_lie::vee(&x);
-    let c = (x.trace() - 1.0) * 0.5;
-    let s = v.norm();
-    let theta = s.atan2(c);
-    let kappa = if s > 1e-150 { theta / s } else { 1.0 / c };
-    let denom = s * s + c * c;
+    let RotationAngle { v, c, s, theta, kappa, denom } = RotationAngle::new(r_pred, r);
     let gx = (hamnav_lie::hat(&v) * (c * kappa) - Matrix3::identity() * (theta * s)) / denom;
     (theta * theta, gx * r)
+}
+
+/// The angle of `X = R_pred R^T` and the quantities its derivatives share: `v = vee(X)`,
+/// `c = (tr X - 1) / 2`, `s = |v|`, `theta = atan2(s, c)`, `kappa = theta / s` (`1 / c` at
+/// `s = 0`) and `denom = s^2 + c^2`.
+struct RotationAngle {
+    v: Vector3<f64>,
+    c: f64,
+    s: f64,
+    theta: f64,
+    kappa: f64,
+    denom: f64,
+}
+
+impl RotationAngle {
+    #[inline]
+    fn new(r_pred: &Matrix3<f64>, r: &Matrix3<f64>) -> Self {
+        let x = r_pred * r.transpose();
+        let v = hamnav_lie::vee(&x);
+        let c = (x.trace() - 1.0) * 0.5;
+        let s = v.norm();
+        let theta = s.atan2(c);
+        let kappa = if s > 1e-150 { theta / s } else { 1.0 / c };
+        Self { v, c, s, theta, kappa, denom: s * s + c * c }
+    }
 }
 
 /// The rotation residual `phi = log(R_pred R^T)^vee` (so that `c_R = |phi|^2`, the same
@@ -554,13 +573,7 @@ pub(crate) fn rotation_residual(
     r_pred: &Matrix3<f64>,
     r: &Matrix3<f64>,
 ) -> (Vector3<f64>, [Matrix3<f64>; 3]) {
-    let x = r_pred * r.transpose();
-    let v = hamnav_lie::vee(&x);
-    let c = (x.trace() - 1.0) * 0.5;
-    let s = v.norm();
-    let theta = s.atan2(c);
-    let kappa = if s > 1e-150 { theta / s } else { 1.0 / c };
-    let denom = s * s + c * c;
+    let RotationAngle { v, c, s, theta, kappa, denom } = RotationAngle::new(r_pred, r);
     let beta = if s < 1e-3 && c > 0.0 {
         let c2 = c * c;
         -2.0 / (3.0 * c2 * c) + 4.0 * s * s / (5.0 * c2 * c2 * c)
