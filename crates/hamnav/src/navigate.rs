@@ -22,8 +22,12 @@
 //! `Delta E`, governor status), for debugging a run.
 
 mod config;
+mod method;
+mod navigator;
 mod outputs;
+mod record;
 mod runner;
+mod sensing;
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -36,10 +40,11 @@ pub use config::{
     ScenarioConfig, StartConfig,
 };
 pub use outputs::{LiveLog, write_plots, write_summary};
-pub use runner::{
-    ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE, RunOptions,
-    StageTimes, Summary, load_scenario_assets, map_bounds, run_scenario,
+pub use record::{
+    ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE, Stage,
+    StageTimes, Summary,
 };
+pub use runner::{RunOptions, load_scenario_assets, map_bounds, run_scenario};
 
 /// The default checkpoint folder (the default `hamnav train` run).
 pub const DEFAULT_CHECKPOINT: &str = "runs/train";

@@ -13,7 +13,7 @@ use hamnav_sim::World;
 use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 
-use super::runner::{ControlSample, NavigationResult};
+use super::record::{ControlSample, NavigationResult};
 use crate::foxglove::{Color, FoxgloveLog, Primitive};
 use crate::plot::{Figure, Panel, Series};
 

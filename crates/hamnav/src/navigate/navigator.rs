@@ -1,0 +1,673 @@
+//! The closed navigation loop of sections 4 and 5 (Fig. 1a) as parts: a [`Navigator`] whose
+//! state is one struct and whose stages are named methods, run by `step()`:
+//! `sense` (the LiDAR at its rate) -> `map` (occupancy map, scan distance field) -> `plan` (A*
+//! from the reference position) -> `margin` (`dbar` and the controller at the reference in
+//! force: `Delta E` of eq. pbf) -> `reference` (the safety method moves the reference) ->
+//! `record` (the sample, the MCAP log) -> `physics` (the true hexarotor at the physics rate with
+//! the input held, each step checked against the true world).
+//!
+//! The safety method is behind [`SafetyMethod`], so every method shares the same sensing,
+//! planning, physics, safety check and outputs. The navigator knows the world only through the
+//! LiDAR's points: the world is used by the simulator (ray casts), by the truth check
+//! `d(p, O) > r` at every physics step, and by the diagnostics of a negative-`Delta E` step.
+//!
+//! # The safety margin with a robot of radius r
+//!
+//! The paper's robot is a point. With `dbar(g, O)` the conservative sensed distance from the
+//! reference (the minimum of the current scan's and the accumulated map's lower bounds,
+//! truncated at `beta`, less a range-noise margin), the loop uses `dbar_r = max(dbar - r, 0)`:
+//! `Delta E = dbar_r^2 - 2 H_d / k_p`. Proposition 1 then keeps
+//! `|p(t) - g| <= sqrt(2 H_d / k_p) <= dbar_r`, so `d(p, O) >= d(g, O) - |p - g| >= r`: the
+//! robot's collision sphere stays clear.
+//!
+//! # Sampled time
+//!
+//! Between control steps `H_d` only decreases (Lemma 1, up to the zero-order hold's tiny error)
+//! and the margin changes only when a new scan changes `dbar`. The logged `Delta E` is the
+//! margin of the reference in force at each control step, before the method moves it.
+
+use std::ops::ControlFlow;
+use std::time::Instant;
+
+use anyhow::Result;
+use hamnav_control::{Controller, ControllerOutput};
+use hamnav_governor::{Aabb, GovernorStatus, PlanStatus, Planner, path_clear, path_length_m};
+use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
+use hamnav_sim::{Lidar, Scan, Simulator, World};
+use nalgebra::Point3;
+
+use super::config::ScenarioConfig;
+use super::method::{End, Flow, SafetyMethod, StepContext};
+use super::outputs::LiveLog;
+use super::record::{
+    ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE, Stage,
+    StageTimes, Summary, thread_cpu_s,
+};
+use super::sensing::Sensing;
+
+/// Steps per period of each rate of the loop.
+pub(crate) struct Cadence {
+    /// Physics steps per control step.
+    pub(crate) physics_per_control: u64,
+    /// Control steps per LiDAR scan.
+    pub(crate) control_per_scan: u64,
+    /// Control steps per periodic replan.
+    pub(crate) control_per_plan: u64,
+    /// The control period, s.
+    pub(crate) dt_s: f64,
+    /// The last control step before `timeout`.
+    pub(crate) max_steps: u64,
+    /// Control steps per local-voxel message of the log.
+    pub(crate) control_per_voxels: u64,
+    /// Control steps per logged control sample.
+    pub(crate) control_per_log: u64,
+}
+
+impl Cadence {
+    pub(crate) fn new(config: &ScenarioConfig) -> Result<Self> {
+        let hz = config.rates.control_hz;
+        Ok(Self {
+            physics_per_control: config.physics_steps_per_control()?,
+            control_per_scan: config.control_steps_per_scan()?,
+            control_per_plan: ((hz / config.rates.planning_hz).round() as u64).max(1),
+            dt_s: 1.0 / hz,
+            max_steps: (config.run.timeout_s * hz).ceil() as u64,
+            control_per_voxels: ((config.logging.voxels_period_s * hz).round() as u64).max(1),
+            control_per_log: ((hz / config.logging.rate_hz).round() as u64).max(1),
+        })
+    }
+}
+
+/// The path and the planner's bookkeeping.
+pub(crate) struct Planning {
+    planner: Planner,
+    path: Vec<Point3<f64>>,
+    plans: Vec<(f64, Vec<Point3<f64>>)>,
+    runs: u64,
+    failures: u64,
+    no_path_since: Option<f64>,
+    last_status: PlanStatus,
+    replan_now: bool,
+}
+
+impl Planning {
+    pub(crate) fn new(planner: Planner) -> Self {
+        Self {
+            planner,
+            path: Vec::new(),
+            plans: Vec::new(),
+            runs: 0,
+            failures: 0,
+            no_path_since: None,
+            last_status: PlanStatus::Found,
+            replan_now: true,
+        }
+    }
+}
+
+/// What the run has seen so far (the minima and counters of `summary.json`).
+pub(crate) struct RunStats {
+    scans: u64,
+    min_true_m: f64,
+    d_now_m: f64,
+    flown_m: f64,
+    prev_p: Point3<f64>,
+    rejected: u64,
+    shortened: u64,
+    time_to_goal_s: Option<f64>,
+    events: Vec<NegativeDeltaE>,
+    prev_dbar_m: f64,
+}
+
+/// The margin of the reference in force at a control step.
+struct Margin {
+    x: VelocityState,
+    p: Point3<f64>,
+    speed_m_s: f64,
+    dbar_m: f64,
+    out: ControllerOutput,
+}
+
+/// The navigation loop's state: the plant (simulator, LiDAR), the navigator (sensing, planning,
+/// controller, safety method) and the sinks (samples, MCAP log, statistics, stage times).
+pub(crate) struct Navigator<'a, M: HamiltonianModel> {
+    config: &'a ScenarioConfig,
+    world: &'a World,
+    robot_radius_m: f64,
+    goal: Point3<f64>,
+    bounds: Aabb,
+    model_label: String,
+    cadence: Cadence,
+    // The plant.
+    sim: Simulator,
+    lidar: Lidar,
+    scan: Scan,
+    // The navigator.
+    sensing: Sensing,
+    planning: Planning,
+    controller: Controller<M>,
+    method: Box<dyn SafetyMethod<M> + 'a>,
+    // The sinks.
+    samples: Vec<ControlSample>,
+    scan_points: Vec<Point3<f64>>,
+    log: Option<LiveLog>,
+    logging: bool,
+    stats: RunStats,
+    times: StageTimes,
+    k: u64,
+    loop_start: Instant,
+    cpu_start_s: f64,
+    bar: indicatif::ProgressBar,
+}
+
+/// The parts a navigator is built from (see `runner.rs`).
+pub(crate) struct Parts<'a, M: HamiltonianModel> {
+    pub(crate) config: &'a ScenarioConfig,
+    pub(crate) world: &'a World,
+    pub(crate) robot_radius_m: f64,
+    pub(crate) bounds: Aabb,
+    pub(crate) model_label: String,
+    pub(crate) sim: Simulator,
+    pub(crate) lidar: Lidar,
+    pub(crate) scan: Scan,
+    pub(crate) sensing: Sensing,
+    pub(crate) planner: Planner,
+    pub(crate) controller: Controller<M>,
+    pub(crate) method: Box<dyn SafetyMethod<M> + 'a>,
+    pub(crate) log: Option<LiveLog>,
+    pub(crate) times: StageTimes,
+    pub(crate) loop_start: Instant,
+    pub(crate) cpu_start_s: f64,
+    pub(crate) progress: bool,
+    /// The true distance at the start, m.
+    pub(crate) d0_m: f64,
+    /// `dbar` at the start, m.
+    pub(crate) dbar0_m: f64,
+}
+
+impl<'a, M: HamiltonianModel> Navigator<'a, M> {
+    /// A navigator after the first scan, at a start that passed the checks of Theorem 1.
+    pub(crate) fn new(parts: Parts<'a, M>) -> Result<Self> {
+        let config = parts.config;
+        let cadence = Cadence::new(config)?;
+        let scan_points = parts.scan.points.iter().step_by(4).copied().collect();
+        let start = config.start_m();
+        Ok(Self {
+            config,
+            world: parts.world,
+            robot_radius_m: parts.robot_radius_m,
+            goal: config.goal_m(),
+            bounds: parts.bounds,
+            model_label: parts.model_label,
+            sim: parts.sim,
+            lidar: parts.lidar,
+            scan: parts.scan,
+            sensing: parts.sensing,
+            planning: Planning::new(parts.planner),
+            controller: parts.controller,
+            method: parts.method,
+            samples: Vec::with_capacity(cadence.max_steps.min(1 << 20) as usize),
+            scan_points,
+            logging: parts.log.is_some(),
+            log: parts.log,
+            stats: RunStats {
+                scans: 1,
+                min_true_m: parts.d0_m,
+                d_now_m: parts.d0_m,
+                flown_m: 0.0,
+                prev_p: start,
+                rejected: 0,
+                shortened: 0,
+                time_to_goal_s: None,
+                events: Vec::new(),
+                prev_dbar_m: parts.dbar0_m,
+            },
+            times: parts.times,
+            k: 0,
+            loop_start: parts.loop_start,
+            cpu_start_s: parts.cpu_start_s,
+            bar: progress_bar(parts.progress, config.run.timeout_s),
+            cadence,
+        })
+    }
+
+    /// Runs the loop to its end and returns what it produced.
+    pub(crate) fn run(mut self) -> Result<NavigationResult> {
+        let end = loop {
+            if let ControlFlow::Break(end) = self.step()? {
+                break end;
+            }
+        };
+        self.finish(end)
+    }
+
+    /// One control step: every stage in order. Breaks with how the run ended.
+    fn step(&mut self) -> Result<Flow<()>> {
+        let t_s = self.sim.time_s();
+        let new_scan = self.k > 0 && self.k.is_multiple_of(self.cadence.control_per_scan);
+        if new_scan {
+            self.sense(t_s);
+            self.map(t_s)?;
+        }
+        self.plan(t_s)?;
+        let margin = match self.margin(t_s, new_scan)? {
+            ControlFlow::Continue(m) => m,
+            ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
+        };
+        if let Some(end) = self.ending(t_s, &margin) {
+            return Ok(ControlFlow::Break(end));
+        }
+        let (g_in_force, r_in_force) = (self.method.position(), self.method.rotation());
+        let step = match self.reference(t_s, &margin)? {
+            ControlFlow::Continue(s) => s,
+            ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
+        };
+        self.record(ControlSample {
+            t_s,
+            position_m: margin.p,
+            rotation: margin.x.rotation(),
+            speed_m_s: margin.speed_m_s,
+            governor_m: g_in_force,
+            reference_rotation: r_in_force,
+            projected_goal_m: step.projected_goal_m,
+            local_safe_radius_m: step.local_safe_radius_m,
+            sensed_distance_m: margin.dbar_m,
+            delta_e_m2: margin.out.safety_margin_m2,
+            energy_m2: self.energy_m2(&margin.out),
+            true_distance_m: self.stats.d_now_m,
+            min_true_distance_next_m: f64::INFINITY,
+            governor_status: step.status,
+            move_accepted: step.accepted,
+        })?;
+        if let ControlFlow::Break(end) = self.physics(&step.applied)? {
+            return Ok(ControlFlow::Break(end));
+        }
+        self.k += 1;
+        if self.k.is_multiple_of(12) {
+            self.bar.set_position((self.sim.time_s() * 10.0) as u64);
+            self.bar.set_message(format!(
+                "{:6.1} m to goal  dE {:8.4} m^2  {:4.2} m/s",
+                (margin.p - self.goal).norm(),
+                margin.out.safety_margin_m2,
+                margin.speed_m_s
+            ));
+        }
+        Ok(ControlFlow::Continue(()))
+    }
+
+    fn energy_m2(&self, out: &ControllerOutput) -> f64 {
+        2.0 * out.desired_hamiltonian_j / self.controller.gains().k_p()
+    }
+
+    /// `sense`: a LiDAR scan from the true pose (the plant's sensor).
+    fn sense(&mut self, t_s: f64) {
+        let (lidar, world, scan, pose) = (&mut self.lidar, self.world, &mut self.scan, self.sim.pose());
+        self.times.measure(Stage::Lidar, || lidar.scan_into(world, &pose, t_s, scan));
+    }
+
+    /// `map`: the scan into the map and the scan distance field; logs it; flags a replan when
+    /// it blocks the current path.
+    fn map(&mut self, t_s: f64) -> Result<()> {
+        let (sensing, scan) = (&mut self.sensing, &self.scan);
+        self.times.measure(Stage::Mapping, || sensing.insert(scan))?;
+        self.stats.scans += 1;
+        if self.stats.scans.is_multiple_of(10) && self.scan_points.len() < 400_000 {
+            self.scan_points.extend(self.scan.points.iter().step_by(4).copied());
+        }
+        if let Some(l) = self.log.as_mut()
+            && self.stats.scans.is_multiple_of(u64::from(self.config.logging.lidar_every))
+        {
+            let points = &self.scan.points;
+            self.times.measure(Stage::Logging, || l.scan(t_s, points))?;
+        }
+        let (planning, map, unknown) = (&mut self.planning, &self.sensing.map, self.config.planner.unknown);
+        self.times.measure(Stage::Planning, || {
+            if !planning.path.is_empty() && !path_clear(map, &planning.path, unknown) {
+                planning.replan_now = true;
+            }
+        });
+        Ok(())
+    }
+
+    /// `plan`: A* from the reference position, periodically and when the path is blocked.
+    fn plan(&mut self, t_s: f64) -> Result<()> {
+        let planning = &mut self.planning;
+        if !(planning.replan_now || self.k.is_multiple_of(self.cadence.control_per_plan)) {
+            return Ok(());
+        }
+        planning.replan_now = false;
+        let from = self.method.position();
+        let (planner, map, goal) = (&mut planning.planner, &self.sensing.map, &self.goal);
+        let plan = self.times.measure(Stage::Planning, || planner.plan(map, &from, goal))?;
+        planning.runs += 1;
+        planning.last_status = plan.status;
+        if plan.status == PlanStatus::Found {
+            planning.path = plan.path;
+            planning.no_path_since = None;
+            if let Some(l) = self.log.as_mut() {
+                let path = &planning.path;
+                self.times.measure(Stage::Logging, || l.path(t_s, path))?;
+            }
+            planning.plans.push((t_s, planning.path.clone()));
+        } else {
+            planning.failures += 1;
+            planning.no_path_since.get_or_insert(t_s);
+        }
+        Ok(())
+    }
+
+    /// `margin`: `dbar` at the reference in force and the controller there (`Delta E`); lists
+    /// a negative margin with what the navigator and the true world knew.
+    fn margin(&mut self, t_s: f64, new_scan: bool) -> Result<Flow<Margin>> {
+        let g = self.method.position();
+        let sensing = &self.sensing;
+        let dbar = self.times.measure(Stage::Distance, || sensing.sensed(&g))?;
+        let x = *self.sim.state();
+        let d = Sensing::margin_distance(dbar, self.robot_radius_m);
+        let (controller, reference) = (&mut self.controller, self.method.reference());
+        let computed = self.times.measure(Stage::Control, || controller.compute(&x, reference, d));
+        let out = match computed {
+            Ok(o) => o,
+            Err(e) => {
+                let message = format!(
+                    "the controller failed at t = {t_s:.3} s at [{:.3}, {:.3}, {:.3}]: {e}; stopped there",
+                    x.position()[0],
+                    x.position()[1],
+                    x.position()[2]
+                );
+                return Ok(ControlFlow::Break(End { status: NavigationStatus::ControllerError, message }));
+            }
+        };
+        if out.safety_margin_m2 < 0.0 && self.stats.events.len() < MAX_NEGATIVE_EVENTS {
+            let (scan_d, map_d) = self.sensing.parts(&g)?;
+            self.stats.events.push(NegativeDeltaE {
+                t_s,
+                delta_e_m2: out.safety_margin_m2,
+                governor_m: [g.x, g.y, g.z],
+                sensed_distance_m: dbar,
+                previous_sensed_distance_m: self.stats.prev_dbar_m,
+                scan_distance_m: scan_d.distance_m,
+                map_distance_m: map_d.distance_m,
+                true_governor_distance_m: self.world.distance(&g),
+                new_scan,
+            });
+        }
+        self.stats.prev_dbar_m = dbar;
+        Ok(ControlFlow::Continue(Margin {
+            p: Point3::from(x.position()),
+            speed_m_s: x.zeta.fixed_rows::<3>(0).norm(),
+            x,
+            dbar_m: dbar,
+            out,
+        }))
+    }
+
+    /// The end checks (goal reached, timeout, no path for too long): an ending run records one
+    /// last sample at the held reference.
+    fn ending(&mut self, t_s: f64, m: &Margin) -> Option<End> {
+        let to_goal = (m.p - self.goal).norm();
+        let goal = &self.config.goal;
+        let (status, message, governor_status, accepted) = if to_goal <= goal.position_tolerance_m
+            && m.speed_m_s <= goal.velocity_tolerance_m_s
+        {
+            self.stats.time_to_goal_s = Some(t_s);
+            let text =
+                format!("reached the goal in {t_s:.2} s ({to_goal:.3} m from it at {:.3} m/s)", m.speed_m_s);
+            (NavigationStatus::Reached, text, GovernorStatus::PathEndInReach, true)
+        } else if self.k >= self.cadence.max_steps {
+            let text = format!("timeout after {t_s:.1} s, {to_goal:.2} m from the goal");
+            (NavigationStatus::Timeout, text, GovernorStatus::HoldingNoPath, false)
+        } else if let Some(since) = self.planning.no_path_since
+            && t_s - since >= self.config.run.no_path_timeout_s
+        {
+            let text = format!(
+                "no path to the goal for {:.1} s (planner: {:?}); stopped safely {to_goal:.2} m from the goal",
+                t_s - since,
+                self.planning.last_status
+            );
+            (NavigationStatus::NoPath, text, GovernorStatus::HoldingNoPath, false)
+        } else {
+            return None;
+        };
+        let g = self.method.position();
+        self.samples.push(ControlSample {
+            t_s,
+            position_m: m.p,
+            rotation: m.x.rotation(),
+            speed_m_s: m.speed_m_s,
+            governor_m: g,
+            reference_rotation: self.method.rotation(),
+            projected_goal_m: g,
+            local_safe_radius_m: 0.0,
+            sensed_distance_m: m.dbar_m,
+            delta_e_m2: m.out.safety_margin_m2,
+            energy_m2: self.energy_m2(&m.out),
+            true_distance_m: self.stats.d_now_m,
+            min_true_distance_next_m: f64::INFINITY,
+            governor_status,
+            move_accepted: accepted,
+        });
+        Some(End { status, message })
+    }
+
+    /// `reference`: the safety method moves the reference (timed as the governor stage, less
+    /// the distance queries it makes).
+    fn reference(&mut self, t_s: f64, m: &Margin) -> Result<Flow<super::method::ReferenceStep>> {
+        let start = Instant::now();
+        let distance_before = self.times.distance_s;
+        let mut ctx = StepContext {
+            t_s,
+            dt_s: self.cadence.dt_s,
+            x: &m.x,
+            path: &self.planning.path,
+            in_force: &m.out,
+            controller: &mut self.controller,
+            sensing: &self.sensing,
+            robot_radius_m: self.robot_radius_m,
+            times: &mut self.times,
+        };
+        let flow = self.method.update_reference(&mut ctx)?;
+        self.times.governor_s += start.elapsed().as_secs_f64() - (self.times.distance_s - distance_before);
+        if let ControlFlow::Continue(step) = &flow {
+            self.stats.rejected += u64::from(!step.accepted);
+            self.stats.shortened += u64::from(step.shortened);
+        }
+        Ok(flow)
+    }
+
+    /// `record`: the control sample, and the MCAP log at its rate.
+    fn record(&mut self, sample: ControlSample) -> Result<()> {
+        self.samples.push(sample);
+        let Some(l) = self.log.as_mut() else { return Ok(()) };
+        if !self.k.is_multiple_of(self.cadence.control_per_log) {
+            return Ok(());
+        }
+        let (k_p, r) = (self.controller.gains().k_p(), self.robot_radius_m);
+        let voxels = self.k.is_multiple_of(self.cadence.control_per_voxels);
+        let (map, radius) = (&self.sensing.map, self.config.logging.voxels_radius_m);
+        self.times.measure(Stage::Logging, || {
+            l.control(&sample, k_p, r)?;
+            if voxels {
+                l.voxels(sample.t_s, map, &sample.position_m, radius)?;
+            }
+            Ok(())
+        })
+    }
+
+    /// `physics` and `check`: the true dynamics with the input held for one control period,
+    /// each physics step checked against the true world (`d(p, O) > r`).
+    fn physics(&mut self, applied: &ControllerOutput) -> Result<Flow<()>> {
+        self.sim.set_input(applied.u())?;
+        let r = self.robot_radius_m;
+        let mut min_next = f64::INFINITY;
+        let mut end = None;
+        let mut finite = true;
+        for _ in 0..self.cadence.physics_per_control {
+            let sim = &mut self.sim;
+            self.times.measure(Stage::Physics, || sim.step());
+            let (sim, world) = (&self.sim, self.world);
+            let checked = self.times.measure(Stage::TruthCheck, || {
+                let q = Point3::from(sim.position_m());
+                q.iter().all(|c| c.is_finite()).then(|| (q, world.distance(&q)))
+            });
+            let Some((q, d)) = checked else {
+                finite = false;
+                end = Some(End {
+                    status: NavigationStatus::ControllerError,
+                    message: format!(
+                        "the simulated state is not finite at t = {:.3} s after the input u = {:?}; stopped there",
+                        self.sim.time_s(),
+                        applied.u()
+                    ),
+                });
+                break;
+            };
+            let s = &mut self.stats;
+            s.flown_m += (q - s.prev_p).norm();
+            s.prev_p = q;
+            min_next = min_next.min(d);
+            s.min_true_m = s.min_true_m.min(d);
+            s.d_now_m = d;
+            if d <= r {
+                end = Some(End {
+                    status: NavigationStatus::Collision,
+                    message: format!(
+                        "collision at t = {:.3} s: d(p, O) = {d:.4} m <= robot radius {r:.3} m at [{:.3}, {:.3}, {:.3}]",
+                        self.sim.time_s(),
+                        q.x,
+                        q.y,
+                        q.z
+                    ),
+                });
+                break;
+            }
+        }
+        // A state that is not finite leaves the sample's next-step distance unknown.
+        if let Some(s) = self.samples.last_mut()
+            && finite
+        {
+            s.min_true_distance_next_m = min_next;
+        }
+        Ok(end.map_or(ControlFlow::Continue(()), ControlFlow::Break))
+    }
+
+    /// Closes the log and assembles the result.
+    fn finish(self, end: End) -> Result<NavigationResult> {
+        self.bar.finish_and_clear();
+        let mut times = self.times;
+        let wall = self.loop_start.elapsed().as_secs_f64();
+        let occupied_voxels: Vec<Point3<f64>> = self
+            .sensing
+            .map
+            .occupied_voxels()
+            .into_iter()
+            .map(|v| self.sensing.map.voxel_center(v))
+            .collect();
+        if let Some(l) = self.log {
+            let map = &self.sensing.map;
+            times.measure(Stage::Logging, || l.finish(map))?;
+        }
+        let wall_total = self.loop_start.elapsed().as_secs_f64().max(wall);
+        let cpu_s = thread_cpu_s() - self.cpu_start_s;
+        let config = self.config;
+        let samples = self.samples;
+        let sim_time = self.sim.time_s();
+        let (min_de, min_de_t) = samples.iter().fold((f64::INFINITY, 0.0), |acc, s| {
+            if s.delta_e_m2 < acc.0 { (s.delta_e_m2, s.t_s) } else { acc }
+        });
+        let mean_speed = if samples.is_empty() {
+            0.0
+        } else {
+            samples.iter().map(|s| s.speed_m_s).sum::<f64>() / samples.len() as f64
+        };
+        let mut governor_status_steps = std::collections::BTreeMap::new();
+        for s in &samples {
+            *governor_status_steps.entry(status_name(s.governor_status).to_string()).or_insert(0) += 1;
+        }
+        let g = self.method.position();
+        let start = config.start_m();
+        let stats = self.stats;
+        let planning = self.planning;
+        let summary = Summary {
+            status: end.status,
+            message: end.message,
+            scenario: config.name.clone(),
+            model: self.model_label,
+            time_to_goal_s: stats.time_to_goal_s,
+            sim_time_s: sim_time,
+            path_length_m: stats.flown_m,
+            first_plan_length_m: planning.plans.first().map_or(0.0, |(_, p)| path_length_m(p)),
+            straight_line_m: (self.goal - start).norm(),
+            min_clearance_m: stats.min_true_m - self.robot_radius_m,
+            min_true_distance_m: stats.min_true_m,
+            robot_radius_m: self.robot_radius_m,
+            min_delta_e: min_de,
+            min_delta_e_time_s: min_de_t,
+            negative_delta_e_steps: samples.iter().filter(|s| s.delta_e_m2 < 0.0).count() as u64,
+            negative_delta_e_events: stats.events,
+            mean_speed_m_s: mean_speed,
+            max_speed_m_s: samples.iter().map(|s| s.speed_m_s).fold(0.0, f64::max),
+            final_goal_distance_m: (Point3::from(self.sim.position_m()) - self.goal).norm(),
+            physics_steps: self.sim.step_count(),
+            control_steps: samples.len() as u64,
+            scans: stats.scans,
+            plans: planning.runs,
+            plan_failures: planning.failures,
+            governor_status_steps,
+            final_governor_m: [g.x, g.y, g.z],
+            governor_moves_rejected: stats.rejected,
+            governor_moves_shortened: stats.shortened,
+            occupied_voxels: occupied_voxels.len(),
+            map_memory_bytes: self.sensing.map.memory_bytes(),
+            physics_hz: config.rates.physics_hz,
+            control_hz: config.rates.control_hz,
+            lidar_hz: config.lidar.rate_hz,
+            planning_hz: config.rates.planning_hz,
+            lidar_rays: config.lidar.rays_per_scan(),
+            wall_s: wall_total,
+            real_time_factor: sim_time / wall_total.max(1e-12),
+            real_time_factor_without_logging: sim_time / (wall_total - times.logging_s).max(1e-12),
+            cpu_s,
+            real_time_factor_cpu: sim_time / cpu_s.max(1e-12),
+            logging: self.logging,
+            stage_seconds: times,
+            outputs_s: 0.0,
+        };
+        Ok(NavigationResult {
+            summary,
+            samples,
+            plans: planning.plans,
+            scan_points: self.scan_points,
+            occupied_voxels,
+            voxel_size_m: config.map.voxel_size_m,
+            bounds: self.bounds,
+        })
+    }
+}
+
+/// The name of a governor status in `summary.json`.
+pub(crate) fn status_name(s: GovernorStatus) -> &'static str {
+    match s {
+        GovernorStatus::Tracking => "tracking",
+        GovernorStatus::PathEndInReach => "path_end_in_reach",
+        GovernorStatus::HoldingNoMargin => "holding_no_margin",
+        GovernorStatus::HoldingPathOutOfReach => "holding_path_out_of_reach",
+        GovernorStatus::HoldingNoPath => "holding_no_path",
+    }
+}
+
+fn progress_bar(show: bool, timeout_s: f64) -> indicatif::ProgressBar {
+    let visible = show && std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let bar = if visible {
+        indicatif::ProgressBar::new((timeout_s * 10.0).ceil() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "navigate {bar:30} sim {pos:>5}/{len} ds  {msg}  [{elapsed_precise}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
