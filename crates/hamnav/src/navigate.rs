@@ -41,8 +41,8 @@ pub use config::{
 };
 pub use outputs::{LiveLog, write_plots, write_summary};
 pub use record::{
-    ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE, Stage,
-    StageTimes, Summary,
+    BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
+    Stage, StageTimes, StepStatus, Summary,
 };
 pub use runner::{RunOptions, load_scenario_assets, map_bounds, run_scenario};
 
@@ -206,7 +206,7 @@ fn write_trace(path: &Path, result: &NavigationResult) -> Result<()> {
             s.true_distance_m,
             s.delta_e_m2,
             s.energy_m2,
-            s.governor_status,
+            s.status,
             s.move_accepted
         );
     }

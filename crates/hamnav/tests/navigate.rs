@@ -9,7 +9,8 @@
 use std::path::{Path, PathBuf};
 
 use hamnav::navigate::{
-    NavigationResult, NavigationStatus, RunOptions, ScenarioConfig, run_and_write, run_scenario,
+    BoundsSource, NavigationResult, NavigationStatus, RunOptions, ScenarioConfig, StepStatus, run_and_write,
+    run_scenario,
 };
 use hamnav_hamiltonian::RigidBody;
 
@@ -130,7 +131,8 @@ fn scenario(dir: &Path, text: &str) -> ScenarioConfig {
 }
 
 fn run(config: &ScenarioConfig) -> NavigationResult {
-    let options = RunOptions { mcap_path: None, progress: false, model_label: "true".into() };
+    let options =
+        RunOptions { mcap_path: None, progress: false, model_label: "true".into(), ..Default::default() };
     run_scenario(config, truth(), &options).unwrap()
 }
 
@@ -154,6 +156,20 @@ fn assert_safe(res: &NavigationResult) {
     assert!(s.min_clearance_m > 0.0);
     assert!(s.min_delta_e >= 0.0);
     assert_eq!(s.negative_delta_e_steps, 0);
+    // The step statistics count what happened: every step once, and a move the step guard
+    // rejected as holding, never as tracking.
+    assert_eq!(
+        s.reference_status_steps.values().sum::<u64>(),
+        s.control_steps,
+        "{:?}",
+        s.reference_status_steps
+    );
+    let guard = s.reference_status_steps.get("holding_step_guard").copied().unwrap_or(0);
+    assert_eq!(guard, s.governor_moves_rejected);
+    for smp in &res.samples[..res.samples.len() - 1] {
+        assert_eq!(smp.move_accepted, smp.status != StepStatus::HoldingStepGuard, "t = {}", smp.t_s);
+    }
+    assert_eq!(res.samples.last().map(|x| x.status), Some(StepStatus::Ended));
 }
 
 #[test]
@@ -167,6 +183,11 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
     assert_safe(&res);
     let t = s.time_to_goal_s.unwrap();
     assert!(t > 5.0 && t < 60.0, "{t}");
+    // The scenario leaves the map bounds unset: they come from the world's declared bounds
+    // (min [-2, -4, -0.5], max [10, 4, 3]) grown by map.bounds_margin_m = 1 m and floored at
+    // their bottom, not from anything else of the true world.
+    assert_eq!(s.map_bounds_source, BoundsSource::WorldBounds);
+    assert_eq!(s.map_bounds_m, [[-3.0, -5.0, -0.5], [11.0, 5.0, 4.0]]);
     assert!(s.path_length_m >= 9.0 - 0.1 && s.path_length_m < 15.0, "{}", s.path_length_m);
     // Every stage was timed.
     let st = &s.stage_seconds;
@@ -458,7 +479,7 @@ fn the_shipped_scenarios_parse_and_their_start_and_goal_are_free() {
         let config = ScenarioConfig::from_file(&file).unwrap();
         assert_eq!(config.name, name);
         let (robot, _, world) = hamnav::navigate::load_scenario_assets(&config).unwrap();
-        let bounds = hamnav::navigate::map_bounds(&config, &world);
+        let (bounds, _) = hamnav::navigate::map_bounds(&config, &world);
         for p in [config.start_m(), config.goal_m()] {
             assert!(bounds.contains(&p), "{name}: {p:?}");
             assert!(world.distance(&p) > robot.collision_radius_m() + 0.5, "{name}: {p:?}");

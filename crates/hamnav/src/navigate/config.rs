@@ -152,6 +152,9 @@ pub struct MapSection {
     pub bounds: Option<Aabb>,
     /// Growth of the world's bounds when `bounds` is not given, metres.
     pub bounds_margin_m: f64,
+    /// The ground height the fallback bounds do not go below, metres [default: the bottom of
+    /// the world's declared bounds]. Only used when `bounds` is not given.
+    pub ground_z_m: Option<f64>,
 }
 
 /// The app's default planning inflation beyond the robot radius (see
@@ -173,6 +176,7 @@ impl Default for MapSection {
             inflation_margin_m: DEFAULT_INFLATION_MARGIN_M,
             bounds: None,
             bounds_margin_m: 1.0,
+            ground_z_m: None,
         }
     }
 }
@@ -359,6 +363,11 @@ impl ScenarioConfig {
         }
         if !(self.map.bounds_margin_m.is_finite() && self.map.bounds_margin_m >= 0.0) {
             bail!("`map.bounds_margin_m` = {}: must be finite and >= 0", self.map.bounds_margin_m);
+        }
+        if let Some(z) = self.map.ground_z_m
+            && !z.is_finite()
+        {
+            bail!("`map.ground_z_m` = {z}: must be finite");
         }
         self.map_config(0.0, None).validate().context("[map]")?;
         positive("run.timeout_s", self.run.timeout_s)?;

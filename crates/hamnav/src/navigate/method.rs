@@ -12,11 +12,10 @@ use std::ops::ControlFlow;
 
 use anyhow::Result;
 use hamnav_control::{Controller, ControllerOutput, Reference};
-use hamnav_governor::GovernorStatus;
 use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
 use nalgebra::{Matrix3, Point3};
 
-use super::record::{NavigationStatus, StageTimes};
+use super::record::{NavigationStatus, StageTimes, StepStatus};
 use super::sensing::Sensing;
 
 pub(crate) use governor::GovernorMethod;
@@ -94,7 +93,7 @@ pub(crate) struct ReferenceStep {
     /// The local safe set's radius, m (0 for methods without one).
     pub(crate) local_safe_radius_m: f64,
     /// What the reference did.
-    pub(crate) status: GovernorStatus,
+    pub(crate) status: StepStatus,
     /// Whether the move was applied (false: a guard held the reference).
     pub(crate) accepted: bool,
     /// Whether the move was applied only after shortening it.

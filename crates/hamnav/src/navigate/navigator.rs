@@ -31,7 +31,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use hamnav_control::{Controller, ControllerOutput};
-use hamnav_governor::{Aabb, GovernorStatus, PlanStatus, Planner, path_clear, path_length_m};
+use hamnav_governor::{Aabb, PlanStatus, Planner, path_clear, path_length_m};
 use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
 use hamnav_sim::{Lidar, Scan, Simulator, World};
 use nalgebra::Point3;
@@ -40,8 +40,8 @@ use super::config::ScenarioConfig;
 use super::method::{End, Flow, SafetyMethod, StepContext};
 use super::outputs::LiveLog;
 use super::record::{
-    ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE, Stage,
-    StageTimes, Summary, thread_cpu_s,
+    BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
+    Stage, StageTimes, StepStatus, Summary, thread_cpu_s,
 };
 use super::sensing::Sensing;
 
@@ -136,6 +136,7 @@ pub(crate) struct Navigator<'a, M: HamiltonianModel> {
     robot_radius_m: f64,
     goal: Point3<f64>,
     bounds: Aabb,
+    bounds_source: BoundsSource,
     model_label: String,
     cadence: Cadence,
     // The plant.
@@ -166,6 +167,7 @@ pub(crate) struct Parts<'a, M: HamiltonianModel> {
     pub(crate) world: &'a World,
     pub(crate) robot_radius_m: f64,
     pub(crate) bounds: Aabb,
+    pub(crate) bounds_source: BoundsSource,
     pub(crate) model_label: String,
     pub(crate) sim: Simulator,
     pub(crate) lidar: Lidar,
@@ -198,6 +200,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             robot_radius_m: parts.robot_radius_m,
             goal: config.goal_m(),
             bounds: parts.bounds,
+            bounds_source: parts.bounds_source,
             model_label: parts.model_label,
             sim: parts.sim,
             lidar: parts.lidar,
@@ -276,7 +279,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             energy_m2: self.energy_m2(&margin.out),
             true_distance_m: self.stats.d_now_m,
             min_true_distance_next_m: f64::INFINITY,
-            governor_status: step.status,
+            status: step.status,
             move_accepted: step.accepted,
         })?;
         if let ControlFlow::Break(end) = self.physics(&step.applied)? {
@@ -407,16 +410,16 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
     fn ending(&mut self, t_s: f64, m: &Margin) -> Option<End> {
         let to_goal = (m.p - self.goal).norm();
         let goal = &self.config.goal;
-        let (status, message, governor_status, accepted) = if to_goal <= goal.position_tolerance_m
+        let (status, message) = if to_goal <= goal.position_tolerance_m
             && m.speed_m_s <= goal.velocity_tolerance_m_s
         {
             self.stats.time_to_goal_s = Some(t_s);
             let text =
                 format!("reached the goal in {t_s:.2} s ({to_goal:.3} m from it at {:.3} m/s)", m.speed_m_s);
-            (NavigationStatus::Reached, text, GovernorStatus::PathEndInReach, true)
+            (NavigationStatus::Reached, text)
         } else if self.k >= self.cadence.max_steps {
             let text = format!("timeout after {t_s:.1} s, {to_goal:.2} m from the goal");
-            (NavigationStatus::Timeout, text, GovernorStatus::HoldingNoPath, false)
+            (NavigationStatus::Timeout, text)
         } else if let Some(since) = self.planning.no_path_since
             && t_s - since >= self.config.run.no_path_timeout_s
         {
@@ -425,7 +428,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                 t_s - since,
                 self.planning.last_status
             );
-            (NavigationStatus::NoPath, text, GovernorStatus::HoldingNoPath, false)
+            (NavigationStatus::NoPath, text)
         } else {
             return None;
         };
@@ -444,8 +447,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             energy_m2: self.energy_m2(&m.out),
             true_distance_m: self.stats.d_now_m,
             min_true_distance_next_m: f64::INFINITY,
-            governor_status,
-            move_accepted: accepted,
+            status: StepStatus::Ended,
+            move_accepted: false,
         });
         Some(End { status, message })
     }
@@ -580,9 +583,9 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         } else {
             samples.iter().map(|s| s.speed_m_s).sum::<f64>() / samples.len() as f64
         };
-        let mut governor_status_steps = std::collections::BTreeMap::new();
+        let mut reference_status_steps = std::collections::BTreeMap::new();
         for s in &samples {
-            *governor_status_steps.entry(status_name(s.governor_status).to_string()).or_insert(0) += 1;
+            *reference_status_steps.entry(s.status.as_str().to_string()).or_insert(0) += 1;
         }
         let g = self.method.position();
         let start = config.start_m();
@@ -613,7 +616,9 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             scans: stats.scans,
             plans: planning.runs,
             plan_failures: planning.failures,
-            governor_status_steps,
+            reference_status_steps,
+            map_bounds_source: self.bounds_source,
+            map_bounds_m: [self.bounds.min_m.into(), self.bounds.max_m.into()],
             final_governor_m: [g.x, g.y, g.z],
             governor_moves_rejected: stats.rejected,
             governor_moves_shortened: stats.shortened,
@@ -642,17 +647,6 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             voxel_size_m: config.map.voxel_size_m,
             bounds: self.bounds,
         })
-    }
-}
-
-/// The name of a governor status in `summary.json`.
-pub(crate) fn status_name(s: GovernorStatus) -> &'static str {
-    match s {
-        GovernorStatus::Tracking => "tracking",
-        GovernorStatus::PathEndInReach => "path_end_in_reach",
-        GovernorStatus::HoldingNoMargin => "holding_no_margin",
-        GovernorStatus::HoldingPathOutOfReach => "holding_path_out_of_reach",
-        GovernorStatus::HoldingNoPath => "holding_no_path",
     }
 }
 

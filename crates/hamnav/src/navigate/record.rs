@@ -10,6 +10,7 @@ use std::time::Instant;
 use hamnav_governor::{Aabb, GovernorStatus};
 use nalgebra::{Matrix3, Point3};
 use serde::Serialize;
+use serde::Serializer;
 
 /// How a run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -129,6 +130,77 @@ impl StageTimes {
     }
 }
 
+/// What the reference did at a control step: the governor's status, or the step guard holding
+/// a move the governor made (`summary.json`'s `reference_status_steps`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum StepStatus {
+    /// The reference moved towards an interior point of the path.
+    Tracking,
+    /// The reference moved towards the path's last point.
+    PathEndInReach,
+    /// `Delta E <= 0`: the governor held.
+    HoldingNoMargin,
+    /// No path point in the local safe set: the governor held.
+    HoldingPathOutOfReach,
+    /// No path: the reference held.
+    HoldingNoPath,
+    /// The governor moved, but the sampled-time guard found the margin at every shortened move
+    /// below `safety.accept_margin_m2`: the reference held.
+    HoldingStepGuard,
+    /// The run ended at this step (goal reached, timeout or no path): the last sample, the
+    /// reference held.
+    Ended,
+}
+
+impl StepStatus {
+    /// The name in `summary.json`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Tracking => "tracking",
+            Self::PathEndInReach => "path_end_in_reach",
+            Self::HoldingNoMargin => "holding_no_margin",
+            Self::HoldingPathOutOfReach => "holding_path_out_of_reach",
+            Self::HoldingNoPath => "holding_no_path",
+            Self::HoldingStepGuard => "holding_step_guard",
+            Self::Ended => "ended",
+        }
+    }
+
+    /// Whether the reference held still.
+    pub fn is_holding(self) -> bool {
+        !matches!(self, Self::Tracking | Self::PathEndInReach)
+    }
+}
+
+impl From<GovernorStatus> for StepStatus {
+    fn from(s: GovernorStatus) -> Self {
+        match s {
+            GovernorStatus::Tracking => Self::Tracking,
+            GovernorStatus::PathEndInReach => Self::PathEndInReach,
+            GovernorStatus::HoldingNoMargin => Self::HoldingNoMargin,
+            GovernorStatus::HoldingPathOutOfReach => Self::HoldingPathOutOfReach,
+            GovernorStatus::HoldingNoPath => Self::HoldingNoPath,
+        }
+    }
+}
+
+impl Serialize for StepStatus {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
+/// Where the map and planning bounds came from (`summary.json`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundsSource {
+    /// The scenario's `map.bounds`.
+    Scenario,
+    /// Unset in the scenario: the world file's declared bounds (the arena), grown by
+    /// `map.bounds_margin_m` and floored at `map.ground_z_m` (or the bounds' bottom).
+    WorldBounds,
+}
+
 /// One control step of the trace.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ControlSample {
@@ -158,9 +230,9 @@ pub struct ControlSample {
     pub true_distance_m: f64,
     /// The least true distance over the physics steps that follow this control step, m.
     pub min_true_distance_next_m: f64,
-    /// The governor's status this step.
-    pub governor_status: GovernorStatus,
-    /// Whether the governor's move passed the sampled-time guard (false: it held).
+    /// What the reference did this step.
+    pub status: StepStatus,
+    /// Whether the method's move was applied (false: the step guard held it, or the run ended).
     pub move_accepted: bool,
 }
 
@@ -242,15 +314,20 @@ pub struct Summary {
     pub plans: u64,
     /// Planning queries without a path.
     pub plan_failures: u64,
-    /// Control steps per governor status ("tracking", "path_end_in_reach", "holding_no_margin",
-    /// "holding_path_out_of_reach", "holding_no_path").
-    pub governor_status_steps: std::collections::BTreeMap<String, u64>,
+    /// Control steps per reference status ("tracking", "path_end_in_reach", "holding_no_margin",
+    /// "holding_path_out_of_reach", "holding_no_path", "holding_step_guard", "ended"; see
+    /// [`StepStatus`]).
+    pub reference_status_steps: std::collections::BTreeMap<String, u64>,
     /// The governor's final position, m.
     pub final_governor_m: [f64; 3],
     /// Governor moves rejected by the sampled-time guard (the governor held instead).
     pub governor_moves_rejected: u64,
     /// Governor moves applied after shortening the step.
     pub governor_moves_shortened: u64,
+    /// Where the map bounds came from.
+    pub map_bounds_source: BoundsSource,
+    /// The map and planning bounds, m.
+    pub map_bounds_m: [[f64; 3]; 2],
     /// Occupied voxels in the final map.
     pub occupied_voxels: usize,
     /// Map memory, bytes.

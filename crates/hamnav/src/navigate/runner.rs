@@ -15,7 +15,9 @@ use super::config::ScenarioConfig;
 use super::method::{GovernorMethod, SafetyMethod};
 use super::navigator::{Navigator, Parts};
 use super::outputs::LiveLog;
-use super::record::{NavigationResult, NavigationStatus, Stage, StageTimes, Summary, thread_cpu_s};
+use super::record::{
+    BoundsSource, NavigationResult, NavigationStatus, Stage, StageTimes, Summary, thread_cpu_s,
+};
 use super::sensing::Sensing;
 
 /// Options of a run that are not part of the scenario.
@@ -33,21 +35,21 @@ fn yaw_rotation(yaw_rad: f64) -> Matrix3<f64> {
     Rotation3::from_axis_angle(&Vector3::z_axis(), yaw_rad).into_inner()
 }
 
-/// The map bounds: the scenario's, or the world's grown by `map.bounds_margin_m` (but not below
-/// the ground).
-pub fn map_bounds(config: &ScenarioConfig, world: &World) -> Aabb {
+/// The map and planning bounds: the scenario's `map.bounds`, or, when unset, the world's
+/// declared bounds (the arena, as a geofence would give it) grown by `map.bounds_margin_m` and
+/// floored at `map.ground_z_m` (or the bounds' bottom). Nothing else of the true world reaches
+/// the navigator: not its ground, not its obstacles.
+pub fn map_bounds(config: &ScenarioConfig, world: &World) -> (Aabb, BoundsSource) {
     if let Some(b) = config.map.bounds {
-        return b;
+        return (b, BoundsSource::Scenario);
     }
     let b = world.bounds();
     let m = Vector3::repeat(config.map.bounds_margin_m);
     let mut min = b.min_m - m;
     // Below the ground the LiDAR sees nothing: unknown voxels there would let A* tunnel under
     // walls, so planning stays above it.
-    if let Some(g) = world.ground_z_m() {
-        min.z = min.z.max(g);
-    }
-    Aabb::new(min, b.max_m + m)
+    min.z = min.z.max(config.map.ground_z_m.unwrap_or(b.min_m.z));
+    (Aabb::new(min, b.max_m + m), BoundsSource::WorldBounds)
 }
 
 /// Loads the robot, the controller gains and the world of a scenario.
@@ -73,7 +75,7 @@ fn empty_result(
     status: NavigationStatus,
     message: String,
     robot_radius_m: f64,
-    bounds: Aabb,
+    (bounds, bounds_source): (Aabb, BoundsSource),
     true_distance_m: f64,
 ) -> NavigationResult {
     let start = config.start_m();
@@ -104,7 +106,9 @@ fn empty_result(
             scans: 0,
             plans: 0,
             plan_failures: 0,
-            governor_status_steps: Default::default(),
+            reference_status_steps: Default::default(),
+            map_bounds_source: bounds_source,
+            map_bounds_m: [bounds.min_m.into(), bounds.max_m.into()],
             final_governor_m: [config.start_m().x, config.start_m().y, config.start_m().z],
             governor_moves_rejected: 0,
             governor_moves_shortened: 0,
@@ -150,7 +154,7 @@ pub fn run_scenario<M: HamiltonianModel>(
     let src = config.source.display().to_string();
     let (robot, control, world) = load_scenario_assets(config)?;
     let r = robot.collision_radius_m();
-    let bounds = map_bounds(config, &world);
+    let (bounds, bounds_source) = map_bounds(config, &world);
     let start = config.start_m();
     let goal = config.goal_m();
     for (field, p) in [("start.position_m", &start), ("goal.position_m", &goal)] {
@@ -179,7 +183,15 @@ pub fn run_scenario<M: HamiltonianModel>(
                 start.x, start.y, start.z
             )
         };
-        return Ok(empty_result(config, options, NavigationStatus::UnsafeStart, message, r, bounds, d0));
+        return Ok(empty_result(
+            config,
+            options,
+            NavigationStatus::UnsafeStart,
+            message,
+            r,
+            (bounds, bounds_source),
+            d0,
+        ));
     }
 
     // The plant.
@@ -241,7 +253,7 @@ pub fn run_scenario<M: HamiltonianModel>(
         if let Some(l) = log {
             l.finish(&sensing.map)?;
         }
-        let mut res = empty_result(config, options, status, message, r, bounds, d0);
+        let mut res = empty_result(config, options, status, message, r, (bounds, bounds_source), d0);
         res.summary.min_delta_e = min_delta_e;
         res.summary.scans = 1;
         return Ok(res);
@@ -252,6 +264,7 @@ pub fn run_scenario<M: HamiltonianModel>(
         world: &world,
         robot_radius_m: r,
         bounds,
+        bounds_source,
         model_label: options.model_label.clone(),
         sim,
         lidar,

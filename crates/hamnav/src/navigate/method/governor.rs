@@ -19,6 +19,7 @@ use nalgebra::{Matrix3, Point3};
 
 use super::{Flow, ReferenceStep, SafetyMethod, StepContext};
 use crate::navigate::config::SafetyConfig;
+use crate::navigate::record::StepStatus;
 
 /// The reference governor with the sampled-time guard.
 pub(crate) struct GovernorMethod {
@@ -67,7 +68,7 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
             applied: in_force,
             projected_goal_m: gstep.projected_goal,
             local_safe_radius_m: gstep.local_safe_radius_m,
-            status: gstep.status,
+            status: gstep.status.into(),
             accepted: true,
             shortened: false,
         };
@@ -100,7 +101,7 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
         }
         step.projected_goal_m = gstep.projected_goal;
         step.local_safe_radius_m = gstep.local_safe_radius_m;
-        step.status = gstep.status;
+        step.status = if step.accepted { gstep.status.into() } else { StepStatus::HoldingStepGuard };
         Ok(ControlFlow::Continue(step))
     }
 }
