@@ -23,6 +23,8 @@ pub enum Command {
     Train(crate::train::Args),
     /// Fly the hexarotor safely through an unknown world (the main job).
     Navigate(crate::navigate::Args),
+    /// The Monte Carlo evaluation: every method on the same seeded worlds (`configs/eval.toml`).
+    Eval(crate::eval::Args),
     /// Performance experiments.
     Bench(crate::bench::Args),
     /// Experiments too heavy for the test suite (e.g. `experiment learned-control`).
@@ -36,6 +38,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::ImportData(args) => crate::import::run(args),
         Command::Train(args) => crate::train::run(args),
         Command::Navigate(args) => crate::navigate::run(args),
+        Command::Eval(args) => crate::eval::run(args),
         Command::Bench(args) => crate::bench::run(args),
         Command::Experiment(args) => crate::experiment::run(args),
     }

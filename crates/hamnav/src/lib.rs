@@ -3,10 +3,12 @@
 
 pub mod bench;
 pub mod cli;
+pub mod eval;
 pub mod experiment;
 pub mod foxglove;
 pub mod generate;
 pub mod import;
+pub mod interrupt;
 pub mod navigate;
 pub mod plot;
 pub mod train;

@@ -39,6 +39,7 @@ pub use config::{
     DistanceSource, GoalConfig, LoggingConfig, MapSection, RatesConfig, RunConfig, SafetyConfig,
     ScenarioConfig, StartConfig,
 };
+pub use method::{CarrotConfig, CbfConfig, MethodChoice};
 pub use outputs::{LiveLog, write_plots, write_summary};
 pub use record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
@@ -56,6 +57,16 @@ pub enum Scenario {
     Forest,
     /// The cluttered indoor world of Fig. 3 (`configs/navigate-cluttered.toml`).
     Cluttered,
+}
+
+impl ModelChoice {
+    /// The model's name in every output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Learned => "learned",
+            Self::True => "true",
+        }
+    }
 }
 
 impl Scenario {
@@ -89,11 +100,16 @@ pub struct Args {
     /// The model the controller is built on.
     #[arg(long, value_enum, default_value = "learned")]
     pub model: ModelChoice,
+    /// The safety method: the paper's reference governor, the controller tracking a carrot
+    /// along the path with no safety layer, or the carrot with a control-barrier QP filter.
+    #[arg(long, value_enum, default_value = "governor")]
+    pub method: MethodChoice,
     /// The training run (folder or its checkpoint.json) of the learned model [default:
     /// runs/train, trained first if missing].
     #[arg(long, value_name = "PATH")]
     pub checkpoint: Option<PathBuf>,
-    /// The run folder [default: runs/navigate/<scenario>-<model>].
+    /// The run folder [default: runs/navigate/<scenario>-<model> for the governor,
+    /// runs/navigate/<scenario>-<method>-<model> otherwise].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// No MCAP log and no plots (summary.json only): to measure the loop without logging.
@@ -146,27 +162,24 @@ pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
     }
 }
 
-fn is_finished_run(dir: &Path) -> bool {
+/// Whether `dir` holds a finished training run.
+pub fn is_finished_run(dir: &Path) -> bool {
     // A finished run has its metrics; a checkpoint alone may be a stopped run.
     dir.join(CHECKPOINT_JSON).exists() && dir.join("metrics.json").exists()
 }
 
 /// Runs a scenario and writes every output into `out` (the MCAP log unless `no_log`, the plots
-/// unless `no_log`, and `summary.json`). Returns the result with `outputs_s` filled in.
+/// unless `no_log`, and `summary.json`); `options.mcap_path` is set here. Returns the result
+/// with `outputs_s` filled in.
 pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
     config: &ScenarioConfig,
     model: M,
-    model_label: &str,
+    options: RunOptions,
     out: &Path,
     no_log: bool,
-    progress: bool,
 ) -> Result<NavigationResult> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let options = RunOptions {
-        mcap_path: (!no_log).then(|| out.join("navigation.mcap")),
-        progress,
-        model_label: model_label.to_string(),
-    };
+    let options = RunOptions { mcap_path: (!no_log).then(|| out.join("navigation.mcap")), ..options };
     let mut result = run_scenario(config, model, &options)?;
     let t = std::time::Instant::now();
     if !no_log {
@@ -235,11 +248,12 @@ fn describe(result: &NavigationResult, out: &Path) -> String {
         st.logging_s
     );
     format!(
-        "{} with the {} model: {} ({}). Flew {:.1} m (straight line {:.1} m) in {:.1} s of simulated time; \
+        "{} ({}) with the {} model: {} ({}). Flew {:.1} m (straight line {:.1} m) in {:.1} s of simulated time; \
          least clearance {:.3} m beyond the robot radius {:.3} m; least Delta E {:.4} m^2 at t = {:.1} s \
          ({} control steps with Delta E < 0); {} scans, {} plans ({} without a path). Loop wall time {:.2} s: \
          {:.1}x real time ({:.1}x without logging; {:.1}x in the loop's CPU time, {:.2} s). Compute per stage: {budget}. Results in {}",
         s.scenario,
+        s.method,
         s.model,
         s.status.as_str(),
         s.message,
@@ -275,19 +289,22 @@ pub fn run(args: Args) -> Result<()> {
         }
     };
     let config = ScenarioConfig::from_file(&config_path)?;
-    let model_name = match args.model {
-        ModelChoice::Learned => "learned",
-        ModelChoice::True => "true",
+    let model_name = args.model.name();
+    let out = args.out.clone().unwrap_or_else(|| match args.method {
+        MethodChoice::Governor => PathBuf::from(format!("runs/navigate/{}-{model_name}", config.name)),
+        m => PathBuf::from(format!("runs/navigate/{}-{}-{model_name}", config.name, m.name())),
+    });
+    let options = RunOptions {
+        mcap_path: None,
+        progress: !args.quiet,
+        model_label: model_name.to_string(),
+        method: args.method,
+        stop: Some(crate::interrupt::stop_flag()?),
     };
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("runs/navigate/{}-{model_name}", config.name)));
-    let progress = !args.quiet;
     let result = match args.model {
         ModelChoice::True => {
             let (robot, _, _) = load_scenario_assets(&config)?;
-            run_and_write(&config, robot.rigid_body().clone(), model_name, &out, args.no_log, progress)?
+            run_and_write(&config, robot.rigid_body().clone(), options, &out, args.no_log)?
         }
         ModelChoice::Learned => {
             let checkpoint = args.checkpoint.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_CHECKPOINT));
@@ -296,10 +313,14 @@ pub fn run(args: Args) -> Result<()> {
             }
             let model = NeuralHamiltonian::load(&checkpoint)
                 .with_context(|| format!("loading the learned model from {}", checkpoint.display()))?;
-            run_and_write(&config, model, model_name, &out, args.no_log, progress)?
+            run_and_write(&config, model, options, &out, args.no_log)?
         }
     };
     println!("{}", describe(&result, &out));
+    if result.summary.status == NavigationStatus::Interrupted {
+        eprintln!("navigate: {}", result.summary.message);
+        std::process::exit(130);
+    }
     if result.summary.status != NavigationStatus::Reached {
         eprintln!("navigate: {}", result.summary.message);
         std::process::exit(3);

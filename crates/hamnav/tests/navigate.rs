@@ -177,7 +177,7 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
     let dir = temp_dir("forest");
     let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
     let out = dir.join("run");
-    let res = run_and_write(&config, truth(), "true", &out, false, false).unwrap();
+    let res = run_and_write(&config, truth(), options("true"), &out, false).unwrap();
     let s = &res.summary;
     assert_eq!(s.status, NavigationStatus::Reached, "{}", s.message);
     assert_safe(&res);
@@ -548,7 +548,7 @@ fn a_controller_failure_mid_flight_ends_the_run_with_a_status_and_its_outputs() 
     let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
     let out = dir.join("run");
     let model = FailsBeyond { inner: truth(), fail_beyond_x_m: 1.0 };
-    let res = run_and_write(&config, model, "failing", &out, false, false).unwrap();
+    let res = run_and_write(&config, model, options("failing"), &out, false).unwrap();
     let s = &res.summary;
     assert_eq!(s.status, NavigationStatus::ControllerError, "{}", s.message);
     assert!(s.message.contains("controller failed"), "{}", s.message);

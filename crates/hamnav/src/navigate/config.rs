@@ -11,6 +11,8 @@ use hamnav_sim::{LidarConfig, WorldConfig};
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::method::{CarrotConfig, CbfConfig};
+
 /// Where the robot starts: at rest (or with the given world-frame velocity), level, facing
 /// `yaw_rad`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -261,6 +263,12 @@ pub struct ScenarioConfig {
     /// Outputs.
     #[serde(default)]
     pub logging: LoggingConfig,
+    /// The carrot of the `direct` and `cbf-qp` methods.
+    #[serde(default)]
+    pub direct: CarrotConfig,
+    /// The barrier of the `cbf-qp` method.
+    #[serde(default)]
+    pub cbf: CbfConfig,
     /// The folder relative paths are resolved against (the configuration file's folder).
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -378,6 +386,8 @@ impl ScenarioConfig {
         }
         positive("logging.voxels_period_s", self.logging.voxels_period_s)?;
         positive("logging.voxels_radius_m", self.logging.voxels_radius_m)?;
+        self.direct.validate("direct")?;
+        self.cbf.validate()?;
         Ok(())
     }
 

@@ -4,8 +4,14 @@
 //! shares the loop's sensing, planning, physics, safety check and outputs.
 //!
 //! - `governor` ([`GovernorMethod`]): the paper's reference governor (eq. governor,
-//!   Definition 1, eq. lift_funcs) with the sampled-time guard described in `navigator.rs`.
+//!   Definition 1, eq. lift_funcs) with its sampled-time guard.
+//! - `direct` ([`DirectMethod`]): a carrot moving along the path at a fixed speed, no safety
+//!   margin.
+//! - `cbf-qp` ([`CbfMethod`]): the same carrot, the controller's wrench filtered by a
+//!   high-order control-barrier-function QP (clarabel).
 
+mod cbf;
+mod direct;
 mod governor;
 
 use std::ops::ControlFlow;
@@ -18,7 +24,62 @@ use nalgebra::{Matrix3, Point3};
 use super::record::{NavigationStatus, StageTimes, StepStatus};
 use super::sensing::Sensing;
 
+pub use cbf::CbfConfig;
+pub(crate) use cbf::CbfMethod;
+pub use direct::CarrotConfig;
+pub(crate) use direct::{Carrot, DirectMethod};
 pub(crate) use governor::GovernorMethod;
+
+/// The safety method of a run (`--method`), named the same in every output.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, clap::ValueEnum)]
+pub enum MethodChoice {
+    /// The paper's reference governor on the dynamic safety margin (Theorem 1).
+    #[default]
+    Governor,
+    /// The controller tracking a carrot along the path at a fixed speed: no safety layer.
+    Direct,
+    /// The carrot with the wrench filtered by a high-order CBF QP.
+    #[value(name = "cbf-qp")]
+    CbfQp,
+}
+
+impl MethodChoice {
+    /// The name in every output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Governor => "governor",
+            Self::Direct => "direct",
+            Self::CbfQp => "cbf-qp",
+        }
+    }
+}
+
+/// A control input `u` (one entry per model input, at most six), as applied to the plant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Input {
+    pub(crate) values: [f64; 6],
+    pub(crate) len: usize,
+}
+
+impl Input {
+    /// The controller output's input.
+    pub(crate) fn of(out: &ControllerOutput) -> Self {
+        let u = out.u();
+        let mut values = [0.0; 6];
+        values[..u.len()].copy_from_slice(u);
+        Self { values, len: u.len() }
+    }
+
+    /// The entries.
+    pub(crate) fn as_slice(&self) -> &[f64] {
+        &self.values[..self.len]
+    }
+
+    /// `|self - other|`.
+    pub(crate) fn distance(&self, other: &Self) -> f64 {
+        self.as_slice().iter().zip(other.as_slice()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt()
+    }
+}
 
 /// How a run ends when a stage stops it.
 #[derive(Clone, Debug, PartialEq)]
@@ -42,6 +103,8 @@ pub(crate) struct StepContext<'a, M> {
     pub(crate) x: &'a VelocityState,
     /// The current path (empty when none was found yet).
     pub(crate) path: &'a [Point3<f64>],
+    /// Which plan the path is (changes whenever a new path is found).
+    pub(crate) path_id: u64,
     /// The controller's output for the reference in force (its `Delta E`).
     pub(crate) in_force: &'a ControllerOutput,
     /// The controller, to evaluate candidate references.
@@ -113,4 +176,10 @@ pub(crate) trait SafetyMethod<M: HamiltonianModel> {
 
     /// Moves the reference for this control step and returns the output to apply.
     fn update_reference(&mut self, ctx: &mut StepContext<'_, M>) -> Result<Flow<ReferenceStep>>;
+
+    /// Filters the input the controller computed for the reference in force (default: none).
+    fn filter_input(&mut self, ctx: &mut StepContext<'_, M>, nominal: &Input) -> Result<Flow<Input>> {
+        let _ = ctx;
+        Ok(ControlFlow::Continue(*nominal))
+    }
 }

@@ -27,6 +27,7 @@
 //! margin of the reference in force at each control step, before the method moves it.
 
 use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::Result;
@@ -37,7 +38,7 @@ use hamnav_sim::{Lidar, Scan, Simulator, World};
 use nalgebra::Point3;
 
 use super::config::ScenarioConfig;
-use super::method::{End, Flow, SafetyMethod, StepContext};
+use super::method::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
 use super::outputs::LiveLog;
 use super::record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
@@ -114,6 +115,7 @@ pub(crate) struct RunStats {
     prev_p: Point3<f64>,
     rejected: u64,
     shortened: u64,
+    filtered: u64,
     time_to_goal_s: Option<f64>,
     events: Vec<NegativeDeltaE>,
     prev_dbar_m: f64,
@@ -138,6 +140,8 @@ pub(crate) struct Navigator<'a, M: HamiltonianModel> {
     bounds: Aabb,
     bounds_source: BoundsSource,
     model_label: String,
+    method_name: &'static str,
+    stop: Option<&'static AtomicBool>,
     cadence: Cadence,
     // The plant.
     sim: Simulator,
@@ -168,6 +172,8 @@ pub(crate) struct Parts<'a, M: HamiltonianModel> {
     pub(crate) robot_radius_m: f64,
     pub(crate) bounds: Aabb,
     pub(crate) bounds_source: BoundsSource,
+    pub(crate) method_name: &'static str,
+    pub(crate) stop: Option<&'static AtomicBool>,
     pub(crate) model_label: String,
     pub(crate) sim: Simulator,
     pub(crate) lidar: Lidar,
@@ -201,6 +207,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             goal: config.goal_m(),
             bounds: parts.bounds,
             bounds_source: parts.bounds_source,
+            method_name: parts.method_name,
+            stop: parts.stop,
             model_label: parts.model_label,
             sim: parts.sim,
             lidar: parts.lidar,
@@ -221,6 +229,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                 prev_p: start,
                 rejected: 0,
                 shortened: 0,
+                filtered: 0,
                 time_to_goal_s: None,
                 events: Vec::new(),
                 prev_dbar_m: parts.dbar0_m,
@@ -247,6 +256,11 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
     /// One control step: every stage in order. Breaks with how the run ended.
     fn step(&mut self) -> Result<Flow<()>> {
         let t_s = self.sim.time_s();
+        if self.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            let message =
+                format!("interrupted (Ctrl-C) at t = {t_s:.2} s; the outputs hold the run up to there");
+            return Ok(ControlFlow::Break(End { status: NavigationStatus::Interrupted, message }));
+        }
         let new_scan = self.k > 0 && self.k.is_multiple_of(self.cadence.control_per_scan);
         if new_scan {
             self.sense(t_s);
@@ -261,7 +275,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             return Ok(ControlFlow::Break(end));
         }
         let (g_in_force, r_in_force) = (self.method.position(), self.method.rotation());
-        let step = match self.reference(t_s, &margin)? {
+        let (step, nominal, input) = match self.reference(t_s, &margin)? {
             ControlFlow::Continue(s) => s,
             ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
         };
@@ -281,8 +295,9 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             min_true_distance_next_m: f64::INFINITY,
             status: step.status,
             move_accepted: step.accepted,
+            input_correction: input.distance(&nominal),
         })?;
-        if let ControlFlow::Break(end) = self.physics(&step.applied)? {
+        if let ControlFlow::Break(end) = self.physics(&input)? {
             return Ok(ControlFlow::Break(end));
         }
         self.k += 1;
@@ -449,13 +464,15 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             min_true_distance_next_m: f64::INFINITY,
             status: StepStatus::Ended,
             move_accepted: false,
+            input_correction: 0.0,
         });
         Some(End { status, message })
     }
 
-    /// `reference`: the safety method moves the reference (timed as the governor stage, less
-    /// the distance queries it makes).
-    fn reference(&mut self, t_s: f64, m: &Margin) -> Result<Flow<super::method::ReferenceStep>> {
+    /// `reference` and `filter`: the safety method moves the reference, and may filter the
+    /// input the controller computed for it (timed as the governor stage, less the distance
+    /// queries it makes).
+    fn reference(&mut self, t_s: f64, m: &Margin) -> Result<Flow<(ReferenceStep, Input, Input)>> {
         let start = Instant::now();
         let distance_before = self.times.distance_s;
         let mut ctx = StepContext {
@@ -463,17 +480,28 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             dt_s: self.cadence.dt_s,
             x: &m.x,
             path: &self.planning.path,
+            path_id: self.planning.plans.len() as u64,
             in_force: &m.out,
             controller: &mut self.controller,
             sensing: &self.sensing,
             robot_radius_m: self.robot_radius_m,
             times: &mut self.times,
         };
-        let flow = self.method.update_reference(&mut ctx)?;
+        let flow = match self.method.update_reference(&mut ctx)? {
+            ControlFlow::Continue(step) => {
+                let nominal = Input::of(&step.applied);
+                match self.method.filter_input(&mut ctx, &nominal)? {
+                    ControlFlow::Continue(input) => ControlFlow::Continue((step, nominal, input)),
+                    ControlFlow::Break(end) => ControlFlow::Break(end),
+                }
+            }
+            ControlFlow::Break(end) => ControlFlow::Break(end),
+        };
         self.times.governor_s += start.elapsed().as_secs_f64() - (self.times.distance_s - distance_before);
-        if let ControlFlow::Continue(step) = &flow {
+        if let ControlFlow::Continue((step, nominal, input)) = &flow {
             self.stats.rejected += u64::from(!step.accepted);
             self.stats.shortened += u64::from(step.shortened);
+            self.stats.filtered += u64::from(input != nominal);
         }
         Ok(flow)
     }
@@ -499,8 +527,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
 
     /// `physics` and `check`: the true dynamics with the input held for one control period,
     /// each physics step checked against the true world (`d(p, O) > r`).
-    fn physics(&mut self, applied: &ControllerOutput) -> Result<Flow<()>> {
-        self.sim.set_input(applied.u())?;
+    fn physics(&mut self, input: &Input) -> Result<Flow<()>> {
+        self.sim.set_input(input.as_slice())?;
         let r = self.robot_radius_m;
         let mut min_next = f64::INFINITY;
         let mut end = None;
@@ -520,7 +548,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                     message: format!(
                         "the simulated state is not finite at t = {:.3} s after the input u = {:?}; stopped there",
                         self.sim.time_s(),
-                        applied.u()
+                        input.as_slice()
                     ),
                 });
                 break;
@@ -595,6 +623,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             status: end.status,
             message: end.message,
             scenario: config.name.clone(),
+            method: self.method_name.to_string(),
             model: self.model_label,
             time_to_goal_s: stats.time_to_goal_s,
             sim_time_s: sim_time,
@@ -622,6 +651,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             final_governor_m: [g.x, g.y, g.z],
             governor_moves_rejected: stats.rejected,
             governor_moves_shortened: stats.shortened,
+            filtered_steps: stats.filtered,
+            max_input_correction: samples.iter().map(|s| s.input_correction).fold(0.0, f64::max),
             occupied_voxels: occupied_voxels.len(),
             map_memory_bytes: self.sensing.map.memory_bytes(),
             physics_hz: config.rates.physics_hz,

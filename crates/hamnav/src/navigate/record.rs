@@ -31,6 +31,10 @@ pub enum NavigationStatus {
     /// conditioned or `M^-1(q)` not positive definite at a state the flight reached): the run
     /// stops there, with its outputs.
     ControllerError,
+    /// The `cbf-qp` method's barrier QP had no solution: the run stops there, with its outputs.
+    QpInfeasible,
+    /// Ctrl-C: the run stopped there, with its outputs.
+    Interrupted,
 }
 
 impl NavigationStatus {
@@ -43,6 +47,8 @@ impl NavigationStatus {
             Self::UnsafeStart => "unsafe_start",
             Self::NoPath => "no_path",
             Self::ControllerError => "controller_error",
+            Self::QpInfeasible => "qp_infeasible",
+            Self::Interrupted => "interrupted",
         }
     }
 }
@@ -234,6 +240,9 @@ pub struct ControlSample {
     pub status: StepStatus,
     /// Whether the method's move was applied (false: the step guard held it, or the run ended).
     pub move_accepted: bool,
+    /// `|u - u_nom|`: how far the method's filter moved the controller's input (0 without a
+    /// filter, or when the filter left it alone).
+    pub input_correction: f64,
 }
 
 /// A control step whose `Delta E` came out negative: where it happened and what the navigator
@@ -266,12 +275,15 @@ pub const MAX_NEGATIVE_EVENTS: usize = 20;
 /// `summary.json`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
-    /// "reached", "timeout", "collision", "unsafe_start", "no_path" or "controller_error".
+    /// "reached", "timeout", "collision", "unsafe_start", "no_path", "controller_error",
+    /// "qp_infeasible" or "interrupted".
     pub status: NavigationStatus,
     /// A sentence about how the run ended.
     pub message: String,
     /// The scenario's name.
     pub scenario: String,
+    /// The safety method: "governor", "direct" or "cbf-qp".
+    pub method: String,
     /// "true" or "learned" (or what the caller named the model).
     pub model: String,
     /// When the goal was reached (null otherwise), s.
@@ -324,6 +336,10 @@ pub struct Summary {
     pub governor_moves_rejected: u64,
     /// Governor moves applied after shortening the step.
     pub governor_moves_shortened: u64,
+    /// Control steps whose input the method's filter changed (the `cbf-qp` barrier QP).
+    pub filtered_steps: u64,
+    /// The largest `|u - u_nom|` of those changes.
+    pub max_input_correction: f64,
     /// Where the map bounds came from.
     pub map_bounds_source: BoundsSource,
     /// The map and planning bounds, m.

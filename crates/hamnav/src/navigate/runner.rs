@@ -2,6 +2,7 @@
 //! refuses a start that Theorem 1 does not cover (`d(p0, O) <= r` or `Delta E(x0) <= 0`), builds
 //! the plant, the navigator and its safety method, and runs the [`Navigator`] loop.
 
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -12,7 +13,7 @@ use hamnav_sim::{Hexarotor, Lidar, Scan, Simulator, SimulatorConfig, World};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::config::ScenarioConfig;
-use super::method::{GovernorMethod, SafetyMethod};
+use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
 use super::navigator::{Navigator, Parts};
 use super::outputs::LiveLog;
 use super::record::{
@@ -29,6 +30,10 @@ pub struct RunOptions {
     pub progress: bool,
     /// The model's name in the summary.
     pub model_label: String,
+    /// The safety method.
+    pub method: MethodChoice,
+    /// A stop flag (Ctrl-C): when set, the run ends with `interrupted` and its outputs.
+    pub stop: Option<&'static AtomicBool>,
 }
 
 fn yaw_rotation(yaw_rad: f64) -> Matrix3<f64> {
@@ -85,6 +90,7 @@ fn empty_result(
             status,
             message,
             scenario: config.name.clone(),
+            method: options.method.name().to_string(),
             model: options.model_label.clone(),
             time_to_goal_s: None,
             sim_time_s: 0.0,
@@ -112,6 +118,8 @@ fn empty_result(
             final_governor_m: [config.start_m().x, config.start_m().y, config.start_m().z],
             governor_moves_rejected: 0,
             governor_moves_shortened: 0,
+            filtered_steps: 0,
+            max_input_correction: 0.0,
             occupied_voxels: 0,
             map_memory_bytes: 0,
             physics_hz: config.rates.physics_hz,
@@ -208,8 +216,25 @@ pub fn run_scenario<M: HamiltonianModel>(
     let planner = Planner::new(config.planner).with_context(|| format!("{src}: [planner]"))?;
     let mut controller = Controller::new(model, control)?;
     let k_p = controller.gains().k_p();
-    let governor = Governor::new(config.governor, start, r0).with_context(|| format!("{src}: [governor]"))?;
-    let method = GovernorMethod::new(governor, &config.safety)?;
+    let method: Box<dyn SafetyMethod<M>> = match options.method {
+        MethodChoice::Governor => {
+            let governor =
+                Governor::new(config.governor, start, r0).with_context(|| format!("{src}: [governor]"))?;
+            Box::new(GovernorMethod::new(governor, &config.safety)?)
+        }
+        MethodChoice::Direct => Box::new(DirectMethod::new(Carrot::new(
+            config.direct.clone(),
+            config.governor,
+            start,
+            r0,
+            f64::INFINITY,
+        )?)),
+        MethodChoice::CbfQp => Box::new(CbfMethod::new(
+            Carrot::new(config.direct.clone(), config.governor, start, r0, config.direct.cbf_max_lead_m)?,
+            config.cbf.clone(),
+            config.map.voxel_size_m,
+        )),
+    };
 
     let mut times = StageTimes::default();
     let loop_start = Instant::now();
@@ -229,8 +254,11 @@ pub fn run_scenario<M: HamiltonianModel>(
 
     // Theorem 1 needs Delta E(x0) > 0.
     let dbar0 = times.measure(Stage::Distance, || sensing.sensed(&start))?;
-    let reference0 = SafetyMethod::<M>::reference(&method);
-    let refused = match controller.compute(sim.state(), reference0, Sensing::margin_distance(dbar0, r)) {
+    let refused = match controller.compute(
+        sim.state(),
+        method.reference(),
+        Sensing::margin_distance(dbar0, r),
+    ) {
         Err(e) => Some((
             NavigationStatus::ControllerError,
             format!("the controller failed at the start (t = 0 s): {e}"),
@@ -272,7 +300,9 @@ pub fn run_scenario<M: HamiltonianModel>(
         sensing,
         planner,
         controller,
-        method: Box::new(method),
+        method,
+        method_name: options.method.name(),
+        stop: options.stop,
         log,
         times,
         loop_start,

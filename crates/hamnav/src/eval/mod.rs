@@ -1,0 +1,507 @@
+//! `hamnav eval` (`cargo xtask eval`): the Monte Carlo evaluation. Every method row
+//! (`governor-learned`, `governor-true`, `direct`, `cbf-qp`, ...) flies the same seeded worlds
+//! of every family (`configs/eval.toml`) with the same sensing, planning, physics and safety
+//! check (the navigation loop of sections 4 and 5), flights in parallel. It writes `eval.csv`
+//! (one row per flight) and `eval.md` (rates with 95% Wilson intervals, time to goal, least
+//! clearance).
+//!
+//! Deterministic: a flight is a pure function of its family, seed and method, and the rows are
+//! written in a fixed order, so with `--timing off` the same config gives the same bytes for any
+//! thread count and any sharding (the timing columns are measurements and differ from run to
+//! run). Interrupted runs resume from `eval.partial.csv`, one line per finished flight.
+//! `--shard K/N` flies every N-th flight from the K-th; `--merge DIR...` merges shard folders
+//! into what one unsharded run writes.
+
+mod config;
+mod table;
+
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result, bail};
+use hamnav_hamiltonian::NeuralHamiltonian;
+use rayon::prelude::*;
+
+pub use config::{EvalConfig, Family, FamilyKind, MethodRow, check_world, world_scenario};
+pub use table::{Row, csv_text, quantile, read_rows, summary_markdown, wilson_95};
+
+use crate::navigate::{
+    ModelChoice, NavigationResult, RunOptions, ScenarioConfig, load_scenario_assets, run_scenario,
+};
+
+/// Whether the timing columns are written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Timing {
+    /// Measured `control_us_per_step` and `wall_s`.
+    On,
+    /// Empty timing columns: the CSV is then byte-identical from run to run.
+    Off,
+}
+
+/// Options of this command.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The evaluation config [configs/eval.toml].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Worlds per family (overrides the config's `worlds`).
+    #[arg(long, value_name = "N")]
+    pub worlds: Option<usize>,
+    /// Method rows, comma-separated (overrides the config's `methods`), e.g.
+    /// `governor-learned,governor-true,direct,cbf-qp`.
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    pub methods: Option<Vec<String>>,
+    /// The output folder [runs/eval].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// The learned model's training run [runs/train, trained first if missing].
+    #[arg(long, value_name = "PATH")]
+    pub checkpoint: Option<PathBuf>,
+    /// Flights in parallel [default: all cores].
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Fly only the K-th of N deterministic slices (`1/2`, `2/2`).
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Merge the outputs of shard folders into `--out` instead of flying.
+    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with = "shard")]
+    pub merge: Option<Vec<PathBuf>>,
+    /// Write the measured timing columns.
+    #[arg(long, value_enum, default_value = "on")]
+    pub timing: Timing,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Print the scenario TOML of one world (`FAMILY/INDEX`, e.g. `forest-dense/7`) instead of
+    /// flying: `hamnav navigate --config FILE --method M` then replays that flight with its
+    /// outputs (log, plots).
+    #[arg(long, value_name = "FAMILY/INDEX")]
+    pub print_scenario: Option<String>,
+}
+
+/// One flight to fly.
+#[derive(Clone, Debug)]
+pub struct Flight {
+    /// Index of the family in the config.
+    pub family: usize,
+    /// World index within the family.
+    pub world: usize,
+    /// The method row.
+    pub row: MethodRow,
+}
+
+/// Every flight of a config in the canonical order (family, world, method).
+pub fn flights(config: &EvalConfig) -> Result<Vec<Flight>> {
+    let rows = config.method_rows()?;
+    let mut out = Vec::new();
+    for family in 0..config.families.len() {
+        for world in 0..config.worlds {
+            for row in &rows {
+                out.push(Flight { family, world, row: *row });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Parses `K/N` (1 <= K <= N).
+pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
+    let bad = || format!("`--shard` = {text:?}: expected K/N with 1 <= K <= N, e.g. 1/4");
+    let (k, n) = text.split_once('/').with_context(bad)?;
+    let (k, n): (usize, usize) = (k.trim().parse().with_context(bad)?, n.trim().parse().with_context(bad)?);
+    if k == 0 || n == 0 || k > n {
+        bail!(bad());
+    }
+    Ok((k, n))
+}
+
+/// The models the flights need, loaded once and shared by every thread.
+pub struct Models {
+    learned: Option<NeuralHamiltonian>,
+}
+
+fn seed_of(config: &EvalConfig, world: usize) -> u64 {
+    config.seed.wrapping_add(world as u64)
+}
+
+/// Flies one flight and returns its row.
+pub fn fly(config: &EvalConfig, flight: &Flight, models: &Models, timing: Timing) -> Result<Row> {
+    let family = &config.families[flight.family];
+    let scenario = world_scenario(config, family, flight.world)?;
+    let result = fly_scenario(&scenario, flight.row, models)?;
+    let s = &result.summary;
+    let on = timing == Timing::On;
+    let control_s = s.stage_seconds.control_s + s.stage_seconds.governor_s;
+    Ok(Row {
+        family: family.name.clone(),
+        seed: seed_of(config, flight.world),
+        method: flight.row.method.name().to_string(),
+        model: flight.row.model.name().to_string(),
+        status: s.status.as_str().to_string(),
+        time_to_goal_s: s.time_to_goal_s,
+        path_length_m: s.path_length_m,
+        min_clearance_m: s.min_clearance_m,
+        min_delta_e: s.min_delta_e,
+        control_us_per_step: on.then(|| 1e6 * control_s / (s.control_steps.max(1) as f64)),
+        wall_s: on.then_some(s.wall_s),
+    })
+}
+
+fn fly_scenario(scenario: &ScenarioConfig, row: MethodRow, models: &Models) -> Result<NavigationResult> {
+    // No stop flag: a flight is short, and an interrupted flight must not become a row.
+    let options =
+        RunOptions { model_label: row.model.name().to_string(), method: row.method, ..Default::default() };
+    match row.model {
+        ModelChoice::True => {
+            let (robot, _, _) = load_scenario_assets(scenario)?;
+            run_scenario(scenario, robot.rigid_body().clone(), &options)
+        }
+        ModelChoice::Learned => {
+            let model = models.learned.as_ref().context("the learned model was not loaded")?;
+            run_scenario(scenario, model, &options)
+        }
+    }
+}
+
+const PARTIAL: &str = "eval.partial.csv";
+const CONFIG_COPY: &str = "eval.config.toml";
+
+/// The resolved evaluation (the config with the command line applied), as written next to the
+/// outputs so that a resumed or merged run can check it is the same evaluation.
+fn resolved_text(config: &EvalConfig, timing: Timing) -> Result<String> {
+    let mut text = toml::to_string(config).context("serializing the evaluation config")?;
+    text.push_str(&format!("# timing = {timing:?}\n"));
+    Ok(text)
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Sorts rows into the canonical order of the config (family, seed, method row).
+fn canonical(config: &EvalConfig, rows: &mut [Row]) -> Result<()> {
+    let families: BTreeMap<&str, usize> =
+        config.families.iter().enumerate().map(|(i, f)| (f.name.as_str(), i)).collect();
+    let methods = config.method_rows()?;
+    let method_index = |r: &Row| {
+        methods
+            .iter()
+            .position(|m| m.method.name() == r.method && m.model.name() == r.model)
+            .unwrap_or(usize::MAX)
+    };
+    rows.sort_by_key(|r| {
+        (families.get(r.family.as_str()).copied().unwrap_or(usize::MAX), r.seed, method_index(r))
+    });
+    Ok(())
+}
+
+/// Writes `eval.csv` and `eval.md` for `rows` (already complete for the flights asked).
+fn write_outputs(config: &EvalConfig, out: &Path, rows: &mut [Row], note: &str) -> Result<()> {
+    canonical(config, rows)?;
+    write_atomic(&out.join("eval.csv"), csv_text(rows).as_bytes())?;
+    let families: Vec<String> = config.families.iter().map(|f| f.name.clone()).collect();
+    let methods: Vec<(String, String, String)> = config
+        .method_rows()?
+        .iter()
+        .map(|m| (m.name(), m.method.name().to_string(), m.model.name().to_string()))
+        .collect();
+    let table = summary_markdown(rows, &families, &methods)?;
+    let md = format!(
+        "# Evaluation\n\n{} flights ({} families x {} worlds x {} methods{note}), from `{}`. Rates with 95% Wilson score \
+         intervals; time to goal over the successful flights; least clearance = least true distance less the robot \
+         radius over every physics step of every flight.\n\n{table}",
+        rows.len(),
+        config.families.len(),
+        config.worlds,
+        config.methods.len(),
+        config.source.display()
+    );
+    write_atomic(&out.join("eval.md"), md.as_bytes())
+}
+
+fn find_config(path: &Option<PathBuf>) -> Result<PathBuf> {
+    match path {
+        Some(p) => Ok(p.clone()),
+        None => crate::train::find_upwards("configs/eval.toml")
+            .context("configs/eval.toml not found in the working directory or its parents (pass --config)"),
+    }
+}
+
+/// The scenario TOML of `FAMILY/INDEX`, with its file paths made absolute.
+pub fn scenario_text(config: &EvalConfig, which: &str) -> Result<String> {
+    let bad = || format!("`--print-scenario` = {which:?}: expected FAMILY/INDEX, e.g. forest-dense/7");
+    let (name, index) = which.rsplit_once('/').with_context(bad)?;
+    let index: usize = index.parse().with_context(bad)?;
+    let family = config
+        .families
+        .iter()
+        .find(|f| f.name == name)
+        .with_context(|| format!("{}: no family named {name:?}", config.source.display()))?;
+    let mut s = world_scenario(config, family, index)?;
+    s.robot = s.resolve(&s.robot);
+    s.control = s.control.as_ref().map(|c| s.resolve(c));
+    if let hamnav_sim::WorldConfig::File { path } = &s.world {
+        s.world = hamnav_sim::WorldConfig::File { path: s.resolve(path) };
+    }
+    let text = toml::to_string(&s).context("serializing the scenario")?;
+    Ok(format!(
+        "# {} world {index} of {} (seed {})\n{text}",
+        family.name,
+        config.source.display(),
+        seed_of(config, index)
+    ))
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    let mut config = EvalConfig::from_file(&find_config(&args.config)?)?;
+    if let Some(n) = args.worlds {
+        config.worlds = n;
+    }
+    if let Some(m) = &args.methods {
+        config.methods = m.clone();
+    }
+    config.validate().with_context(|| format!("{}: with the command line", config.source.display()))?;
+    if let Some(which) = &args.print_scenario {
+        print!("{}", scenario_text(&config, which)?);
+        return Ok(());
+    }
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/eval"));
+    if let Some(dirs) = &args.merge {
+        return merge(&config, dirs, &out, args.timing);
+    }
+    let shard = args.shard.as_deref().map(parse_shard).transpose()?;
+    let stop = crate::interrupt::stop_flag()?;
+    let outcome =
+        evaluate(&config, &out, shard, args.threads, args.timing, stop, !args.quiet, &args.checkpoint)?;
+    println!("{outcome}");
+    Ok(())
+}
+
+/// Flies every flight of the config (or of one shard) not yet in `out`'s partial file, then
+/// writes `eval.csv` and `eval.md`. Returns a sentence about what was done.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    config: &EvalConfig,
+    out: &Path,
+    shard: Option<(usize, usize)>,
+    threads: Option<usize>,
+    timing: Timing,
+    stop: &AtomicBool,
+    progress: bool,
+    checkpoint: &Option<PathBuf>,
+) -> Result<String> {
+    let all = flights(config)?;
+    let mine: Vec<Flight> = match shard {
+        Some((k, n)) => all.into_iter().enumerate().filter(|(i, _)| i % n == k - 1).map(|(_, f)| f).collect(),
+        None => all,
+    };
+    // Every world is built before the first flight, so a bad family fails now.
+    for f in 0..config.families.len() {
+        for w in 0..config.worlds {
+            let family = &config.families[f];
+            check_world(&world_scenario(config, family, w)?, family, w)?;
+        }
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let resolved = resolved_text(config, timing)?;
+    let copy = out.join(CONFIG_COPY);
+    let partial = out.join(PARTIAL);
+    let mut done: Vec<Row> = Vec::new();
+    if copy.exists() {
+        let previous =
+            std::fs::read_to_string(&copy).with_context(|| format!("cannot read {}", copy.display()))?;
+        if previous != resolved {
+            bail!(
+                "{} holds another evaluation ({} differs from this config and command line): pass another --out, or \
+                 remove the folder",
+                out.display(),
+                copy.display()
+            );
+        }
+        if partial.exists() {
+            done = read_rows(&partial, true)?;
+        } else if out.join("eval.csv").exists() {
+            done = read_rows(&out.join("eval.csv"), false)?;
+        }
+    } else {
+        for stale in ["eval.csv", "eval.md", PARTIAL] {
+            let p = out.join(stale);
+            if p.exists() {
+                bail!(
+                    "{} exists without {CONFIG_COPY}: not an evaluation folder this command wrote; pass another --out",
+                    p.display()
+                );
+            }
+        }
+        write_atomic(&copy, resolved.as_bytes())?;
+    }
+    let key = |f: &Flight| {
+        (
+            config.families[f.family].name.clone(),
+            seed_of(config, f.world),
+            f.row.method.name().to_string(),
+            f.row.model.name().to_string(),
+        )
+    };
+    let done_keys: std::collections::BTreeSet<_> = done.iter().map(Row::key).collect();
+    let todo: Vec<&Flight> = mine.iter().filter(|f| !done_keys.contains(&key(f))).collect();
+    // Rewrite the partial file with the rows kept (drops a torn last line).
+    write_atomic(&partial, csv_text(&done).as_bytes())?;
+
+    let needs_learned = todo.iter().any(|f| f.row.model == ModelChoice::Learned);
+    let models = Models {
+        learned: if needs_learned {
+            let ckpt =
+                checkpoint.clone().unwrap_or_else(|| PathBuf::from(crate::navigate::DEFAULT_CHECKPOINT));
+            if checkpoint.is_none() && !crate::navigate::is_finished_run(&ckpt) {
+                crate::navigate::train_default_model(&ckpt, !progress)?;
+            }
+            Some(
+                NeuralHamiltonian::load(&ckpt)
+                    .with_context(|| format!("loading the learned model from {}", ckpt.display()))?,
+            )
+        } else {
+            None
+        },
+    };
+    let bar = if progress && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        indicatif::ProgressBar::new(todo.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "eval {bar:30} {pos}/{len} flights  {msg}  [{elapsed_precise}, eta {eta}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let file = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&partial)
+        .with_context(|| format!("cannot open {}", partial.display()))?;
+    let sink = Mutex::new((file, done));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .context("cannot start the flight threads")?;
+    let failures: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    pool.install(|| {
+        todo.par_iter().for_each(|f| {
+            if stop.load(Ordering::Relaxed) {
+                return;
+            }
+            match fly(config, f, &models, timing) {
+                Ok(row) => {
+                    let mut guard = sink.lock().unwrap_or_else(|e| e.into_inner());
+                    let line = format!("{}\n", row.to_csv());
+                    let written = guard.0.write_all(line.as_bytes()).and_then(|_| guard.0.flush());
+                    if let Err(e) = written {
+                        failures
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .push(format!("{}: {e}", partial.display()));
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                    bar.set_message(format!("{} {} {}", row.family, f.row.name(), row.status));
+                    guard.1.push(row);
+                }
+                Err(e) => {
+                    let family = &config.families[f.family].name;
+                    failures.lock().unwrap_or_else(|e| e.into_inner()).push(format!(
+                        "{family} world {} {}: {e:#}",
+                        f.world,
+                        f.row.name()
+                    ));
+                    stop.store(true, Ordering::Relaxed);
+                }
+            }
+            bar.inc(1);
+        });
+    });
+    bar.finish_and_clear();
+    let failures = failures.into_inner().unwrap_or_else(|e| e.into_inner());
+    if !failures.is_empty() {
+        bail!(
+            "{} flight(s) could not run (the rows already written are kept for a rerun):\n{}",
+            failures.len(),
+            failures.join("\n")
+        );
+    }
+    let (_, mut rows) = sink.into_inner().unwrap_or_else(|e| e.into_inner());
+    if stop.load(Ordering::Relaxed) {
+        bail!(
+            "interrupted: {} of {} flights written to {}; run the same command again to resume",
+            rows.len(),
+            mine.len(),
+            partial.display()
+        );
+    }
+    let note = match shard {
+        Some((k, n)) => format!("; shard {k}/{n}: {} of them", mine.len()),
+        None => String::new(),
+    };
+    write_outputs(config, out, &mut rows, &note)?;
+    std::fs::remove_file(&partial).with_context(|| format!("cannot remove {}", partial.display()))?;
+    Ok(format!(
+        "eval: {} flights ({} flown now) into {} (eval.csv, eval.md)",
+        rows.len(),
+        todo.len(),
+        out.display()
+    ))
+}
+
+/// Merges shard folders into `out`: exactly what one unsharded run writes.
+pub fn merge(config: &EvalConfig, dirs: &[PathBuf], out: &Path, timing: Timing) -> Result<()> {
+    let resolved = resolved_text(config, timing)?;
+    let mut rows = Vec::new();
+    for d in dirs {
+        let copy = d.join(CONFIG_COPY);
+        let text =
+            std::fs::read_to_string(&copy).with_context(|| format!("cannot read {}", copy.display()))?;
+        if text != resolved {
+            bail!(
+                "{}: a shard of another evaluation (its {CONFIG_COPY} differs from this config)",
+                d.display()
+            );
+        }
+        let csv = d.join("eval.csv");
+        if !csv.exists() {
+            bail!("{}: no eval.csv (is the shard finished?)", d.display());
+        }
+        rows.extend(read_rows(&csv, false)?);
+    }
+    let expected: std::collections::BTreeSet<_> = flights(config)?
+        .iter()
+        .map(|f| {
+            (
+                config.families[f.family].name.clone(),
+                seed_of(config, f.world),
+                f.row.method.name().to_string(),
+                f.row.model.name().to_string(),
+            )
+        })
+        .collect();
+    let mut seen = std::collections::BTreeSet::new();
+    for r in &rows {
+        if !expected.contains(&r.key()) {
+            bail!("a row for {:?} that this evaluation does not have", r.key());
+        }
+        if !seen.insert(r.key()) {
+            bail!("the flight {:?} is in two shards", r.key());
+        }
+    }
+    if seen.len() != expected.len() {
+        bail!("the shards hold {} of {} flights: some shard is missing", seen.len(), expected.len());
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    write_atomic(&out.join(CONFIG_COPY), resolved.as_bytes())?;
+    write_outputs(config, out, &mut rows, "")?;
+    println!("eval: merged {} flights from {} folders into {}", rows.len(), dirs.len(), out.display());
+    Ok(())
+}

@@ -1,0 +1,239 @@
+//! The evaluation's outputs: one [`Row`] per flight in `eval.csv`, and `eval.md`, per family and
+//! method the success, collision, timeout and other rates with 95% Wilson score intervals, the
+//! time to goal (mean and 95th percentile over the successful flights) and the least clearance.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+
+/// The columns of `eval.csv`, in order.
+pub const COLUMNS: [&str; 11] = [
+    "family",
+    "seed",
+    "method",
+    "model",
+    "status",
+    "time_to_goal_s",
+    "path_length_m",
+    "min_clearance_m",
+    "min_delta_e",
+    "control_us_per_step",
+    "wall_s",
+];
+
+/// One flight of the evaluation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    /// The world family.
+    pub family: String,
+    /// The world's seed.
+    pub seed: u64,
+    /// The method (`governor`, `direct`, `cbf-qp`).
+    pub method: String,
+    /// The model (`learned`, `true`).
+    pub model: String,
+    /// The flight's status (`summary.json`'s).
+    pub status: String,
+    /// Time to goal (empty unless reached), s.
+    pub time_to_goal_s: Option<f64>,
+    /// Flown length, m.
+    pub path_length_m: f64,
+    /// Least true distance less the robot radius, m.
+    pub min_clearance_m: f64,
+    /// Least `Delta E`, m^2.
+    pub min_delta_e: f64,
+    /// Controller and safety-method compute per control step, microseconds (measured; empty
+    /// when timing is off).
+    pub control_us_per_step: Option<f64>,
+    /// Wall time of the flight, s (measured; empty when timing is off).
+    pub wall_s: Option<f64>,
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or(String::new(), |x| format!("{x}"))
+}
+
+impl Row {
+    /// The flight's key: family, seed, method, model.
+    pub fn key(&self) -> (String, u64, String, String) {
+        (self.family.clone(), self.seed, self.method.clone(), self.model.clone())
+    }
+
+    /// The row's CSV line (without the newline). Floats use Rust's shortest round-trip form,
+    /// so the same flight gives the same bytes.
+    pub fn to_csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            self.family,
+            self.seed,
+            self.method,
+            self.model,
+            self.status,
+            opt(self.time_to_goal_s),
+            self.path_length_m,
+            self.min_clearance_m,
+            self.min_delta_e,
+            opt(self.control_us_per_step),
+            opt(self.wall_s)
+        )
+    }
+
+    /// Parses a CSV line written by [`Self::to_csv`]; `at` names the file and line in errors.
+    pub fn from_csv(line: &str, at: &str) -> Result<Self> {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != COLUMNS.len() {
+            bail!("{at}: {} fields, expected {} ({})", f.len(), COLUMNS.len(), COLUMNS.join(","));
+        }
+        let num = |i: usize| -> Result<f64> {
+            f[i].parse::<f64>()
+                .with_context(|| format!("{at}: `{}` = {:?} is not a number", COLUMNS[i], f[i]))
+        };
+        let opt_num =
+            |i: usize| -> Result<Option<f64>> { if f[i].is_empty() { Ok(None) } else { num(i).map(Some) } };
+        Ok(Self {
+            family: f[0].to_string(),
+            seed: f[1].parse().with_context(|| format!("{at}: `seed` = {:?} is not an integer", f[1]))?,
+            method: f[2].to_string(),
+            model: f[3].to_string(),
+            status: f[4].to_string(),
+            time_to_goal_s: opt_num(5)?,
+            path_length_m: num(6)?,
+            min_clearance_m: num(7)?,
+            min_delta_e: num(8)?,
+            control_us_per_step: opt_num(9)?,
+            wall_s: opt_num(10)?,
+        })
+    }
+}
+
+/// The CSV header line.
+pub fn header() -> String {
+    COLUMNS.join(",")
+}
+
+/// Reads the rows of an `eval.csv` (or its partial file). A last line cut short by an
+/// interruption is dropped when `allow_torn_tail`.
+pub fn read_rows(path: &Path, allow_torn_tail: bool) -> Result<Vec<Row>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines: Vec<&str> = text.split('\n').collect();
+    let complete = text.ends_with('\n');
+    if complete {
+        lines.pop();
+    }
+    let Some(first) = lines.first() else {
+        bail!("{}: empty, expected the header {}", path.display(), header())
+    };
+    if *first != header() {
+        bail!("{}: the first line is {first:?}, expected the header {:?}", path.display(), header());
+    }
+    let n = lines.len();
+    let mut rows = Vec::with_capacity(n);
+    for (i, line) in lines.iter().enumerate().skip(1) {
+        let at = format!("{} line {}", path.display(), i + 1);
+        match Row::from_csv(line, &at) {
+            Ok(r) => rows.push(r),
+            Err(_) if allow_torn_tail && !complete && i + 1 == n => break,
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(rows)
+}
+
+/// The whole CSV text of `rows` (in the order given).
+pub fn csv_text(rows: &[Row]) -> String {
+    let mut s = header();
+    s.push('\n');
+    for r in rows {
+        s.push_str(&r.to_csv());
+        s.push('\n');
+    }
+    s
+}
+
+/// The 95% Wilson score interval of `k` successes in `n` trials.
+pub fn wilson_95(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let denom = 1.0 + z * z / n;
+    let center = (p + z * z / (2.0 * n)) / denom;
+    let half = z / denom * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
+    ((center - half).max(0.0), (center + half).min(1.0))
+}
+
+/// The `q`-quantile (0..=1) of `values` by linear interpolation between order statistics;
+/// NaN for an empty list. NaN values are an error, never dropped.
+pub fn quantile(values: &[f64], q: f64) -> Result<f64> {
+    if values.iter().any(|v| v.is_nan()) {
+        bail!("a NaN among {} values", values.len());
+    }
+    if values.is_empty() {
+        return Ok(f64::NAN);
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    Ok(v[lo] + (v[hi] - v[lo]) * (pos - lo as f64))
+}
+
+fn rate(k: usize, n: usize) -> String {
+    let (lo, hi) = wilson_95(k, n);
+    format!("{:.1}% [{:.1}, {:.1}]", 100.0 * k as f64 / n.max(1) as f64, 100.0 * lo, 100.0 * hi)
+}
+
+/// The per-family, per-method table of `eval.md` (families and methods in the order given).
+pub fn summary_markdown(
+    rows: &[Row],
+    families: &[String],
+    methods: &[(String, String, String)],
+) -> Result<String> {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| family | method | flights | success | collision | timeout | other | time to goal mean / p95 (s) | least clearance (m) | control (us/step) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    for family in families {
+        for (label, method, model) in methods {
+            let sel: Vec<&Row> = rows
+                .iter()
+                .filter(|r| &r.family == family && &r.method == method && &r.model == model)
+                .collect();
+            if sel.is_empty() {
+                continue;
+            }
+            let n = sel.len();
+            let count = |st: &str| sel.iter().filter(|r| r.status == st).count();
+            let (ok, col, to) = (count("reached"), count("collision"), count("timeout"));
+            let other = n - ok - col - to;
+            let times: Vec<f64> = sel.iter().filter_map(|r| r.time_to_goal_s).collect();
+            let mean =
+                if times.is_empty() { f64::NAN } else { times.iter().sum::<f64>() / times.len() as f64 };
+            let p95 = quantile(&times, 0.95).with_context(|| format!("{family} {label}: time to goal"))?;
+            let clearances: Vec<f64> = sel.iter().map(|r| r.min_clearance_m).collect();
+            if clearances.iter().any(|c| c.is_nan()) {
+                bail!("{family} {label}: a NaN least clearance");
+            }
+            let least = clearances.iter().copied().fold(f64::INFINITY, f64::min);
+            let control: Vec<f64> = sel.iter().filter_map(|r| r.control_us_per_step).collect();
+            let control = if control.is_empty() {
+                "-".to_string()
+            } else {
+                format!("{:.1}", control.iter().sum::<f64>() / control.len() as f64)
+            };
+            let _ = writeln!(
+                s,
+                "| {family} | {label} | {n} | {} | {} | {} | {} | {mean:.1} / {p95:.1} | {least:.3} | {control} |",
+                rate(ok, n),
+                rate(col, n),
+                rate(to, n),
+                rate(other, n)
+            );
+        }
+    }
+    Ok(s)
+}

@@ -1,0 +1,248 @@
+//! `cbf-qp`: the IDA-PBC wrench (eq. stab_ctrl_law, tracking the same path carrot as `direct`)
+//! filtered by a control-barrier-function QP solved with clarabel:
+//!
+//! ```text
+//! min_u |u - u_nom|^2   s.t.   h_i'' + (a1 + a2) h_i' + a1 a2 h_i >= 0   for each constraint i
+//! ```
+//!
+//! a high-order (exponential) CBF for the position, which has relative degree 2. Each sensed
+//! obstacle sample `o_i` near the robot (the occupied voxels of the map within
+//! `[cbf] influence_radius_m`, their boxes covered by the half voxel diagonal, and the current
+//! scan's nearest return) gives `h_i = |p - o_i| - delta_i - r - margin_m`. With `n_i` the unit
+//! vector from `o_i` to `p`, `p' = R v` and `p'' = R (v' + w x v)`:
+//!
+//! ```text
+//! h_i'  = n_i . p'
+//! h_i'' = n_i . p'' + (|p'|^2 - (n_i . p')^2) / |p - o_i|
+//! ```
+//!
+//! The body acceleration `v' = a_0(x) + A(x) u` comes from the controller's own model (learned
+//! or true), evaluated at `u = 0` and at each unit input, so the constraints are linear in
+//! `u`. When `u_nom` satisfies every constraint the QP is skipped. An infeasible QP (or one the
+//! solver cannot solve) ends the run with the status `qp_infeasible`: an outcome, not a crash.
+//! The gains `a1, a2 > 0` place the poles of `h'' + (a1 + a2) h' + a1 a2 h = 0` at `-a1` and
+//! `-a2`: with exact dynamics, continuous time and `h >= 0`, `h' + a1 h >= 0` at the start, the
+//! constraint keeps `h >= 0` (Xiao and Belta's high-order CBF). Sampled at the control rate,
+//! with a learned model and sensed distances, it is a filter, not a certificate.
+
+use std::ops::ControlFlow;
+
+use anyhow::Result;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use hamnav_control::Reference;
+use hamnav_hamiltonian::{Dynamics, HamiltonianModel};
+use nalgebra::{Matrix3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::direct::Carrot;
+use super::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
+use crate::navigate::record::NavigationStatus;
+
+/// `[cbf]`: the barrier and its gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CbfConfig {
+    /// `a1` of the high-order barrier, 1/s.
+    pub alpha1: f64,
+    /// `a2` of the high-order barrier, 1/s.
+    pub alpha2: f64,
+    /// Clearance kept beyond the robot radius, m.
+    pub margin_m: f64,
+    /// Obstacle samples within this distance of the robot give constraints, m.
+    pub influence_radius_m: f64,
+    /// At most this many constraints (the nearest samples).
+    pub max_constraints: usize,
+}
+
+impl Default for CbfConfig {
+    fn default() -> Self {
+        Self { alpha1: 1.0, alpha2: 2.0, margin_m: 0.05, influence_radius_m: 2.0, max_constraints: 24 }
+    }
+}
+
+impl CbfConfig {
+    /// Checks the values; errors name the field and the value.
+    pub fn validate(&self) -> Result<()> {
+        for (field, v) in [
+            ("alpha1", self.alpha1),
+            ("alpha2", self.alpha2),
+            ("influence_radius_m", self.influence_radius_m),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 1e3) {
+                anyhow::bail!("`cbf.{field}` = {v}: must be finite, > 0 and at most 1000");
+            }
+        }
+        if !(self.margin_m.is_finite() && (0.0..=10.0).contains(&self.margin_m)) {
+            anyhow::bail!("`cbf.margin_m` = {}: must be in [0, 10]", self.margin_m);
+        }
+        if !(1..=512).contains(&self.max_constraints) {
+            anyhow::bail!("`cbf.max_constraints` = {}: must be in 1..=512", self.max_constraints);
+        }
+        Ok(())
+    }
+}
+
+/// One barrier constraint `g . u <= b`.
+#[derive(Clone, Copy, Debug)]
+struct Row {
+    h_m: f64,
+    g: [f64; 6],
+    b: f64,
+}
+
+/// The `cbf-qp` method: the carrot, and the barrier QP on the wrench.
+pub(crate) struct CbfMethod {
+    carrot: Carrot,
+    config: CbfConfig,
+    voxel_half_diagonal_m: f64,
+    near: Vec<Point3<f64>>,
+    rows: Vec<Row>,
+}
+
+impl CbfMethod {
+    pub(crate) fn new(carrot: Carrot, config: CbfConfig, voxel_size_m: f64) -> Self {
+        Self {
+            carrot,
+            config,
+            voxel_half_diagonal_m: 0.5 * 3f64.sqrt() * voxel_size_m,
+            near: Vec::new(),
+            rows: Vec::new(),
+        }
+    }
+}
+
+impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
+    fn reference(&self) -> &Reference {
+        self.carrot.reference()
+    }
+
+    fn position(&self) -> Point3<f64> {
+        self.carrot.position()
+    }
+
+    fn rotation(&self) -> Matrix3<f64> {
+        self.carrot.rotation()
+    }
+
+    fn update_reference(&mut self, ctx: &mut StepContext<'_, M>) -> Result<Flow<ReferenceStep>> {
+        self.carrot.step(ctx)
+    }
+
+    fn filter_input(&mut self, ctx: &mut StepContext<'_, M>, nominal: &Input) -> Result<Flow<Input>> {
+        let x = ctx.x;
+        let p = Point3::from(x.position());
+        let r_wb = x.rotation();
+        let v = Vector3::new(x.zeta[0], x.zeta[1], x.zeta[2]);
+        let w = Vector3::new(x.zeta[3], x.zeta[4], x.zeta[5]);
+        let p_dot = r_wb * v;
+        // The sensed obstacle samples near the robot, with the extra radius each one needs.
+        let cfg = &self.config;
+        let reach = cfg.influence_radius_m + ctx.robot_radius_m + cfg.margin_m;
+        self.near.clear();
+        ctx.sensing.map.occupied_centers_within(&p, reach + self.voxel_half_diagonal_m, &mut self.near);
+        let mut samples: Vec<(Point3<f64>, f64)> =
+            self.near.iter().map(|c| (*c, self.voxel_half_diagonal_m)).collect();
+        if let Some(o) = ctx.sensing.parts(&p)?.0.nearest_point {
+            samples.push((o, 0.0));
+        }
+        let extra = ctx.robot_radius_m + cfg.margin_m;
+        self.rows.clear();
+        if samples.iter().all(|(o, d)| (p - o).norm() - d - extra > cfg.influence_radius_m) {
+            return Ok(ControlFlow::Continue(*nominal));
+        }
+        // v' = a0 + A u from the controller's model.
+        let m = nominal.len;
+        let mut dynamics = Dynamics::new(ctx.controller.model());
+        let model_error = |e| End {
+            status: NavigationStatus::ControllerError,
+            message: format!("the barrier filter could not evaluate the model at t = {:.3} s: {e}", ctx.t_s),
+        };
+        let zeros = [0.0; 6];
+        let a0 = match dynamics.velocity_rate(x, &zeros[..m]) {
+            Ok((_, z)) => z,
+            Err(e) => return Ok(ControlFlow::Break(model_error(e))),
+        };
+        let mut a_cols = [Vector3::zeros(); 6];
+        for (j, col) in a_cols.iter_mut().enumerate().take(m) {
+            let mut e = [0.0; 6];
+            e[j] = 1.0;
+            match dynamics.velocity_rate(x, &e[..m]) {
+                Ok((_, z)) => *col = Vector3::new(z[0] - a0[0], z[1] - a0[1], z[2] - a0[2]),
+                Err(e) => return Ok(ControlFlow::Break(model_error(e))),
+            }
+        }
+        let drift_world = r_wb * (Vector3::new(a0[0], a0[1], a0[2]) + w.cross(&v));
+        let (a1, a2) = (cfg.alpha1, cfg.alpha2);
+        for (o, delta) in &samples {
+            let d = p - o;
+            let rho = d.norm();
+            if rho <= 1e-9 {
+                continue;
+            }
+            let h = rho - delta - extra;
+            if h > cfg.influence_radius_m {
+                continue;
+            }
+            let n = d / rho;
+            let h_dot = n.dot(&p_dot);
+            let curvature = (p_dot.norm_squared() - h_dot * h_dot).max(0.0) / rho;
+            let nr = r_wb.transpose() * n;
+            let mut g = [0.0; 6];
+            for j in 0..m {
+                g[j] = -nr.dot(&a_cols[j]);
+            }
+            let b = n.dot(&drift_world) + curvature + (a1 + a2) * h_dot + a1 * a2 * h;
+            self.rows.push(Row { h_m: h, g, b });
+        }
+        self.rows.sort_by(|x, y| x.h_m.total_cmp(&y.h_m));
+        self.rows.truncate(cfg.max_constraints);
+        let violated = |u: &[f64]| {
+            self.rows.iter().any(|row| row.g[..m].iter().zip(u).map(|(g, u)| g * u).sum::<f64>() > row.b)
+        };
+        if !violated(nominal.as_slice()) {
+            return Ok(ControlFlow::Continue(*nominal));
+        }
+        Ok(match solve_qp(nominal, &self.rows) {
+            Ok(u) => ControlFlow::Continue(u),
+            Err(status) => ControlFlow::Break(End {
+                status: NavigationStatus::QpInfeasible,
+                message: format!(
+                    "the barrier QP has no solution at t = {:.3} s ({} constraints, nearest h = {:.3} m; solver: {status})",
+                    ctx.t_s,
+                    self.rows.len(),
+                    self.rows.first().map_or(f64::NAN, |r| r.h_m)
+                ),
+            }),
+        })
+    }
+}
+
+/// `min |u - u_nom|^2` subject to `G u <= b`; the solver's status when it does not solve.
+fn solve_qp(nominal: &Input, rows: &[Row]) -> std::result::Result<Input, String> {
+    let m = nominal.len;
+    let p = CscMatrix::identity(m);
+    let q: Vec<f64> = nominal.as_slice().iter().map(|u| -u).collect();
+    // G in compressed-column form (every entry kept: the matrix is tiny).
+    let colptr: Vec<usize> = (0..=m).map(|j| j * rows.len()).collect();
+    let rowval: Vec<usize> = (0..m).flat_map(|_| 0..rows.len()).collect();
+    let nzval: Vec<f64> = (0..m).flat_map(|j| rows.iter().map(move |r| r.g[j])).collect();
+    let a = CscMatrix::new(rows.len(), m, colptr, rowval, nzval);
+    let b: Vec<f64> = rows.iter().map(|r| r.b).collect();
+    let cones = [NonnegativeConeT(rows.len())];
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(100)
+        .build()
+        .map_err(|e| format!("settings: {e}"))?;
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).map_err(|e| format!("{e:?}"))?;
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => {
+            let mut out = *nominal;
+            out.values[..m].copy_from_slice(&solver.solution.x[..m]);
+            Ok(out)
+        }
+        s => Err(format!("{s:?}")),
+    }
+}
