@@ -196,12 +196,30 @@ fn nothing_outside_the_bounds_is_mapped() {
     assert_eq!(map.state(&Point3::new(2.5, 0.1, 0.1)), VoxelState::Unknown);
 }
 
-/// Inflation counts recomputed from scratch from the occupied voxels.
+/// Inflation counts recomputed from scratch from the occupied voxels and the definition alone
+/// (not the map's kernel): voxel `w` counts every occupied voxel `v` whose centre lies within
+/// `robot_radius_m + inflation_margin_m` of `w`'s centre, centres `(i + 1/2) s` compared in
+/// metres over a box of voxels around each `v` that is wider than the radius.
 fn brute_inflation(map: &OccupancyMap) -> HashMap<VoxelIndex, u16> {
+    let cfg = map.config();
+    let s = cfg.voxel_size_m;
+    let r = cfg.robot_radius_m + cfg.inflation_margin_m;
+    let reach = (r / s).ceil() as i32 + 1;
+    let centre =
+        |v: [i32; 3]| Point3::new((v[0] as f64 + 0.5) * s, (v[1] as f64 + 0.5) * s, (v[2] as f64 + 0.5) * s);
     let mut counts = HashMap::new();
     for v in map.occupied_voxels() {
-        for o in map.inflation_kernel() {
-            *counts.entry([v[0] + o[0], v[1] + o[1], v[2] + o[2]]).or_insert(0u16) += 1;
+        let cv = centre(v);
+        for x in v[0] - reach..=v[0] + reach {
+            for y in v[1] - reach..=v[1] + reach {
+                for z in v[2] - reach..=v[2] + reach {
+                    // The closed ball: a centre at exactly the radius (e.g. radius = voxel
+                    // size) is within it, whatever the rounding of the centres.
+                    if (centre([x, y, z]) - cv).norm() <= r * (1.0 + 1e-9) {
+                        *counts.entry([x, y, z]).or_insert(0u16) += 1;
+                    }
+                }
+            }
         }
     }
     counts
@@ -227,7 +245,17 @@ fn incremental_inflation_equals_recomputation() {
             }
             freed += map.insert_scan(o, &hits, &misses).unwrap().newly_freed;
         }
-        let _ = freed;
+        // A spurious return in the clearing around the first origin (one hit), then three
+        // scans whose only ray passes through it without a return: it is freed again, so the
+        // decrements of inflation are exercised too.
+        let o = Point3::new(0.0, 0.0, 1.5);
+        let ghost = Point3::new(0.6, 0.2, 1.5);
+        map.insert_scan(&o, &[ghost], &[]).unwrap();
+        prop_assert_eq!(map.state(&ghost), VoxelState::Occupied);
+        for _ in 0..3 {
+            freed += map.insert_scan(&o, &[], &[o + (ghost - o) * 10.0]).unwrap().newly_freed;
+        }
+        prop_assert!(map.state(&ghost) != VoxelState::Occupied && freed > 0, "the ghost was not freed");
         let brute = brute_inflation(&map);
         for (v, &n) in &brute {
             prop_assert_eq!(map.inflation_count_at(*v), n, "voxel {:?}", v);
