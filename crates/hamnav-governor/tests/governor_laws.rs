@@ -167,13 +167,33 @@ fn governor_integrates_exactly_and_stays_in_the_local_safe_set() {
         prop_assert!((step.position - expected).norm() < 1e-12);
         // The new g lies on the chord from g0 to gbar, hence in LS(g0).
         prop_assert!((step.position - g0).norm() <= (gbar - g0).norm() + 1e-12);
-        // Halving the step twice equals one full step (exactness / semigroup property) while
-        // gbar is held.
-        let mid = gbar + (g0 - gbar) * (-k_g * dt / 2.0).exp();
-        let twice = gbar + (mid - gbar) * (-k_g * dt / 2.0).exp();
-        prop_assert!((twice - step.position).norm() < 1e-12);
         prop_assert!(is_rotation(&step.reference.rotation, 1e-9));
         prop_assert_eq!(step.reference.translation, step.position.coords);
+        // Two `step`s of dt / 2 equal one of dt (exactness / semigroup property) while gbar is
+        // held: on the path shrunk into LS(g0) gbar is the path's end for both half steps (g
+        // moves toward it, so it stays in reach), and the governor's own state carries g from
+        // the first half step to the second.
+        let shrink = 0.9 * radius / path.iter().map(|p| (p - g0).norm()).fold(1e-300, f64::max);
+        let short: Vec<Point3<f64>> = path.iter().map(|p| g0 + (p - g0) * shrink.min(1.0)).collect();
+        let end = short[short.len() - 1];
+        let mut full = Governor::new(cfg, g0, Matrix3::identity()).unwrap();
+        let mut halves = Governor::new(cfg, g0, Matrix3::identity()).unwrap();
+        let one = full.step(&short, delta_e, dt).unwrap();
+        let first = halves.step(&short, delta_e, dt / 2.0).unwrap();
+        prop_assert_eq!(halves.position(), first.position);
+        let second = halves.step(&short, delta_e, dt / 2.0).unwrap();
+        for s in [&one, &first, &second] {
+            prop_assert_eq!(s.status, GovernorStatus::PathEndInReach);
+            prop_assert!((s.projected_goal - end).norm() < 1e-12);
+        }
+        prop_assert!(first.position != one.position, "half a step went as far as a whole one");
+        prop_assert!(
+            (second.position - one.position).norm() <= 1e-12 * (1.0 + (g0 - end).norm()),
+            "two half steps {} vs one step {}",
+            second.position,
+            one.position
+        );
+        prop_assert!((one.position - (end + (g0 - end) * (-k_g * dt).exp())).norm() < 1e-12);
         Ok(())
     });
 }
