@@ -93,10 +93,17 @@ fn conservative_distances_are_lower_bounds_of_the_sensed_surface() {
         Ok(())
     });
     // The uncorrected nearest-return distance of the paper overestimates the distance to the
-    // sensed surface at some queries; the corrected one never does (asserted above).
+    // sensed surface at some queries; the corrected one never does (asserted above), so the
+    // correction is needed and the lower-bound assertions above are not vacuous.
     eprintln!(
         "raw nearest-return distance exceeded the sensed distance at {} of {} queries",
         raw_too_far.get(),
+        queries.get()
+    );
+    assert!(queries.get() >= 48, "only {} queries outside the obstacles", queries.get());
+    assert!(
+        raw_too_far.get() > 0,
+        "the raw nearest-return distance never exceeded the sensed distance ({} queries)",
         queries.get()
     );
 }
