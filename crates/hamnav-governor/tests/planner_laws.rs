@@ -1,8 +1,9 @@
 //! Laws of the A* planner: optimal cost (equal to Dijkstra's on the same 26-connected,
-//! no-corner-cutting graph), collision-free raw and shortcut paths, outcomes as statuses, and
+//! no-corner-cutting graph, built from the test's own cells rather than the map), collision-free raw and shortcut paths, outcomes as statuses, and
 //! bounded search.
 
 use std::cell::Cell;
+use std::collections::HashSet;
 
 use hamnav_governor::{
     Aabb, GovernorError, LidarPattern, MapConfig, OccupancyMap, PlanStatus, Planner, PlannerConfig,
@@ -30,18 +31,50 @@ fn run<S: Strategy>(cases: u32, strategy: S, test: impl Fn(S::Value) -> Result<(
 const N: [i32; 3] = [12, 10, 4];
 const S: f64 = 0.5;
 
+/// The cells of a random grid as the test wrote them, and traversability from them alone
+/// (not from the map): inside the grid, no occupied cell within `inflation_cells` voxels
+/// (centre to centre) and, when unknown space is blocked, observed.
+struct Cells {
+    occupied: HashSet<VoxelIndex>,
+    observed: HashSet<VoxelIndex>,
+    inflation_cells: i32,
+}
+
+impl Cells {
+    fn traversable(&self, v: VoxelIndex, unknown: UnknownSpace) -> bool {
+        let inside = (0..3).all(|k| (0..N[k]).contains(&v[k]));
+        let r = self.inflation_cells;
+        let mut near_occupied = false;
+        for dx in -r..=r {
+            for dy in -r..=r {
+                for dz in -r..=r {
+                    if dx * dx + dy * dy + dz * dz <= r * r
+                        && self.occupied.contains(&[v[0] + dx, v[1] + dy, v[2] + dz])
+                    {
+                        near_occupied = true;
+                    }
+                }
+            }
+        }
+        inside && !near_occupied && (unknown == UnknownSpace::Free || self.observed.contains(&v))
+    }
+}
+
 /// A random bounded grid: each voxel occupied with probability `density`, free or unknown
-/// otherwise (`known` is the probability that a non-occupied voxel is observed free).
-fn random_map(cells: &[u8], density: u8, known: u8, inflation: f64) -> OccupancyMap {
+/// otherwise (`known` is the probability that a non-occupied voxel is observed free), inflated
+/// by 0 or 1 voxel.
+fn random_map(cells: &[u8], density: u8, known: u8, inflate: bool) -> (OccupancyMap, Cells) {
     let bounds = Aabb::new(Point3::origin(), Point3::new(N[0] as f64 * S, N[1] as f64 * S, N[2] as f64 * S));
     let cfg = MapConfig {
         voxel_size_m: S,
-        robot_radius_m: inflation,
+        robot_radius_m: if inflate { S } else { 0.0 },
         inflation_margin_m: 0.0,
         bounds: Some(bounds),
         ..MapConfig::default()
     };
     let mut map = OccupancyMap::new(cfg).unwrap();
+    let mut truth =
+        Cells { occupied: HashSet::new(), observed: HashSet::new(), inflation_cells: i32::from(inflate) };
     let mut i = 0;
     for z in 0..N[2] {
         for y in 0..N[1] {
@@ -50,13 +83,16 @@ fn random_map(cells: &[u8], density: u8, known: u8, inflation: f64) -> Occupancy
                 i += 1;
                 if c < density {
                     map.set_voxel([x, y, z], true);
+                    truth.occupied.insert([x, y, z]);
+                    truth.observed.insert([x, y, z]);
                 } else if c % 100 < known {
                     map.set_voxel([x, y, z], false);
+                    truth.observed.insert([x, y, z]);
                 }
             }
         }
     }
-    map
+    (map, truth)
 }
 
 fn moves() -> Vec<[i32; 3]> {
@@ -73,10 +109,10 @@ fn moves() -> Vec<[i32; 3]> {
     m
 }
 
-/// Dijkstra reference with integer costs (1e9 fixed point).
-fn reference_cost(map: &OccupancyMap, s: VoxelIndex, g: VoxelIndex, unknown: UnknownSpace) -> Option<f64> {
+/// Dijkstra reference with integer costs (1e9 fixed point) on the cells' traversability.
+fn reference_cost(cells: &Cells, s: VoxelIndex, g: VoxelIndex, unknown: UnknownSpace) -> Option<f64> {
     let moves = moves();
-    let ok = |v: VoxelIndex| voxel_traversable(map, v, unknown);
+    let ok = |v: VoxelIndex| cells.traversable(v, unknown);
     let result = dijkstra(
         &s,
         |v: &VoxelIndex| {
@@ -119,13 +155,14 @@ fn center(v: VoxelIndex) -> Point3<f64> {
     Point3::new((v[0] as f64 + 0.5) * S, (v[1] as f64 + 0.5) * S, (v[2] as f64 + 0.5) * S)
 }
 
-/// Dense-sampling check that a polyline stays in traversable voxels.
-fn densely_clear(map: &OccupancyMap, path: &[Point3<f64>], unknown: UnknownSpace) -> bool {
+/// Dense-sampling check that a polyline stays in traversable voxels (of the cells).
+fn densely_clear(cells: &Cells, path: &[Point3<f64>], unknown: UnknownSpace) -> bool {
     path.windows(2).all(|w| {
-        let n = (((w[1] - w[0]).norm() / map.voxel_size_m()) * 100.0).ceil() as usize + 1;
+        let n = (((w[1] - w[0]).norm() / S) * 100.0).ceil() as usize + 1;
         (0..=n).all(|i| {
             let p = w[0] + (w[1] - w[0]) * (i as f64 / n as f64);
-            map.voxel_index(&p).is_some_and(|v| voxel_traversable(map, v, unknown))
+            let v = [(p.x / S).floor() as i32, (p.y / S).floor() as i32, (p.z / S).floor() as i32];
+            cells.traversable(v, unknown)
         })
     })
 }
@@ -146,7 +183,21 @@ fn astar_cost_equals_dijkstra_and_paths_are_collision_free() {
     let found = Cell::new(0u32);
     run(160, grid_case(), |(cells, density, known, unknown_blocked, sg, inflate)| {
         let unknown = if unknown_blocked { UnknownSpace::Blocked } else { UnknownSpace::Free };
-        let map = random_map(&cells, density, known, if inflate { S } else { 0.0 });
+        let (map, truth) = random_map(&cells, density, known, inflate);
+        // The map's traversability is the cells' (inside the grid and one voxel around it).
+        for x in -1..=N[0] {
+            for y in -1..=N[1] {
+                for z in -1..=N[2] {
+                    let v = [x, y, z];
+                    prop_assert_eq!(
+                        voxel_traversable(&map, v, unknown),
+                        truth.traversable(v, unknown),
+                        "{:?}",
+                        v
+                    );
+                }
+            }
+        }
         let sv = [sg[0], sg[1], sg[2]];
         let gv = [sg[3], sg[4], sg[5]];
         let cfg = PlannerConfig {
@@ -157,15 +208,15 @@ fn astar_cost_equals_dijkstra_and_paths_are_collision_free() {
         };
         let mut planner = Planner::new(cfg).unwrap();
         let plan = planner.plan(&map, &center(sv), &center(gv)).unwrap();
-        if !voxel_traversable(&map, sv, unknown) {
+        if !truth.traversable(sv, unknown) {
             prop_assert_eq!(plan.status, PlanStatus::StartBlocked);
             return Ok(());
         }
-        if !voxel_traversable(&map, gv, unknown) {
+        if !truth.traversable(gv, unknown) {
             prop_assert_eq!(plan.status, PlanStatus::GoalBlocked);
             return Ok(());
         }
-        match reference_cost(&map, sv, gv, unknown) {
+        match reference_cost(&truth, sv, gv, unknown) {
             None => prop_assert_eq!(plan.status, PlanStatus::NoPath),
             Some(cost) => {
                 found.set(found.get() + 1);
@@ -181,7 +232,7 @@ fn astar_cost_equals_dijkstra_and_paths_are_collision_free() {
                 for path in [&plan.raw_path, &plan.path] {
                     prop_assert_eq!(path[0], center(sv));
                     prop_assert_eq!(*path.last().unwrap(), center(gv));
-                    prop_assert!(densely_clear(&map, path, unknown), "path through a blocked voxel");
+                    prop_assert!(densely_clear(&truth, path, unknown), "path through a blocked voxel");
                     prop_assert!(path_clear(&map, path, unknown), "supercover check failed");
                 }
                 prop_assert!(path_length_m(&plan.path) <= path_length_m(&plan.raw_path) + 1e-9);
