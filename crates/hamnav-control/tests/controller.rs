@@ -10,11 +10,13 @@ use hamnav_control::{
     attitude_error_rad, coordinate_error, desired_energy, energy_radius_m, safety_margin_m2,
 };
 use hamnav_hamiltonian::{
-    Dynamics, HamiltonianModel, ModelConfig, NeuralHamiltonian, RigidBody, STANDARD_GRAVITY_M_S2,
-    VelocityState,
+    Dynamics, HamiltonianModel, InputMatrixConfig, MassBlockConfig, ModelConfig, NeuralHamiltonian,
+    PotentialConfig, RigidBody, STANDARD_GRAVITY_M_S2, VelocityState,
 };
 use hamnav_lie::nalgebra::{Dyn, Matrix3, Matrix6, OMatrix, U6, Vector3, Vector6};
-use hamnav_lie::{coords_from_pose, pose_from_coords, random_rotation, rotation_error, so3_exp};
+use hamnav_lie::{
+    coords_from_pose, p_cross, pose_from_coords, q_cross, random_rotation, rotation_error, so3_exp,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -318,28 +320,162 @@ fn references_must_be_poses() {
     assert!(err.to_string().contains("reference.position_m"), "{err}");
 }
 
-/// The controller runs on the learned model of hamnav-hamiltonian as it is (random initial
-/// weights, the default `configs/train.toml` sizes): exact matching through its `B_theta(q)`
-/// wherever `B_theta` is well conditioned, which the output reports.
+/// A learned model of structure `config` (random weights from `seed`) whose input matrix is
+/// `B_theta(q) = I + wiggle W h(q)`: the output layer of the `B` network gets the biases that
+/// make `B = I` and its random weights scaled by `wiggle` over each entry's scale, so `B_theta`
+/// still varies with the attitude but is well conditioned (as a trained one is).
+fn neural_with_b_near_identity(config: &ModelConfig, seed: u64, wiggle: f64) -> NeuralHamiltonian {
+    let InputMatrixConfig::Learned { hidden, .. } = &config.input_matrix else {
+        panic!("needs a learned B");
+    };
+    let (weight, bias) =
+        (format!("input_matrix.{}.weight", hidden.len()), format!("input_matrix.{}.bias", hidden.len()));
+    let original = NeuralHamiltonian::new(config, seed).unwrap().tensors();
+    // Each entry's scale: B with zero output weights and unit output biases.
+    let mut tensors = original.clone();
+    for (name, _, v) in tensors.iter_mut() {
+        if *name == weight {
+            v.fill(0.0);
+        } else if *name == bias {
+            v.fill(1.0);
+        }
+    }
+    let q0 = coords_from_pose(&Vector3::zeros(), &Matrix3::identity());
+    let entry = NeuralHamiltonian::from_tensors(config, &tensors).unwrap().input_matrix(&q0);
+    // Output k of the network is entry (k % 6, k / 6) of B; weights are [out, in] row-major.
+    for ((name, shape, v), (_, _, w0)) in tensors.iter_mut().zip(&original) {
+        if *name == weight {
+            let ni = shape[1];
+            for k in 0..shape[0] {
+                for c in 0..ni {
+                    v[k * ni + c] = w0[k * ni + c] * wiggle / entry[(k % 6, k / 6)];
+                }
+            }
+        } else if *name == bias {
+            for (k, b) in v.iter_mut().enumerate() {
+                *b = if k % 6 == k / 6 { 1.0 / entry[(k % 6, k / 6)] } else { 0.0 };
+            }
+        }
+    }
+    NeuralHamiltonian::from_tensors(config, &tensors).unwrap()
+}
+
+/// Eq. (stab_ctrl_law) written out from the paper with the model's terms at `x`:
+/// `p = M(q) zeta` (by inverting `M^-1`), `w_d = q^x^T dU/dq - p^x M^-1 p - e - K_d M^-1 p`
+/// with `e = [k_p R^T (p - p*); (K_R R*^T R - R^T R* K_R)^vee / 2]` and
+/// `K_d = diag(k_v I, K_w)`, and `u = (B^T B)^-1 B^T w_d`. Returns `(w_d, u, B, p)`.
+fn stab_ctrl_law(
+    model: &dyn HamiltonianModel,
+    gains: &Gains,
+    x: &VelocityState,
+    reference: &Reference,
+) -> (Vector6<f64>, Vector6<f64>, Matrix6<f64>, Vector6<f64>) {
+    let mut terms = model.new_terms();
+    model.evaluate(&x.q, &mut terms);
+    let m_inv = terms.m_inv;
+    let p = m_inv.try_inverse().unwrap() * x.zeta;
+    let (pos, r) = pose_from_coords(&x.q);
+    let r_star = reference.rotation();
+    let e_p = r.transpose() * (pos - reference.position_m()) * gains.k_p();
+    let k_r = gains.k_r();
+    let s = k_r * r_star.transpose() * r - r.transpose() * r_star * k_r;
+    let e_r = Vector3::new(s[(2, 1)], s[(0, 2)], s[(1, 0)]) * 0.5;
+    let e = Vector6::new(e_p.x, e_p.y, e_p.z, e_r.x, e_r.y, e_r.z);
+    let mut k_d = Matrix6::zeros();
+    for i in 0..3 {
+        k_d[(i, i)] = gains.k_v();
+        for j in 0..3 {
+            k_d[(3 + i, 3 + j)] = gains.k_w()[(i, j)];
+        }
+    }
+    let zeta = m_inv * p;
+    let w = q_cross(&x.q).transpose() * terms.grad_potential - p_cross(&p) * zeta - e - k_d * zeta;
+    let b = Matrix6::from_fn(|i, j| terms.b[(i, j)]);
+    let b_dagger = (b.transpose() * b).try_inverse().unwrap() * b.transpose();
+    (w, b_dagger * w, b, p)
+}
+
+/// `|a - b|` over `|b|` for the force (0) and torque (1) halves separately (their scales differ
+/// by orders of magnitude).
+fn block_errors(a: &Vector6<f64>, b: &Vector6<f64>) -> [f64; 2] {
+    [0, 3].map(|k| (a.fixed_rows::<3>(k) - b.fixed_rows::<3>(k)).norm() / b.fixed_rows::<3>(k).norm())
+}
+
+/// The controller runs on the learned model of hamnav-hamiltonian: the default
+/// `configs/train.toml` sizes (known mass and gravity, learned `J^-1(R)` and `B(R)`) and a model
+/// with every part learned (`M_v^-1(R)`, `J^-1(R)`, `V(R)`, `B(R)`), each with random weights and a
+/// well-conditioned `B_theta(q)` near the identity (as trained models have). The input is eq.
+/// (stab_ctrl_law) computed independently from the model's `M^-1`, `B` and `dU/dq`, and
+/// matching is exact.
 #[test]
 fn works_with_the_neural_model() {
-    let config = ModelConfig::hexarotor(0.027, vec![32, 32], 1e4, vec![32, 32]);
-    let model = NeuralHamiltonian::new(&config, 1).unwrap();
-    let mut controller = Controller::new(&model, ControlConfig::paper_hexarotor()).unwrap();
+    let paper = ModelConfig::hexarotor(0.027, vec![32, 32], 1e4, vec![32, 32]);
+    let general = ModelConfig {
+        inputs: 6,
+        linear_mass: MassBlockConfig::Learned {
+            hidden: vec![16],
+            scale: 40.0,
+            epsilon: 0.01,
+            init_output_gain: 0.5,
+        },
+        angular_mass: MassBlockConfig::Learned {
+            hidden: vec![16, 16],
+            scale: 1e4,
+            epsilon: 0.01,
+            init_output_gain: 0.5,
+        },
+        potential: PotentialConfig::Learned { hidden: vec![16], scale: 0.3, init_output_gain: 0.5 },
+        input_matrix: InputMatrixConfig::Learned {
+            hidden: vec![16],
+            scale: 1.0,
+            init_output_gain: 0.5,
+            normalized: true,
+            control_rms: Some(vec![0.1, 0.1, 0.3, 1e-4, 1e-4, 1e-4]),
+        },
+    };
     let dist = TrialDistribution::paper_hexarotor();
-    for i in 0..50 {
-        let trial = dist.sample(4, i);
-        match controller.compute(&trial.start, &trial.reference, 1.0) {
-            Ok(out) => assert!(
-                out.matching_residual <= 1e-13 * out.input_condition_number * out.desired_wrench.norm(),
-                "cond {} residual {}",
-                out.input_condition_number,
-                out.matching_residual
-            ),
-            Err(ControlError::IllConditionedInput { condition_number, .. }) => {
-                assert!(condition_number > 1e6)
+    for (name, config) in [("paper", &paper), ("general", &general)] {
+        let model = neural_with_b_near_identity(config, 1, 0.1);
+        let mut controller = Controller::new(&model, ControlConfig::paper_hexarotor()).unwrap();
+        let trials = 50;
+        let mut well_conditioned = 0;
+        let mut b_varies = 0.0f64;
+        for i in 0..trials {
+            let trial = dist.sample(4, i);
+            let (w, u, b, p) = stab_ctrl_law(&model, controller.gains(), &trial.start, &trial.reference);
+            b_varies = b_varies.max((b - Matrix6::identity()).amax());
+            let sv = b.singular_values();
+            let cond = sv.max() / sv.min();
+            match controller.compute(&trial.start, &trial.reference, 1.0) {
+                Ok(out) => {
+                    well_conditioned += 1;
+                    assert!(
+                        out.matching_residual
+                            <= 1e-13 * out.input_condition_number * out.desired_wrench.norm(),
+                        "cond {} residual {}",
+                        out.input_condition_number,
+                        out.matching_residual
+                    );
+                    assert!((out.input_condition_number / cond - 1.0).abs() < 1e-9, "{name} trial {i}");
+                    let [mf, mt] = block_errors(&out.momentum, &p);
+                    assert!(mf < 1e-12 && mt < 1e-12, "{name} trial {i}: momentum {mf:e} {mt:e}");
+                    let [wf, wt] = block_errors(&out.desired_wrench, &w);
+                    assert!(wf < 1e-10 && wt < 1e-10, "{name} trial {i}: w_d off by {wf:e} {wt:e}");
+                    let u_out = Vector6::from_column_slice(out.u());
+                    let [uf, ut] = block_errors(&u_out, &u);
+                    assert!(uf < 1e-10 && ut < 1e-10, "{name} trial {i}: u off by {uf:e} {ut:e}");
+                    // Exact matching, measured here: B u = w_d.
+                    let [rf, rt] = block_errors(&(b * u_out), &w);
+                    assert!(rf < 1e-10 && rt < 1e-10, "{name} trial {i}: B u - w_d {rf:e} {rt:e}");
+                }
+                Err(ControlError::IllConditionedInput { condition_number, .. }) => {
+                    assert!(condition_number > 1e6)
+                }
+                Err(e) => panic!("{e}"),
             }
-            Err(e) => panic!("{e}"),
         }
+        // B_theta is near the identity and well conditioned at every trial, but not constant.
+        assert_eq!(well_conditioned, trials, "{name}: {well_conditioned} of {trials} well conditioned");
+        assert!(b_varies > 1e-3 && b_varies < 0.5, "{name}: max |B - I| {b_varies}");
     }
 }
