@@ -65,10 +65,42 @@ fn count<M: HamiltonianModel>(model: &M) -> usize {
 fn evaluating_the_controller_does_not_allocate() {
     assert_eq!(count(&RigidBody::paper_hexarotor()), 0);
     assert_eq!(count(&WarpedBody::new(1, 0.02)), 0);
-    // The learned model's own `evaluate` returns `B_theta(q)` in a fresh heap matrix (in
-    // hamnav-hamiltonian); the controller adds nothing to that.
+    // The learned model evaluates into the controller's reused `ModelTerms` (its per-thread
+    // scratch is made by the warm-up call), so a control step with it does not allocate either.
     let neural =
         NeuralHamiltonian::new(&ModelConfig::hexarotor(0.027, vec![32, 32], 1e4, vec![32, 32]), 1).unwrap();
-    let per_call = count(&neural) as f64 / 300.0;
-    println!("neural model: {per_call} allocations per evaluation, all inside NeuralHamiltonian::evaluate");
+    assert_eq!(count(&neural), 0, "neural model");
+}
+
+#[test]
+fn the_counter_sees_allocations() {
+    let before = allocations();
+    let v = std::hint::black_box(vec![1u8; 100]);
+    assert!(allocations() > before && v.len() == 100);
+    // An allocating model is seen through the controller: `B(q)` in a fresh matrix per call.
+    struct Allocating(RigidBody);
+    impl HamiltonianModel for Allocating {
+        fn input_dim(&self) -> usize {
+            6
+        }
+        fn evaluate(&self, q: &hamnav_lie::Vector12, out: &mut hamnav_hamiltonian::ModelTerms) {
+            self.0.evaluate(q, out);
+            out.b = std::hint::black_box(out.b.clone());
+        }
+        fn kinetic_gradient(
+            &self,
+            q: &hamnav_lie::Vector12,
+            p: &hamnav_lie::nalgebra::Vector6<f64>,
+        ) -> hamnav_lie::Vector12 {
+            self.0.kinetic_gradient(q, p)
+        }
+        fn m_inv_rate(
+            &self,
+            q: &hamnav_lie::Vector12,
+            q_dot: &hamnav_lie::Vector12,
+        ) -> hamnav_lie::nalgebra::Matrix6<f64> {
+            self.0.m_inv_rate(q, q_dot)
+        }
+    }
+    assert!(count(&Allocating(RigidBody::paper_hexarotor())) >= 300);
 }
