@@ -135,6 +135,13 @@ pub fn with_inputs(d: &Dataset, inputs: usize) -> Dataset {
 /// `B`) that equals the true rigid body: the output layers' weights are zero and their biases
 /// give `J^-1` and `B = I`.
 pub fn truth_model(config: &ModelConfig) -> NeuralHamiltonian {
+    truth_model_scaled(config, 1.0)
+}
+
+/// [`truth_model`] with the scale ambiguity of section 3.2 applied: `J^-1 / gamma` and the
+/// torque rows of `B` times `gamma` (`B = diag(I, gamma I)`), which gives the same
+/// trajectories as the truth for every control.
+pub fn truth_model_scaled(config: &ModelConfig, gamma: f64) -> NeuralHamiltonian {
     let model = NeuralHamiltonian::new(config, 1).unwrap();
     let body = RigidBody::paper_hexarotor();
     let (
@@ -154,7 +161,7 @@ pub fn truth_model(config: &ModelConfig) -> NeuralHamiltonian {
         } else if *name == format!("{j_last}.bias") {
             v.fill(0.0);
             for k in 0..3 {
-                v[k] = (j_inv[(3 + k, 3 + k)] / js - epsilon).sqrt();
+                v[k] = (j_inv[(3 + k, 3 + k)] / (gamma * js) - epsilon).sqrt();
             }
         } else if *name == format!("{b_last}.bias") {
             v.fill(0.0);
@@ -164,13 +171,16 @@ pub fn truth_model(config: &ModelConfig) -> NeuralHamiltonian {
         }
     }
     let m = NeuralHamiltonian::from_tensors(config, &tensors).unwrap();
-    // Scale the B outputs so that B = I exactly (B_ii = entry_scale * o_ii).
+    // Scale the B outputs so that B = diag(I, gamma I) exactly (B_ii = entry_scale * o_ii).
     let q = coords_from_pose(&Vector3::zeros(), &so3_exp(&Vector3::new(0.1, 0.2, 0.3)));
     let b = m.input_matrix(&q);
     for (name, _, v) in tensors.iter_mut() {
         if *name == format!("{b_last}.bias") {
             for i in 0..6 {
                 v[i + 6 * i] /= b[(i, i)];
+                if i >= 3 {
+                    v[i + 6 * i] *= gamma;
+                }
             }
         }
     }
