@@ -25,17 +25,24 @@ fn energy_is_conserved_with_zero_input() {
     let body = RigidBody::paper_hexarotor();
     for integrator in [Integrator::LieRk4, Integrator::Rk4] {
         let mut sim = Simulator::new(body.clone(), &config(480.0, integrator), &tumbling()).unwrap();
-        let h0 = sim.energy_j();
+        // The energy written out, m |v|^2 / 2 + w^T J w / 2 + m g z, from the body-frame
+        // velocity: not the simulator's (or the dynamics') own Hamiltonian.
+        let energy = |sim: &Simulator<RigidBody>| {
+            let (v, w) = (sim.zeta().fixed_rows::<3>(0), sim.zeta().fixed_rows::<3>(3));
+            let kinetic = 0.5 * body.mass_kg() * v.norm_squared() + 0.5 * w.dot(&(body.inertia_kg_m2() * w));
+            (kinetic, kinetic + body.mass_kg() * body.gravity_m_s2() * sim.position_m().z)
+        };
+        let h0 = energy(&sim).1;
+        assert!((sim.energy_j() - h0).abs() <= 1e-12 * h0.abs(), "{} vs {h0}", sim.energy_j());
         let mut max_rel = 0.0f64;
         let mut max_kinetic = 0.0f64;
         for _ in 0..4800 {
             sim.step();
-            let h = sim.energy_j();
-            let z = sim.position_m().z;
-            let kinetic = h - body.mass_kg() * body.gravity_m_s2() * z;
+            let (kinetic, h) = energy(&sim);
             max_kinetic = max_kinetic.max(kinetic);
             max_rel = max_rel.max((h - h0).abs());
         }
+        assert!((sim.energy_j() - energy(&sim).1).abs() <= 1e-12 * h0.abs());
         let rel = max_rel / max_kinetic;
         // Ten seconds of free fall and tumbling at 480 Hz: RK4's energy error is O(h^4).
         assert!(rel < 1e-8, "{integrator:?}: relative energy drift {rel:e}");
