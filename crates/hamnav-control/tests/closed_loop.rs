@@ -99,6 +99,10 @@ fn every_increase_is_within_the_integrators_error() {
             println!(
                 "{hold:?} {integrator:?} dt 4 ms: max H_d increase per step {inc:.3e}, max one-step error estimate {est:.3e}, max (increase - estimate) {beyond:.3e} (all relative to H_d(0))"
             );
+            // The estimate is an RK4 step-doubling error at 4 ms (4e-10 to 1.3e-9 of H_d(0)
+            // here), neither zero nor so large that "within the estimate" says nothing.
+            assert!(est > 0.0 && est < 1e-8, "{hold:?} {integrator:?}: one-step error estimate {est:e}");
+            assert!(inc <= est, "{hold:?} {integrator:?}: increase {inc:e} > estimate {est:e}");
         }
     }
 }
