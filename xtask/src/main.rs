@@ -8,7 +8,8 @@
 //! cargo xtask generate-data [--out DIR] [--config FILE]
 //! cargo xtask import-data ...
 //! cargo xtask train [--config FILE] [--data FILE] [--out DIR] [--resume]
-//! cargo xtask navigate [--scenario forest|cluttered] [--model learned|true] [--out DIR]
+//! cargo xtask navigate [--scenario forest|cluttered] [--model learned|true] [--method governor|direct|cbf-qp]
+//! cargo xtask eval [--worlds N] [--methods LIST] [--out DIR] [--shard K/N] [--merge DIR...]
 //! cargo xtask bench train
 //! ```
 
@@ -22,6 +23,7 @@ const COMMANDS: &[(&str, &str)] = &[
     ("import-data", "import flight logs from CSV or NPY/NPZ arrays into the MCAP dataset format"),
     ("train", "train the SE(3) Hamiltonian neural ODE on a dataset"),
     ("navigate", "fly the hexarotor safely through an unknown world (the main job)"),
+    ("eval", "the Monte Carlo evaluation: every method on the same seeded worlds (configs/eval.toml)"),
     ("bench", "performance experiments (e.g. `bench train`)"),
     ("experiment", "experiments behind the issues' claims (e.g. `experiment learned-control`)"),
 ];

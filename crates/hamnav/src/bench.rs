@@ -5,7 +5,8 @@
 //! paper-sized configuration on the paper's dataset (432 windows, N = 5), the achieved
 //! matrix-product GFLOP/s (FLOPs counted by [`hamnav_hamiltonian::matmul_flops`] for the
 //! products the engine really runs) and the measured peak of a large matrix product on the
-//! same machine in the same run.
+//! same machine in the same run. `hamnav bench navigate` measures the navigation loop
+//! (`navigate::bench`).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -23,6 +24,9 @@ use crate::train::{DEFAULT_DATA, find_upwards, read_config};
 pub enum What {
     /// Seconds per training iteration and GFLOP/s of both training configurations.
     Train,
+    /// The navigation loop on one thread: real-time factor and seconds per stage of the
+    /// shipped forest and cluttered flights with the true model, no log.
+    Navigate,
 }
 
 /// Options of this command.
@@ -60,6 +64,7 @@ fn process_cpu_s() -> Option<f64> {
 pub fn run(args: Args) -> Result<()> {
     match args.what {
         What::Train => bench_train(&args),
+        What::Navigate => crate::navigate::bench(),
     }
 }
 

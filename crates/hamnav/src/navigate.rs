@@ -327,3 +327,49 @@ pub fn run(args: Args) -> Result<()> {
     }
     Ok(())
 }
+
+/// `hamnav bench navigate`: the shipped forest and cluttered flights with the true model and
+/// the governor, no log, on this thread; prints the real-time factor (simulated over wall and
+/// over the thread's CPU time) and the seconds of each stage.
+pub fn bench() -> Result<()> {
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("bench navigate: one thread, true model, governor, no log (load average {})", load.trim());
+    for scenario in [Scenario::Forest, Scenario::Cluttered] {
+        let rel = format!("configs/navigate-{}.toml", scenario.name());
+        let path = crate::train::find_upwards(&rel).with_context(|| format!("{rel} not found"))?;
+        let config = ScenarioConfig::from_file(&path)?;
+        let (robot, _, _) = load_scenario_assets(&config)?;
+        let options = RunOptions {
+            model_label: "true".into(),
+            stop: Some(crate::interrupt::stop_flag()?),
+            ..Default::default()
+        };
+        let r = run_scenario(&config, robot.rigid_body().clone(), &options)?;
+        let s = &r.summary;
+        let st = &s.stage_seconds;
+        println!(
+            "{:<9} {}: {:.1} s simulated in {:.2} s wall ({:.1}x real time), {:.2} s CPU ({:.1}x); per stage (s): \
+             lidar {:.2}, mapping {:.2}, distance {:.2}, planning {:.2}, governor {:.2}, control {:.2}, physics {:.2}, \
+             truth check {:.2}",
+            scenario.name(),
+            s.status.as_str(),
+            s.sim_time_s,
+            s.wall_s,
+            s.real_time_factor,
+            s.cpu_s,
+            s.real_time_factor_cpu,
+            st.lidar_s,
+            st.mapping_s,
+            st.distance_s,
+            st.planning_s,
+            st.governor_s,
+            st.control_s,
+            st.physics_s,
+            st.truth_check_s
+        );
+        if s.status == NavigationStatus::Interrupted {
+            break;
+        }
+    }
+    Ok(())
+}
