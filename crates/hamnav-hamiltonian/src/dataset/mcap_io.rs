@@ -181,6 +181,10 @@ pub(super) fn read(path: &Path, options: &ReadOptions) -> Result<(Dataset, Datas
     let bytes =
         fs::read(path).map_err(|source| DatasetError::Io { file: file.clone(), action: "read", source })?;
     let mc = |source| DatasetError::Mcap { file: file.clone(), source };
+    check_record_fields(&bytes).map_err(|what| DatasetError::File {
+        file: file.clone(),
+        what: format!("not a readable MCAP file (truncated or corrupt): {what}"),
+    })?;
 
     // Pass 1: every record (this also checks the file's structure end to end).
     let mut meta_map: Option<BTreeMap<String, String>> = None;
@@ -270,6 +274,195 @@ pub(super) fn read(path: &Path, options: &ReadOptions) -> Result<(Dataset, Datas
         return Err(DatasetError::InputDim { file, expected, actual: input_dim });
     }
     Ok((ds, meta))
+}
+
+/// The most bytes the chunks of a file may decompress to, in total (8 GiB).
+const MAX_UNCOMPRESSED_BYTES: u64 = 1 << 33;
+/// The most a chunk may claim to expand when decompressed (plus 1 MiB): the mcap crate
+/// reserves a record's claimed length inside a chunk before decompressing it. JSON numbers
+/// compress a few times; zstd's own limit is far higher, but no dataset needs it.
+const MAX_COMPRESSION_RATIO: u64 = 1024;
+
+/// Checks every length-prefixed field of every record (those inside chunks too, after
+/// decompression) against the bytes its record holds, before the mcap crate parses them: it
+/// reserves a string's or a chunk's claimed length before reading it, so a corrupt length
+/// would allocate up to 4 GiB for a few bytes. Chunk headers are checked on the raw file
+/// (they are parsed before their records are seen), and the chunks' declared uncompressed
+/// sizes must add up to at most [`MAX_UNCOMPRESSED_BYTES`] (a bound on the work).
+fn check_record_fields(bytes: &[u8]) -> Result<(), String> {
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    // The top-level records, framed by hand: opcode, u64 length, body.
+    let mut at = mcap::MAGIC.len();
+    let mut uncompressed = 0u64;
+    let mut largest_chunk = 0u64;
+    while at + 9 <= bytes.len() && bytes.get(..mcap::MAGIC.len()) == Some(mcap::MAGIC) {
+        let opcode = bytes[at];
+        let mut len = [0u8; 8];
+        len.copy_from_slice(&bytes[at + 1..at + 9]);
+        let len = u64::from_le_bytes(len);
+        let body_start = at + 9;
+        let Some(body) =
+            usize::try_from(len).ok().and_then(|l| bytes.get(body_start..body_start.checked_add(l)?))
+        else {
+            break; // A truncated record: the mcap crate reports it.
+        };
+        check_fields(opcode, body).map_err(|e| format!("record at byte {at} (opcode {opcode:#04x}): {e}"))?;
+        if opcode == mcap::records::op::CHUNK {
+            // check_fields() found the fields: three u64, a u32, the compression, the records.
+            let u64_at = |i: usize| u64::from_le_bytes(body[i..i + 8].try_into().unwrap_or_default());
+            let size = u64_at(16);
+            let name_len = u32::from_le_bytes(body[28..32].try_into().unwrap_or_default()) as usize;
+            let compressed = u64_at(32 + name_len);
+            let ratio_limit = compressed.saturating_mul(MAX_COMPRESSION_RATIO).saturating_add(1 << 20);
+            if size > ratio_limit {
+                return Err(format!(
+                    "the chunk at byte {at} claims {size} bytes uncompressed from {compressed} compressed, \
+                     more than {MAX_COMPRESSION_RATIO} times as many"
+                ));
+            }
+            largest_chunk = largest_chunk.max(size);
+            uncompressed = uncompressed.saturating_add(size);
+            if uncompressed > MAX_UNCOMPRESSED_BYTES {
+                return Err(format!(
+                    "its chunks claim more than {MAX_UNCOMPRESSED_BYTES} bytes uncompressed, the most read"
+                ));
+            }
+        }
+        if opcode == mcap::records::op::FOOTER {
+            break;
+        }
+        at = body_start + body.len();
+    }
+    // Every record, chunks decompressed, as the mcap crate sees them.
+    // No record is longer than the file or, inside a chunk, than the chunk uncompressed.
+    let limit = usize::try_from(largest_chunk).unwrap_or(usize::MAX).max(bytes.len());
+    let mut reader =
+        LinearReader::new_with_options(LinearReaderOptions::default().with_record_length_limit(limit));
+    let mut fed = 0;
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(LinearReadEvent::ReadRequest(n)) => {
+                let n = n.min(bytes.len() - fed);
+                reader.insert(n).copy_from_slice(&bytes[fed..fed + n]);
+                reader.notify_read(n);
+                fed += n;
+            }
+            Ok(LinearReadEvent::Record { data, opcode }) => {
+                check_fields(opcode, data).map_err(|e| format!("record with opcode {opcode:#04x}: {e}"))?;
+            }
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+    Ok(())
+}
+
+/// Checks the length-prefixed fields of one record body (see the MCAP specification's
+/// record layouts): every string, map and byte array must fit in what is left of the body.
+fn check_fields(opcode: u8, body: &[u8]) -> Result<(), String> {
+    use mcap::records::op;
+    struct Cursor<'a> {
+        body: &'a [u8],
+        at: usize,
+    }
+    impl Cursor<'_> {
+        fn skip(&mut self, n: u64, what: &str) -> Result<(), String> {
+            let left = (self.body.len() - self.at) as u64;
+            if n > left {
+                return Err(format!("{what} claims {n} bytes, but only {left} are left in the record"));
+            }
+            self.at += n as usize; // n <= left, a usize
+            Ok(())
+        }
+        fn int(&mut self, width: usize, what: &str) -> Result<u64, String> {
+            let Some(b) = self.body.get(self.at..self.at + width) else {
+                return Err(format!("the record ends inside {what}"));
+            };
+            let mut v = [0u8; 8];
+            v[..width].copy_from_slice(b);
+            self.at += width;
+            Ok(u64::from_le_bytes(v))
+        }
+        fn string(&mut self, what: &str) -> Result<(), String> {
+            let n = self.int(4, what)?;
+            self.skip(n, what)
+        }
+        fn bytes64(&mut self, what: &str) -> Result<(), String> {
+            let n = self.int(8, what)?;
+            self.skip(n, what)
+        }
+        fn string_map(&mut self, what: &str) -> Result<(), String> {
+            let n = self.int(4, what)?;
+            let start = self.at;
+            while ((self.at - start) as u64) < n {
+                self.string(&format!("a key of {what}"))?;
+                self.string(&format!("a value of {what}"))?;
+            }
+            Ok(())
+        }
+    }
+    let mut c = Cursor { body, at: 0 };
+    match opcode {
+        op::HEADER => {
+            c.string("the profile")?;
+            c.string("the library")?;
+        }
+        op::SCHEMA => {
+            c.int(2, "the schema id")?;
+            c.string("the schema name")?;
+            c.string("the schema encoding")?;
+            let n = c.int(4, "the schema data")?;
+            c.skip(n, "the schema data")?;
+        }
+        op::CHANNEL => {
+            c.int(2, "the channel id")?;
+            c.int(2, "the schema id")?;
+            c.string("the topic")?;
+            c.string("the message encoding")?;
+            c.string_map("the channel metadata")?;
+        }
+        op::CHUNK => {
+            c.int(8, "the start time")?;
+            c.int(8, "the end time")?;
+            c.int(8, "the uncompressed size")?;
+            c.int(4, "the uncompressed CRC")?;
+            c.string("the compression")?;
+            c.bytes64("the chunk records")?;
+        }
+        op::CHUNK_INDEX => {
+            for what in ["the start time", "the end time", "the chunk offset", "the chunk length"] {
+                c.int(8, what)?;
+            }
+            let n = c.int(4, "the message index offsets")?;
+            c.skip(n, "the message index offsets")?;
+            c.int(8, "the message index length")?;
+            c.string("the compression")?;
+        }
+        op::ATTACHMENT => {
+            c.int(8, "the log time")?;
+            c.int(8, "the create time")?;
+            c.string("the attachment name")?;
+            c.string("the media type")?;
+            c.bytes64("the attachment data")?;
+        }
+        op::ATTACHMENT_INDEX => {
+            for what in ["the offset", "the length", "the log time", "the create time", "the data size"] {
+                c.int(8, what)?;
+            }
+            c.string("the attachment name")?;
+            c.string("the media type")?;
+        }
+        op::METADATA => {
+            c.string("the metadata name")?;
+            c.string_map("the metadata")?;
+        }
+        op::METADATA_INDEX => {
+            c.int(8, "the offset")?;
+            c.int(8, "the length")?;
+            c.string("the metadata name")?;
+        }
+        _ => {}
+    }
+    Ok(())
 }
 
 fn check_metadata(
