@@ -689,12 +689,208 @@ struct Array {
     values: Vec<f64>,
 }
 
-fn read_npy<R: Read>(reader: R, file: &Path, name: &str) -> Result<Array, ImportError> {
+/// The most values one array may hold (2^28, 2 GiB as f64): a header that claims more is
+/// refused before anything is allocated for it.
+const MAX_ARRAY_VALUES: u64 = 1 << 28;
+/// The largest NPY file (or NPZ entry) read: the values at 8 bytes each, plus the header.
+const MAX_NPY_BYTES: u64 = MAX_ARRAY_VALUES * 8 + (1 << 20);
+
+/// The dtypes read (as a descr's kind and size): float64, float32 and the integer types.
+fn supported_item_size(descr: &str) -> Option<u64> {
+    let ty = descr.strip_prefix(['<', '>', '|', '=']).unwrap_or(descr);
+    match ty {
+        "f8" | "i8" | "u8" => Some(8),
+        "f4" | "i4" | "u4" => Some(4),
+        "i2" | "u2" => Some(2),
+        "i1" | "u1" => Some(1),
+        _ => None,
+    }
+}
+
+/// The header dict of an NPY array: `descr`, `fortran_order` and `shape`.
+struct NpyHeader {
+    descr: String,
+    shape: Vec<u64>,
+}
+
+/// Parses an NPY header, a Python dict literal such as
+/// `{'descr': '<f8', 'fortran_order': False, 'shape': (3, 4), }`. Only what NumPy writes
+/// is accepted: string, boolean and tuple-of-integer values, each key once.
+fn parse_npy_dict(text: &str) -> Result<NpyHeader, String> {
+    let s = text.as_bytes();
+    let mut i = 0;
+    let skip_ws = |i: &mut usize| {
+        while *i < s.len() && s[*i].is_ascii_whitespace() {
+            *i += 1;
+        }
+    };
+    let expect = |i: &mut usize, c: u8| -> Result<(), String> {
+        skip_ws(i);
+        if s.get(*i) == Some(&c) {
+            *i += 1;
+            Ok(())
+        } else {
+            Err(format!("the header is not a dict literal: expected `{}` at byte {}", c as char, *i))
+        }
+    };
+    let string = |i: &mut usize| -> Result<String, String> {
+        skip_ws(i);
+        let q = match s.get(*i) {
+            Some(&q @ (b'\'' | b'"')) => q,
+            _ => return Err(format!("the header is not a dict literal: expected a string at byte {}", *i)),
+        };
+        let start = *i + 1;
+        let len = s[start..]
+            .iter()
+            .position(|&b| b == q || b == b'\\')
+            .ok_or("the header has an unterminated string")?;
+        if s[start + len] != q {
+            return Err("the header has an escaped string (not written by NumPy)".into());
+        }
+        *i = start + len + 1;
+        Ok(text[start..start + len].to_string())
+    };
+    expect(&mut i, b'{')?;
+    let (mut descr, mut fortran, mut shape) = (None, None, None);
+    loop {
+        skip_ws(&mut i);
+        if s.get(i) == Some(&b'}') {
+            i += 1;
+            break;
+        }
+        let key = string(&mut i)?;
+        expect(&mut i, b':')?;
+        skip_ws(&mut i);
+        let duplicate = || format!("the header has the key `{key}` twice");
+        match s.get(i) {
+            Some(b'\'' | b'"') => {
+                let v = string(&mut i)?;
+                if key == "descr" && descr.replace(v).is_some() {
+                    return Err(duplicate());
+                }
+            }
+            Some(b'T' | b'F') => {
+                let v = if text[i..].starts_with("True") {
+                    true
+                } else if text[i..].starts_with("False") {
+                    false
+                } else {
+                    return Err(format!("the header has an unknown value at byte {i}"));
+                };
+                i += if v { 4 } else { 5 };
+                if key == "fortran_order" && fortran.replace(v).is_some() {
+                    return Err(duplicate());
+                }
+            }
+            Some(b'(') => {
+                i += 1;
+                let mut dims = Vec::new();
+                loop {
+                    skip_ws(&mut i);
+                    if s.get(i) == Some(&b')') {
+                        i += 1;
+                        break;
+                    }
+                    let start = i;
+                    while i < s.len() && s[i].is_ascii_digit() {
+                        i += 1;
+                    }
+                    let dim: u64 = text[start..i].parse().map_err(|_| {
+                        let found: String = text[start..].chars().take(12).collect();
+                        format!("the header's `{key}` holds `{found}`, not a tuple of dimensions")
+                    })?;
+                    dims.push(dim);
+                    skip_ws(&mut i);
+                    match s.get(i) {
+                        Some(b',') => i += 1,
+                        Some(b')') => {}
+                        _ => return Err(format!("the header's `{key}` is not a tuple of dimensions")),
+                    }
+                }
+                if key == "shape" && shape.replace(dims).is_some() {
+                    return Err(duplicate());
+                }
+            }
+            Some(b'[') if key == "descr" => {
+                return Err(
+                    "unsupported dtype (a structured array); use float64, float32 or an integer type".into(),
+                );
+            }
+            _ => return Err(format!("the header has an unsupported value for `{key}` at byte {i}")),
+        }
+        skip_ws(&mut i);
+        match s.get(i) {
+            Some(b',') => i += 1,
+            Some(b'}') => {}
+            _ => return Err(format!("the header is not a dict literal: expected `,` or `}}` at byte {i}")),
+        }
+    }
+    if !text[i..].trim().is_empty() {
+        return Err("the header has text after its dict".into());
+    }
+    let missing = |k: &str| format!("the header has no `{k}`");
+    let _fortran: bool = fortran.ok_or_else(|| missing("fortran_order"))?;
+    Ok(NpyHeader {
+        descr: descr.ok_or_else(|| missing("descr"))?,
+        shape: shape.ok_or_else(|| missing("shape"))?,
+    })
+}
+
+/// Checks an NPY array's header against the bytes that follow it, before npyz reads it:
+/// the header length, a supported dtype, and a shape whose values fit the limit and the data
+/// present (so that no claim in a header is ever allocated for).
+fn check_npy(bytes: &[u8]) -> Result<(), String> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err("not an NPY array (no \\x93NUMPY magic)".into());
+    }
+    let (len, start) = match bytes[6] {
+        1 => (u64::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10u64),
+        2 | 3 if bytes.len() >= 12 => {
+            (u64::from(u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]])), 12)
+        }
+        2 | 3 => return Err("truncated NPY header".into()),
+        v => return Err(format!("unsupported NPY format version {v}")),
+    };
+    let total = bytes.len() as u64;
+    let end = start + len;
+    if end > total {
+        return Err(format!("the header claims {len} bytes, but only {} follow the preamble", total - start));
+    }
+    // Both bounds are at most bytes.len(), so they fit usize.
+    let text = std::str::from_utf8(&bytes[start as usize..end as usize])
+        .map_err(|_| "the header is not UTF-8 text".to_string())?;
+    let header = parse_npy_dict(text)?;
+    let Some(item) = supported_item_size(&header.descr) else {
+        return Err(format!("unsupported dtype {}; use float64, float32 or an integer type", header.descr));
+    };
+    let values = header.shape.iter().try_fold(1u64, |acc, &d| acc.checked_mul(d));
+    let values = match values {
+        Some(v) if v <= MAX_ARRAY_VALUES => v,
+        _ => {
+            return Err(format!(
+                "its shape {:?} holds more than {MAX_ARRAY_VALUES} values, the most an array may hold",
+                header.shape
+            ));
+        }
+    };
+    let need = values * item;
+    let have = total - end;
+    if need > have {
+        return Err(format!(
+            "truncated: its shape {:?} of {} needs {need} bytes of data, but {have} follow the header",
+            header.shape, header.descr
+        ));
+    }
+    Ok(())
+}
+
+fn read_npy(bytes: &[u8], file: &Path, name: &str) -> Result<Array, ImportError> {
     let bad = |reason: String| ImportError::Format {
         file: file.to_path_buf(),
         reason: format!("array `{name}`: {reason}"),
     };
-    let npy = npyz::NpyFile::new(reader).map_err(|e| bad(format!("not a readable NPY array: {e}")))?;
+    check_npy(bytes).map_err(|e| bad(format!("not a readable NPY array: {e}")))?;
+    let npy = npyz::NpyFile::new(bytes).map_err(|e| bad(format!("not a readable NPY array: {e}")))?;
     let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
     let order = npy.order();
     let dtype = npy.dtype().descr();
@@ -722,10 +918,10 @@ fn read_npy<R: Read>(reader: R, file: &Path, name: &str) -> Result<Array, Import
         values: Vec<f64>,
         bad: &dyn Fn(String) -> ImportError,
     ) -> Result<Array, ImportError> {
-        let total: usize = shape.iter().product();
-        if values.len() != total {
-            return Err(bad(format!("holds {} values, its shape {shape:?} needs {total}", values.len())));
-        }
+        let total = shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+        let Some(total) = total.filter(|&t| t == values.len()) else {
+            return Err(bad(format!("holds {} values, but its shape is {shape:?}", values.len())));
+        };
         if order == npyz::Order::Fortran && shape.len() > 1 {
             // Fortran order: the first index is fastest. Reorder to C order.
             let mut c = vec![0.0; total];
@@ -753,7 +949,17 @@ fn read_npy<R: Read>(reader: R, file: &Path, name: &str) -> Result<Array, Import
 
 fn read_npy_table(path: &Path, columns: Option<&[String]>) -> Result<Columns, ImportError> {
     let f = File::open(path).map_err(|source| ImportError::Io { file: path.to_path_buf(), source })?;
-    let a = read_npy(BufReader::new(f), path, "(the .npy file)")?;
+    let mut bytes = Vec::new();
+    f.take(MAX_NPY_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|source| ImportError::Io { file: path.to_path_buf(), source })?;
+    if bytes.len() as u64 > MAX_NPY_BYTES {
+        return Err(ImportError::Format {
+            file: path.to_path_buf(),
+            reason: format!("is larger than {MAX_NPY_BYTES} bytes, the largest array read"),
+        });
+    }
+    let a = read_npy(&bytes, path, "(the .npy file)")?;
     if a.shape.len() != 2 {
         return Err(ImportError::Format {
             file: path.to_path_buf(),
@@ -826,7 +1032,7 @@ fn read_npz(path: &Path) -> Result<Columns, ImportError> {
         name: &str,
     ) -> Result<Option<Array>, ImportError> {
         let entry = format!("{name}.npy");
-        let file = match zip.by_name(&entry) {
+        let mut file = match zip.by_name(&entry) {
             Ok(f) => f,
             Err(zip::result::ZipError::FileNotFound) => return Ok(None),
             Err(e) => {
@@ -836,7 +1042,26 @@ fn read_npz(path: &Path) -> Result<Columns, ImportError> {
                 });
             }
         };
-        read_npy(file, path, name).map(Some)
+        let bad = |reason: String| ImportError::Format {
+            file: path.to_path_buf(),
+            reason: format!("array `{name}`: {reason}"),
+        };
+        if file.size() > MAX_NPY_BYTES {
+            return Err(bad(format!(
+                "its entry claims {} bytes, more than {MAX_NPY_BYTES}, the largest array read",
+                file.size()
+            )));
+        }
+        // Never more than the limit, whatever the entry claims (a deflate bomb).
+        let mut bytes = Vec::new();
+        (&mut file)
+            .take(MAX_NPY_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| bad(format!("cannot be read from the archive: {e}")))?;
+        if bytes.len() as u64 > MAX_NPY_BYTES {
+            return Err(bad(format!("is larger than {MAX_NPY_BYTES} bytes, the largest array read")));
+        }
+        read_npy(&bytes, path, name).map(Some)
     }
     let t = array(&mut zip, path, "t")?.ok_or_else(|| missing("t"))?;
     let n = t.values.len();
