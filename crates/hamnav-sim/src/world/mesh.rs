@@ -354,7 +354,56 @@ fn read_stl(path: &Path, mut bytes: Vec<u8>) -> Result<TriangleMesh, WorldError>
     })
 }
 
+/// Checks every face index of an OBJ file before tobj resolves them: tobj computes
+/// `3 vn + 2` and `2 vt + 1` unchecked (an overflow panic, or a wrapped index, for a huge
+/// or a too-negative relative index), so each index must be nonzero and within the number
+/// of vertices, texture coordinates or normals (the ones before it, for a relative index).
+fn check_obj_indices(path: &Path, bytes: &[u8]) -> Result<(), WorldError> {
+    let obj_error = |message: String| WorldError::Obj { path: path.to_path_buf(), message };
+    let text = std::str::from_utf8(bytes).map_err(|e| obj_error(format!("not UTF-8 text: {e}")))?;
+    const KINDS: [(&str, &str); 3] = [("v", "vertices"), ("vt", "texture coordinates"), ("vn", "normals")];
+    let mut total = [0usize; 3];
+    for line in text.lines() {
+        if let Some(k) = line.split_whitespace().next().and_then(|w| KINDS.iter().position(|(n, _)| *n == w))
+        {
+            total[k] += 1;
+        }
+    }
+    let mut before = [0usize; 3];
+    for (l, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        let first = words.next();
+        if let Some(k) = first.and_then(|w| KINDS.iter().position(|(n, _)| *n == w)) {
+            before[k] += 1;
+            continue;
+        }
+        if !matches!(first, Some("f" | "l" | "p")) {
+            continue;
+        }
+        for word in words {
+            for (k, part) in word.split('/').enumerate().take(3) {
+                let Ok(x) = part.parse::<i64>() else { continue };
+                // tobj ignores texture and normal indices when the file has none.
+                if k > 0 && total[k] == 0 {
+                    continue;
+                }
+                let (count, within) =
+                    if x < 0 { (before[k], "before it") } else { (total[k], "in the file") };
+                if x == 0 || x.unsigned_abs() > count as u64 {
+                    return Err(obj_error(format!(
+                        "line {}: index {x} in `{word}` is out of range: there are {count} {} {within}",
+                        l + 1,
+                        KINDS[k].1
+                    )));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 fn read_obj(path: &Path, bytes: &[u8]) -> Result<TriangleMesh, WorldError> {
+    check_obj_indices(path, bytes)?;
     // Other fields exist when tobj features are enabled elsewhere in the build.
     #[allow(clippy::needless_update)]
     let options = tobj::LoadOptions {
