@@ -153,6 +153,17 @@ impl ClutteredConfig {
                 "the room is too narrow for its openings",
             ));
         }
+        for (field, count, limit) in [
+            ("cluttered.cross_walls", self.cross_walls, MAX_CROSS_WALLS),
+            ("cluttered.openings_per_wall", self.openings_per_wall, MAX_OPENINGS_PER_WALL),
+            ("cluttered.boxes", self.boxes, MAX_CLUTTER),
+            ("cluttered.pillars", self.pillars, MAX_CLUTTER),
+            ("cluttered.overhangs", self.overhangs, MAX_CLUTTER),
+        ] {
+            if count > limit {
+                return Err(invalid(field, count, format!("must be at most {limit}")));
+            }
+        }
         if self.cross_walls > 0 && self.openings_per_wall == 0 {
             return Err(invalid("cluttered.openings_per_wall", 0, "cross walls need at least one opening"));
         }
@@ -175,6 +186,13 @@ impl ClutteredConfig {
         Ok(())
     }
 }
+
+/// The most cross walls, openings per wall, and boxes, pillars and overhangs (each): every
+/// piece of clutter is placed by rejection against every opening, so the generator's work
+/// grows with their product.
+const MAX_CROSS_WALLS: usize = 100;
+const MAX_OPENINGS_PER_WALL: usize = 10;
+const MAX_CLUTTER: usize = 1000;
 
 fn uniform(rng: &mut ChaCha8Rng, [lo, hi]: [f64; 2]) -> f64 {
     if hi > lo { rng.random_range(lo..hi) } else { lo }

@@ -111,9 +111,25 @@ impl ForestConfig {
         for (i, z) in self.clear_zones.iter().enumerate() {
             check_positive(&format!("forest.clear_zones[{i}].radius_m"), z.radius_m)?;
         }
+        let trees = self.target_trees();
+        if trees.is_nan() || trees > MAX_TREES as f64 {
+            return Err(invalid(
+                "forest.density_per_m2 x size_m",
+                format!("{} x {:?} = {trees} trees", self.density_per_m2, self.size_m.as_slice()),
+                format!("a forest may hold at most {MAX_TREES} trees"),
+            ));
+        }
         Ok(())
     }
+
+    /// The number of trees the density asks for over the area.
+    fn target_trees(&self) -> f64 {
+        (self.density_per_m2 * self.size_m.x * self.size_m.y).round()
+    }
 }
+
+/// The most trees a forest may hold (the generator's work grows with their number).
+const MAX_TREES: usize = 100_000;
 
 fn uniform(rng: &mut ChaCha8Rng, [lo, hi]: [f64; 2]) -> f64 {
     if hi > lo { rng.random_range(lo..hi) } else { lo }
@@ -148,8 +164,8 @@ impl Trunk {
 pub(crate) fn generate(c: &ForestConfig) -> Result<(Vec<Primitive>, Bounds), WorldError> {
     c.check()?;
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
-    let area = c.size_m.x * c.size_m.y;
-    let target = (c.density_per_m2 * area).round() as usize;
+    // At most MAX_TREES (checked).
+    let target = c.target_trees() as usize;
     let max_attempts = 50 * target + 100;
     // Lean moves a trunk's axis by at most trunk_height * tan(lean) near the crown.
     let drift = c.trunk_height_m[1] * c.max_lean_rad.tan();
