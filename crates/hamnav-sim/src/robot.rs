@@ -101,6 +101,12 @@ impl Hexarotor {
     /// Reads a robot from URDF text; `file` is only used to name the source in errors.
     pub fn from_urdf_str(text: &str, file: impl AsRef<Path>) -> Result<Self, RobotError> {
         let file = file.as_ref().to_path_buf();
+        if let Err(line) = check_xml_depth(text, MAX_XML_DEPTH) {
+            return Err(RobotError::Unreadable {
+                file,
+                reason: format!("line {line}: elements nest more than {MAX_XML_DEPTH} deep"),
+            });
+        }
         let robot = urdf_rs::read_from_string(text)
             .map_err(|e| RobotError::Unreadable { file: file.clone(), reason: e.to_string() })?;
         build(&robot, text, file)
@@ -175,6 +181,64 @@ impl Hexarotor {
         let min = s.iter().copied().fold(f64::INFINITY, f64::min);
         if min > 0.0 { max / min } else { f64::INFINITY }
     }
+}
+
+/// The deepest nesting of XML elements read. urdf-rs builds (and drops) an element tree
+/// recursively, so a file of a million nested elements would overflow the stack; a URDF
+/// nests a few levels deep.
+const MAX_XML_DEPTH: usize = 100;
+
+/// Checks that the elements of an XML text nest at most `limit` deep (comments, CDATA,
+/// processing instructions and declarations skipped; quoted attribute values may hold
+/// `>`); the error is the line of the first element too deep.
+fn check_xml_depth(text: &str, limit: usize) -> Result<(), usize> {
+    let b = text.as_bytes();
+    let find =
+        |from: usize, what: &[u8]| b[from..].windows(what.len()).position(|w| w == what).map(|p| from + p);
+    let mut depth = 0usize;
+    let mut i = 0;
+    while let Some(p) = b[i..].iter().position(|&c| c == b'<') {
+        let start = i + p;
+        let rest = &b[start..];
+        let skip_to = |end: &[u8]| find(start, end).map(|e| e + end.len());
+        let next = if rest.starts_with(b"<!--") {
+            skip_to(b"-->")
+        } else if rest.starts_with(b"<![CDATA[") {
+            skip_to(b"]]>")
+        } else if rest.starts_with(b"<?") {
+            skip_to(b"?>")
+        } else if rest.starts_with(b"<!") {
+            skip_to(b">")
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            skip_to(b">")
+        } else {
+            // A start tag: up to its `>`, outside quoted attribute values.
+            let mut quote = None;
+            let mut j = start + 1;
+            while j < b.len() {
+                match (quote, b[j]) {
+                    (Some(q), c) if c == q => quote = None,
+                    (None, c @ (b'"' | b'\'')) => quote = Some(c),
+                    (None, b'>') => break,
+                    _ => {}
+                }
+                j += 1;
+            }
+            if j < b.len() && b[j - 1] != b'/' {
+                depth += 1;
+                if depth > limit {
+                    return Err(1 + b[..start].iter().filter(|&&c| c == b'\n').count());
+                }
+            }
+            Some(j + 1)
+        };
+        match next {
+            Some(n) if n < b.len() => i = n,
+            _ => break,
+        }
+    }
+    Ok(())
 }
 
 /// A link's pose in the root frame.
