@@ -320,6 +320,28 @@ fn check_record_fields(bytes: &[u8]) -> Result<(), String> {
                      more than {MAX_COMPRESSION_RATIO} times as many"
                 ));
             }
+            if name_len == 0 {
+                // Uncompressed: the mcap crate subtracts each record's length from what is left
+                // of the chunk unchecked (an overflow panic), so every record must fit.
+                let start = 32 + name_len + 8;
+                let records = &body[start..start + compressed as usize]; // checked to fit
+                let mut k = 0;
+                while k < records.len() {
+                    let len = records
+                        .get(k + 1..k + 9)
+                        .map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()));
+                    let left = (records.len() - k) as u64;
+                    match len {
+                        Some(len) if len <= left - 9 => k += 9 + len as usize, // len < records.len()
+                        _ => {
+                            return Err(format!(
+                                "the uncompressed chunk at byte {at} holds a record at its byte {k} that \
+                                 does not fit in the {left} bytes left of it"
+                            ));
+                        }
+                    }
+                }
+            }
             largest_chunk = largest_chunk.max(size);
             uncompressed = uncompressed.saturating_add(size);
             if uncompressed > MAX_UNCOMPRESSED_BYTES {
