@@ -499,6 +499,24 @@ fn regression_mcap_chunk_record_claiming_2_62_bytes() {
 }
 
 #[test]
+fn regression_mcap_chunk_record_longer_than_its_chunk() {
+    // Found by a long run of `mcap-file`: a record inside an uncompressed chunk longer than
+    // the rest of the chunk (but not than the file) made the mcap crate's reader subtract
+    // past zero ("attempt to subtract with overflow" in its linear reader).
+    let inner = [&[0x05u8][..], &50u64.to_le_bytes(), &[0; 8]].concat();
+    let mut chunk = Vec::new();
+    chunk.extend([0u8; 16]);
+    chunk.extend((inner.len() as u64).to_le_bytes());
+    chunk.extend(0u32.to_le_bytes());
+    chunk.extend(0u32.to_le_bytes());
+    chunk.extend((inner.len() as u64).to_le_bytes());
+    chunk.extend(&inner);
+    let bytes = mcap_records(&[record(0x06, &chunk), record(0x0c, &[0; 64])]);
+    let e = refused("long-record.mcap", &bytes, |p| Dataset::read(p));
+    assert!(e.contains("holds a record at its byte 0 that does not fit in the 17 bytes left of it"), "{e}");
+}
+
+#[test]
 fn regression_mcap_chunk_claiming_a_huge_expansion() {
     // A zstd chunk claiming 2^60 bytes uncompressed from 4: refused before decompressing.
     let mut chunk = Vec::new();

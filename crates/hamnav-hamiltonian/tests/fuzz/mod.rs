@@ -155,7 +155,17 @@ pub fn run<S>(
             .unwrap_or_else(|e| e.into_inner())
             .insert(target, (Instant::now(), input.to_path_buf()));
         LARGEST.with(|c| c.set(0));
-        let outcome = check(input);
+        // A panic becomes a failure here, so that the input is kept like any other.
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| check(input))).unwrap_or_else(
+            |payload| {
+                let message = payload
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| payload.downcast_ref::<String>().cloned())
+                    .unwrap_or_default();
+                Err(format!("panicked: {message}"))
+            },
+        );
         let largest = LARGEST.with(Cell::get);
         in_flight().lock().unwrap_or_else(|e| e.into_inner()).remove(target);
         let keep = |why: String| {
