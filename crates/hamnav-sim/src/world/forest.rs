@@ -196,7 +196,8 @@ pub(crate) fn generate(c: &ForestConfig) -> Result<(Vec<Primitive>, Bounds), Wor
         let k = key(Vector2::new(x, y));
         let crowded = (-1..=1).any(|i| {
             (-1..=1).any(|j| {
-                grid.get(&(k.0 + i, k.1 + j))
+                // Saturating: far from the origin (|x| / cell beyond i64) the keys saturate.
+                grid.get(&(k.0.saturating_add(i), k.1.saturating_add(j)))
                     .is_some_and(|ids| ids.iter().any(|&id| !trunk.clear_of(&trunks[id], c.min_gap_m)))
             })
         });
