@@ -348,6 +348,22 @@ fn regression_forest_with_too_many_trees() {
 }
 
 #[test]
+fn regression_forest_far_from_the_origin() {
+    // Found by a long run of `world-toml` (case 11553 of 15000): origin_m = [1e308, 0.0]
+    // saturated the trees' grid keys at i64::MAX and the neighbour lookup overflowed them
+    // ("attempt to add with overflow").
+    let dir = work_dir("regressions");
+    let path = dir.join("far-forest.toml");
+    let text = String::from_utf8(read(&configs().join("worlds/forest.toml"))).unwrap();
+    let text = text
+        .replace("[80.0, 40.0]", "[12.0, 8.0]")
+        .replace("origin_m = [0.0, 0.0]", "origin_m = [1e308, 0.0]");
+    assert!(text.contains("[1e308, 0.0]"));
+    std::fs::write(&path, text).unwrap();
+    check_world(&path).unwrap();
+}
+
+#[test]
 fn regression_urdf_nested_too_deep() {
     // urdf-rs builds and drops its element tree recursively: 200000 nested elements
     // overflowed the stack.
