@@ -9,8 +9,8 @@
 use std::path::{Path, PathBuf};
 
 use hamnav::navigate::{
-    BoundsSource, NavigationResult, NavigationStatus, RunOptions, ScenarioConfig, StepStatus, run_and_write,
-    run_scenario,
+    BoundsSource, MethodChoice, NavigationResult, NavigationStatus, RunOptions, ScenarioConfig, StepStatus,
+    run_and_write, run_scenario,
 };
 use hamnav_hamiltonian::RigidBody;
 
@@ -130,10 +130,12 @@ fn scenario(dir: &Path, text: &str) -> ScenarioConfig {
     ScenarioConfig::from_file(&file).unwrap()
 }
 
+fn options(model_label: &str) -> RunOptions {
+    RunOptions { model_label: model_label.into(), ..Default::default() }
+}
+
 fn run(config: &ScenarioConfig) -> NavigationResult {
-    let options =
-        RunOptions { mcap_path: None, progress: false, model_label: "true".into(), ..Default::default() };
-    run_scenario(config, truth(), &options).unwrap()
+    run_scenario(config, truth(), &options("true")).unwrap()
 }
 
 /// The invariants of every run that flew: the robot's sphere clear at every physics step
@@ -579,5 +581,78 @@ fn a_steep_climb_in_open_space_reaches_the_goal() {
     let res = run(&config);
     assert_eq!(res.summary.status, NavigationStatus::Reached, "{}", res.summary.message);
     assert_safe(&res);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The learned model in the loop, and the README's default-training figures: the default
+/// pipeline (`generate-data`: the paper's 18 PID flights; `train`: configs/train.toml, 200 Adam
+/// iterations then 45 Levenberg-Marquardt steps) identifies `J^-1` and `B` (README: within
+/// 0.025 % and 0.08 %; held here within 0.1 % and 0.5 %) and predicts 1-s rollouts (README:
+/// 0.06 mm; held within 0.5 mm); the governor then flies the small forest on that model with
+/// the true hexarotor as the plant, the safety invariants holding on every step.
+#[test]
+fn a_model_trained_in_the_test_flies_the_small_forest_safely() {
+    let dir = temp_dir("learned");
+    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let generate = std::fs::read_to_string(configs.join("generate-data.toml")).unwrap().replacen(
+        "robot = \"hexarotor.urdf\"",
+        &format!("robot = {:?}", urdf()),
+        1,
+    );
+    assert!(generate.contains(&urdf()));
+    std::fs::write(dir.join("generate.toml"), generate).unwrap();
+    hamnav::generate::run(hamnav::generate::Args {
+        config: Some(dir.join("generate.toml")),
+        out: dir.join("data"),
+        seed: None,
+    })
+    .unwrap();
+    let args = hamnav::train::Args {
+        config: Some(configs.join("train.toml")),
+        data: dir.join("data/hexarotor-train.mcap"),
+        test_data: None,
+        out: dir.join("model"),
+        resume: false,
+        stop_after: None,
+        quiet: true,
+    };
+    let outcome = hamnav::train::run_training(&args, &std::sync::atomic::AtomicBool::new(false)).unwrap();
+    let hamnav::train::RunOutcome::Finished(m) = outcome else { panic!("{outcome:?}") };
+    assert_eq!((m.train_windows, m.test_windows, m.iterations), (432, 432, 245));
+    assert!(m.j_inv_rel_err < 1e-3, "scaled J^-1 error {}", m.j_inv_rel_err);
+    let b = m.b_rel_err.unwrap();
+    assert!(b < 5e-3, "B error {b}");
+    assert!(m.rollout_pos_err_m < 5e-4, "1-s rollout error {} m", m.rollout_pos_err_m);
+    let model = hamnav_hamiltonian::NeuralHamiltonian::load(&dir.join("model")).unwrap();
+    let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
+    let res = run_scenario(&config, &model, &options("learned")).unwrap();
+    assert_eq!(res.summary.status, NavigationStatus::Reached, "{}", res.summary.message);
+    assert_eq!(res.summary.model, "learned");
+    assert_safe(&res);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The baselines run through the same loop: `direct` and `cbf-qp` cross the small forest (the
+/// path keeps its inflation margin from the trunks), with the same sensing and truth check; the
+/// summary names the method, and the barrier filter's work is counted.
+#[test]
+fn the_baselines_fly_through_the_same_loop() {
+    let dir = temp_dir("baselines");
+    let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
+    for method in [MethodChoice::Direct, MethodChoice::CbfQp] {
+        let opts = RunOptions { method, ..options("true") };
+        let res = run_scenario(&config, truth(), &opts).unwrap();
+        let s = &res.summary;
+        assert_eq!(s.method, method.name());
+        assert_eq!(s.status, NavigationStatus::Reached, "{}: {}", s.method, s.message);
+        assert!(s.min_clearance_m > 0.0, "{}: {}", s.method, s.min_clearance_m);
+        // The carrot moves at [direct] speed_m_s = 0.5 m/s along a path of at least 9 m.
+        assert!(s.time_to_goal_s.unwrap() >= 9.0 / 0.5, "{:?}", s.time_to_goal_s);
+        assert_eq!(s.reference_status_steps.values().sum::<u64>(), s.control_steps);
+        if method == MethodChoice::Direct {
+            assert_eq!(s.filtered_steps, 0);
+        }
+        assert_eq!(s.filtered_steps, res.samples.iter().filter(|x| x.input_correction > 0.0).count() as u64);
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
