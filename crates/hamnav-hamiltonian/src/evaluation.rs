@@ -11,7 +11,9 @@
 //! which the metrics do not compare). Each `g` minimizes the summed squared relative
 //! Frobenius errors of its block and its rows of `B` over every test sample.
 
-use nalgebra::{Dyn, Matrix3, OMatrix, U6};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use nalgebra::{Dyn, Matrix3, OMatrix, U6, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Dataset;
@@ -185,6 +187,21 @@ pub fn evaluate_model(
     rollout_s: f64,
     method: RolloutMethod,
 ) -> Result<Evaluation, TrainError> {
+    let never = AtomicBool::new(false);
+    evaluate_model_until(model, truth, test, rollout_s, method, &never)
+        .map(|e| e.unwrap_or_else(|| unreachable!("the evaluation was not stopped")))
+}
+
+/// [`evaluate_model`] that gives up once `stop` is set (checked before every flight's
+/// rollout, e.g. by a Ctrl-C handler): `Ok(None)` then.
+pub fn evaluate_model_until(
+    model: &NeuralHamiltonian,
+    truth: &RigidBody,
+    test: &Dataset,
+    rollout_s: f64,
+    method: RolloutMethod,
+    stop: &AtomicBool,
+) -> Result<Option<Evaluation>, TrainError> {
     let flights = flights_from_windows(test)?;
     if flights.is_empty() {
         return Err(TrainError::Dataset {
@@ -228,14 +245,22 @@ pub fn evaluate_model(
         for x in &f.states {
             let m = model.inverse_mass(&x.q);
             let j = scale.block(1, &m.fixed_view::<3, 3>(3, 3).into_owned());
-            je = je.max((j - t_j).norm() / t_j.norm());
+            // A non-finite error (a model that outputs NaN) counts as infinite, not as 0
+            // (`f64::max` would drop a NaN).
+            let worst = |acc: f64, e: f64| acc.max(if e.is_nan() { f64::INFINITY } else { e });
+            je = worst(je, (j - t_j).norm() / t_j.norm());
             let v = scale.block(0, &m.fixed_view::<3, 3>(0, 0).into_owned());
-            lin_err = lin_err.max((v - t_v).norm() / t_v.norm());
+            lin_err = worst(lin_err, (v - t_v).norm() / t_v.norm());
             if six {
                 let b = scale.input_matrix(&model.input_matrix(&x.q));
-                be = be.max((&b - &t_b).norm() / t_b.norm());
-                bw_err = bw_err.max((weigh(&b) - &t_bw).norm() / t_bw.norm());
+                be = worst(be, (&b - &t_b).norm() / t_b.norm());
+                if t_bw.norm() > 0.0 {
+                    bw_err = worst(bw_err, (weigh(&b) - &t_bw).norm() / t_bw.norm());
+                }
             }
+        }
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
         }
         let pre = f.prefix(rollout_s);
         let states = rollout(model, &pre.states[0], &pre.t_s, &pre.controls, method)?;
@@ -255,16 +280,17 @@ pub fn evaluate_model(
         });
     }
     let max = |f: &dyn Fn(&FlightEvaluation) -> f64| out.iter().map(f).fold(0.0f64, f64::max);
-    Ok(Evaluation {
+    Ok(Some(Evaluation {
         scale,
         j_inv_rel_err: max(&|f| f.j_inv_rel_err),
         m_inv_linear_rel_err: lin_err,
         b_rel_err: six.then(|| max(&|f| f.b_rel_err.unwrap_or(0.0))),
-        b_rel_err_control_weighted: six.then_some(bw_err),
+        // Undefined when no control ever moves (the weighted truth is 0).
+        b_rel_err_control_weighted: (six && t_bw.norm() > 0.0).then_some(bw_err),
         rollout_pos_err_m: max(&|f| f.rollout_pos_err_m),
         rollout_att_err_deg: max(&|f| f.rollout_att_err_deg),
         flights: out,
-    })
+    }))
 }
 
 /// Rollouts of a flight prefix with the learned and the true model, for plots.
@@ -328,11 +354,29 @@ pub struct RotationSweep {
     pub b_cond: Spread,
 }
 
+/// Below this fraction of SO(3) (the tilts up to ~20 degrees) the tilt-limited sweep draws
+/// its rotations directly instead of by rejection, which would need ever more draws (and
+/// never end for flights that never tilt).
+const MIN_REJECTION_ACCEPTANCE: f64 = 1.0 / 64.0;
+
+/// A rotation drawn uniformly (Haar measure) from those whose tilt (the angle between the
+/// body and world z axes) is at most `max_tilt_rad`: the body z axis uniform on that cap of
+/// the sphere, reached from `e3` by the shortest rotation, after a uniform heading.
+fn random_tilted_rotation<R: rand::Rng>(rng: &mut R, max_tilt_rad: f64) -> Matrix3<f64> {
+    let cos_tilt = 1.0 - rng.random::<f64>() * (1.0 - max_tilt_rad.cos());
+    let tilt = cos_tilt.clamp(-1.0, 1.0).acos();
+    let azimuth = std::f64::consts::TAU * rng.random::<f64>();
+    let heading = std::f64::consts::TAU * rng.random::<f64>();
+    // e3 x n for the body z axis n at `azimuth`, normalized.
+    let axis = Vector3::new(-azimuth.sin(), azimuth.cos(), 0.0);
+    hamnav_lie::so3_exp(&(axis * tilt)) * hamnav_lie::so3_exp(&(Vector3::z() * heading))
+}
+
 /// Evaluates `model` at `samples` orientations drawn uniformly (Haar measure) from the
 /// rotations whose tilt is at most `max_tilt_deg` (rejection sampling with
-/// [`hamnav_lie::random_rotation`], seeded by `seed`; 180 degrees is the whole of SO(3)),
-/// scaled by `scale` (from [`fit_scales`] on the test flights), against `truth` with
-/// `B = I`.
+/// [`hamnav_lie::random_rotation`], seeded by `seed`, or for tilts below ~20 degrees a direct
+/// draw; 180 degrees is the whole of SO(3)), scaled by `scale` (from [`fit_scales`] on the
+/// test flights), against `truth` with `B = I`.
 pub fn rotation_sweep(
     model: &NeuralHamiltonian,
     truth: &RigidBody,
@@ -341,17 +385,41 @@ pub fn rotation_sweep(
     max_tilt_deg: f64,
     seed: u64,
 ) -> RotationSweep {
+    let never = AtomicBool::new(false);
+    rotation_sweep_until(model, truth, scale, samples, max_tilt_deg, seed, &never)
+        .unwrap_or_else(|| unreachable!("the sweep was not stopped"))
+}
+
+/// [`rotation_sweep`] that gives up once `stop` is set (checked every 64 orientations):
+/// `None` then.
+pub fn rotation_sweep_until(
+    model: &NeuralHamiltonian,
+    truth: &RigidBody,
+    scale: &ScaleFit,
+    samples: usize,
+    max_tilt_deg: f64,
+    seed: u64,
+    stop: &AtomicBool,
+) -> Option<RotationSweep> {
     use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let t_j: Matrix3<f64> = truth.m_inv().fixed_view::<3, 3>(3, 3).into_owned();
     let m = model.input_dim();
     let t_b = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(m));
     let min_cos = max_tilt_deg.to_radians().cos();
+    let direct = max_tilt_deg < 180.0 && 0.5 * (1.0 - min_cos) < MIN_REJECTION_ACCEPTANCE;
     let (mut je, mut be, mut cond) = (Vec::new(), Vec::new(), Vec::new());
     let mut terms = crate::model::ModelTerms::new(m);
     while je.len() < samples {
-        let r = hamnav_lie::random_rotation(&mut rng);
-        if max_tilt_deg < 180.0 && r[(2, 2)] < min_cos {
+        if je.len() % 64 == 0 && stop.load(Ordering::SeqCst) {
+            return None;
+        }
+        let r = if direct {
+            random_tilted_rotation(&mut rng, max_tilt_deg.max(0.0).to_radians())
+        } else {
+            hamnav_lie::random_rotation(&mut rng)
+        };
+        if !direct && max_tilt_deg < 180.0 && r[(2, 2)] < min_cos {
             continue;
         }
         let q = hamnav_lie::coords_from_pose(&nalgebra::Vector3::zeros(), &r);
@@ -366,12 +434,57 @@ pub fn rotation_sweep(
         let (hi, lo) = sv.iter().fold((0.0f64, f64::INFINITY), |(h, l), s| (h.max(*s), l.min(*s)));
         cond.push(if lo > 0.0 { hi / lo } else { f64::INFINITY });
     }
-    RotationSweep {
+    Some(RotationSweep {
         samples,
         max_tilt_deg,
         seed,
         j_inv_rel_err: Spread::of(&mut je),
         b_rel_err: (m == 6).then(|| Spread::of(&mut be)),
         b_cond: Spread::of(&mut cond),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn the_direct_tilted_draw_covers_the_cap_uniformly() {
+        // The body z axis of a Haar rotation conditioned on a tilt <= t is uniform on that
+        // cap: cos(tilt) uniform in [cos t, 1], its azimuth and the heading uniform.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let t = 15f64.to_radians();
+        let n = 40_000;
+        let (mut mean_cos, mut mean_x, mut mean_y) = (0.0, 0.0, 0.0);
+        for _ in 0..n {
+            let r = random_tilted_rotation(&mut rng, t);
+            assert!((r.transpose() * r - Matrix3::identity()).norm() < 1e-12 && r.determinant() > 0.0);
+            assert!(r[(2, 2)] >= t.cos() - 1e-12, "{}", r[(2, 2)]);
+            mean_cos += r[(2, 2)] / n as f64;
+            // The body x axis' heading, uniform: its mean direction is 0.
+            mean_x += r[(0, 0)] / n as f64;
+            mean_y += r[(1, 0)] / n as f64;
+        }
+        assert!((mean_cos - 0.5 * (1.0 + t.cos())).abs() < 2e-4, "{mean_cos}");
+        assert!(mean_x.abs() < 0.02 && mean_y.abs() < 0.02, "{mean_x} {mean_y}");
+        // No tilt at all: headings only.
+        let r = random_tilted_rotation(&mut rng, 0.0);
+        assert!((r[(2, 2)] - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_sweep_of_level_orientations_ends() {
+        let config = crate::neural::ModelConfig::hexarotor(0.027, vec![4], 1e4, vec![4]);
+        let model = NeuralHamiltonian::new(&config, 1).unwrap();
+        let truth = RigidBody::paper_hexarotor();
+        let scale = ScaleFit { linear: 1.0, angular: 1.0 };
+        // Flights that never tilt: the sweep "tilt <= the data's" is over headings only (it
+        // used to draw rotations until one was exactly level, forever).
+        let s = rotation_sweep(&model, &truth, &scale, 100, 0.0, 1);
+        assert_eq!(s.samples, 100);
+        assert!(s.j_inv_rel_err.max.is_finite());
+        // A set stopped at once gives nothing.
+        assert!(rotation_sweep_until(&model, &truth, &scale, 100, 30.0, 1, &AtomicBool::new(true)).is_none());
     }
 }

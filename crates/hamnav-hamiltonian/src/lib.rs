@@ -21,8 +21,8 @@ mod trainer;
 
 pub use adam::Adam;
 pub use checkpoint::{
-    CHECKPOINT_JSON, Checkpoint, CheckpointMeta, MODEL_SAFETENSORS, OPTIMIZER_SAFETENSORS, load_checkpoint,
-    save_checkpoint, write_atomic,
+    CHECKPOINT_JSON, Checkpoint, CheckpointFiles, CheckpointMeta, MODEL_SAFETENSORS, OPTIMIZER_SAFETENSORS,
+    checkpoint_files, load_checkpoint, remove_stale_sets, save_checkpoint, write_atomic,
 };
 pub use dataset::{
     DATASET_METADATA_NAME, Dataset, DatasetError, DatasetMeta, FORMAT_VERSION, FlightTrajectory, ReadOptions,
@@ -32,8 +32,8 @@ pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk
 pub use engine::GradientMethod;
 pub use error::ModelError;
 pub use evaluation::{
-    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, evaluate_model, fit_scales, rollout_pair,
-    rotation_sweep,
+    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, evaluate_model, evaluate_model_until,
+    fit_scales, rollout_pair, rotation_sweep, rotation_sweep_until,
 };
 pub use import::{
     DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable, VelocityFrame,
@@ -48,6 +48,7 @@ pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
 pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
 pub use train_error::TrainError;
 pub use trainer::{
-    EvaluationConfig, LossEvaluator, LossRecord, Optimizer, Precision, Schedule, StepOutcome, TrainConfig,
-    Trainer, TrainingConfig, TruthConfig, check_dataset, dataset_hash, matmul_flops,
+    EvaluationConfig, LossEvaluator, LossRecord, MAX_MODEL_PARAMS, Optimizer, Precision, Schedule,
+    StepOutcome, TrainConfig, Trainer, TrainingConfig, TruthConfig, check_dataset, dataset_hash,
+    matmul_flops, model_param_count,
 };

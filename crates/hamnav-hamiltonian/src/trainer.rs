@@ -225,6 +225,9 @@ pub struct TrainConfig {
 impl TrainConfig {
     /// Checks the settings, naming the offending field.
     pub fn validate(&self) -> Result<(), TrainError> {
+        // First, before anything sizes a buffer from the model structure: a parameter count
+        // that overflows or is implausibly large (a typo, or a corrupt checkpoint's config).
+        model_param_count(&self.model)?;
         let t = &self.training;
         let pos = |f: &str, x: f64| {
             if x.is_finite() && x > 0.0 {
@@ -258,6 +261,20 @@ impl TrainConfig {
             if v == 0 {
                 return Err(TrainError::config(f, v, "must be at least 1"));
             }
+        }
+        for (f, v, max) in
+            [("training.substeps", t.substeps, MAX_SUBSTEPS), ("training.threads", t.threads, MAX_THREADS)]
+        {
+            if v > max {
+                return Err(TrainError::config(f, v, format!("must be at most {max}")));
+            }
+        }
+        if self.evaluation.rotation_samples > MAX_ROTATION_SAMPLES {
+            return Err(TrainError::config(
+                "evaluation.rotation_samples",
+                self.evaluation.rotation_samples,
+                format!("must be at most {MAX_ROTATION_SAMPLES}"),
+            ));
         }
         if t.eval_every == 0 {
             return Err(TrainError::config("training.eval_every", 0, "must be at least 1"));
@@ -333,6 +350,65 @@ impl TrainConfig {
             Schedule::Exponential => lr0 * (lr1 / lr0).powf(x),
         }
     }
+}
+
+/// The largest model [`TrainConfig::validate`] accepts (and a checkpoint may describe):
+/// 2^30 parameters, 8 GiB of f64 weights (the paper-sized model has 0.4 million).
+pub const MAX_MODEL_PARAMS: usize = 1 << 30;
+/// The most RK4 steps per sample interval a configuration may ask for.
+const MAX_SUBSTEPS: usize = 1 << 12;
+/// The most worker threads a configuration may ask for.
+const MAX_THREADS: usize = 1 << 10;
+/// The most orientations per set of the extrapolation check.
+const MAX_ROTATION_SAMPLES: usize = 1 << 24;
+
+/// The number of learned parameters of `model`, computed with checked arithmetic from the
+/// layer sizes (`9 -> hidden -> outputs` per network, as [`NeuralHamiltonian`] lays them
+/// out) so that an absurd structure is an error, not an overflow or a huge allocation.
+pub fn model_param_count(model: &ModelConfig) -> Result<usize, TrainError> {
+    use crate::neural::{InputMatrixConfig, MassBlockConfig, PotentialConfig};
+    let too_big = |field: &str, what: String| {
+        TrainError::config(
+            field,
+            what,
+            format!("the model would have more than {MAX_MODEL_PARAMS} parameters"),
+        )
+    };
+    let net = |field: &str, hidden: &[usize], out: u128| -> Result<u128, TrainError> {
+        let mut sizes = vec![9u128];
+        sizes.extend(hidden.iter().map(|&h| h as u128));
+        sizes.push(out);
+        let mut n: u128 = 0;
+        for w in sizes.windows(2) {
+            // Every factor is below 2^64, so each product fits; the running sum is capped.
+            n = n.saturating_add(w[0].saturating_mul(w[1]).saturating_add(w[1]));
+            if n > MAX_MODEL_PARAMS as u128 {
+                return Err(too_big(field, format!("{hidden:?}")));
+            }
+        }
+        Ok(n)
+    };
+    let mass = |field: &str, c: &MassBlockConfig| -> Result<u128, TrainError> {
+        match c {
+            MassBlockConfig::Learned { hidden, .. } => net(field, hidden, 6),
+            _ => Ok(0),
+        }
+    };
+    let mut n = mass("model.linear_mass.hidden", &model.linear_mass)?
+        + mass("model.angular_mass.hidden", &model.angular_mass)?;
+    if let PotentialConfig::Learned { hidden, .. } = &model.potential {
+        n += 3 + net("model.potential.hidden", hidden, 1)?;
+    }
+    if model.inputs > MAX_MODEL_PARAMS {
+        return Err(too_big("model.inputs", model.inputs.to_string()));
+    }
+    if let InputMatrixConfig::Learned { hidden, .. } = &model.input_matrix {
+        n += net("model.input_matrix.hidden", hidden, 6 * model.inputs as u128)?;
+    }
+    if n > MAX_MODEL_PARAMS as u128 {
+        return Err(too_big("model", format!("{n} parameters")));
+    }
+    Ok(n as usize)
 }
 
 /// One logged point of the loss curve.
