@@ -8,6 +8,7 @@
 //! same machine in the same run.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
@@ -56,14 +57,31 @@ fn process_cpu_s() -> Option<f64> {
     Some(ticks / 100.0)
 }
 
-/// Runs the command.
+/// Runs the command; Ctrl-C (see [`crate::cli::stop_flag`]) stops it after the current
+/// measurement (with status 130; it writes no files).
 pub fn run(args: Args) -> Result<()> {
     match args.what {
-        What::Train => bench_train(&args),
+        What::Train => match bench_train(&args, crate::cli::stop_flag()) {
+            Err(e) if e.is::<Interrupted>() => crate::cli::exit_interrupted(
+                "bench train: interrupted (Ctrl-C); the lines above are the measurements completed",
+            ),
+            other => other,
+        },
     }
 }
 
-fn bench_train(args: &Args) -> Result<()> {
+/// The error of a benchmark stopped by Ctrl-C.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted")]
+pub struct Interrupted;
+
+fn check(stop: &AtomicBool) -> Result<()> {
+    if stop.load(Ordering::SeqCst) { Err(Interrupted.into()) } else { Ok(()) }
+}
+
+/// `bench train`; stops with [`Interrupted`] at the first check of `stop` after it is set
+/// (between measurements and between iterations).
+pub fn bench_train(args: &Args, stop: &AtomicBool) -> Result<()> {
     let configs: Vec<PathBuf> = if args.config.is_empty() {
         ["configs/train.toml", "configs/train-paper.toml"]
             .iter()
@@ -82,12 +100,17 @@ fn bench_train(args: &Args) -> Result<()> {
         load.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
     );
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    check(stop)?;
     let peak1 = matmul_peak_gflops(1024, 1, false, 5);
+    check(stop)?;
     // Under contention a two-thread product can measure below one thread: take the better
     // of the two-thread measurement and the one-thread peak times the threads as the peak.
     let peak = matmul_peak_gflops(1024, threads, false, 5).max(peak1 * threads as f64);
+    check(stop)?;
     let peak32_1 = matmul_peak_gflops(1024, 1, true, 5);
+    check(stop)?;
     let peak32 = matmul_peak_gflops(1024, threads, true, 5).max(peak32_1 * threads as f64);
+    check(stop)?;
     println!(
         "matmul peak (faer, 1024^3, best of 5; on {threads} threads the better of the measured product and {threads} x one thread): \
          f64 {peak1:.1} GFLOP/s on 1 thread, {peak:.1} GFLOP/s on {threads} threads; f32 {peak32:.1} GFLOP/s on {threads} threads"
@@ -96,7 +119,9 @@ fn bench_train(args: &Args) -> Result<()> {
     // together when all are busy (shared caches, memory and the host's scheduling included),
     // which the one-thread peak times the threads can overstate.
     let concurrent = concurrent_peak_gflops(threads, false);
+    check(stop)?;
     let concurrent32 = concurrent_peak_gflops(threads, true);
+    check(stop)?;
     println!(
         "matmul peak with all {threads} cores busy at once (one 1024^3 product per core, summed): f64 {concurrent:.1} GFLOP/s \
          ({:.1} per core), f32 {concurrent32:.1} GFLOP/s",
@@ -122,6 +147,7 @@ fn bench_train(args: &Args) -> Result<()> {
         let other = if t.precision == Precision::F64 { Precision::F32 } else { Precision::F64 };
         precisions.push(other);
         for precision in precisions {
+            check(stop)?;
             let model = NeuralHamiltonian::new(&config.model, config.seed)?;
             let mut ev = LossEvaluator::new(
                 &config.model,
@@ -138,6 +164,7 @@ fn bench_train(args: &Args) -> Result<()> {
             let start = Instant::now();
             let mut n = 0;
             while n < args.iterations || start.elapsed().as_secs_f64() < args.min_time_s {
+                check(stop)?;
                 ev.evaluate(&model, Some(&mut g));
                 n += 1;
             }
@@ -178,7 +205,8 @@ fn bench_train(args: &Args) -> Result<()> {
             }
         }
         if t.lm.is_some() {
-            lm_products(args, path, &config, &data)?;
+            check(stop)?;
+            lm_products(args, path, &config, &data, stop)?;
         }
     }
     println!(
@@ -205,7 +233,13 @@ fn concurrent_peak_gflops(threads: usize, f32_: bool) -> f64 {
     })
 }
 
-fn lm_products(args: &Args, path: &std::path::Path, config: &TrainConfig, data: &Dataset) -> Result<()> {
+fn lm_products(
+    args: &Args,
+    path: &std::path::Path,
+    config: &TrainConfig,
+    data: &Dataset,
+    stop: &AtomicBool,
+) -> Result<()> {
     let t = &config.training;
     let model = NeuralHamiltonian::new(&config.model, config.seed)?;
     let mut ev = LossEvaluator::new(
@@ -224,6 +258,7 @@ fn lm_products(args: &Args, path: &std::path::Path, config: &TrainConfig, data: 
     let start = Instant::now();
     let mut n = 0;
     while n < args.iterations || start.elapsed().as_secs_f64() < args.min_time_s {
+        check(stop)?;
         ev.gauss_newton(&model, &mut jtj, &mut jtr);
         n += 1;
     }

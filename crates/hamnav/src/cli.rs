@@ -1,6 +1,8 @@
 //! The `hamnav` command line: one subcommand per user command, each defined in its own
 //! module. `cargo xtask <command>` runs the same subcommands from an optimised build.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use clap::{Parser, Subcommand};
 
 /// Safe autonomous navigation with a learned SE(3) Hamiltonian model.
@@ -29,8 +31,49 @@ pub enum Command {
     Experiment(crate::experiment::Args),
 }
 
+/// The exit status of a command stopped by Ctrl-C (128 + SIGINT, as shells report it).
+pub const INTERRUPTED_EXIT_CODE: i32 = 130;
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// The Ctrl-C flag the long loops of `train`, `generate-data`, `bench` and `experiment` poll.
+/// It is set only once [`install_stop_handler`] ran (their command lines do); otherwise Ctrl-C
+/// keeps its default effect (e.g. for `navigate`, which calls some of the same code).
+pub fn stop_flag() -> &'static AtomicBool {
+    &STOP
+}
+
+/// Makes the first Ctrl-C set [`stop_flag`] (the command then stops at its next check and
+/// exits with [`INTERRUPTED_EXIT_CODE`]); a second Ctrl-C exits at once with that status.
+/// Either way nothing is left half-written: every output is written to a temporary name and
+/// renamed into place.
+pub fn install_stop_handler() -> anyhow::Result<()> {
+    use anyhow::Context;
+    ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            eprintln!("interrupted again: exiting now");
+            std::process::exit(INTERRUPTED_EXIT_CODE);
+        }
+        eprintln!("interrupted: stopping at the next safe point (Ctrl-C again to exit at once)");
+    })
+    .context("installing the Ctrl-C handler")
+}
+
+/// Prints `message` and exits with [`INTERRUPTED_EXIT_CODE`]: the end of a command stopped by
+/// Ctrl-C.
+pub fn exit_interrupted(message: impl std::fmt::Display) -> ! {
+    eprintln!("{message}");
+    std::process::exit(INTERRUPTED_EXIT_CODE)
+}
+
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    if matches!(
+        cli.command,
+        Command::GenerateData(_) | Command::Train(_) | Command::Bench(_) | Command::Experiment(_)
+    ) {
+        install_stop_handler()?;
+    }
     match cli.command {
         Command::GenerateData(args) => crate::generate::run(args),
         Command::ImportData(args) => crate::import::run(args),

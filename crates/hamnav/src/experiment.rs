@@ -8,11 +8,16 @@
 //! position and attitude errors and whether `H_d` (with the learned model) decreased.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
-use hamnav_control::{ControlConfig, RegulationSettings, RegulationStatus, TrialDistribution, run_trials};
-use hamnav_hamiltonian::NeuralHamiltonian;
+use hamnav_control::{
+    ControlConfig, ControlError, Controller, RegulationOutcome, RegulationSettings, RegulationStatus, Trial,
+    TrialDistribution, regulate,
+};
+use hamnav_hamiltonian::{Dynamics, HamiltonianModel, NeuralHamiltonian, write_atomic};
 use hamnav_sim::Hexarotor;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::train::find_upwards;
@@ -110,8 +115,53 @@ fn default_file(given: &Option<PathBuf>, rel: &str) -> Result<PathBuf> {
     }
 }
 
+/// Trials `0..count` as [`hamnav_control::run_trials`] runs them (the same results, in trial
+/// order, on `threads` threads), but checking `stop` before each trial: `None` once it is set.
+#[allow(clippy::too_many_arguments)]
+fn run_trials_until<P: HamiltonianModel + Sync, M: HamiltonianModel + Sync>(
+    plant_model: &P,
+    controller_model: &M,
+    config: &ControlConfig,
+    distribution: &TrialDistribution,
+    seed: u64,
+    count: u64,
+    settings: &RegulationSettings,
+    threads: usize,
+    stop: &AtomicBool,
+) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError> {
+    // Fail early (and only once) on a model the controller cannot use.
+    Controller::new(controller_model, config.clone())?;
+    let run_one = |index: u64| -> Result<Option<(Trial, RegulationOutcome)>, ControlError> {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
+        let trial = distribution.sample(seed, index);
+        let mut plant = Dynamics::new(plant_model);
+        let mut controller = Controller::new(controller_model, config.clone())?;
+        let outcome = regulate(&mut plant, &mut controller, &trial.start, &trial.reference, settings)?;
+        Ok(Some((trial, outcome)))
+    };
+    let pool =
+        if threads > 1 { rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok() } else { None };
+    let results: Vec<Option<_>> = match pool {
+        Some(pool) => pool.install(|| (0..count).into_par_iter().map(run_one).collect::<Result<_, _>>())?,
+        None => (0..count).map(run_one).collect::<Result<_, _>>()?,
+    };
+    Ok(results.into_iter().collect())
+}
+
 /// Runs `learned-control` and returns its report.
 pub fn learned_control(args: &LearnedControlArgs) -> Result<LearnedControlReport> {
+    Ok(learned_control_until(args, &AtomicBool::new(false))?
+        .unwrap_or_else(|| unreachable!("learned-control was not stopped")))
+}
+
+/// [`learned_control`] that stops once `stop` is set (checked before every trial): `None`
+/// then.
+pub fn learned_control_until(
+    args: &LearnedControlArgs,
+    stop: &AtomicBool,
+) -> Result<Option<LearnedControlReport>> {
     let duration_ok = args.duration_s.is_finite() && args.duration_s > 0.0;
     let tilt_ok = args.max_tilt_deg.is_finite() && args.max_tilt_deg >= 0.0;
     if args.trials == 0 || !duration_ok || !tilt_ok {
@@ -141,7 +191,7 @@ pub fn learned_control(args: &LearnedControlArgs) -> Result<LearnedControlReport
         attitude_tolerance_rad: args.attitude_tolerance_deg.to_radians(),
         ..RegulationSettings::paper_hexarotor()
     };
-    let results = run_trials(
+    let Some(results) = run_trials_until(
         robot.rigid_body(),
         &model,
         &control,
@@ -150,7 +200,11 @@ pub fn learned_control(args: &LearnedControlArgs) -> Result<LearnedControlReport
         args.trials,
         &settings,
         args.threads,
-    )?;
+        stop,
+    )?
+    else {
+        return Ok(None);
+    };
     let mut position_errors: Vec<f64> = results.iter().map(|(_, o)| o.final_position_error_m).collect();
     position_errors.sort_by(f64::total_cmp);
     let converged = results.iter().filter(|(_, o)| o.status == RegulationStatus::Converged).count() as u64;
@@ -160,7 +214,7 @@ pub fn learned_control(args: &LearnedControlArgs) -> Result<LearnedControlReport
     let max_of = |f: &dyn Fn(&hamnav_control::RegulationOutcome) -> f64| {
         results.iter().map(|(_, o)| f(o)).fold(0.0f64, f64::max)
     };
-    Ok(LearnedControlReport {
+    Ok(Some(LearnedControlReport {
         checkpoint: args.checkpoint.display().to_string(),
         trials: args.trials,
         converged,
@@ -176,18 +230,25 @@ pub fn learned_control(args: &LearnedControlArgs) -> Result<LearnedControlReport
         duration_s: args.duration_s,
         position_tolerance_m: args.position_tolerance_m,
         wall_s: start.elapsed().as_secs_f64(),
-    })
+    }))
 }
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     match args.experiment {
         Experiment::LearnedControl(args) => {
-            let report = learned_control(&args)?;
-            if let Some(dir) = args.out.parent() {
+            let Some(report) = learned_control_until(&args, crate::cli::stop_flag())? else {
+                crate::cli::exit_interrupted(format!(
+                    "learned-control: interrupted (Ctrl-C) before all {} trials ran; no report written ({} unchanged)",
+                    args.trials,
+                    args.out.display()
+                ));
+            };
+            if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
             }
-            std::fs::write(&args.out, serde_json::to_string_pretty(&report)?)
+            // Atomically: a report is either the old one or the whole new one.
+            write_atomic(&args.out, serde_json::to_string_pretty(&report)?.as_bytes())
                 .with_context(|| format!("cannot write {}", args.out.display()))?;
             println!(
                 "learned-control: {}/{} trials converged within {:.1} mm and {:.2} deg in {:.0} s \

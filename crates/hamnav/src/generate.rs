@@ -11,6 +11,7 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{Dataset, DatasetMeta, Integrator, VelocityState, Window};
@@ -213,11 +214,18 @@ pub fn flight_setup(config: &GenerateConfig, flight: u32) -> (VelocityState, Pos
 
 /// Flies every flight and cuts it into train and test windows. `on_flight` is called after
 /// each flight (for progress reporting).
-pub fn generate(
+pub fn generate(config: &GenerateConfig, robot: &Hexarotor, on_flight: impl FnMut(u32)) -> Result<Generated> {
+    Ok(generate_until(config, robot, &AtomicBool::new(false), on_flight)?
+        .unwrap_or_else(|| unreachable!("generate-data was not stopped")))
+}
+
+/// [`generate`] that stops once `stop` is set (checked before every flight): `None` then.
+pub fn generate_until(
     config: &GenerateConfig,
     robot: &Hexarotor,
+    stop: &AtomicBool,
     mut on_flight: impl FnMut(u32),
-) -> Result<Generated> {
+) -> Result<Option<Generated>> {
     config.validate()?;
     let schedule = config.schedule()?;
     let sim_config = schedule.simulator_config(config.integrator);
@@ -230,6 +238,9 @@ pub fn generate(
     let mut sim = Simulator::new(robot.rigid_body().clone(), &sim_config, &x0)?;
     let mut pid = PidController::new(config.pid.clone(), robot.rigid_body())?;
     for flight in 0..config.flights {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
         let (x0, target) = flight_setup(config, flight);
         sim.reset(&x0)?;
         pid.reset();
@@ -250,7 +261,7 @@ pub fn generate(
         }
         on_flight(flight);
     }
-    Ok(Generated { train: Dataset { windows: train }, test: Dataset { windows: test } })
+    Ok(Some(Generated { train: Dataset { windows: train }, test: Dataset { windows: test } }))
 }
 
 /// The metadata of one split.
@@ -295,7 +306,9 @@ fn find_default_config() -> Result<PathBuf> {
     bail!("{DEFAULT_CONFIG} not found in {} or its parents; pass --config FILE", cwd.display())
 }
 
-/// Runs the command.
+/// Runs the command. Ctrl-C (see [`crate::cli::stop_flag`]) stops it before the next flight
+/// with status 130 and nothing written; each split is written to a temporary file and both
+/// are renamed into place only when both are complete.
 pub fn run(args: Args) -> Result<()> {
     let config_path = match &args.config {
         Some(p) => p.clone(),
@@ -323,13 +336,31 @@ pub fn run(args: Args) -> Result<()> {
             .progress_chars("=> "),
     );
     bar.set_prefix("generate-data");
-    let generated = generate(&config, &robot, |_| bar.inc(1))?;
+    let stop = crate::cli::stop_flag();
+    let Some(generated) = generate_until(&config, &robot, stop, |_| bar.inc(1))? else {
+        bar.abandon();
+        crate::cli::exit_interrupted(format!(
+            "generate-data: interrupted (Ctrl-C) before all {} flights were flown; nothing written",
+            config.flights
+        ));
+    };
     bar.finish_and_clear();
 
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    for (split, ds) in [("train", &generated.train), ("test", &generated.test)] {
-        let path = args.out.join(format!("{}-{split}.mcap", config.name));
-        ds.write(&path, &metadata(&config, &robot, split)?)?;
+    let splits = [("train", &generated.train), ("test", &generated.test)];
+    let path = |split: &str| args.out.join(format!("{}-{split}.mcap", config.name));
+    let partial = |split: &str| args.out.join(format!(".{}-{split}.mcap.partial", config.name));
+    // Both splits complete under temporary names first (Ctrl-C is not checked from here on:
+    // the writes are short), then renamed one right after the other.
+    for (split, ds) in splits {
+        ds.write(partial(split), &metadata(&config, &robot, split)?)?;
+    }
+    for (split, _) in splits {
+        std::fs::rename(partial(split), path(split))
+            .with_context(|| format!("cannot write {}", path(split).display()))?;
+    }
+    for (split, ds) in splits {
+        let path = path(split);
         let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
         println!(
             "wrote {}: {} {split} windows ({} flights x {}, N = {}, {} inputs, {:.1} KiB)",

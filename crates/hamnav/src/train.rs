@@ -2,23 +2,28 @@
 //!
 //! Reads `configs/train.toml` (or `--config`), the train/test MCAP datasets, trains with
 //! full-batch Adam showing a progress bar, and writes into the run folder (`--out`):
-//! `loss_log.csv`, checkpoints (`model.safetensors`, `optimizer.safetensors`,
-//! `checkpoint.json`, written atomically every `checkpoint_every` iterations and at the end),
+//! `loss_log.csv`, checkpoints (`checkpoint.json` and the folder it names, holding
+//! `model.safetensors` and `optimizer.safetensors`, committed as one set every
+//! `checkpoint_every` iterations and at the end, see [`hamnav_hamiltonian::save_checkpoint`]),
 //! `metrics.json`, and the plots of section 3.2 (loss curve, learned `J^-1` and `B` along a
 //! test flight after the best scale, open-loop rollouts of held-out flights), PNG and SVG.
-//! `--resume` continues a stopped run exactly; Ctrl-C saves a checkpoint before exiting; a
-//! non-finite loss or gradient stops with a message and keeps the last good checkpoint.
+//! `--resume` continues a stopped run exactly, whatever instant it was stopped or killed at:
+//! every file is written to a temporary name and renamed into place, the loss log is
+//! rewritten from the checkpoint on resuming, and a resumed run's outputs equal an
+//! uninterrupted run's byte for byte (but the wall times in `metrics.json`). Ctrl-C saves a
+//! checkpoint before exiting (during the final evaluation it stops that, which `--resume`
+//! redoes); a non-finite loss or gradient stops with a message and keeps the last good
+//! checkpoint.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{
     CHECKPOINT_JSON, Dataset, Evaluation, Flight, HamiltonianModel, LossRecord, NeuralHamiltonian, RigidBody,
-    RotationSweep, StepOutcome, TrainConfig, Trainer, evaluate_model, flights_from_windows, load_checkpoint,
-    rollout_pair, rotation_sweep, save_checkpoint, write_atomic,
+    RotationSweep, StepOutcome, TrainConfig, Trainer, evaluate_model_until, flights_from_windows,
+    load_checkpoint, remove_stale_sets, rollout_pair, rotation_sweep_until, save_checkpoint, write_atomic,
 };
 use nalgebra::Matrix3;
 use serde::Serialize;
@@ -64,7 +69,8 @@ pub struct Args {
 pub enum RunOutcome {
     /// All iterations done; metrics and plots written.
     Finished(Box<Metrics>),
-    /// Stopped early (Ctrl-C or --stop-after) after saving a checkpoint.
+    /// Stopped early (Ctrl-C or --stop-after) after saving a checkpoint (or, stopped during
+    /// the final evaluation, with the final checkpoint saved and no metrics).
     Stopped {
         /// Iterations completed.
         iteration: u64,
@@ -146,6 +152,57 @@ pub struct Metrics {
     pub rotation_sweeps: Vec<RotationSweep>,
     /// The full evaluation (per flight).
     pub evaluation: Evaluation,
+    /// What the data cannot identify, so that the errors above that involve it measure the
+    /// initialization and extrapolation rather than learning (e.g. `J^-1` from flights that
+    /// never rotate, the columns of `B` whose controls are always 0); absent when empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub non_identifiable: Vec<String>,
+}
+
+/// The quantities `config`'s model learns that `train` and `test` cannot identify (the
+/// entries of [`Metrics::non_identifiable`]).
+pub fn non_identifiable(
+    config: &TrainConfig,
+    train: &Dataset,
+    test: &Dataset,
+    max_tilt_deg: f64,
+) -> Vec<String> {
+    use hamnav_hamiltonian::{InputMatrixConfig, MassBlockConfig};
+    let mut out = Vec::new();
+    let windows = || train.windows.iter().chain(&test.windows);
+    let max_rate = windows()
+        .flat_map(|w| w.zeta.iter())
+        .map(|z| z.fixed_rows::<3>(3).norm())
+        .fold(0.0f64, |a, b| if b.is_nan() { a } else { a.max(b) });
+    if matches!(config.model.angular_mass, MassBlockConfig::Learned { .. }) && max_rate < 1e-9 {
+        out.push(format!(
+            "J^-1: the data never rotate (largest angular rate {max_rate:.1e} rad/s), so the inverse inertia \
+             is not identifiable: j_inv_rel_err and the so3_/tilt90_ J^-1 errors measure the initialization"
+        ));
+    }
+    if matches!(config.model.input_matrix, InputMatrixConfig::Learned { .. }) {
+        let m = config.model.inputs;
+        let mut sum = vec![0.0f64; m];
+        for w in windows() {
+            for (s, u) in sum.iter_mut().zip(&w.u) {
+                *s += u * u;
+            }
+        }
+        let idle: Vec<usize> = (0..m).filter(|&j| sum[j] == 0.0).collect();
+        if !idle.is_empty() {
+            out.push(format!(
+                "B columns {idle:?}: their controls are always 0 in the data, so these columns are not \
+                 identifiable: b_rel_err and the so3_/tilt90_ B errors include them"
+            ));
+        }
+    }
+    if max_tilt_deg < 1e-3 {
+        out.push(format!(
+            "R: the data never tilt (largest tilt {max_tilt_deg:.1e} deg), so J^-1(R) and B(R) away from \
+             level are extrapolations (the so3_ and tilt90_ fields)"
+        ));
+    }
+    out
 }
 
 /// Looks `rel` up in the working directory and its parents.
@@ -184,7 +241,40 @@ fn read_dataset(path: &Path) -> Result<Dataset> {
     Dataset::read(path).with_context(|| format!("reading dataset {}", path.display()))
 }
 
-/// Runs a training invocation; `stop` is polled between iterations (Ctrl-C).
+/// The files of the run folder written by [`write_atomic`] (whose temporary `<name>.tmp` a
+/// killed run can leave behind).
+const ATOMIC_OUTPUTS: [&str; 2] = ["loss_log.csv", "metrics.json"];
+/// Plots are drawn into `<run>/.plots-tmp-<pid>` and renamed into place when all are drawn.
+const PLOTS_TMP_PREFIX: &str = ".plots-tmp-";
+
+/// Removes what a killed invocation can leave in the run folder `dir`: temporary files and
+/// folders, and the checkpoint sets `checkpoint.json` does not name.
+fn remove_leftovers(dir: &Path) -> Result<()> {
+    remove_stale_sets(dir).with_context(|| format!("cleaning {}", dir.display()))?;
+    for name in ATOMIC_OUTPUTS {
+        remove_if_exists(&dir.join(format!("{name}.tmp")))?;
+    }
+    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let entry = entry.with_context(|| format!("reading {}", dir.display()))?;
+        if entry.file_name().to_str().is_some_and(|n| n.starts_with(PLOTS_TMP_PREFIX)) {
+            std::fs::remove_dir_all(entry.path())
+                .with_context(|| format!("removing {}", entry.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
+fn remove_if_exists(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(e).with_context(|| format!("removing {}", path.display()))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Runs a training invocation; `stop` is polled between iterations and during the final
+/// evaluation (Ctrl-C).
 pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
     let started = Instant::now();
     let train = read_dataset(&args.data)?;
@@ -219,6 +309,21 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         })?
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    remove_leftovers(&args.out)?;
+    if args.resume {
+        // The loss log and the metrics follow the checkpoint: a run killed after a commit but
+        // before the loss log's rewrite, or resumed with more iterations after it finished,
+        // must not show another state's outputs.
+        write_loss_log(&args.out, trainer.history())?;
+        if !trainer.finished() {
+            remove_if_exists(&args.out.join("metrics.json"))?;
+        }
+    } else {
+        // A fresh run: outputs of a run killed before its first checkpoint belong to nothing.
+        for name in ATOMIC_OUTPUTS {
+            remove_if_exists(&args.out.join(name))?;
+        }
+    }
     let total = trainer.total_iterations();
     let every = trainer.config().training.checkpoint_every;
     let show = !args.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -289,16 +394,29 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
     save_checkpoint(&args.out, &trainer)?;
     write_loss_log(&args.out, trainer.history())?;
     bar.finish_and_clear();
+    let stopped = || -> Result<RunOutcome> {
+        eprintln!(
+            "stopped during the final evaluation; the trained model (iteration {}) is saved in {} \
+             (--resume redoes the evaluation)",
+            trainer.iteration(),
+            args.out.display()
+        );
+        Ok(RunOutcome::Stopped { iteration: trainer.iteration() })
+    };
     let config = trainer.config().clone();
     let truth = config.evaluation.truth.rigid_body()?;
-    let evaluation = evaluate_model(
+    let Some(evaluation) = evaluate_model_until(
         trainer.model(),
         &truth,
         &test,
         config.evaluation.rollout_s,
         config.evaluation.rollout,
+        stop,
     )
-    .context("evaluating the learned model on the test flights")?;
+    .context("evaluating the learned model on the test flights")?
+    else {
+        return stopped();
+    };
     let flights = flights_from_windows(&test)?;
     let data_max_tilt_deg = train
         .windows
@@ -308,20 +426,31 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         .map(|q| q[11].clamp(-1.0, 1.0).acos().to_degrees())
         .fold(0.0f64, f64::max);
     let e = &config.evaluation;
-    let sweeps: Vec<RotationSweep> = [180.0, 90.0, data_max_tilt_deg]
-        .iter()
-        .map(|&tilt| {
-            rotation_sweep(
-                trainer.model(),
-                &truth,
-                &evaluation.scale,
-                e.rotation_samples,
-                tilt,
-                e.rotation_seed,
-            )
-        })
-        .collect();
-    write_plots(&args.out, trainer.history(), trainer.model(), &truth, &flights, &evaluation, &config)?;
+    let mut sweeps: Vec<RotationSweep> = Vec::new();
+    for tilt in [180.0, 90.0, data_max_tilt_deg] {
+        let sweep = rotation_sweep_until(
+            trainer.model(),
+            &truth,
+            &evaluation.scale,
+            e.rotation_samples,
+            tilt,
+            e.rotation_seed,
+            stop,
+        );
+        let Some(sweep) = sweep else { return stopped() };
+        sweeps.push(sweep);
+    }
+    let plots = Plots {
+        history: trainer.history(),
+        model: trainer.model(),
+        truth: &truth,
+        flights: &flights,
+        evaluation: &evaluation,
+        config: &config,
+    };
+    if !write_plots(&args.out, &plots, stop)? {
+        return stopped();
+    }
     let metrics = Metrics {
         iterations: trainer.iteration(),
         final_train_loss: final_rec.train_loss,
@@ -353,6 +482,7 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         tilt90_b_cond_max: sweeps[1].b_cond.max,
         rotation_sweeps: sweeps,
         evaluation,
+        non_identifiable: non_identifiable(&config, &train, &test, data_max_tilt_deg),
     };
     let json = serde_json::to_vec_pretty(&metrics)?;
     write_atomic(&args.out.join("metrics.json"), &json)?;
@@ -378,15 +508,53 @@ pub fn write_loss_log(dir: &Path, history: &[LossRecord]) -> Result<()> {
     Ok(())
 }
 
-fn write_plots(
-    dir: &Path,
-    history: &[LossRecord],
-    model: &NeuralHamiltonian,
-    truth: &RigidBody,
-    flights: &[Flight],
-    evaluation: &Evaluation,
-    config: &TrainConfig,
-) -> Result<()> {
+/// What the plots show.
+struct Plots<'a> {
+    history: &'a [LossRecord],
+    model: &'a NeuralHamiltonian,
+    truth: &'a RigidBody,
+    flights: &'a [Flight],
+    evaluation: &'a Evaluation,
+    config: &'a TrainConfig,
+}
+
+/// Draws the plots into a temporary folder of `dir` and, when all are drawn, renames each
+/// (synced) into `dir`; `false` when `stop` was set before (nothing is renamed then).
+fn write_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<bool> {
+    let tmp = dir.join(format!("{PLOTS_TMP_PREFIX}{}", std::process::id()));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
+    }
+    std::fs::create_dir(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let drawn = draw_plots(&tmp, plots, stop);
+    let done = match drawn {
+        Ok(Some(names)) => {
+            for name in names {
+                for ext in ["png", "svg"] {
+                    let file = format!("{name}.{ext}");
+                    let from = tmp.join(&file);
+                    std::fs::File::open(&from)
+                        .and_then(|f| f.sync_all())
+                        .with_context(|| format!("syncing {}", from.display()))?;
+                    std::fs::rename(&from, dir.join(&file))
+                        .with_context(|| format!("writing {}", dir.join(&file).display()))?;
+                }
+            }
+            Ok(true)
+        }
+        Ok(None) => Ok(false),
+        Err(e) => Err(e),
+    };
+    std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
+    done
+}
+
+/// Draws every plot into `dir`; the names (without extension) drawn, or `None` when `stop`
+/// was set before one of them.
+fn draw_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<Option<Vec<&'static str>>> {
+    let &Plots { history, model, truth, flights, evaluation, config } = plots;
+    let stopped = || stop.load(Ordering::SeqCst);
+    let mut drawn = Vec::new();
     // Loss curve (paper Fig. 2c).
     let train: Vec<(f64, f64)> = history.iter().map(|r| (r.iteration as f64, r.train_loss)).collect();
     let test: Vec<(f64, f64)> =
@@ -403,7 +571,11 @@ fn write_plots(
         1,
     )
     .save(&dir.join("loss"))?;
-    let Some(flight) = flights.first() else { return Ok(()) };
+    drawn.push("loss");
+    let Some(flight) = flights.first() else { return Ok(Some(drawn)) };
+    if stopped() {
+        return Ok(None);
+    }
     // Learned J^-1 and B along a test flight after the best scale (paper Fig. 2d-e).
     let t0 = flight.t_s[0];
     let j_true: Matrix3<f64> = truth.m_inv().fixed_view::<3, 3>(3, 3).into_owned();
@@ -452,6 +624,10 @@ fn write_plots(
         2,
     )
     .save(&dir.join("inverse_inertia"))?;
+    drawn.push("inverse_inertia");
+    if stopped() {
+        return Ok(None);
+    }
     if model.input_dim() == 6 {
         let bs: Vec<_> =
             flight.states.iter().map(|x| evaluation.scale.input_matrix(&model.input_matrix(&x.q))).collect();
@@ -491,10 +667,14 @@ fn write_plots(
             2,
         )
         .save(&dir.join("input_matrix"))?;
+        drawn.push("input_matrix");
     }
     // Open-loop rollouts of held-out flights: learned model vs the true model and the data.
     let mut panels = Vec::new();
     for f in flights.iter().take(3) {
+        if stopped() {
+            return Ok(None);
+        }
         let (pre, learned, true_states) =
             rollout_pair(model, truth, f, config.evaluation.rollout_s, config.evaluation.rollout)?;
         let t0 = pre.t_s[0];
@@ -535,19 +715,14 @@ fn write_plots(
         });
     }
     Figure::new(panels, 2).save(&dir.join("rollouts"))?;
-    Ok(())
+    drawn.push("rollouts");
+    Ok(Some(drawn))
 }
 
-/// Runs the command.
+/// Runs the command; Ctrl-C (see [`crate::cli::stop_flag`]) finishes the current iteration,
+/// saves a checkpoint and exits with status 130.
 pub fn run(args: Args) -> Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // Ctrl-C: finish the current iteration, save, exit.
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
-            .context("installing the Ctrl-C handler")?;
-    }
-    match run_training(&args, &stop)? {
+    match run_training(&args, crate::cli::stop_flag())? {
         RunOutcome::Finished(m) => {
             let pct = |x: Option<f64>| x.map_or("n/a".to_string(), |b| format!("{:.2}%", 100.0 * b));
             println!(
@@ -589,7 +764,7 @@ pub fn run(args: Args) -> Result<()> {
             );
             Ok(())
         }
-        RunOutcome::Stopped { .. } => std::process::exit(130),
+        RunOutcome::Stopped { .. } => std::process::exit(crate::cli::INTERRUPTED_EXIT_CODE),
         RunOutcome::NonFinite { iteration, .. } => {
             bail!("training diverged at iteration {iteration} (non-finite loss or gradient)")
         }

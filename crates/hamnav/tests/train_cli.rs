@@ -5,117 +5,21 @@
 //! dimension give clear errors naming the file, and the run folder holds the metrics, loss
 //! log and plots.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
+use common::{flights, temp_dir};
 use hamnav::train::{Args, RunOutcome, run_training};
-use hamnav_hamiltonian::{
-    Dataset, DatasetMeta, Dynamics, Integrator, NeuralHamiltonian, RigidBody, VelocityState, Window,
-    load_checkpoint,
-};
-use hamnav_lie::{coords_from_pose, so3_exp};
-use nalgebra::{Vector3, Vector6};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hamnav-train-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Flights of contiguous 5-step windows at 120 Hz under constant near-hover controls.
-fn flights(n_flights: u32, windows: u32, inputs: usize, seed: u64) -> Dataset {
-    let body = RigidBody::paper_hexarotor();
-    let mut dynamics = Dynamics::new(&body);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut out = Vec::new();
-    for f in 0..n_flights {
-        let mut r = || 2.0 * rng.random::<f64>() - 1.0;
-        let rot = so3_exp(&(Vector3::new(r(), r(), r()) * 0.3));
-        let mut x = VelocityState {
-            q: coords_from_pose(&Vector3::new(r(), r(), r()), &rot),
-            zeta: Vector6::new(0.2 * r(), 0.2 * r(), 0.2 * r(), r(), r(), r()),
-        };
-        let mut t = 0.0;
-        for i in 0..windows {
-            let (_, rot) = hamnav_lie::pose_from_coords(&x.q);
-            let hover = rot.transpose() * Vector3::new(0.0, 0.0, 0.027 * 9.80665);
-            let mut u = vec![
-                hover.x + 0.02 * r(),
-                hover.y + 0.02 * r(),
-                hover.z + 0.02 * r(),
-                1e-5 * r(),
-                1e-5 * r(),
-                1e-5 * r(),
-            ];
-            let (mut ts, mut qs, mut zs) = (vec![t], vec![x.q], vec![x.zeta]);
-            for _ in 0..5 {
-                for _ in 0..4 {
-                    x = dynamics.step_velocity(&x, &u, 1.0 / 480.0, Integrator::LieRk4).unwrap();
-                }
-                t += 1.0 / 120.0;
-                ts.push(t);
-                qs.push(x.q);
-                zs.push(x.zeta);
-            }
-            u.truncate(inputs);
-            let offset = Vector3::new(qs[0][0], qs[0][1], qs[0][2]);
-            let q = qs
-                .iter()
-                .map(|q| {
-                    let mut q = *q;
-                    for j in 0..3 {
-                        q[j] -= offset[j];
-                    }
-                    q
-                })
-                .collect();
-            out.push(Window { flight: f, index: i, t_s: ts, q, zeta: zs, u, position_offset_m: offset });
-        }
-    }
-    Dataset { windows: out }
-}
-
-const CONFIG: &str = r#"
-seed = 3
-[model]
-inputs = 6
-[model.linear_mass]
-kind = "known-mass"
-mass_kg = 0.027
-[model.angular_mass]
-kind = "learned"
-hidden = [6]
-scale = 1e4
-[model.potential]
-kind = "gravity"
-mass_kg = 0.027
-[model.input_matrix]
-kind = "learned"
-hidden = [6]
-[training]
-iterations = ITERATIONS
-learning_rate = LR
-schedule = "cosine"
-final_learning_rate = 1e-4
-threads = 2
-chunk_windows = 3
-eval_every = 2
-checkpoint_every = 2
-[evaluation]
-rollout_s = 0.1
-rollout = { kind = "lie-rk4", substeps = 2 }
-"#;
+use hamnav_hamiltonian::{DatasetMeta, NeuralHamiltonian, checkpoint_files, load_checkpoint};
 
 /// Writes datasets and a config into `dir`; returns the args of a run into `dir/run`.
 fn setup(dir: &Path, iterations: u64, lr: f64, inputs: usize) -> Args {
     let meta = DatasetMeta::default();
     flights(2, 4, inputs, 1).write(dir.join("sim-train.mcap"), &meta).unwrap();
     flights(2, 3, inputs, 2).write(dir.join("sim-test.mcap"), &meta).unwrap();
-    let config = CONFIG.replace("ITERATIONS", &iterations.to_string()).replace("LR", &format!("{lr:e}"));
-    std::fs::write(dir.join("train.toml"), config).unwrap();
+    std::fs::write(dir.join("train.toml"), common::config(iterations, lr)).unwrap();
     Args {
         config: Some(dir.join("train.toml")),
         data: dir.join("sim-train.mcap"),
@@ -145,10 +49,15 @@ fn stopped_and_resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
     assert_eq!(run_training(&again, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 5 });
     let rest = Args { resume: true, config: None, ..args.clone() };
     assert!(matches!(run_training(&rest, &no_stop()).unwrap(), RunOutcome::Finished(_)));
-    for file in ["model.safetensors", "optimizer.safetensors", "loss_log.csv"] {
-        let a = std::fs::read(dir.join("full").join(file)).unwrap();
-        let b = std::fs::read(dir.join("run").join(file)).unwrap();
-        assert!(a == b, "{file} differs");
+    let (fa, fb) = (checkpoint_files(dir.join("full")).unwrap(), checkpoint_files(dir.join("run")).unwrap());
+    for (a, b) in [
+        (fa.model, fb.model),
+        (fa.optimizer, fb.optimizer),
+        (fa.json, fb.json),
+        (dir.join("full/loss_log.csv"), dir.join("run/loss_log.csv")),
+    ] {
+        let (x, y) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        assert!(x == y, "{} differs from {}", b.display(), a.display());
     }
     let a = load_checkpoint(dir.join("full")).unwrap();
     let b = load_checkpoint(dir.join("run")).unwrap();
@@ -221,10 +130,10 @@ fn a_run_resumed_inside_the_levenberg_marquardt_phase_equals_an_uninterrupted_on
     assert!(load_checkpoint(dir.join("run")).unwrap().meta.lm.is_some());
     let rest = Args { resume: true, config: None, ..args.clone() };
     assert!(matches!(run_training(&rest, &no_stop()).unwrap(), RunOutcome::Finished(_)));
-    for file in ["model.safetensors", "loss_log.csv"] {
-        let a = std::fs::read(dir.join("full").join(file)).unwrap();
-        let b = std::fs::read(dir.join("run").join(file)).unwrap();
-        assert!(a == b, "{file} differs");
+    let (fa, fb) = (checkpoint_files(dir.join("full")).unwrap(), checkpoint_files(dir.join("run")).unwrap());
+    for (a, b) in [(fa.model, fb.model), (dir.join("full/loss_log.csv"), dir.join("run/loss_log.csv"))] {
+        let (x, y) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        assert!(x == y, "{} differs from {}", b.display(), a.display());
     }
     let b = load_checkpoint(dir.join("run")).unwrap();
     assert_eq!(full_ckpt.meta.history, b.meta.history);
@@ -266,7 +175,8 @@ fn corrupt_checkpoints_give_clear_errors_naming_the_file() {
     run_training(&Args { stop_after: Some(2), ..args.clone() }, &no_stop()).unwrap();
     let resume = Args { resume: true, ..args.clone() };
     // A flipped byte in the weights.
-    let path = args.out.join("model.safetensors");
+    let set = checkpoint_files(&args.out).unwrap();
+    let path = set.model.clone();
     let good = std::fs::read(&path).unwrap();
     let mut bad = good.clone();
     let k = bad.len() - 3;
@@ -284,7 +194,7 @@ fn corrupt_checkpoints_give_clear_errors_naming_the_file() {
     assert!(err.contains("checkpoint.json") && err.contains("corrupt"), "{err}");
     // Missing optimizer state.
     std::fs::write(&json, &text).unwrap();
-    std::fs::remove_file(args.out.join("optimizer.safetensors")).unwrap();
+    std::fs::remove_file(&set.optimizer).unwrap();
     let err = format!("{:#}", run_training(&resume, &no_stop()).unwrap_err());
     assert!(err.contains("optimizer.safetensors"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
