@@ -1,0 +1,190 @@
+//! Ctrl-C (SIGINT) in the long-running commands: `generate-data`, `train` during its final
+//! evaluation, `bench train` and `experiment learned-control` stop promptly with status 130
+//! and a message saying so, and leave no half-written output behind.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use hamnav::train::{Args, RunOutcome, run_training};
+
+const BIN: &str = env!("CARGO_BIN_EXE_hamnav");
+
+/// How long a command may take to answer Ctrl-C (generous: the machine may be loaded).
+const PROMPT: Duration = Duration::from_secs(10);
+
+fn spawn(args: &[&std::ffi::OsStr]) -> Child {
+    Command::new(BIN).args(args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+/// Sends SIGINT to `child` after `after` (or once `ready` holds), and returns its status code,
+/// stderr and how long it took to exit after the signal.
+fn interrupt(child: Child, after: Duration, ready: impl Fn() -> bool) -> (Option<i32>, String, Duration) {
+    let start = Instant::now();
+    while start.elapsed() < after || !ready() {
+        assert!(start.elapsed() < Duration::from_secs(120), "never ready");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let sent = Instant::now();
+    let status = Command::new("kill").arg("-INT").arg(child.id().to_string()).status().unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned(), sent.elapsed())
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    match std::fs::read_dir(dir) {
+        Ok(entries) => {
+            let mut v: Vec<String> =
+                entries.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+            v.sort();
+            v
+        }
+        Err(_) => Vec::new(),
+    }
+}
+
+fn repo(rel: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel)
+}
+
+#[test]
+fn generate_data_stops_on_ctrl_c_and_writes_nothing() {
+    let dir = common::temp_dir("int-generate");
+    // Many short flights: far longer than the test waits.
+    let config = std::fs::read_to_string(repo("configs/generate-data.toml"))
+        .unwrap()
+        .replace("flights = 18", "flights = 200000")
+        .replace("train_windows_per_flight = 24", "train_windows_per_flight = 1")
+        .replace("test_windows_per_flight = 24", "test_windows_per_flight = 1")
+        .replace("robot = \"hexarotor.urdf\"", &format!("robot = {:?}", repo("configs/hexarotor.urdf")));
+    std::fs::write(dir.join("gen.toml"), config).unwrap();
+    let out = dir.join("data");
+    let child = spawn(&[
+        "generate-data".as_ref(),
+        "--config".as_ref(),
+        dir.join("gen.toml").as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let (code, stderr, took) = interrupt(child, Duration::from_millis(800), || true);
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted") && stderr.contains("nothing written"), "{stderr}");
+    assert!(took < PROMPT, "answered after {took:?}");
+    assert!(files_in(&out).is_empty(), "{:?}", files_in(&out));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn train_stops_on_ctrl_c_during_the_final_evaluation_and_resumes() {
+    let dir = common::temp_dir("int-train-eval");
+    common::write_datasets(&dir, &common::flights(2, 4, 6, 1), &common::flights(2, 3, 6, 2));
+    // A final evaluation long enough to be interrupted: millions of orientations.
+    let config = common::config(6, 1e-2);
+    std::fs::write(dir.join("slow.toml"), config.clone() + "rotation_samples = 4000000\n").unwrap();
+    std::fs::write(dir.join("fast.toml"), config + "rotation_samples = 256\n").unwrap();
+    let run = dir.join("run");
+    let data = dir.join("sim-train.mcap");
+    let child = spawn(&[
+        "train".as_ref(),
+        "--config".as_ref(),
+        dir.join("slow.toml").as_os_str(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--out".as_ref(),
+        run.as_os_str(),
+        "--quiet".as_ref(),
+    ]);
+    // Ready once the final checkpoint (iteration 6) is committed: the evaluation runs.
+    let final_checkpoint = || hamnav_hamiltonian::load_checkpoint(&run).is_ok_and(|c| c.meta.iteration == 6);
+    let (code, stderr, took) = interrupt(child, Duration::ZERO, final_checkpoint);
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(stderr.contains("stopped during the final evaluation"), "{stderr}");
+    assert!(took < PROMPT, "answered after {took:?}");
+    assert!(!run.join("metrics.json").exists());
+    let names = files_in(&run);
+    assert!(names.iter().all(|n| !n.contains("tmp") && !n.ends_with(".png")), "{names:?}");
+    // Resuming redoes the evaluation (here with fewer orientations).
+    let args = Args {
+        config: Some(dir.join("fast.toml")),
+        data,
+        test_data: None,
+        out: run.clone(),
+        resume: true,
+        stop_after: None,
+        quiet: true,
+    };
+    let RunOutcome::Finished(m) = run_training(&args, &AtomicBool::new(false)).unwrap() else {
+        panic!("not finished")
+    };
+    assert_eq!(m.iterations, 6);
+    assert!(run.join("metrics.json").exists() && run.join("rollouts.png").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bench_train_stops_on_ctrl_c() {
+    let dir = common::temp_dir("int-bench");
+    common::write_datasets(&dir, &common::flights(2, 4, 6, 1), &common::flights(2, 3, 6, 2));
+    std::fs::write(dir.join("train.toml"), common::config(6, 1e-2)).unwrap();
+    let child = spawn(&[
+        "bench".as_ref(),
+        "train".as_ref(),
+        "--data".as_ref(),
+        dir.join("sim-train.mcap").as_os_str(),
+        "--config".as_ref(),
+        dir.join("train.toml").as_os_str(),
+        "--min-time-s".as_ref(),
+        "1000".as_ref(),
+    ]);
+    let (code, stderr, took) = interrupt(child, Duration::from_millis(1500), || true);
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(stderr.contains("bench train: interrupted"), "{stderr}");
+    assert!(took < PROMPT, "answered after {took:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn experiment_learned_control_stops_on_ctrl_c_and_writes_no_report() {
+    let dir = common::temp_dir("int-experiment");
+    common::write_datasets(&dir, &common::flights(2, 4, 6, 1), &common::flights(2, 3, 6, 2));
+    std::fs::write(dir.join("train.toml"), common::config(4, 1e-2) + "rotation_samples = 64\n").unwrap();
+    let args = Args {
+        config: Some(dir.join("train.toml")),
+        data: dir.join("sim-train.mcap"),
+        test_data: None,
+        out: dir.join("run"),
+        resume: false,
+        stop_after: None,
+        quiet: true,
+    };
+    assert!(matches!(run_training(&args, &AtomicBool::new(false)).unwrap(), RunOutcome::Finished(_)));
+    let report = dir.join("report.json");
+    let child = spawn(&[
+        "experiment".as_ref(),
+        "learned-control".as_ref(),
+        "--checkpoint".as_ref(),
+        dir.join("run").as_os_str(),
+        "--robot".as_ref(),
+        repo("configs/hexarotor.urdf").as_os_str(),
+        "--control".as_ref(),
+        repo("configs/control.toml").as_os_str(),
+        "--trials".as_ref(),
+        "1000000".as_ref(),
+        "--out".as_ref(),
+        report.as_os_str(),
+    ]);
+    let (code, stderr, took) = interrupt(child, Duration::from_millis(1500), || true);
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(
+        stderr.contains("learned-control: interrupted") && stderr.contains("no report written"),
+        "{stderr}"
+    );
+    assert!(took < PROMPT, "answered after {took:?}");
+    assert!(!report.exists());
+    assert!(files_in(&dir).iter().all(|n| !n.contains("tmp")), "{:?}", files_in(&dir));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
