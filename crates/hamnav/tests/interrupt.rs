@@ -162,6 +162,11 @@ fn experiment_learned_control_stops_on_ctrl_c_and_writes_no_report() {
         quiet: true,
     };
     assert!(matches!(run_training(&args, &AtomicBool::new(false)).unwrap(), RunOutcome::Finished(_)));
+    // The barely trained B is badly conditioned: accept it (this test is about Ctrl-C).
+    let control = std::fs::read_to_string(repo("configs/control.toml"))
+        .unwrap()
+        .replace("max_condition_number = 1e6", "max_condition_number = 1e15");
+    std::fs::write(dir.join("control.toml"), control).unwrap();
     let report = dir.join("report.json");
     let child = spawn(&[
         "experiment".as_ref(),
@@ -171,7 +176,7 @@ fn experiment_learned_control_stops_on_ctrl_c_and_writes_no_report() {
         "--robot".as_ref(),
         repo("configs/hexarotor.urdf").as_os_str(),
         "--control".as_ref(),
-        repo("configs/control.toml").as_os_str(),
+        dir.join("control.toml").as_os_str(),
         "--trials".as_ref(),
         "1000000".as_ref(),
         "--out".as_ref(),

@@ -82,16 +82,19 @@ fn read_metrics(run: &Path) -> serde_json::Value {
 }
 
 /// Every number in `v` is finite (JSON has no NaN or infinity: serde writes them as null, so
-/// a null where a number belongs is one), but the fields named in `undefined` may be null
-/// (an `Option` the data leave undefined).
+/// a null where a number belongs is one), but the fields named in `undefined` (an `Option`
+/// the data leave undefined) and the condition numbers of `B` (infinite when singular) may be
+/// null.
 fn assert_finite(name: &str, v: &serde_json::Value, path: &str, undefined: &[&str]) {
     match v {
         serde_json::Value::Number(n) => {
             assert!(n.as_f64().is_some_and(f64::is_finite), "{name}: {path} = {n}")
         }
         serde_json::Value::Null => {
-            let field = path.rsplit('.').next().unwrap_or(path);
-            assert!(undefined.contains(&field), "{name}: {path} is null (a NaN or infinite number)");
+            // The condition number of a rank-deficient learned B is infinite by definition
+            // (the data do not pin B away from them).
+            let allowed = path.contains("b_cond") || undefined.iter().any(|u| path.ends_with(u));
+            assert!(allowed, "{name}: {path} is null (a NaN or infinite number)");
         }
         serde_json::Value::Array(a) => {
             a.iter().enumerate().for_each(|(i, x)| assert_finite(name, x, &format!("{path}[{i}]"), undefined))

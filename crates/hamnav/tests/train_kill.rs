@@ -86,12 +86,18 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     out
 }
 
-/// Kills or interrupts runs into `out` at `kills` random instants of `0..span`, resuming each
-/// time, then lets the last one finish. Returns how each kill ended.
-fn killed_and_resumed(dir: &Path, out: &Path, span: Duration, kills: usize, seed: u64) -> Vec<String> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+/// Kills or interrupts runs into `out` at random instants of `0..span`, resuming each time,
+/// until one finishes before its signal (or after `max_kills`, lets the last one finish).
+/// Returns how each kill ended.
+fn killed_and_resumed(
+    dir: &Path,
+    out: &Path,
+    span: Duration,
+    max_kills: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<String> {
     let mut log = Vec::new();
-    for k in 0..kills {
+    for k in 0..max_kills {
         let (child, resumed) = start(dir, out);
         let pid = child.id();
         let at = span.mul_f64(rng.random::<f64>());
@@ -132,10 +138,14 @@ fn killed_and_resumed(dir: &Path, out: &Path, span: Duration, kills: usize, seed
                 .code()
                 .map_or_else(|| format!("signal {}", status.signal().unwrap_or(0)), |c| format!("exit {c}"))
         ));
+        if status.success() {
+            return log;
+        }
     }
     let (child, _) = start(dir, out);
     let (status, stderr) = finish(child);
     assert!(status.success(), "the final resume failed: {status:?}\n{stderr}");
+    log.push("let finish".into());
     log
 }
 
@@ -159,15 +169,25 @@ fn a_run_killed_at_random_instants_and_resumed_equals_an_uninterrupted_one_bit_f
     }
     assert!(expected.keys().any(|p| p.to_str() == Some("rollouts.png")));
     let seed = std::env::var("HAMNAV_KILL_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(11);
-    let kills = 7;
-    let run = dir.join("run");
-    let log = killed_and_resumed(&dir, &run, span.mul_f64(1.1), kills, seed);
-    eprintln!("uninterrupted run {:.0} ms; kills: {log:#?}", span.as_secs_f64() * 1e3);
-    let got = snapshot(&run);
-    let names = |m: &BTreeMap<PathBuf, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
-    assert_eq!(names(&got), names(&expected), "the run folders hold different files");
-    for (path, bytes) in &expected {
-        assert!(got[path] == *bytes, "{} differs from the uninterrupted run's", path.display());
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // Chains of kills, each run into a new folder until it finishes, until 8 kills were sent.
+    let (mut kills, mut chain) = (0, 0);
+    while kills < 8 {
+        let run = dir.join(format!("run{chain}"));
+        let log = killed_and_resumed(&dir, &run, span.mul_f64(1.1), 4, &mut rng);
+        kills += log.iter().filter(|l| l.starts_with("SIG")).count();
+        eprintln!("uninterrupted run {:.0} ms; chain {chain}: {log:?}", span.as_secs_f64() * 1e3);
+        let got = snapshot(&run);
+        let names = |m: &BTreeMap<PathBuf, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
+        assert_eq!(names(&got), names(&expected), "chain {chain}: the run folders hold different files");
+        for (path, bytes) in &expected {
+            assert!(
+                got[path] == *bytes,
+                "chain {chain}: {} differs from the uninterrupted run's",
+                path.display()
+            );
+        }
+        chain += 1;
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
