@@ -130,7 +130,7 @@ fn hover_only_flights_train_and_evaluate() {
 fn flights_along_one_axis_only_train_and_evaluate() {
     // Level, no rotation, the thrust alternating around m g: up and down along z only.
     let bob = |_: u32, i: u32, _: &VelocityState| {
-        vec![0.0, 0.0, MG * (1.0 + 0.05 * if i % 2 == 0 { 1.0 } else { -1.0 }), 0.0, 0.0, 0.0]
+        vec![0.0, 0.0, MG * (1.0 + 0.05 * if i.is_multiple_of(2) { 1.0 } else { -1.0 }), 0.0, 0.0, 0.0]
     };
     let still = |f: u32| start(0.0, Vector3::new(0.0, 0.0, 0.01 * f as f64), Vector3::zeros());
     let m = train_on("one-axis", dataset(2, 4, still, bob), dataset(2, 3, still, bob));

@@ -101,7 +101,8 @@ fn killed_and_resumed(
         let (child, resumed) = start(dir, out);
         let pid = child.id();
         let at = span.mul_f64(rng.random::<f64>());
-        let sigint = rng.random::<bool>();
+        // SIGKILL and SIGINT in turn (a chain's first kill is a SIGKILL of a fresh run).
+        let sigint = k % 2 == 1;
         std::thread::sleep(at);
         let sent = Instant::now();
         let mut child = child;
@@ -125,10 +126,10 @@ fn killed_and_resumed(
             assert!(answered < Duration::from_secs(10), "kill {k}: Ctrl-C answered after {answered:?}");
         }
         // Whatever the instant, the committed checkpoint (if any) is complete.
-        if out.join("checkpoint.json").exists() {
-            if let Err(e) = load_checkpoint(out) {
-                panic!("kill {k} ({what} at {at:?}): the checkpoint does not load: {e}");
-            }
+        if out.join("checkpoint.json").exists()
+            && let Err(e) = load_checkpoint(out)
+        {
+            panic!("kill {k} ({what} at {at:?}): the checkpoint does not load: {e}");
         }
         log.push(format!(
             "{what} at {:.0} ms ({}): {}",
