@@ -30,7 +30,6 @@ mod runner;
 mod sensing;
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{CHECKPOINT_JSON, NeuralHamiltonian};
@@ -147,8 +146,9 @@ pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
         stop_after: None,
         quiet,
     };
-    let stop = AtomicBool::new(false);
-    match crate::train::run_training(&args, &stop)? {
+    // Ctrl-C (once the command line installed its handler) stops the training with a
+    // checkpoint; the next `navigate` resumes it.
+    match crate::train::run_training(&args, crate::interrupt::stop_flag())? {
         crate::train::RunOutcome::Finished(m) => {
             eprintln!(
                 "navigate: trained {} iterations in {:.1} s into {}",
@@ -299,7 +299,7 @@ pub fn run(args: Args) -> Result<()> {
         progress: !args.quiet,
         model_label: model_name.to_string(),
         method: args.method,
-        stop: Some(crate::interrupt::stop_flag()?),
+        stop: Some(crate::interrupt::stop_flag()),
     };
     let result = match args.model {
         ModelChoice::True => {
@@ -341,7 +341,7 @@ pub fn bench() -> Result<()> {
         let (robot, _, _) = load_scenario_assets(&config)?;
         let options = RunOptions {
             model_label: "true".into(),
-            stop: Some(crate::interrupt::stop_flag()?),
+            stop: Some(crate::interrupt::stop_flag()),
             ..Default::default()
         };
         let r = run_scenario(&config, robot.rigid_body().clone(), &options)?;
