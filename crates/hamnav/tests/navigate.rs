@@ -623,7 +623,7 @@ fn a_model_trained_in_the_test_flies_the_small_forest_safely() {
     let b = m.b_rel_err.unwrap();
     assert!(b < 5e-3, "B error {b}");
     assert!(m.rollout_pos_err_m < 5e-4, "1-s rollout error {} m", m.rollout_pos_err_m);
-    let model = hamnav_hamiltonian::NeuralHamiltonian::load(&dir.join("model")).unwrap();
+    let model = hamnav_hamiltonian::NeuralHamiltonian::load(dir.join("model")).unwrap();
     let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
     let res = run_scenario(&config, &model, &options("learned")).unwrap();
     assert_eq!(res.summary.status, NavigationStatus::Reached, "{}", res.summary.message);

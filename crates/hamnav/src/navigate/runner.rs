@@ -147,10 +147,6 @@ fn empty_result(
 
 /// Runs a scenario with the controller on `model` (the learned or the true model; the plant is
 /// always the true hexarotor of the scenario's URDF). Errors are for bad input (files, values,
-/// start or goal outside the map bounds) or a controller failure; every outcome, including an
-
-/// Runs a scenario with the controller on `model` (the learned or the true model; the plant is
-/// always the true hexarotor of the scenario's URDF). Errors are for bad input (files, values,
 /// start or goal outside the map bounds) or a failure to write the log; every outcome,
 /// including an unsafe start and a controller failure, is a [`NavigationStatus`].
 pub fn run_scenario<M: HamiltonianModel>(
