@@ -359,6 +359,16 @@ impl Governor {
         })
     }
 
+    /// Sets the last `R*` (e.g. a rotation part-way to the lifted one, for a shortened step).
+    /// Errors unless `rotation` is finite.
+    pub fn set_rotation(&mut self, rotation: Matrix3<f64>) -> Result<(), GovernorError> {
+        for v in rotation.iter() {
+            finite(|| "rotation".to_string(), *v)?;
+        }
+        self.rotation = rotation;
+        Ok(())
+    }
+
     /// Moves the governor to `g` (e.g. after a reset), keeping `R*`.
     pub fn set_position(&mut self, g: Point3<f64>) -> Result<(), GovernorError> {
         self.position = finite_point("g", &g)?;

@@ -168,6 +168,20 @@ pub fn is_finished_run(dir: &Path) -> bool {
     dir.join(CHECKPOINT_JSON).exists() && dir.join("metrics.json").exists()
 }
 
+/// The files a navigation run writes into its folder.
+pub const RUN_OUTPUTS: [&str; 10] = [
+    "summary.json",
+    "navigation.mcap",
+    "top_view.png",
+    "top_view.svg",
+    "side_view.png",
+    "side_view.svg",
+    "safety.png",
+    "safety.svg",
+    "heading.png",
+    "heading.svg",
+];
+
 /// Runs a scenario and writes every output into `out` (the MCAP log unless `no_log`, the plots
 /// unless `no_log`, and `summary.json`); `options.mcap_path` is set here. Returns the result
 /// with `outputs_s` filled in.
@@ -179,6 +193,14 @@ pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
     no_log: bool,
 ) -> Result<NavigationResult> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    // A run replaces every output of an earlier run in the folder: nothing of it (a log or a
+    // plot a `--no-log` run would not rewrite) may sit beside the new summary.
+    for name in RUN_OUTPUTS {
+        let p = out.join(name);
+        if p.exists() {
+            std::fs::remove_file(&p).with_context(|| format!("cannot replace {}", p.display()))?;
+        }
+    }
     let options = RunOptions { mcap_path: (!no_log).then(|| out.join("navigation.mcap")), ..options };
     let mut result = run_scenario(config, model, &options)?;
     let t = std::time::Instant::now();

@@ -228,6 +228,16 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
     // The MCAP log reads back: its summary section, every topic Foxglove shows with its
     // schema, message counts that match the run, and JSON payloads.
     check_mcap(&out.join("navigation.mcap"), s);
+    // A second run into the same folder without the log replaces every output of the first:
+    // no log or plot of the first run is left beside the new summary.
+    let again = run_and_write(&config, truth(), options("true"), &out, true).unwrap();
+    assert_eq!(again.summary.status, NavigationStatus::Reached);
+    let mut left: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(left, ["summary.json"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -98,6 +98,16 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
             tries += 1;
             dt_try *= 0.5;
             gstep = self.governor.step(ctx.path, in_force.safety_margin_m2, dt_try)?;
+            // A shortened step turns `R*` only part of the way to the lifted rotation (the same
+            // fraction 2^-tries along the geodesic): the lifted heading can jump (a replanned
+            // path that starts by stepping back), and a full jump costs attitude energy that no
+            // shorter translation recovers, which held the governor for good. Proposition 1
+            // holds for any fixed `R*`; the guard checks the margin of what is applied.
+            let fraction = 0.5f64.powi(tries as i32);
+            let r_old = backup.rotation();
+            let turn = hamnav_lie::so3_log(&(r_old.transpose() * self.governor.rotation()));
+            let r_part = r_old * hamnav_lie::so3_exp(&(turn * fraction));
+            self.governor.set_rotation(r_part)?;
         }
         step.projected_goal_m = gstep.projected_goal;
         step.local_safe_radius_m = gstep.local_safe_radius_m;
