@@ -215,9 +215,6 @@ pub fn bench_train(args: &Args, stop: &AtomicBool) -> Result<()> {
         }
     }
     println!(
-        "reference (PyTorch, f64, paper sizes, adjoint): 8.5 s/iteration on this kind of machine; target <= 1.7 s/iteration"
-    );
-    println!(
         "CPU s/iter is the process CPU time per iteration ({} threads): on an otherwise idle machine s/iteration \
          approaches CPU s/iter / threads; a load average above {} means other processes share the cores. \
          GFLOP/CPU-s is the engine's product rate per busy core, against the one-core product peak",
