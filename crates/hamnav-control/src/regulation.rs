@@ -24,6 +24,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::controller::{Controller, ControllerOutput};
 use crate::energy::Reference;
@@ -507,20 +508,53 @@ pub fn run_trials<P: HamiltonianModel, M: HamiltonianModel>(
     settings: &RegulationSettings,
     threads: usize,
 ) -> Result<Vec<(Trial, RegulationOutcome)>, ControlError> {
+    let never = AtomicBool::new(false);
+    // Never stopped, so always `Some`.
+    Ok(run_trials_until(
+        plant_model,
+        controller_model,
+        config,
+        distribution,
+        seed,
+        count,
+        settings,
+        threads,
+        &never,
+    )?
+    .unwrap_or_default())
+}
+
+/// [`run_trials`], checking `stop` before each trial (for Ctrl-C): `None` once it is set, the
+/// same results as [`run_trials`] otherwise.
+pub fn run_trials_until<P: HamiltonianModel, M: HamiltonianModel>(
+    plant_model: &P,
+    controller_model: &M,
+    config: &ControlConfig,
+    distribution: &TrialDistribution,
+    seed: u64,
+    count: u64,
+    settings: &RegulationSettings,
+    threads: usize,
+    stop: &AtomicBool,
+) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError> {
     settings.validate()?;
     // Fail early (and only once) on a model the controller cannot use.
     Controller::new(controller_model, config.clone())?;
-    let run_one = |index: u64| -> Result<(Trial, RegulationOutcome), ControlError> {
+    let run_one = |index: u64| -> Result<Option<(Trial, RegulationOutcome)>, ControlError> {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
         let trial = distribution.sample(seed, index);
         let mut plant = Dynamics::new(plant_model);
         let mut controller = Controller::new(controller_model, config.clone())?;
         let outcome = regulate(&mut plant, &mut controller, &trial.start, &trial.reference, settings)?;
-        Ok((trial, outcome))
+        Ok(Some((trial, outcome)))
     };
     let pool =
         if threads > 1 { rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok() } else { None };
-    match pool {
-        Some(pool) => pool.install(|| (0..count).into_par_iter().map(run_one).collect()),
-        None => (0..count).map(run_one).collect(),
-    }
+    let results: Vec<Option<_>> = match pool {
+        Some(pool) => pool.install(|| (0..count).into_par_iter().map(run_one).collect::<Result<_, _>>())?,
+        None => (0..count).map(run_one).collect::<Result<_, _>>()?,
+    };
+    Ok(results.into_iter().collect())
 }

@@ -8,16 +8,12 @@
 //! position and attitude errors and whether `H_d` (with the learned model) decreased.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
-use hamnav_control::{
-    ControlConfig, ControlError, Controller, RegulationOutcome, RegulationSettings, RegulationStatus, Trial,
-    TrialDistribution, regulate,
-};
-use hamnav_hamiltonian::{Dynamics, HamiltonianModel, NeuralHamiltonian, write_atomic};
+use hamnav_control::{ControlConfig, RegulationSettings, RegulationStatus, TrialDistribution};
+use hamnav_hamiltonian::{NeuralHamiltonian, write_atomic};
 use hamnav_sim::Hexarotor;
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::train::find_upwards;
@@ -115,41 +111,6 @@ fn default_file(given: &Option<PathBuf>, rel: &str) -> Result<PathBuf> {
     }
 }
 
-/// Trials `0..count` as [`hamnav_control::run_trials`] runs them (the same results, in trial
-/// order, on `threads` threads), but checking `stop` before each trial: `None` once it is set.
-#[allow(clippy::too_many_arguments)]
-fn run_trials_until<P: HamiltonianModel + Sync, M: HamiltonianModel + Sync>(
-    plant_model: &P,
-    controller_model: &M,
-    config: &ControlConfig,
-    distribution: &TrialDistribution,
-    seed: u64,
-    count: u64,
-    settings: &RegulationSettings,
-    threads: usize,
-    stop: &AtomicBool,
-) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError> {
-    // Fail early (and only once) on a model the controller cannot use.
-    Controller::new(controller_model, config.clone())?;
-    let run_one = |index: u64| -> Result<Option<(Trial, RegulationOutcome)>, ControlError> {
-        if stop.load(Ordering::SeqCst) {
-            return Ok(None);
-        }
-        let trial = distribution.sample(seed, index);
-        let mut plant = Dynamics::new(plant_model);
-        let mut controller = Controller::new(controller_model, config.clone())?;
-        let outcome = regulate(&mut plant, &mut controller, &trial.start, &trial.reference, settings)?;
-        Ok(Some((trial, outcome)))
-    };
-    let pool =
-        if threads > 1 { rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok() } else { None };
-    let results: Vec<Option<_>> = match pool {
-        Some(pool) => pool.install(|| (0..count).into_par_iter().map(run_one).collect::<Result<_, _>>())?,
-        None => (0..count).map(run_one).collect::<Result<_, _>>()?,
-    };
-    Ok(results.into_iter().collect())
-}
-
 /// Runs `learned-control` and returns its report.
 pub fn learned_control(args: &LearnedControlArgs) -> Result<LearnedControlReport> {
     Ok(learned_control_until(args, &AtomicBool::new(false))?
@@ -191,7 +152,7 @@ pub fn learned_control_until(
         attitude_tolerance_rad: args.attitude_tolerance_deg.to_radians(),
         ..RegulationSettings::paper_hexarotor()
     };
-    let Some(results) = run_trials_until(
+    let Some(results) = hamnav_control::run_trials_until(
         robot.rigid_body(),
         &model,
         &control,
