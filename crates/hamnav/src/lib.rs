@@ -8,7 +8,6 @@ pub mod experiment;
 pub mod foxglove;
 pub mod generate;
 pub mod import;
-pub mod interrupt;
 pub mod navigate;
 pub mod plot;
 pub mod train;

@@ -148,7 +148,7 @@ pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
     };
     // Ctrl-C (once the command line installed its handler) stops the training with a
     // checkpoint; the next `navigate` resumes it.
-    match crate::train::run_training(&args, crate::interrupt::stop_flag())? {
+    match crate::train::run_training(&args, crate::cli::stop_flag())? {
         crate::train::RunOutcome::Finished(m) => {
             eprintln!(
                 "navigate: trained {} iterations in {:.1} s into {}",
@@ -321,7 +321,7 @@ pub fn run(args: Args) -> Result<()> {
         progress: !args.quiet,
         model_label: model_name.to_string(),
         method: args.method,
-        stop: Some(crate::interrupt::stop_flag()),
+        stop: Some(crate::cli::stop_flag()),
     };
     let result = match args.model {
         ModelChoice::True => {
@@ -363,7 +363,7 @@ pub fn bench() -> Result<()> {
         let (robot, _, _) = load_scenario_assets(&config)?;
         let options = RunOptions {
             model_label: "true".into(),
-            stop: Some(crate::interrupt::stop_flag()),
+            stop: Some(crate::cli::stop_flag()),
             ..Default::default()
         };
         let r = run_scenario(&config, robot.rigid_body().clone(), &options)?;

@@ -276,7 +276,7 @@ pub fn run(args: Args) -> Result<()> {
         return merge(&config, dirs, &out, args.timing);
     }
     let shard = args.shard.as_deref().map(parse_shard).transpose()?;
-    let stop = crate::interrupt::stop_flag();
+    let stop = crate::cli::stop_flag();
     let outcome =
         evaluate(&config, &out, shard, args.threads, args.timing, stop, !args.quiet, &args.checkpoint)?;
     println!("{outcome}");

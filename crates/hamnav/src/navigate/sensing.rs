@@ -54,10 +54,15 @@ impl Sensing {
         Ok((d - self.noise_margin_m).max(0.0))
     }
 
-    /// The current scan's and the map's conservative distances at `g`, with their nearest
-    /// samples (for diagnostics and barrier constraints).
+    /// The current scan's and the map's conservative distances at `g` (for the diagnostics of a
+    /// negative margin).
     pub(crate) fn parts(&self, g: &Point3<f64>) -> Result<(ObstacleDistance, ObstacleDistance)> {
         Ok((self.field.distance(g, self.beta_m)?, self.map.obstacle_distance(g, self.beta_m)?))
+    }
+
+    /// The current scan's return nearest to `p` (a k-d tree query, no distance bound).
+    pub(crate) fn scan_nearest(&self, p: &Point3<f64>) -> Option<Point3<f64>> {
+        self.field.nearest(p).map(|(o, _)| o)
     }
 
     /// `max(dbar - r, 0)`, the distance the safety margin uses.

@@ -141,14 +141,14 @@ impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
         let reach = cfg.influence_radius_m + ctx.robot_radius_m + cfg.margin_m;
         self.near.clear();
         ctx.sensing.map.occupied_centers_within(&p, reach + self.voxel_half_diagonal_m, &mut self.near);
-        let mut samples: Vec<(Point3<f64>, f64)> =
-            self.near.iter().map(|c| (*c, self.voxel_half_diagonal_m)).collect();
-        if let Some(o) = ctx.sensing.parts(&p)?.0.nearest_point {
-            samples.push((o, 0.0));
-        }
+        // The voxels (boxes: their half diagonal added) and the current scan's nearest return.
+        let half = self.voxel_half_diagonal_m;
+        let scan = ctx.sensing.scan_nearest(&p);
+        let near = &self.near;
+        let samples = || near.iter().map(move |c| (*c, half)).chain(scan.map(|o| (o, 0.0)));
         let extra = ctx.robot_radius_m + cfg.margin_m;
         self.rows.clear();
-        if samples.iter().all(|(o, d)| (p - o).norm() - d - extra > cfg.influence_radius_m) {
+        if samples().all(|(o, d)| (p - o).norm() - d - extra > cfg.influence_radius_m) {
             return Ok(ControlFlow::Continue(*nominal));
         }
         // v' = a0 + A u from the controller's model.
@@ -174,7 +174,7 @@ impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
         }
         let drift_world = r_wb * (Vector3::new(a0[0], a0[1], a0[2]) + w.cross(&v));
         let (a1, a2) = (cfg.alpha1, cfg.alpha2);
-        for (o, delta) in &samples {
+        for (o, delta) in samples() {
             let d = p - o;
             let rho = d.norm();
             if rho <= 1e-9 {
