@@ -73,6 +73,7 @@ timeout_s = 60.0
 
 [[family]]
 name = "room"
+worlds = 1
 kind = "cluttered"
 scenario = "base.toml"
 size_m = [9.0, 5.0, 3.0]
@@ -100,8 +101,10 @@ fn sharded_merged_and_threaded_runs_write_the_same_bytes() {
     run(&config, &dir.join("one"), None, 2);
     let one = std::fs::read(dir.join("one/eval.csv")).unwrap();
     let rows = read_rows(&dir.join("one/eval.csv"), false).unwrap();
-    // 2 families x 2 worlds x 2 methods, every one a finished flight of the loop.
-    assert_eq!(rows.len(), 8);
+    // (2 forests + 1 room: the family's own `worlds`) x 2 methods, every one a finished
+    // flight of the loop.
+    assert_eq!(rows.len(), 6);
+    assert_eq!(rows.iter().filter(|r| r.family == "room").count(), 2);
     for r in &rows {
         assert!(["reached", "collision", "timeout", "no_path"].contains(&r.status.as_str()), "{r:?}");
         if r.method == "governor" {
@@ -113,7 +116,7 @@ fn sharded_merged_and_threaded_runs_write_the_same_bytes() {
     // Two shards, one thread each, merged: the same bytes as the unsharded two-thread run.
     run(&config, &dir.join("s1"), Some((1, 2)), 1);
     run(&config, &dir.join("s2"), Some((2, 2)), 1);
-    assert_eq!(read_rows(&dir.join("s1/eval.csv"), false).unwrap().len(), 4);
+    assert_eq!(read_rows(&dir.join("s1/eval.csv"), false).unwrap().len(), 3);
     merge(&config, &[dir.join("s1"), dir.join("s2")], &dir.join("merged"), Timing::Off).unwrap();
     assert_eq!(std::fs::read(dir.join("merged/eval.csv")).unwrap(), one);
     assert_eq!(
@@ -122,7 +125,7 @@ fn sharded_merged_and_threaded_runs_write_the_same_bytes() {
     );
     // A shard missing, or given twice, is refused.
     let err = merge(&config, &[dir.join("s1")], &dir.join("bad"), Timing::Off).unwrap_err();
-    assert!(format!("{err:#}").contains("4 of 8 flights"), "{err:#}");
+    assert!(format!("{err:#}").contains("3 of 6 flights"), "{err:#}");
     let err =
         merge(&config, &[dir.join("s1"), dir.join("s1"), dir.join("s2")], &dir.join("bad"), Timing::Off)
             .unwrap_err();
@@ -138,7 +141,7 @@ fn sharded_merged_and_threaded_runs_write_the_same_bytes() {
     let partial = format!("{}\n{}\n{}\n{}\n{}", lines[0], lines[1], lines[3], lines[6], &lines[2][..10]);
     std::fs::write(resumed.join("eval.partial.csv"), partial).unwrap();
     let said = run(&config, &resumed, None, 2);
-    assert!(said.contains("(5 flown now)"), "{said}");
+    assert!(said.contains("(3 flown now)"), "{said}");
     assert_eq!(std::fs::read(resumed.join("eval.csv")).unwrap(), one);
     assert!(!resumed.join("eval.partial.csv").exists());
 
@@ -162,6 +165,11 @@ fn bad_evaluation_configs_name_the_file_field_and_value() {
         ("methods = [\"governor\"]", "unknown method \"governor\""),
         ("methods = [\"direct\", \"direct\"]", "lists \"direct\" twice"),
         ("worlds = 1000000000", "flights: at most"),
+        (
+            "worlds = 2\n[[family]]\nname = \"g\"\nworlds = 0\nkind = \"forest\"\nscenario = \"base.toml\"\n\
+          size_m = [12.0, 6.0]\ndensity_per_m2 = 0.1\nmin_gap_m = 1.5\ntimeout_s = 60.0",
+            "`family[0].worlds` (\"g\") = 0",
+        ),
     ] {
         let body = format!(
             "seed = 1\nworlds = 2\nmethods = [\"direct-true\"]\n{text}\n[[family]]\nname = \"f\"\nkind = \"forest\"\n\

@@ -136,6 +136,10 @@ pub struct Family {
     pub scenario: PathBuf,
     /// Simulated seconds before a flight ends with `timeout`.
     pub timeout_s: f64,
+    /// This family's number of worlds [default: the config's `worlds`; `--worlds` sets every
+    /// family's].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worlds: Option<usize>,
     /// How the worlds are made.
     #[serde(flatten)]
     pub kind: FamilyKind,
@@ -147,7 +151,8 @@ pub struct Family {
 pub struct EvalConfig {
     /// Seed of the world generators (world `i` of a family uses `seed + i`).
     pub seed: u64,
-    /// Worlds per family (`--worlds`).
+    /// Worlds per family, unless a family sets its own `worlds` (`--worlds` sets every
+    /// family's).
     pub worlds: usize,
     /// The method rows (`--methods`), e.g. `["governor-learned", "governor-true", "direct",
     /// "cbf-qp"]`.
@@ -179,6 +184,24 @@ impl EvalConfig {
         Ok(config)
     }
 
+    /// The number of worlds of `family`.
+    pub fn worlds_of(&self, family: &Family) -> usize {
+        family.worlds.unwrap_or(self.worlds)
+    }
+
+    /// The number of worlds over every family.
+    pub fn total_worlds(&self) -> usize {
+        self.families.iter().fold(0usize, |n, f| n.saturating_add(self.worlds_of(f)))
+    }
+
+    /// Gives every family `n` worlds (`--worlds`).
+    pub fn set_worlds(&mut self, n: usize) {
+        self.worlds = n;
+        for f in &mut self.families {
+            f.worlds = None;
+        }
+    }
+
     /// The method rows, in the config's order.
     pub fn method_rows(&self) -> Result<Vec<MethodRow>> {
         self.methods.iter().map(|m| MethodRow::parse(m)).collect()
@@ -201,12 +224,17 @@ impl EvalConfig {
         if self.families.is_empty() {
             bail!("no `[[family]]`: list at least one world family");
         }
-        let flights = self.families.len().saturating_mul(self.worlds).saturating_mul(rows.len());
+        for (i, f) in self.families.iter().enumerate() {
+            if f.worlds == Some(0) {
+                bail!("`family[{i}].worlds` ({:?}) = 0: must be at least 1", f.name);
+            }
+        }
+        let flights = self.total_worlds().saturating_mul(rows.len());
         if flights > MAX_FLIGHTS {
             bail!(
-                "{} families x {} worlds x {} methods = {flights} flights: at most {MAX_FLIGHTS}",
+                "{} worlds ({} families) x {} methods = {flights} flights: at most {MAX_FLIGHTS}",
+                self.total_worlds(),
                 self.families.len(),
-                self.worlds,
                 rows.len()
             );
         }

@@ -97,8 +97,8 @@ pub struct Flight {
 pub fn flights(config: &EvalConfig) -> Result<Vec<Flight>> {
     let rows = config.method_rows()?;
     let mut out = Vec::new();
-    for family in 0..config.families.len() {
-        for world in 0..config.worlds {
+    for (family, f) in config.families.iter().enumerate() {
+        for world in 0..config.worlds_of(f) {
             for row in &rows {
                 out.push(Flight { family, world, row: *row });
             }
@@ -212,12 +212,12 @@ fn write_outputs(config: &EvalConfig, out: &Path, rows: &mut [Row], note: &str) 
         .collect();
     let table = summary_markdown(rows, &families, &methods)?;
     let md = format!(
-        "# Evaluation\n\n{} flights ({} families x {} worlds x {} methods{note}), from `{}`. Rates with 95% Wilson score \
+        "# Evaluation\n\n{} flights ({} worlds in {} families x {} methods{note}), from `{}`. Rates with 95% Wilson score \
          intervals; time to goal over the successful flights; least clearance = least true distance less the robot \
          radius over every physics step of every flight.\n\n{table}",
         rows.len(),
+        config.total_worlds(),
         config.families.len(),
-        config.worlds,
         config.methods.len(),
         config.source.display()
     );
@@ -261,7 +261,7 @@ pub fn scenario_text(config: &EvalConfig, which: &str) -> Result<String> {
 pub fn run(args: Args) -> Result<()> {
     let mut config = EvalConfig::from_file(&find_config(&args.config)?)?;
     if let Some(n) = args.worlds {
-        config.worlds = n;
+        config.set_worlds(n);
     }
     if let Some(m) = &args.methods {
         config.methods = m.clone();
@@ -302,9 +302,8 @@ pub fn evaluate(
         None => all,
     };
     // Every world is built before the first flight, so a bad family fails now.
-    for f in 0..config.families.len() {
-        for w in 0..config.worlds {
-            let family = &config.families[f];
+    for family in &config.families {
+        for w in 0..config.worlds_of(family) {
             check_world(&world_scenario(config, family, w)?, family, w)?;
         }
     }
