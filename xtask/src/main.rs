@@ -10,6 +10,8 @@
 //! cargo xtask train [--config FILE] [--data FILE] [--out DIR] [--resume]
 //! cargo xtask navigate [--scenario forest|cluttered] [--model learned|true] [--method governor|direct|cbf-qp]
 //! cargo xtask eval [--worlds N] [--methods LIST] [--out DIR] [--shard K/N] [--merge DIR...]
+//! cargo xtask evaluate-model --run DIR --data FILE...
+//! cargo xtask report
 //! cargo xtask bench train
 //! ```
 
@@ -24,6 +26,8 @@ const COMMANDS: &[(&str, &str)] = &[
     ("train", "train the SE(3) Hamiltonian neural ODE on a dataset"),
     ("navigate", "fly the hexarotor safely through an unknown world (the main job)"),
     ("eval", "the Monte Carlo evaluation: every method on the same seeded worlds (configs/eval.toml)"),
+    ("evaluate-model", "score a trained model on datasets (e.g. held-out flights of another seed)"),
+    ("report", "regenerate docs/results.md from the evaluation and training outputs"),
     ("bench", "performance experiments (e.g. `bench train`)"),
     ("experiment", "experiments behind the issues' claims (e.g. `experiment learned-control`)"),
 ];

@@ -23,10 +23,14 @@ pub enum Command {
     ImportData(crate::import::Args),
     /// Train the SE(3) Hamiltonian neural ODE on a dataset.
     Train(crate::train::Args),
+    /// Score a trained model on datasets (e.g. flights generated with another seed).
+    EvaluateModel(crate::model_eval::Args),
     /// Fly the hexarotor safely through an unknown world (the main job).
     Navigate(crate::navigate::Args),
     /// The Monte Carlo evaluation: every method on the same seeded worlds (`configs/eval.toml`).
     Eval(crate::eval::Args),
+    /// Regenerate docs/results.md from the evaluation and training outputs.
+    Report(crate::report::Args),
     /// Performance experiments.
     Bench(crate::bench::Args),
     /// Experiments too heavy for the test suite (e.g. `experiment learned-control`).
@@ -75,6 +79,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         cli.command,
         Command::GenerateData(_)
             | Command::Train(_)
+            | Command::EvaluateModel(_)
             | Command::Navigate(_)
             | Command::Eval(_)
             | Command::Bench(_)
@@ -86,8 +91,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::GenerateData(args) => crate::generate::run(args),
         Command::ImportData(args) => crate::import::run(args),
         Command::Train(args) => crate::train::run(args),
+        Command::EvaluateModel(args) => crate::model_eval::run(args),
         Command::Navigate(args) => crate::navigate::run(args),
         Command::Eval(args) => crate::eval::run(args),
+        Command::Report(args) => crate::report::run(args),
         Command::Bench(args) => crate::bench::run(args),
         Command::Experiment(args) => crate::experiment::run(args),
     }

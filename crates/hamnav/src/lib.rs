@@ -8,6 +8,8 @@ pub mod experiment;
 pub mod foxglove;
 pub mod generate;
 pub mod import;
+pub mod model_eval;
 pub mod navigate;
 pub mod plot;
+pub mod report;
 pub mod train;

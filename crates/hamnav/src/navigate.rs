@@ -40,6 +40,7 @@ pub use config::{
 };
 pub use method::{CarrotConfig, CbfConfig, MethodChoice};
 pub use outputs::{LiveLog, write_plots, write_summary};
+pub(crate) use record::process_cpu_s;
 pub use record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
     Stage, StageTimes, StepStatus, Summary,

@@ -6,7 +6,8 @@
 //! `model.safetensors` and `optimizer.safetensors`, committed as one set every
 //! `checkpoint_every` iterations and at the end, see [`hamnav_hamiltonian::save_checkpoint`]),
 //! `metrics.json`, and the plots of section 3.2 (loss curve, learned `J^-1` and `B` along a
-//! test flight after the best scale, open-loop rollouts of held-out flights), PNG and SVG.
+//! test flight after the best scale, open-loop rollouts of the test windows, the held-out 1-s tails of the
+//! training flights; `hamnav evaluate-model` scores a run on flights of another seed), PNG and SVG.
 //! `--resume` continues a stopped run exactly, whatever instant it was stopped or killed at:
 //! every file is written to a temporary name and renamed into place, the loss log is
 //! rewritten from the checkpoint on resuming, and a resumed run's outputs equal an
@@ -86,7 +87,7 @@ pub enum RunOutcome {
 }
 
 /// `metrics.json`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct Metrics {
     /// Iterations completed.
     pub iterations: u64,
@@ -101,7 +102,7 @@ pub struct Metrics {
     /// The same for `B diag(control RMS)`: the relative error of the wrench typical controls
     /// produce.
     pub b_rel_err_control_weighted: Option<f64>,
-    /// Max position error of the open-loop rollouts of held-out flights, m.
+    /// Max position error of the open-loop rollouts of the test flights, m.
     pub rollout_pos_err_m: f64,
     /// Max attitude error of those rollouts, degrees.
     pub rollout_att_err_deg: f64,
@@ -228,13 +229,19 @@ pub fn read_config(path: &Path) -> Result<TrainConfig> {
 }
 
 fn test_path(args: &Args) -> PathBuf {
-    if let Some(p) = &args.test_data {
-        return p.clone();
+    match &args.test_data {
+        Some(p) => p.clone(),
+        None => test_path_for(&args.data),
     }
-    let name = args.data.file_name().and_then(|n| n.to_str()).unwrap_or("");
+}
+
+/// The test dataset beside the training dataset `data`: `-train` replaced by `-test` in its
+/// file name (or `test-` prefixed when it has no `-train`).
+pub fn test_path_for(data: &Path) -> PathBuf {
+    let name = data.file_name().and_then(|n| n.to_str()).unwrap_or("");
     let test =
         if name.contains("-train") { name.replacen("-train", "-test", 1) } else { format!("test-{name}") };
-    args.data.with_file_name(test)
+    data.with_file_name(test)
 }
 
 fn read_dataset(path: &Path) -> Result<Dataset> {
@@ -729,7 +736,7 @@ pub fn run(args: Args) -> Result<()> {
                 "trained {} iterations ({} params) in {:.1} s ({:.4} s/iteration)\n\
                  final loss: train {:.4e}, test {:.4e}\n\
                  scaled J^-1 error {:.3}%, B error {} (control-weighted {}), gamma {:.4e}\n\
-                 {:.1}-s open-loop rollouts of {} held-out flights: position {:.2} mm, attitude {:.3} deg (max)\n\
+                 {:.1}-s open-loop rollouts of the {} test flights (held-out tails of the training flights): position {:.2} mm, attitude {:.3} deg (max)\n\
                  away from the data (tilts up to {:.0} deg, every heading): over random orientations tilted <= 90 deg, \
                  J^-1 error {:.2}% and B error {} at most, cond(B) <= {:.3}; over all of SO(3), \
                  J^-1 error {:.2}% (p99) / {:.2}% (max), B error {} (p99) / {} (max), cond(B) {:.3} (p99) / {:.3} (max)\n\

@@ -167,6 +167,40 @@ fn fly_scenario(scenario: &ScenarioConfig, row: MethodRow, models: &Models) -> R
 }
 
 const PARTIAL: &str = "eval.partial.csv";
+/// How the last invocation that finished the evaluation in a folder ran (wall and CPU time,
+/// threads, load): measured, so not part of the deterministic outputs.
+pub const RUN_RECORD: &str = "eval.run.json";
+
+/// `eval.run.json`: how the invocation that finished an evaluation ran.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct RunRecord {
+    /// Flights in `eval.csv`.
+    pub flights: usize,
+    /// Flights flown by this invocation (the rest were resumed from an earlier one).
+    pub flown_now: usize,
+    /// The shard, `K/N`, if one.
+    pub shard: Option<String>,
+    /// Flight threads.
+    pub threads: usize,
+    /// Wall time of this invocation, s.
+    pub wall_s: f64,
+    /// CPU time of this invocation over every thread, s (NaN where not measurable).
+    pub process_cpu_s: f64,
+    /// The 1-, 5- and 15-minute load averages when it started (`/proc/loadavg`; other jobs
+    /// sharing the cores show here).
+    pub load_average_start: Option<[f64; 3]>,
+    /// The load averages when it finished.
+    pub load_average_end: Option<[f64; 3]>,
+    /// When it finished, seconds since the Unix epoch.
+    pub finished_unix_s: u64,
+}
+
+/// The load averages of `/proc/loadavg`, where there is one.
+pub fn load_average() -> Option<[f64; 3]> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let mut it = text.split_whitespace().map(|w| w.parse::<f64>().ok());
+    Some([it.next()??, it.next()??, it.next()??])
+}
 const CONFIG_COPY: &str = "eval.config.toml";
 
 /// The resolved evaluation (the config with the command line applied), as written next to the
@@ -296,6 +330,9 @@ pub fn evaluate(
     progress: bool,
     checkpoint: &Option<PathBuf>,
 ) -> Result<String> {
+    let started = std::time::Instant::now();
+    let cpu_start_s = crate::navigate::process_cpu_s();
+    let load_start = load_average();
     let all = flights(config)?;
     let mine: Vec<Flight> = match shard {
         Some((k, n)) => all.into_iter().enumerate().filter(|(i, _)| i % n == k - 1).map(|(_, f)| f).collect(),
@@ -446,6 +483,23 @@ pub fn evaluate(
         None => String::new(),
     };
     write_outputs(config, out, &mut rows, &note)?;
+    let record = RunRecord {
+        flights: rows.len(),
+        flown_now: todo.len(),
+        shard: shard.map(|(k, n)| format!("{k}/{n}")),
+        threads: pool.current_num_threads(),
+        wall_s: started.elapsed().as_secs_f64(),
+        process_cpu_s: crate::navigate::process_cpu_s() - cpu_start_s,
+        load_average_start: load_start,
+        load_average_end: load_average(),
+        finished_unix_s: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs()),
+    };
+    // A rerun with nothing left to fly keeps the record of the run that flew the flights.
+    if !todo.is_empty() || !out.join(RUN_RECORD).exists() {
+        write_atomic(&out.join(RUN_RECORD), &serde_json::to_vec_pretty(&record)?)?;
+    }
     std::fs::remove_file(&partial).with_context(|| format!("cannot remove {}", partial.display()))?;
     Ok(format!(
         "eval: {} flights ({} flown now) into {} (eval.csv, eval.md)",

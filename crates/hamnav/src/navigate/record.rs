@@ -399,6 +399,16 @@ pub struct NavigationResult {
 /// CPU time of the calling thread, seconds (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`; NaN where
 /// that clock is not available).
 pub(crate) fn thread_cpu_s() -> f64 {
+    cpu_clock_s(3)
+}
+
+/// CPU time of the whole process (every thread), seconds
+/// (`clock_gettime(CLOCK_PROCESS_CPUTIME_ID)`; NaN where that clock is not available).
+pub(crate) fn process_cpu_s() -> f64 {
+    cpu_clock_s(2)
+}
+
+fn cpu_clock_s(clock: i32) -> f64 {
     #[cfg(all(target_os = "linux", target_pointer_width = "64"))]
     {
         #[repr(C)]
@@ -409,13 +419,13 @@ pub(crate) fn thread_cpu_s() -> f64 {
         unsafe extern "C" {
             fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
         }
-        const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
         let mut ts = Timespec { tv_sec: 0, tv_nsec: 0 };
         // SAFETY: `ts` is a valid, writable timespec (the 64-bit Linux layout); libc is linked
         // by std.
-        if unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
+        if unsafe { clock_gettime(clock, &mut ts) } == 0 {
             return ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9;
         }
     }
+    let _ = clock;
     f64::NAN
 }
