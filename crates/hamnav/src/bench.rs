@@ -64,6 +64,8 @@ fn process_cpu_s() -> Option<f64> {
 /// Runs the command; Ctrl-C (see [`crate::cli::stop_flag`]) stops it after the current
 /// measurement (with status 130; it writes no files).
 pub fn run(args: Args) -> Result<()> {
+    crate::cli::check_range("--iterations", args.iterations as f64, 1.0, 1e6)?;
+    crate::cli::check_range("--min-time-s", args.min_time_s, 0.0, 3600.0)?;
     match args.what {
         What::Train => match bench_train(&args, crate::cli::stop_flag()) {
             Err(e) if e.is::<Interrupted>() => crate::cli::exit_interrupted(

@@ -73,6 +73,15 @@ pub fn exit_interrupted(message: impl std::fmt::Display) -> ! {
     std::process::exit(INTERRUPTED_EXIT_CODE)
 }
 
+/// Checks a number given on the command line: finite and within `[min, max]`, or an error
+/// naming the option, its value and the range.
+pub fn check_range(option: &str, value: f64, min: f64, max: f64) -> anyhow::Result<()> {
+    if !(value.is_finite() && value >= min && value <= max) {
+        anyhow::bail!("{option} = {value}: must be finite and in [{min}, {max}]");
+    }
+    Ok(())
+}
+
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     if matches!(

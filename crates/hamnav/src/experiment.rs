@@ -123,16 +123,14 @@ pub fn learned_control_until(
     args: &LearnedControlArgs,
     stop: &AtomicBool,
 ) -> Result<Option<LearnedControlReport>> {
-    let duration_ok = args.duration_s.is_finite() && args.duration_s > 0.0;
-    let tilt_ok = args.max_tilt_deg.is_finite() && args.max_tilt_deg >= 0.0;
-    if args.trials == 0 || !duration_ok || !tilt_ok {
-        bail!(
-            "--trials ({}), --duration-s ({}) must be positive and --max-tilt-deg ({}) non-negative",
-            args.trials,
-            args.duration_s,
-            args.max_tilt_deg
-        );
-    }
+    use crate::cli::check_range;
+    check_range("--trials", args.trials as f64, 1.0, 1e6)?;
+    check_range("--duration-s", args.duration_s, 1e-3, 3600.0)?;
+    check_range("--max-tilt-deg", args.max_tilt_deg, 0.0, 180.0)?;
+    // A tolerance of 0 can never be met; one past these bounds accepts any run.
+    check_range("--position-tolerance-m", args.position_tolerance_m, 1e-9, 10.0)?;
+    check_range("--attitude-tolerance-deg", args.attitude_tolerance_deg, 1e-9, 180.0)?;
+    check_range("--threads", args.threads as f64, 1.0, 1024.0)?;
     let start = std::time::Instant::now();
     let model = NeuralHamiltonian::load(&args.checkpoint).with_context(|| {
         format!(

@@ -88,13 +88,10 @@ pub struct Args {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
-    for (name, v) in
-        [("--rotation-tolerance", args.rotation_tolerance), ("--control-tolerance", args.control_tolerance)]
-    {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("{name} = {v}: must be finite and not negative");
-        }
-    }
+    // Past 1e-2 a "rotation" may be 1% off orthonormal, and controls that change by 10% within
+    // a hold would count as one constant control: such data is not what it claims to be.
+    crate::cli::check_range("--rotation-tolerance", args.rotation_tolerance, 0.0, 1e-2)?;
+    crate::cli::check_range("--control-tolerance", args.control_tolerance, 0.0, 0.1)?;
     let options = ImportOptions {
         format: args.format.map(|f| match f {
             FormatArg::Csv => ImportFormat::Csv,
@@ -157,6 +154,12 @@ pub fn run(args: Args) -> Result<()> {
         report.dropped_holds,
         report.dropped_intervals
     );
+    // Both splits are written under temporary names and renamed into place together; a test
+    // split this import does not make is removed, so that no test split of an earlier import
+    // sits beside the new training split (`train` would evaluate on it).
+    let path = |split: &str| args.out.join(format!("{name}-{split}.mcap"));
+    let partial = |split: &str| args.out.join(format!(".{name}-{split}.mcap.partial"));
+    let mut written = Vec::new();
     for (split, windows) in [("train", train), ("test", test)] {
         if windows.is_empty() {
             continue;
@@ -170,13 +173,20 @@ pub fn run(args: Args) -> Result<()> {
             config: config.clone(),
             extra: Default::default(),
         };
-        let path = args.out.join(format!("{name}-{split}.mcap"));
-        ds.write(&path, &meta)?;
+        ds.write(partial(split), &meta)?;
+        written.push((split, ds.len(), ds.flight_ids().len()));
+    }
+    for &(split, windows, flights) in &written {
+        std::fs::rename(partial(split), path(split))
+            .with_context(|| format!("cannot write {}", path(split).display()))?;
+        println!("wrote {}: {windows} {split} windows in {flights} flights", path(split).display());
+    }
+    if !written.iter().any(|w| w.0 == "test") && path("test").exists() {
+        std::fs::remove_file(path("test"))
+            .with_context(|| format!("cannot remove the earlier test split {}", path("test").display()))?;
         println!(
-            "wrote {}: {} {split} windows in {} flights",
-            path.display(),
-            ds.len(),
-            ds.flight_ids().len()
+            "removed {}: a test split of an earlier import (this one has none; --test-flights K makes one)",
+            path("test").display()
         );
     }
     Ok(())

@@ -87,6 +87,22 @@ fn csv_log_round_trips_through_import_data() {
             assert_eq!(a.zeta[k], b.zeta[k]);
         }
     }
+    // Imported again without a test split: the earlier import's test split is gone, not left
+    // beside the new training split for `train` to evaluate on.
+    let output = Command::new(env!("CARGO_BIN_EXE_hamnav"))
+        .args(["import-data", "--input"])
+        .arg(&csv)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    assert!(stdout.contains("removed") && stdout.contains("flights-test.mcap"), "{stdout}");
+    assert!(!out.join("flights-test.mcap").exists());
+    assert_eq!(Dataset::read(out.join("flights-train.mcap")).unwrap().len(), 18);
+    let leftovers: Vec<_> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(leftovers.len(), 1, "{leftovers:?}");
 }
 
 #[test]
@@ -108,6 +124,13 @@ fn bad_inputs_and_options_fail_with_the_file_named() {
     );
     let e = run(&["--input", csv.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--test-flights", "3"]);
     assert!(e.contains("--test-flights 3: the input has only 3 flights"), "{e}");
+    // Tolerances past their sane bounds are refused, naming the option, value and range.
+    for (option, value) in
+        [("--rotation-tolerance", "0.5"), ("--control-tolerance", "NaN"), ("--control-tolerance", "2")]
+    {
+        let e = run(&["--input", csv.to_str().unwrap(), "--out", dir.to_str().unwrap(), option, value]);
+        assert!(e.contains(&format!("{option} = ")) && e.contains("must be finite and in ["), "{e}");
+    }
     let e = run(&["--input", dir.join("none.csv").to_str().unwrap()]);
     assert!(e.contains("none.csv: cannot read"), "{e}");
 }

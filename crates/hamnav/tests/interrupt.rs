@@ -1,6 +1,6 @@
 //! Ctrl-C (SIGINT) in the long-running commands: `generate-data`, `train` during its final
-//! evaluation, `bench train` and `experiment learned-control` stop promptly with status 130
-//! and a message saying so, and leave no half-written output behind.
+//! evaluation, `bench train`, `experiment learned-control` and `eval` stop promptly with status
+//! 130 and a message saying so, and leave no half-written output behind.
 
 mod common;
 
@@ -191,5 +191,51 @@ fn experiment_learned_control_stops_on_ctrl_c_and_writes_no_report() {
     assert!(took < PROMPT, "answered after {took:?}");
     assert!(!report.exists());
     assert!(files_in(&dir).iter().all(|n| !n.contains("tmp")), "{:?}", files_in(&dir));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn eval_stops_on_ctrl_c_keeping_the_rows_flown() {
+    let dir = common::temp_dir("int-eval");
+    let c = repo("configs").canonicalize().unwrap();
+    std::fs::write(
+        dir.join("base.toml"),
+        format!(
+            "name = \"base\"\nrobot = \"{}\"\ncontrol = \"{}\"\n[world]\nkind = \"forest\"\n[start]\n\
+             position_m = [4.0, 20.0, 1.5]\n[goal]\nposition_m = [76.0, 20.0, 1.5]\n[lidar]\nbeams = 8\n\
+             azimuths = 120\nelevation_min_rad = -0.35\nelevation_max_rad = 0.35\nrate_hz = 10.0\nrange_m = 15.0\n\
+             [map]\nvoxel_size_m = 0.2\ninflation_margin_m = 0.3\nmax_hit_range_m = 8.0\n",
+            c.join("hexarotor.urdf").display(),
+            c.join("control.toml").display()
+        ),
+    )
+    .unwrap();
+    // Far more flights than the test waits for.
+    std::fs::write(
+        dir.join("eval.toml"),
+        "seed = 7\nworlds = 5000\nmethods = [\"direct-true\"]\n[[family]]\nname = \"forest\"\nkind = \"forest\"\n\
+         scenario = \"base.toml\"\nsize_m = [12.0, 6.0]\ndensity_per_m2 = 0.08\nmin_gap_m = 1.5\ntimeout_s = 60.0\n",
+    )
+    .unwrap();
+    let out = dir.join("eval");
+    let child = spawn(&[
+        "eval".as_ref(),
+        "--config".as_ref(),
+        dir.join("eval.toml").as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--quiet".as_ref(),
+    ]);
+    let partial = out.join("eval.partial.csv");
+    let rows = || std::fs::read_to_string(&partial).map_or(0, |t| t.lines().count());
+    let (code, stderr, took) = interrupt(child, Duration::from_millis(200), || rows() >= 2);
+    assert_eq!(code, Some(130), "{stderr}");
+    assert!(
+        stderr.contains("interrupted") && stderr.contains("run the same command again to resume"),
+        "{stderr}"
+    );
+    assert!(took < PROMPT, "answered after {took:?}");
+    assert!(rows() >= 2, "the flown rows are kept");
+    assert!(!out.join("eval.csv").exists() && !out.join("eval.md").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }

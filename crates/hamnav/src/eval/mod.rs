@@ -312,8 +312,13 @@ pub fn run(args: Args) -> Result<()> {
     let shard = args.shard.as_deref().map(parse_shard).transpose()?;
     let stop = crate::cli::stop_flag();
     let outcome =
-        evaluate(&config, &out, shard, args.threads, args.timing, stop, !args.quiet, &args.checkpoint)?;
-    println!("{outcome}");
+        evaluate(&config, &out, shard, args.threads, args.timing, stop, !args.quiet, &args.checkpoint);
+    match outcome {
+        Ok(outcome) => println!("{outcome}"),
+        // Ctrl-C: the rows flown so far are kept; exit as an interrupted command does.
+        Err(e) if stop.load(Ordering::SeqCst) => crate::cli::exit_interrupted(format!("eval: {e:#}")),
+        Err(e) => return Err(e),
+    }
     Ok(())
 }
 
@@ -427,9 +432,11 @@ pub fn evaluate(
         .build()
         .context("cannot start the flight threads")?;
     let failures: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    // A flight that cannot run stops the others (the Ctrl-C flag stays Ctrl-C's).
+    let abort = AtomicBool::new(false);
     pool.install(|| {
         todo.par_iter().for_each(|f| {
-            if stop.load(Ordering::Relaxed) {
+            if stop.load(Ordering::Relaxed) || abort.load(Ordering::Relaxed) {
                 return;
             }
             match fly(config, f, &models, timing) {
@@ -442,7 +449,7 @@ pub fn evaluate(
                             .lock()
                             .unwrap_or_else(|e| e.into_inner())
                             .push(format!("{}: {e}", partial.display()));
-                        stop.store(true, Ordering::Relaxed);
+                        abort.store(true, Ordering::Relaxed);
                     }
                     bar.set_message(format!("{} {} {}", row.family, f.row.name(), row.status));
                     guard.1.push(row);
@@ -454,7 +461,7 @@ pub fn evaluate(
                         f.world,
                         f.row.name()
                     ));
-                    stop.store(true, Ordering::Relaxed);
+                    abort.store(true, Ordering::Relaxed);
                 }
             }
             bar.inc(1);
