@@ -15,7 +15,7 @@ pub use robot::{Hexarotor, RobotError, Rotor};
 pub use simulator::{STATE_ROTATION_TOLERANCE, SimError, Simulator, SimulatorConfig};
 pub use world::{
     Bounds, ClearZone, ClutteredConfig, CustomWorldConfig, ForestConfig, MeshConfig, MeshObstacle, Primitive,
-    TriangleMesh, World, WorldConfig, WorldError, read_mesh_file, rotation_from_rpy,
+    Shortfall, TriangleMesh, World, WorldConfig, WorldError, read_mesh_file, rotation_from_rpy,
 };
 #[doc(hidden)]
 pub use world::{brute_force_cast_ray, brute_force_distance};

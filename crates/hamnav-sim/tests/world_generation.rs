@@ -321,3 +321,24 @@ fn bad_procedural_parameters_are_rejected_with_the_field() {
     let bad = ClutteredConfig { high_only_walls: 4, ..ClutteredConfig::default() };
     assert!(World::cluttered(&bad).expect_err("too many").to_string().contains("high_only_walls"));
 }
+
+#[test]
+fn a_generator_that_cannot_place_what_was_asked_says_what_it_built() {
+    // As asked: no shortfall.
+    assert!(World::forest(&ForestConfig::default()).unwrap().shortfalls().is_empty());
+    assert!(World::cluttered(&ClutteredConfig::default()).unwrap().shortfalls().is_empty());
+    // 0.3 trees/m^2 with 1.5 m gaps cannot be placed: the forest says how many trees it holds.
+    let dense = ForestConfig { density_per_m2: 0.3, ..ForestConfig::default() };
+    let world = World::forest(&dense).unwrap();
+    let asked = (dense.density_per_m2 * dense.size_m.x * dense.size_m.y).round() as usize;
+    let [short] = world.shortfalls() else { panic!("{:?}", world.shortfalls()) };
+    assert_eq!((short.what.as_str(), short.asked), ("trees", asked));
+    assert_eq!(short.built, trees(&world).len());
+    assert!(short.built < asked, "{short}");
+    assert!(short.to_string().starts_with(&format!("{} of the {asked} trees", short.built)));
+    // Boxes wider than the room is deep do not fit: none is placed, and the room says so.
+    let wide = ClutteredConfig { box_size_m: [25.0, 26.0], ..ClutteredConfig::default() };
+    let world = World::cluttered(&wide).unwrap();
+    let short = world.shortfalls().iter().find(|s| s.what == "boxes").expect("boxes short");
+    assert_eq!((short.asked, short.built), (wide.boxes, 0), "{short}");
+}

@@ -340,6 +340,11 @@ pub fn run(args: Args) -> Result<()> {
         }
     };
     println!("{}", describe(&result, &out));
+    for short in &result.summary.world_shortfalls {
+        eprintln!(
+            "navigate: warning: the world generator placed {short} (recorded in summary.json's world_shortfalls)"
+        );
+    }
     if result.summary.status == NavigationStatus::Interrupted {
         eprintln!("navigate: {}", result.summary.message);
         std::process::exit(130);

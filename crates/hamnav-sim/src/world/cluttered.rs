@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::primitive::Primitive;
-use super::{Bounds, ClearZone, WorldError, check_positive, check_range, invalid};
+use super::{Bounds, ClearZone, Shortfall, WorldError, check_positive, check_range, invalid};
 
 /// The cluttered world's parameters (the defaults are `configs/worlds/cluttered.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -210,7 +210,7 @@ fn overlaps(a: &Region, b: &Region) -> bool {
 }
 
 /// Generates the world's primitives and bounds.
-pub(crate) fn generate(c: &ClutteredConfig) -> Result<(Vec<Primitive>, Bounds), WorldError> {
+pub(crate) fn generate(c: &ClutteredConfig) -> Result<(Vec<Primitive>, Bounds, Vec<Shortfall>), WorldError> {
     c.check()?;
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
     let (lx, ly, h) = (c.size_m.x, c.size_m.y, c.size_m.z);
@@ -292,11 +292,13 @@ pub(crate) fn generate(c: &ClutteredConfig) -> Result<(Vec<Primitive>, Bounds), 
                 continue;
             }
             out.push(p);
-            return;
+            return true;
         }
+        false
     };
+    let mut placed = [0usize; 3];
     for _ in 0..c.boxes {
-        place(&mut rng, &|rng, x, y| {
+        placed[0] += usize::from(place(&mut rng, &|rng, x, y| {
             let size = Vector3::new(
                 uniform(rng, c.box_size_m),
                 uniform(rng, c.box_size_m),
@@ -308,18 +310,18 @@ pub(crate) fn generate(c: &ClutteredConfig) -> Result<(Vec<Primitive>, Bounds), 
                 rpy_rad: Vector3::new(0.0, 0.0, yaw),
                 size_m: size,
             }
-        });
+        }));
     }
     for _ in 0..c.pillars {
-        place(&mut rng, &|rng, x, y| Primitive::Cylinder {
+        placed[1] += usize::from(place(&mut rng, &|rng, x, y| Primitive::Cylinder {
             position_m: Point3::new(x, y, h * 0.5),
             rpy_rad: Vector3::zeros(),
             radius_m: uniform(rng, c.pillar_radius_m),
             length_m: h,
-        });
+        }));
     }
     for _ in 0..c.overhangs {
-        place(&mut rng, &|rng, x, y| {
+        placed[2] += usize::from(place(&mut rng, &|rng, x, y| {
             let thickness = uniform(rng, c.overhang_thickness_m);
             let bottom = uniform(rng, c.overhang_height_m);
             let size =
@@ -330,9 +332,15 @@ pub(crate) fn generate(c: &ClutteredConfig) -> Result<(Vec<Primitive>, Bounds), 
                 rpy_rad: Vector3::new(0.0, 0.0, yaw),
                 size_m: size,
             }
-        });
+        }));
     }
     let top = if c.ceiling { h + t } else { h };
     let bounds = Bounds { min_m: Point3::new(-t, -t, 0.0), max_m: Point3::new(lx + t, ly + t, top) };
-    Ok((out, bounds))
+    let shortfalls = [("boxes", c.boxes), ("pillars", c.pillars), ("overhangs", c.overhangs)]
+        .into_iter()
+        .zip(placed)
+        .filter(|((_, asked), built)| built < asked)
+        .map(|((what, asked), built)| Shortfall { what: what.into(), asked, built })
+        .collect();
+    Ok((out, bounds, shortfalls))
 }

@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::primitive::Primitive;
-use super::{Bounds, ClearZone, WorldError, check_positive, check_range, invalid};
+use super::{Bounds, ClearZone, Shortfall, WorldError, check_positive, check_range, invalid};
 
 /// The procedural forest's parameters (the defaults are `configs/worlds/forest.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -161,7 +161,7 @@ impl Trunk {
 }
 
 /// Generates the forest's primitives and bounds.
-pub(crate) fn generate(c: &ForestConfig) -> Result<(Vec<Primitive>, Bounds), WorldError> {
+pub(crate) fn generate(c: &ForestConfig) -> Result<(Vec<Primitive>, Bounds, Vec<Shortfall>), WorldError> {
     c.check()?;
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
     // At most MAX_TREES (checked).
@@ -253,5 +253,10 @@ pub(crate) fn generate(c: &ForestConfig) -> Result<(Vec<Primitive>, Bounds), Wor
     lo.z = c.ground_z_m;
     // Room to fly over the tallest crown.
     hi.z += 1.0;
-    Ok((primitives, Bounds { min_m: lo.into(), max_m: hi.into() }))
+    let shortfalls = if trunks.len() < target {
+        vec![Shortfall { what: "trees".into(), asked: target, built: trunks.len() }]
+    } else {
+        Vec::new()
+    };
+    Ok((primitives, Bounds { min_m: lo.into(), max_m: hi.into() }, shortfalls))
 }

@@ -257,6 +257,26 @@ pub struct World {
     /// parry BVH finds the nearest triangle and tells inside from outside).
     distance_bvh: Bvh,
     bounds: Bounds,
+    /// What a generator was asked to place and could not (empty when it built everything).
+    shortfalls: Vec<Shortfall>,
+}
+
+/// A world generator's count of one kind of obstacle it placed against what its config asked
+/// for (trees at a density their gaps cannot reach, boxes that do not fit the room).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Shortfall {
+    /// What was asked for: `trees`, `boxes`, `pillars`, `overhangs`.
+    pub what: String,
+    /// How many the config asked for.
+    pub asked: usize,
+    /// How many were placed.
+    pub built: usize,
+}
+
+impl std::fmt::Display for Shortfall {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} of the {} {} asked for", self.built, self.asked, self.what)
+    }
 }
 
 impl std::fmt::Debug for World {
@@ -349,6 +369,7 @@ impl World {
             pieces,
             distance_bvh,
             bounds,
+            shortfalls: Vec::new(),
         })
     }
 
@@ -394,18 +415,27 @@ impl World {
 
     /// A seeded procedural forest (see [`ForestConfig`]).
     pub fn forest(config: &ForestConfig) -> Result<World, WorldError> {
-        let (primitives, bounds) = forest::generate(config)?;
+        let (primitives, bounds, shortfalls) = forest::generate(config)?;
         let mut world = World::new(Some(config.ground_z_m), primitives, Vec::new(), Some(bounds))?;
         world.description = format!("forest (seed {}): {}", config.seed, world.description);
+        world.shortfalls = shortfalls;
         Ok(world)
     }
 
     /// A seeded procedural cluttered indoor world (see [`ClutteredConfig`]).
     pub fn cluttered(config: &ClutteredConfig) -> Result<World, WorldError> {
-        let (primitives, bounds) = cluttered::generate(config)?;
+        let (primitives, bounds, shortfalls) = cluttered::generate(config)?;
         let mut world = World::new(Some(0.0), primitives, Vec::new(), Some(bounds))?;
         world.description = format!("cluttered (seed {}): {}", config.seed, world.description);
+        world.shortfalls = shortfalls;
         Ok(world)
+    }
+
+    /// What the generator that made this world was asked to place and could not: one entry
+    /// per kind of obstacle it placed fewer of (empty for a world built as asked, and for
+    /// worlds from files).
+    pub fn shortfalls(&self) -> &[Shortfall] {
+        &self.shortfalls
     }
 
     /// A short human-readable description (kind, seed, obstacle counts).

@@ -385,7 +385,11 @@ pub fn world_scenario(config: &EvalConfig, family: &Family, index: usize) -> Res
 
 /// Builds a world of a family (to check it before the first flight): the world, and what its
 /// generator built against what was asked.
-pub fn check_world(scenario: &ScenarioConfig, family: &Family, index: usize) -> Result<()> {
+pub fn check_world(
+    scenario: &ScenarioConfig,
+    family: &Family,
+    index: usize,
+) -> Result<Vec<hamnav_sim::Shortfall>> {
     let (robot, _, world) = crate::navigate::load_scenario_assets(scenario)
         .with_context(|| format!("family {:?} world {index}", family.name))?;
     let r = robot.collision_radius_m();
@@ -401,5 +405,5 @@ pub fn check_world(scenario: &ScenarioConfig, family: &Family, index: usize) -> 
             );
         }
     }
-    Ok(())
+    Ok(world.shortfalls().to_vec())
 }

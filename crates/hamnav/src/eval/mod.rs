@@ -345,8 +345,22 @@ pub fn evaluate(
     };
     // Every world is built before the first flight, so a bad family fails now.
     for family in &config.families {
+        // Per kind of obstacle: worlds short of it, asked in all, built in all.
+        let mut short: BTreeMap<String, (usize, usize, usize)> = BTreeMap::new();
         for w in 0..config.worlds_of(family) {
-            check_world(&world_scenario(config, family, w)?, family, w)?;
+            for s in check_world(&world_scenario(config, family, w)?, family, w)? {
+                let e = short.entry(s.what.clone()).or_default();
+                *e = (e.0 + 1, e.1 + s.asked, e.2 + s.built);
+            }
+        }
+        for (what, (worlds, asked, built)) in short {
+            eprintln!(
+                "eval: warning: {}: {worlds} of {} worlds hold fewer {what} than asked ({built} placed of {asked} \
+                 asked over them); `--print-scenario {}/INDEX` and `navigate` show one",
+                family.name,
+                config.worlds_of(family),
+                family.name
+            );
         }
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;

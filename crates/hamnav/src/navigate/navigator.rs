@@ -646,6 +646,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             plans: planning.runs,
             plan_failures: planning.failures,
             reference_status_steps,
+            world_shortfalls: self.world.shortfalls().to_vec(),
             map_bounds_source: self.bounds_source,
             map_bounds_m: [self.bounds.min_m.into(), self.bounds.max_m.into()],
             final_governor_m: [g.x, g.y, g.z],

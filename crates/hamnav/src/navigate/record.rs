@@ -340,6 +340,9 @@ pub struct Summary {
     pub filtered_steps: u64,
     /// The largest `|u - u_nom|` of those changes.
     pub max_input_correction: f64,
+    /// What the world generator was asked to place and could not (empty when the world was
+    /// built as asked; see [`hamnav_sim::World::shortfalls`]).
+    pub world_shortfalls: Vec<hamnav_sim::Shortfall>,
     /// Where the map bounds came from.
     pub map_bounds_source: BoundsSource,
     /// The map and planning bounds, m.

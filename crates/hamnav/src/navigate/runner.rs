@@ -113,6 +113,7 @@ fn empty_result(
             plans: 0,
             plan_failures: 0,
             reference_status_steps: Default::default(),
+            world_shortfalls: Vec::new(),
             map_bounds_source: bounds_source,
             map_bounds_m: [bounds.min_m.into(), bounds.max_m.into()],
             final_governor_m: [config.start_m().x, config.start_m().y, config.start_m().z],
@@ -187,7 +188,7 @@ pub fn run_scenario<M: HamiltonianModel>(
                 start.x, start.y, start.z
             )
         };
-        return Ok(empty_result(
+        let mut res = empty_result(
             config,
             options,
             NavigationStatus::UnsafeStart,
@@ -195,7 +196,9 @@ pub fn run_scenario<M: HamiltonianModel>(
             r,
             (bounds, bounds_source),
             d0,
-        ));
+        );
+        res.summary.world_shortfalls = world.shortfalls().to_vec();
+        return Ok(res);
     }
 
     // The plant.
@@ -280,6 +283,7 @@ pub fn run_scenario<M: HamiltonianModel>(
         let mut res = empty_result(config, options, status, message, r, (bounds, bounds_source), d0);
         res.summary.min_delta_e = min_delta_e;
         res.summary.scans = 1;
+        res.summary.world_shortfalls = world.shortfalls().to_vec();
         return Ok(res);
     }
 
