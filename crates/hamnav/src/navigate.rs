@@ -205,13 +205,24 @@ pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
     let options = RunOptions { mcap_path: (!no_log).then(|| out.join("navigation.mcap")), ..options };
     let mut result = run_scenario(config, model, &options)?;
     let t = std::time::Instant::now();
+    // The plots and the trace are optional: one that cannot be written is named in the summary
+    // and on stderr, and loses none of the others.
+    let mut errors = Vec::new();
     if !no_log {
         let (_, _, world) = load_scenario_assets(config)?;
-        write_plots(out, &world, &result, &config.start_m(), &config.goal_m())?;
+        if let Err(e) = write_plots(out, &world, &result, &config.start_m(), &config.goal_m()) {
+            errors.push(format!("plots: {e:#}"));
+        }
     }
-    if let Some(trace) = std::env::var_os("HAMNAV_NAVIGATE_TRACE") {
-        write_trace(Path::new(&trace), &result)?;
+    if let Some(trace) = std::env::var_os("HAMNAV_NAVIGATE_TRACE")
+        && let Err(e) = write_trace(Path::new(&trace), &result)
+    {
+        errors.push(format!("trace {}: {e:#}", Path::new(&trace).display()));
     }
+    for e in &errors {
+        eprintln!("navigate: warning: could not write {e}");
+    }
+    result.summary.output_errors = errors;
     result.summary.outputs_s = t.elapsed().as_secs_f64();
     write_summary(out, &result)?;
     Ok(result)

@@ -353,13 +353,15 @@ fn training_section(s: &mut String, args: &Args, plots: &Path) -> Result<()> {
                 );
             }
             (None, Some(&(it, train, _))) => {
+                // The log's last record is the loss before update `it + 1`: `it + 1` are done.
                 let _ = writeln!(
                     s,
-                    "| {} (`{}`) | `{}` | {it} so far (not finished; `--resume` continues it) | - | {train:.3e} | - | see \
+                    "| {} (`{}`) | `{}` | {} so far (not finished; `--resume` continues it) | - | {train:.3e} | - | see \
                      below | see below | see below | see below |",
                     r.name,
                     r.dir.display(),
-                    r.command
+                    r.command,
+                    it + 1.0
                 );
             }
             (None, None) => {

@@ -228,6 +228,18 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
     // The MCAP log reads back: its summary section, every topic Foxglove shows with its
     // schema, message counts that match the run, and JSON payloads.
     check_mcap(&out.join("navigation.mcap"), s);
+    assert!(s.output_errors.is_empty(), "{:?}", s.output_errors);
+    // A plot that cannot be written (here its file name is taken by a folder) loses none of
+    // the others, and the error names it.
+    let blocked = dir.join("blocked");
+    std::fs::create_dir_all(blocked.join("top_view.png")).unwrap();
+    let (_, _, world) = hamnav::navigate::load_scenario_assets(&config).unwrap();
+    let err = hamnav::navigate::write_plots(&blocked, &world, &res, &config.start_m(), &config.goal_m())
+        .unwrap_err();
+    assert!(format!("{err:#}").contains("top_view"), "{err:#}");
+    for stem in ["side_view", "safety", "heading"] {
+        assert!(blocked.join(format!("{stem}.png")).is_file(), "{stem}");
+    }
     // A second run into the same folder without the log replaces every output of the first:
     // no log or plot of the first run is left beside the new summary.
     let again = run_and_write(&config, truth(), options("true"), &out, true).unwrap();

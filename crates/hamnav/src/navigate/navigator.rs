@@ -669,6 +669,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             logging: self.logging,
             stage_seconds: times,
             outputs_s: 0.0,
+            output_errors: Vec::new(),
         };
         Ok(NavigationResult {
             summary,

@@ -220,6 +220,7 @@ pub fn write_plots(
     goal: &Point3<f64>,
 ) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
+    let mut failed = Vec::new();
     let b = result.bounds;
     let traj: Vec<Point3<f64>> = result.samples.iter().map(|s| s.position_m).collect();
     let last_path: Vec<Point3<f64>> = result.plans.last().map(|(_, p)| p.clone()).unwrap_or_default();
@@ -271,8 +272,7 @@ pub fn write_plots(
     let mut fig = Figure::new(vec![top], 1);
     fig.panel_size = (width_px, top_h);
     let stem = dir.join("top_view");
-    fig.save(&stem)?;
-    written.push(stem);
+    save(fig, stem, &mut written, &mut failed);
 
     // Side view: along-track distance against height, with the obstacles under and over the
     // trajectory.
@@ -305,8 +305,7 @@ pub fn write_plots(
     let side_h = (((width_px as f64) * (size.z / s_max)).clamp(200.0, 700.0)) as u32 + 80;
     fig.panel_size = (width_px, side_h);
     let stem = dir.join("side_view");
-    fig.save(&stem)?;
-    written.push(stem);
+    save(fig, stem, &mut written, &mut failed);
 
     // Delta E with 2 H_d / k_p, and d(p, O), over time (Figs. 3 and 4, right / bottom).
     let t =
@@ -343,8 +342,7 @@ pub fn write_plots(
         ..Default::default()
     };
     let stem = dir.join("safety");
-    Figure::new(vec![margins, distance, speed], 1).save(&stem)?;
-    written.push(stem);
+    save(Figure::new(vec![margins, distance, speed], 1), stem, &mut written, &mut failed);
 
     // Heading along the path: the robot's x axis, every ~ 1/40 of the trajectory.
     let mut heading =
@@ -376,7 +374,20 @@ pub fn write_plots(
     let mut fig = Figure::new(vec![panel], 1);
     fig.panel_size = (width_px, top_h);
     let stem = dir.join("heading");
-    fig.save(&stem)?;
-    written.push(stem);
-    Ok(written)
+    save(fig, stem, &mut written, &mut failed);
+    if failed.is_empty() {
+        Ok(written)
+    } else {
+        // Each plot was tried: the ones drawn are kept, the error names every one that failed.
+        anyhow::bail!("{}", failed.join("; "))
+    }
+}
+
+/// Saves one figure, recording its stem or why it failed (a failed plot must not stop the
+/// others).
+fn save(figure: Figure, stem: PathBuf, written: &mut Vec<PathBuf>, failed: &mut Vec<String>) {
+    match figure.save(&stem) {
+        Ok(_) => written.push(stem),
+        Err(e) => failed.push(format!("{}: {e:#}", stem.display())),
+    }
 }

@@ -378,6 +378,10 @@ pub struct Summary {
     pub stage_seconds: StageTimes,
     /// Wall time of writing the plots and summary after the loop, s.
     pub outputs_s: f64,
+    /// Optional outputs (plots, the trace) that could not be written, with why; the run and
+    /// its other outputs are complete without them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub output_errors: Vec<String>,
 }
 
 /// Everything a run produced.

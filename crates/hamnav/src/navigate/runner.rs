@@ -136,6 +136,7 @@ fn empty_result(
             logging: false,
             stage_seconds: StageTimes::default(),
             outputs_s: 0.0,
+            output_errors: Vec::new(),
         },
         samples: Vec::new(),
         plans: Vec::new(),
