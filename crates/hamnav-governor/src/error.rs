@@ -41,6 +41,18 @@ pub enum GovernorError {
         /// What the range is.
         reason: &'static str,
     },
+    /// A parameter that would make a structure too big for memory or time.
+    #[error("`{field}` = {value} makes {size}: at most {limit}")]
+    TooLarge {
+        /// The parameter's name.
+        field: &'static str,
+        /// The value it had.
+        value: f64,
+        /// What it makes, e.g. `an inflation kernel of 2.1e9 voxels (radius 0.45 m / 0.0003 m)`.
+        size: String,
+        /// The limit, e.g. `1e6 voxels`.
+        limit: String,
+    },
     /// A planning goal (or start) outside the map's configured bounds.
     #[error("`{field}` = ({x}, {y}, {z}) lies outside the map bounds {bounds}")]
     OutsideBounds {

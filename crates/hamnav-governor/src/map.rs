@@ -200,6 +200,46 @@ impl MapConfig {
             }
         }
         self.sensor.validate()?;
+        // What the voxel size makes of the other lengths, checked before anything is built:
+        // the inflation kernel (every occupied voxel marks it), the DDA walk of one ray, and
+        // the voxel keys (i32) across the bounds.
+        let s = self.voxel_size_m;
+        let n = self.inflation_radius_m() / s;
+        let kernel = 4.0 / 3.0 * std::f64::consts::PI * (n + 1.0).powi(3);
+        if n > MAX_INFLATION_VOXELS {
+            return Err(GovernorError::TooLarge {
+                field: "voxel_size_m",
+                value: s,
+                size: format!(
+                    "an inflation kernel of about {kernel:.2e} voxels (radius {:.3} m = {n:.0} voxels)",
+                    self.inflation_radius_m()
+                ),
+                limit: format!("a radius of {MAX_INFLATION_VOXELS} voxels"),
+            });
+        }
+        let ray = self.max_range_m.max(self.no_return_clear_range_m).max(self.clear_range_m) / s;
+        if ray > MAX_RAY_VOXELS {
+            return Err(GovernorError::TooLarge {
+                field: "voxel_size_m",
+                value: s,
+                size: format!("rays of {ray:.2e} voxels (range {:.1} m)", self.max_range_m),
+                limit: format!("{MAX_RAY_VOXELS:.0e} voxels per ray"),
+            });
+        }
+        if let Some(b) = &self.bounds {
+            let cells = (0..3).map(|k| (b.max_m[k] - b.min_m[k]) / s).fold(0.0, f64::max);
+            let reach = (0..3).map(|k| b.max_m[k].abs().max(b.min_m[k].abs()) / s).fold(0.0, f64::max);
+            if reach > MAX_KEY_VOXELS {
+                return Err(GovernorError::TooLarge {
+                    field: "voxel_size_m",
+                    value: s,
+                    size: format!(
+                        "map bounds {cells:.2e} voxels across, reaching {reach:.2e} voxels from the origin"
+                    ),
+                    limit: format!("{MAX_KEY_VOXELS:.0e} voxels from the origin"),
+                });
+            }
+        }
         Ok(())
     }
 
@@ -208,6 +248,13 @@ impl MapConfig {
         self.robot_radius_m + self.inflation_margin_m
     }
 }
+
+/// The largest inflation radius, in voxels (a kernel of about 1.1 million voxels).
+const MAX_INFLATION_VOXELS: f64 = 64.0;
+/// The most voxels one ray may walk.
+const MAX_RAY_VOXELS: f64 = 1e5;
+/// The farthest a map voxel may lie from the origin, in voxels (well inside the i32 keys).
+const MAX_KEY_VOXELS: f64 = 1e8;
 
 /// Counts from one [`OccupancyMap::insert_scan`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]

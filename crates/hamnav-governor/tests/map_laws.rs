@@ -323,6 +323,26 @@ fn bad_map_parameters_are_errors_naming_the_field() {
         let e = OccupancyMap::new(cfg).unwrap_err();
         assert!(e.to_string().contains(field), "{e}");
     }
+    // Sizes the voxel makes of the other lengths are refused before anything is allocated,
+    // with what they would make and the limit.
+    for (cfg, made) in [
+        (MapConfig { voxel_size_m: 1e-4, ..Default::default() }, "an inflation kernel of about"),
+        (
+            MapConfig { voxel_size_m: 0.05, inflation_margin_m: 100.0, ..Default::default() },
+            "an inflation kernel",
+        ),
+        (MapConfig { max_range_m: 1e5, ..Default::default() }, "rays of"),
+        (
+            MapConfig {
+                bounds: Some(Aabb::new(Point3::new(0.0, 0.0, 0.0), Point3::new(1e9, 1.0, 1.0))),
+                ..Default::default()
+            },
+            "map bounds",
+        ),
+    ] {
+        let e = OccupancyMap::new(cfg).unwrap_err().to_string();
+        assert!(e.contains("`voxel_size_m` = ") && e.contains(made) && e.contains("at most"), "{e}");
+    }
     let mut map = OccupancyMap::new(MapConfig::default()).unwrap();
     let e = map.insert_scan(&Point3::new(f64::NAN, 0.0, 0.0), &[], &[]).unwrap_err();
     assert!(e.to_string().contains("origin.x"), "{e}");
