@@ -25,6 +25,9 @@ use serde::{Deserialize, Serialize};
 /// The default configuration file, looked up in the working directory and its parents.
 pub const DEFAULT_CONFIG: &str = "configs/generate-data.toml";
 
+/// The most windows one generation may hold (both splits).
+const MAX_WINDOWS: f64 = 1e7;
+
 /// Options of this command.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -135,6 +138,18 @@ impl GenerateConfig {
         }
         if self.test_windows_per_flight == 0 {
             bail!("test_windows_per_flight = 0: must be at least 1");
+        }
+        // Every window is kept in memory until both splits are written.
+        let windows = f64::from(self.flights)
+            * (f64::from(self.train_windows_per_flight) + f64::from(self.test_windows_per_flight));
+        if windows > MAX_WINDOWS {
+            bail!(
+                "flights x (train_windows_per_flight + test_windows_per_flight) = {} x ({} + {}) = {windows:.3e} \
+                 windows: at most {MAX_WINDOWS:.0e}",
+                self.flights,
+                self.train_windows_per_flight,
+                self.test_windows_per_flight
+            );
         }
         self.schedule()?;
         let half = |field: &str, v: &[f64; 3]| -> Result<()> {

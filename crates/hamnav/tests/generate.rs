@@ -112,6 +112,7 @@ fn bad_configurations_are_named() {
     let cases = [
         ("sample_rate_hz = 120.0", "sample_rate_hz = 100.0", "whole multiple"),
         ("flights = 18", "flights = 0", "flights = 0"),
+        ("flights = 18", "flights = 300000", "= 1.440e7 windows: at most 1e7"),
         ("max_angle_deg = 30.0", "max_angle_deg = 400.0", "initial.max_angle_deg = 400"),
         (
             "position_half_extent_m = [0.5, 0.5, 0.5]",

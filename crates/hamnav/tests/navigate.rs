@@ -392,6 +392,9 @@ fn bad_config_values_name_the_file_field_and_value() {
         ("beams = 8", "beams = 0", "beams", "0"),
         ("[run]", "[governor]\nk_g = -2.0\n[run]", "k_g", "-2"),
         ("voxel_size_m = 0.2", "voxel_size_m = 0.0", "voxel_size_m", "0"),
+        ("voxel_size_m = 0.2", "voxel_size_m = 0.0001", "voxel_size_m", "an inflation kernel of about"),
+        ("timeout_s = 60.0", "timeout_s = 900000.0", "run.timeout_s", "control steps"),
+        ("control_hz = 120.0", "control_hz = 1e5", "rates.control_hz", "at most 10000"),
         ("position_m = [9.0, 0.0, 1.5]", "position_m = [9.0, 0.0, nan]", "goal.position_m", "NaN"),
         ("[run]", "[run]\nbogus = 1", "bogus", "unknown field"),
     ] {

@@ -304,6 +304,15 @@ fn whole_ratio(field: &str, fast: f64, slow: f64, slow_field: &str) -> Result<u6
     Ok(r as u64)
 }
 
+/// The fastest physics rate a scenario may ask for, Hz.
+const MAX_PHYSICS_HZ: f64 = 100_000.0;
+/// The fastest control rate, Hz.
+const MAX_CONTROL_HZ: f64 = 10_000.0;
+/// The longest run, simulated seconds.
+const MAX_TIMEOUT_S: f64 = 1e6;
+/// The most control steps a run may keep samples of (`timeout_s x control_hz`).
+const MAX_CONTROL_STEPS: f64 = 1e7;
+
 impl ScenarioConfig {
     /// Parses a scenario; `file` names it in errors and its folder resolves relative paths.
     pub fn from_toml_str(text: &str, file: &Path) -> Result<Self> {
@@ -338,6 +347,14 @@ impl ScenarioConfig {
         positive("rates.physics_hz", self.rates.physics_hz)?;
         positive("rates.control_hz", self.rates.control_hz)?;
         positive("rates.planning_hz", self.rates.planning_hz)?;
+        for (field, v, max) in [
+            ("rates.physics_hz", self.rates.physics_hz, MAX_PHYSICS_HZ),
+            ("rates.control_hz", self.rates.control_hz, MAX_CONTROL_HZ),
+        ] {
+            if v > max {
+                bail!("`{field}` = {v}: at most {max}");
+            }
+        }
         self.lidar.validate().context("[lidar]")?;
         self.physics_steps_per_control()?;
         self.control_steps_per_scan()?;
@@ -379,6 +396,22 @@ impl ScenarioConfig {
         }
         self.map_config(0.0, None).validate().context("[map]")?;
         positive("run.timeout_s", self.run.timeout_s)?;
+        // Time and memory a run may take, checked before anything is built: every control step
+        // keeps a sample (the plots, the summary and the MCAP time series come from them).
+        if self.run.timeout_s > MAX_TIMEOUT_S {
+            bail!("`run.timeout_s` = {}: at most {MAX_TIMEOUT_S}", self.run.timeout_s);
+        }
+        let steps = self.run.timeout_s * self.rates.control_hz;
+        if steps > MAX_CONTROL_STEPS {
+            let bytes = steps * std::mem::size_of::<super::ControlSample>() as f64;
+            bail!(
+                "`run.timeout_s` x `rates.control_hz` = {} x {} = {steps:.3e} control steps ({:.1} GiB of samples): at \
+                 most {MAX_CONTROL_STEPS:.0e}",
+                self.run.timeout_s,
+                self.rates.control_hz,
+                bytes / (1u64 << 30) as f64
+            );
+        }
         positive("run.no_path_timeout_s", self.run.no_path_timeout_s)?;
         positive("logging.rate_hz", self.logging.rate_hz)?;
         if self.logging.lidar_every == 0 {
