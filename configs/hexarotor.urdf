@@ -9,8 +9,10 @@
     m = 0.027 kg and J = 1e-5 diag(2.4, 2.4, 3.2) kg m^2 about the centre of mass;
   - every link whose name contains "rotor" or "prop" is a rotor: its joint origin is the
     rotor centre and the z axis of its frame is the thrust direction;
-  - the collision radius is the largest distance from the centre of mass to a rotor centre
-    (the arm length, 0.04 m).
+  - a rotor's propeller radius is the radius of the cylinder in its link (0.0225 m here);
+  - the collision radius is the radius of the sphere about the centre of mass that bounds
+    every <collision> shape and every rotor disc: arm 0.04 m + propeller 0.0225 m = 0.0625 m,
+    set by the rotor discs (base_link's collision sphere, 0.04 m, lies inside it).
 
   Rotor i sits on an arm at yaw i * 60 deg, is tilted about its arm by +/-20 deg
   (alternating) and outward by 10 deg (rpy = (+/-20 deg, 10 deg, i * 60 deg)), so the six

@@ -11,7 +11,7 @@ mod world;
 pub use flight::{HoldSchedule, RecordedFlight, fly_holds};
 pub use lidar::{Lidar, LidarConfig, LidarError, Scan, SensorMount};
 pub use pid::{PidController, PidError, PidGains};
-pub use robot::{Hexarotor, RobotError, Rotor};
+pub use robot::{CollisionRadiusSource, Hexarotor, RobotError, Rotor};
 pub use simulator::{STATE_ROTATION_TOLERANCE, SimError, Simulator, SimulatorConfig};
 pub use world::{
     Bounds, ClearZone, ClutteredConfig, CustomWorldConfig, ForestConfig, MeshConfig, MeshObstacle, Primitive,

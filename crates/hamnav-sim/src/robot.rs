@@ -1,7 +1,7 @@
 //! The robot of section 3.2 read from a URDF file: the rigid body `M = diag(m I, J)` of the
-//! true model (eq. Ham_sys_pf_nlin with `B = I`), the arm length used as a collision radius,
-//! and the rotor geometry (for plotting and for the force/torque allocation of the
-//! fully-actuated hexarotor).
+//! true model (eq. Ham_sys_pf_nlin with `B = I`), the radius of the sphere that bounds the
+//! whole robot (the paper's point robot grown to the robot's true size), and the rotor geometry
+//! (for plotting and for the force/torque allocation of the fully-actuated hexarotor).
 //!
 //! Reading rules (documented in `configs/hexarotor.urdf`):
 //! - the root link (the one that is no joint's child) is the body; the mass and inertia of
@@ -10,7 +10,16 @@
 //!   zero position: propellers on `continuous` joints are still rigidly placed;
 //! - every link whose name contains `rotor` or `prop` (any case) is a rotor: its frame
 //!   origin is the rotor centre and its z axis the thrust direction;
-//! - the collision radius is the largest distance from the centre of mass to a rotor centre.
+//! - a rotor's propeller radius is the radius of a `<cylinder>` in the rotor link's visual or
+//!   collision geometry (the disc the propeller sweeps);
+//! - the collision radius is the radius of the sphere about the centre of mass that bounds
+//!   every link's `<collision>` geometry (spheres, boxes, cylinders and capsules, exactly) and
+//!   every rotor disc. A rotor disc of propeller radius `r_i` centred at `c_i` is bounded by
+//!   `|c_i| + r_i` (the sphere of radius `r_i` about the hub holds the disc whatever its tilt
+//!   or blade flapping; for the tilted discs of `configs/hexarotor.urdf` the furthest disc point
+//!   is 0.0623 m, the bound 0.0625 m). A rotor without a cylinder counts as its centre. Mesh
+//!   collision geometry is refused (it cannot be bounded without reading the mesh).
+//!   [`Hexarotor::collision_radius_source`] names the geometry that sets the radius.
 
 use std::path::{Path, PathBuf};
 
@@ -58,6 +67,19 @@ pub enum RobotError {
         /// What it must satisfy.
         reason: &'static str,
     },
+    /// A collision element is a mesh, which the bounding sphere cannot bound.
+    #[error(
+        "{file}: link `{link}` has a <mesh> collision geometry ({filename}); the collision radius needs \
+         primitive collision shapes (sphere, box, cylinder, capsule)"
+    )]
+    MeshCollision {
+        /// The file.
+        file: PathBuf,
+        /// The link.
+        link: String,
+        /// The mesh file named.
+        filename: String,
+    },
     /// No link is a rotor.
     #[error("{file}: no rotor links: a hexarotor needs links whose names contain `rotor` or `prop`")]
     NoRotors {
@@ -79,13 +101,37 @@ pub struct Rotor {
     pub radius_m: Option<f64>,
 }
 
+/// Which geometry sets the collision radius: the element of the robot whose bounding distance
+/// from the centre of mass is largest.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollisionRadiusSource {
+    /// The link the geometry belongs to.
+    pub link: String,
+    /// `"rotor disc"`, or the `<collision>` shape: `"sphere"`, `"box"`, `"cylinder"`,
+    /// `"capsule"`.
+    pub geometry: &'static str,
+    /// The bounding distance of that geometry from the centre of mass (the collision radius), m.
+    pub radius_m: f64,
+}
+
+impl std::fmt::Display for CollisionRadiusSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} of link `{}` ({:.4} m from the centre of mass)",
+            self.geometry, self.link, self.radius_m
+        )
+    }
+}
+
 /// A multirotor read from URDF: the true rigid-body model, its rotors and collision radius.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Hexarotor {
     name: String,
     body: RigidBody,
     rotors: Vec<Rotor>,
-    collision_radius_m: f64,
+    arm_length_m: f64,
+    collision: CollisionRadiusSource,
     com_in_root_m: Vector3<f64>,
 }
 
@@ -139,13 +185,18 @@ impl Hexarotor {
 
     /// The arm length: the largest distance from the centre of mass to a rotor centre (m).
     pub fn arm_length_m(&self) -> f64 {
-        self.collision_radius_m
+        self.arm_length_m
     }
 
-    /// The radius of the sphere about the centre of mass used for collision checks (m); the
-    /// arm length.
+    /// The radius of the sphere about the centre of mass used for collision checks (m): it
+    /// bounds every collision geometry and every rotor disc (see the module docs).
     pub fn collision_radius_m(&self) -> f64 {
-        self.collision_radius_m
+        self.collision.radius_m
+    }
+
+    /// The geometry that sets [`Self::collision_radius_m`].
+    pub fn collision_radius_source(&self) -> &CollisionRadiusSource {
+        &self.collision
     }
 
     /// The centre of mass in the root link's frame (m).
@@ -468,8 +519,8 @@ fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Hexarotor,
     if rotors.is_empty() {
         return Err(RobotError::NoRotors { file });
     }
-    let collision_radius_m = rotors.iter().map(|r| r.position_m.norm()).fold(0.0, f64::max);
-    if collision_radius_m <= 0.0 {
+    let arm_length_m = rotors.iter().map(|r| r.position_m.norm()).fold(0.0, f64::max);
+    if arm_length_m <= 0.0 {
         return Err(RobotError::InvalidValue {
             file,
             field: "rotor joint origins (arm length)".into(),
@@ -477,5 +528,98 @@ fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Hexarotor,
             reason: "at least one rotor must be away from the centre of mass",
         });
     }
-    Ok(Hexarotor { name: robot.name.clone(), body, rotors, collision_radius_m, com_in_root_m: com })
+    let collision = bounding_sphere(robot, &frames, &com, &rotors, &file)?;
+    Ok(Hexarotor { name: robot.name.clone(), body, rotors, arm_length_m, collision, com_in_root_m: com })
+}
+
+/// The furthest distance from the origin of a circle of radius `r` centred at `c` in the plane
+/// normal to the unit vector `a`: `sqrt((c.a)^2 + (|c - (c.a) a| + r)^2)`.
+fn circle_reach(c: &Vector3<f64>, a: &Vector3<f64>, r: f64) -> f64 {
+    let along = c.dot(a);
+    let across = (c - a * along).norm();
+    (along * along + (across + r).powi(2)).sqrt()
+}
+
+/// The collision radius and its source: the largest bounding distance from the centre of mass
+/// over every link's `<collision>` elements and every rotor disc (first found wins ties).
+fn bounding_sphere(
+    robot: &urdf_rs::Robot,
+    frames: &[Option<Frame>],
+    com: &Vector3<f64>,
+    rotors: &[Rotor],
+    file: &Path,
+) -> Result<CollisionRadiusSource, RobotError> {
+    let mut best = CollisionRadiusSource { link: String::new(), geometry: "rotor disc", radius_m: 0.0 };
+    let mut consider = |link: &str, geometry: &'static str, reach: f64| {
+        if reach > best.radius_m {
+            best = CollisionRadiusSource { link: link.to_string(), geometry, radius_m: reach };
+        }
+    };
+    for (i, link) in robot.links.iter().enumerate() {
+        let Some(frame) = frames[i] else { continue };
+        for (k, c) in link.collision.iter().enumerate() {
+            let field = |what: &str| format!("link `{}` <collision> {k} {what}", link.name);
+            let xyz = finite3(file, field("<origin xyz>"), &c.origin.xyz)?;
+            let rpy = finite3(file, field("<origin rpy>"), &c.origin.rpy)?;
+            let rot = frame.rotation * rpy_rotation(&[rpy.x, rpy.y, rpy.z]);
+            let centre = frame.translation + frame.rotation * xyz - com;
+            let axis = rot.column(2).into_owned();
+            let dims = |what: &str, v: &[f64]| {
+                if v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+                    Ok(())
+                } else {
+                    Err(RobotError::InvalidValue {
+                        file: file.to_path_buf(),
+                        field: field(what),
+                        value: format!("{v:?}"),
+                        reason: "must be finite and not negative",
+                    })
+                }
+            };
+            let (geometry, reach) = match &c.geometry {
+                urdf_rs::Geometry::Sphere { radius } => {
+                    dims("<sphere radius>", &[*radius])?;
+                    ("sphere", centre.norm() + radius)
+                }
+                urdf_rs::Geometry::Box { size } => {
+                    dims("<box size>", &size.0)?;
+                    let half = Vector3::new(size[0], size[1], size[2]) * 0.5;
+                    let mut reach: f64 = 0.0;
+                    for corner in 0..8 {
+                        let s = |bit: usize| if corner & (1 << bit) == 0 { -1.0 } else { 1.0 };
+                        let local = Vector3::new(s(0) * half.x, s(1) * half.y, s(2) * half.z);
+                        reach = reach.max((centre + rot * local).norm());
+                    }
+                    ("box", reach)
+                }
+                urdf_rs::Geometry::Cylinder { radius, length } => {
+                    dims("<cylinder radius length>", &[*radius, *length])?;
+                    let h = axis * (length * 0.5);
+                    let reach = circle_reach(&(centre + h), &axis, *radius).max(circle_reach(
+                        &(centre - h),
+                        &axis,
+                        *radius,
+                    ));
+                    ("cylinder", reach)
+                }
+                urdf_rs::Geometry::Capsule { radius, length } => {
+                    dims("<capsule radius length>", &[*radius, *length])?;
+                    let h = axis * (length * 0.5);
+                    ("capsule", (centre + h).norm().max((centre - h).norm()) + radius)
+                }
+                urdf_rs::Geometry::Mesh { filename, .. } => {
+                    return Err(RobotError::MeshCollision {
+                        file: file.to_path_buf(),
+                        link: link.name.clone(),
+                        filename: filename.clone(),
+                    });
+                }
+            };
+            consider(&link.name, geometry, reach);
+        }
+    }
+    for r in rotors {
+        consider(&r.name, "rotor disc", r.position_m.norm() + r.radius_m.unwrap_or(0.0));
+    }
+    Ok(best)
 }

@@ -17,7 +17,14 @@ fn paper_hexarotor_from_the_config_urdf() {
     assert!((robot.inertia_kg_m2() - j).amax() < 1e-20, "{}", robot.inertia_kg_m2());
     assert_eq!(robot.rotors().len(), 6);
     // The arm length, from the joint origins.
-    assert!((robot.collision_radius_m() - 0.04).abs() < 1e-15, "{}", robot.collision_radius_m());
+    assert!((robot.arm_length_m() - 0.04).abs() < 1e-15, "{}", robot.arm_length_m());
+    // The collision radius bounds the rotor discs: arm 0.04 m + propeller 0.0225 m (the
+    // base's collision sphere, 0.04 m, is inside), set by a rotor disc.
+    assert!((robot.collision_radius_m() - 0.0625).abs() < 1e-15, "{}", robot.collision_radius_m());
+    let source = robot.collision_radius_source();
+    assert_eq!(source.geometry, "rotor disc");
+    assert!(source.link.starts_with("rotor_"), "{source}");
+    assert_eq!(source.radius_m, robot.collision_radius_m());
     for r in robot.rotors() {
         assert!((r.position_m.norm() - 0.04).abs() < 1e-15);
         assert!((r.thrust_axis.norm() - 1.0).abs() < 1e-15);
@@ -71,7 +78,9 @@ fn composite_body_uses_parallel_axes_and_measures_arms_from_the_centre_of_mass()
     let want = Matrix3::from_diagonal(&Vector3::new(0.01 + 0.002, 0.02 + 0.002 + 0.04, 0.03 + 0.004 + 0.04));
     assert!((robot.inertia_kg_m2() - want).amax() < 1e-15, "{}", robot.inertia_kg_m2());
     assert_eq!(robot.rotors().len(), 2);
+    // No collision geometry and no propeller cylinders: the rotor centres bound the robot.
     assert!((robot.collision_radius_m() - 0.2).abs() < 1e-15);
+    assert!((robot.arm_length_m() - 0.2).abs() < 1e-15);
     assert!((robot.rotors()[0].position_m - Vector3::new(0.2, 0.0, 0.0)).amax() < 1e-15);
     // Two rotors cannot produce every wrench.
     assert!(robot.allocation_condition_number().is_infinite());
@@ -154,4 +163,64 @@ fn bad_trees_and_numbers_are_named() {
     );
     let msg = err(&nan);
     assert!(msg.contains("<inertial><origin xyz>") && msg.contains("finite"), "{msg}");
+}
+
+/// A body with collision shapes of every kind away from the centre of mass: the collision
+/// radius is the furthest point of the furthest shape, computed here by hand.
+fn with_collision(geometry: &str, origin: &str) -> String {
+    format!(
+        r#"<robot name="h"><link name="base_link">
+        <inertial><mass value="1"/><inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>
+        <collision><origin {origin}/><geometry>{geometry}</geometry></collision></link>
+        <link name="rotor_0"><visual><geometry><cylinder radius="0.01" length="0.002"/></geometry></visual></link>
+        <joint name="a0" type="fixed"><parent link="base_link"/><child link="rotor_0"/><origin xyz="0.04 0 0"/></joint></robot>"#
+    )
+}
+
+#[test]
+fn collision_radius_bounds_every_collision_shape_and_names_it() {
+    let cases = [
+        // A sphere of 0.1 m at (0.3, 0, 0): 0.4.
+        (r#"<sphere radius="0.1"/>"#, r#"xyz="0.3 0 0""#, "sphere", 0.4),
+        // A 0.2 x 0.4 x 0.6 box at (0, 0, 1): the corner (0.1, 0.2, 1.3).
+        (r#"<box size="0.2 0.4 0.6"/>"#, r#"xyz="0 0 1""#, "box", (0.01f64 + 0.04 + 1.69).sqrt()),
+        // A vertical cylinder (radius 0.5, length 2) at (1, 0, 0): the rim point (1.5, 0, 1).
+        (r#"<cylinder radius="0.5" length="2"/>"#, r#"xyz="1 0 0""#, "cylinder", (2.25f64 + 1.0).sqrt()),
+        // The same cylinder laid along x (pitched 90 degrees): its end face's rim at (2, 0.5, 0).
+        (
+            r#"<cylinder radius="0.5" length="2"/>"#,
+            r#"xyz="1 0 0" rpy="0 1.5707963267948966 0""#,
+            "cylinder",
+            (4.0f64 + 0.25).sqrt(),
+        ),
+        // A capsule along z (radius 0.1, length 1) at (0, 0.2, 0): end centre (0, 0.2, 0.5) + 0.1.
+        (
+            r#"<capsule radius="0.1" length="1"/>"#,
+            r#"xyz="0 0.2 0""#,
+            "capsule",
+            (0.04f64 + 0.25).sqrt() + 0.1,
+        ),
+    ];
+    for (geometry, origin, kind, want) in cases {
+        let robot = Hexarotor::from_urdf_str(&with_collision(geometry, origin), "c.urdf").unwrap();
+        let source = robot.collision_radius_source();
+        assert_eq!((source.link.as_str(), source.geometry), ("base_link", kind), "{geometry}");
+        assert!(
+            (robot.collision_radius_m() - want).abs() < 1e-12,
+            "{geometry}: {} != {want}",
+            robot.collision_radius_m()
+        );
+        assert!(source.to_string().contains("base_link"), "{source}");
+    }
+    // A small shape inside the rotor disc's reach (0.04 + 0.01): the rotor disc sets it.
+    let robot =
+        Hexarotor::from_urdf_str(&with_collision(r#"<sphere radius="0.02"/>"#, r#"xyz="0 0 0""#), "c.urdf")
+            .unwrap();
+    assert_eq!(robot.collision_radius_source().geometry, "rotor disc");
+    assert!((robot.collision_radius_m() - 0.05).abs() < 1e-15);
+    // A mesh cannot be bounded without reading it: refused, naming the link and file.
+    let msg = err(&with_collision(r#"<mesh filename="body.stl"/>"#, r#"xyz="0 0 0""#));
+    assert!(msg.contains("`base_link`") && msg.contains("body.stl"), "{msg}");
+    let msg = err(&with_collision(r#"<sphere radius="-1"/>"#, r#"xyz="0 0 0""#));
+    assert!(msg.contains("<sphere radius>") && msg.contains("-1"), "{msg}");
 }
