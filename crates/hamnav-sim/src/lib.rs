@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
+mod allocation;
 mod flight;
 mod lidar;
 mod pid;
@@ -8,6 +9,7 @@ mod robot;
 mod simulator;
 mod world;
 
+pub use allocation::{Allocation, AllocationError, RotorAllocator, RotorLimits};
 pub use flight::{HoldSchedule, RecordedFlight, fly_holds};
 pub use lidar::{Lidar, LidarConfig, LidarError, Scan, SensorMount};
 pub use pid::{PidController, PidError, PidGains};

@@ -126,6 +126,22 @@ impl<M: HamiltonianModel> Simulator<M> {
         Ok(())
     }
 
+    /// Replaces the simulated model from now on (e.g. a payload changing the mass and inertia),
+    /// keeping the time, the input and the state in (q, zeta) form: the velocities are
+    /// unchanged and the momenta follow the new mass matrix.
+    pub fn replace_model(&mut self, model: M) -> Result<(), SimError> {
+        if model.input_dim() != self.input.len() {
+            return Err(SimError::WrongInputLength { actual: model.input_dim(), expected: self.input.len() });
+        }
+        let mut dynamics = Dynamics::new(model);
+        self.momentum = dynamics.to_momentum(&self.velocity).map_err(|e| SimError::InvalidState {
+            field: "q",
+            reason: format!("the new model's mass matrix is singular here ({e})"),
+        })?;
+        self.dynamics = dynamics;
+        Ok(())
+    }
+
     /// Sets the input held from now on (the body wrench `[f_x, f_y, f_z, tau_x, tau_y, tau_z]`
     /// in N and N m for the rigid body).
     pub fn set_input(&mut self, u: &[f64]) -> Result<(), SimError> {
