@@ -21,7 +21,9 @@
 //! writes one CSV line per control step (robot, governor, `gbar`, `dbar`, true distance,
 //! `Delta E`, governor status), for debugging a run.
 
+mod actuation;
 mod config;
+mod disturbance;
 mod method;
 mod navigator;
 mod outputs;
@@ -34,10 +36,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{CHECKPOINT_JSON, NeuralHamiltonian};
 
+pub use actuation::{ActuationConfig, ActuationSummary};
 pub use config::{
     DistanceSource, GoalConfig, LoggingConfig, MapSection, RatesConfig, RunConfig, SafetyConfig,
     ScenarioConfig, StartConfig,
 };
+pub use disturbance::{DisturbanceConfig, DisturbanceSummary, PayloadConfig, StateNoiseConfig, WindConfig};
 pub use method::{CarrotConfig, CbfConfig, MethodChoice};
 pub use outputs::{LiveLog, write_plots, write_summary};
 pub use record::{

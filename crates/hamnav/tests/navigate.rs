@@ -382,6 +382,25 @@ fn bad_config_values_name_the_file_field_and_value() {
         ("voxel_size_m = 0.2", "voxel_size_m = 0.0", "voxel_size_m", "0"),
         ("position_m = [9.0, 0.0, 1.5]", "position_m = [9.0, 0.0, nan]", "goal.position_m", "NaN"),
         ("[run]", "[run]\nbogus = 1", "bogus", "unknown field"),
+        (
+            "[run]",
+            "[actuation]\nrotor_limits = true\nthrust_max_n = -0.1\n[run]",
+            "actuation.thrust_max_n",
+            "-0.1",
+        ),
+        (
+            "[run]",
+            "[disturbance.wind]\ngust_time_constant_s = 0.0\n[run]",
+            "disturbance.wind.gust_time_constant_s",
+            "0",
+        ),
+        (
+            "[run]",
+            "[disturbance.state_noise]\nposition_std_m = -1.0\n[run]",
+            "disturbance.state_noise.position_std_m",
+            "-1",
+        ),
+        ("[run]", "[disturbance.payload]\nmass_kg = inf\n[run]", "disturbance.payload.mass_kg", "inf"),
     ] {
         let text = base.replacen(from, to, 1);
         assert_ne!(text, base, "{from}");
@@ -664,5 +683,110 @@ fn the_baselines_fly_through_the_same_loop() {
         }
         assert_eq!(s.filtered_steps, res.samples.iter().filter(|x| x.input_correction > 0.0).count() as u64);
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A short flight in the open corner of the small forest (2 m sideways, trees 2 m away and more).
+fn open_flight(extra: &str) -> String {
+    format!("{}{SMALL_FOREST}{extra}", common([0.0, 0.0, 1.5], [0.0, -2.0, 1.5], ""))
+}
+
+#[test]
+fn disturbances_are_off_by_default_seeded_and_zero_sized_ones_change_nothing() {
+    let dir = temp_dir("disturbance-seeded");
+    let plain = run(&scenario(&dir, &open_flight("")));
+    assert_eq!(plain.summary.status, NavigationStatus::Reached, "{}", plain.summary.message);
+    assert_safe(&plain);
+    let s = &plain.summary;
+    assert!(!s.disturbance.any && !s.actuation.rotor_limits, "{:?} {:?}", s.disturbance, s.actuation);
+    assert!(plain.samples.iter().all(|x| x.saturated_rotors == 0 && x.force_deficit_n == 0.0));
+    assert!(s.robot_radius_source.contains("rotor disc"), "{}", s.robot_radius_source);
+    // Zero-sized wind and state noise run through the same code and change nothing, bit for bit.
+    let zero = open_flight(
+        "[disturbance]\nseed = 3\n[disturbance.wind]\nforce_n = [0.0, 0.0, 0.0]\ngust_std_n = 0.0\n\
+         [disturbance.state_noise]\nposition_std_m = 0.0\n",
+    );
+    let z = run(&scenario(&dir, &zero));
+    assert!(z.summary.disturbance.any);
+    assert_eq!(z.samples, plain.samples);
+    // Gusts and state noise: one seed gives one run, another seed another.
+    let noisy = |seed: u64| {
+        open_flight(&format!(
+            "[disturbance]\nseed = {seed}\n[disturbance.wind]\ngust_std_n = 0.01\ngust_time_constant_s = 0.5\n\
+             [disturbance.state_noise]\nposition_std_m = 0.002\nvelocity_std_m_s = 0.005\n"
+        ))
+    };
+    let a = run(&scenario(&dir, &noisy(1)));
+    let b = run(&scenario(&dir, &noisy(1)));
+    let c = run(&scenario(&dir, &noisy(2)));
+    assert_eq!(a.samples, b.samples);
+    assert_ne!(a.samples, c.samples);
+    for r in [&a, &c] {
+        let d = &r.summary.disturbance;
+        assert!(d.max_wind_force_n > 0.0 && d.max_position_error_m > 0.0, "{d:?}");
+        // The truth is checked at every physics step; the nearest obstacle is 1.5 m away.
+        assert_ne!(r.summary.status, NavigationStatus::Collision, "{}", r.summary.message);
+        assert!(r.summary.min_clearance_m > 0.5, "{}", r.summary.min_clearance_m);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn constant_wind_and_a_payload_push_the_robot_and_are_recorded() {
+    let dir = temp_dir("disturbance-wind");
+    let plain = run(&scenario(&dir, &open_flight("")));
+    // 0.02 N of wind along +x (7.5 % of the weight) and a 5 g payload attached at 1 s.
+    let pushed = run(&scenario(
+        &dir,
+        &open_flight(
+            "[disturbance.wind]\nforce_n = [0.02, 0.0, 0.0]\n\
+             [disturbance.payload]\ntime_s = 1.0\nmass_kg = 0.005\ninertia_kg_m2 = [1e-6, 1e-6, 2e-6]\n",
+        ),
+    ));
+    let d = &pushed.summary.disturbance;
+    assert!((d.max_wind_force_n - 0.02).abs() < 1e-15, "{d:?}");
+    assert_eq!(d.payload_attached_s, Some(1.0));
+    assert_ne!(pushed.summary.status, NavigationStatus::Collision, "{}", pushed.summary.message);
+    // Downwind and below the undisturbed flight on average after the payload is on.
+    let mean = |r: &NavigationResult, k: usize| {
+        let xs: Vec<f64> = r.samples.iter().filter(|s| s.t_s > 2.0).map(|s| s.position_m[k]).collect();
+        xs.iter().sum::<f64>() / xs.len().max(1) as f64
+    };
+    assert!(mean(&pushed, 0) > mean(&plain, 0) + 0.01, "x {} vs {}", mean(&pushed, 0), mean(&plain, 0));
+    assert!(mean(&pushed, 2) < mean(&plain, 2) - 0.01, "z {} vs {}", mean(&pushed, 2), mean(&plain, 2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn rotor_limits_keep_the_small_forest_safe_and_record_saturation() {
+    let dir = temp_dir("rotor-limits");
+    // Crazyflie-class limits (0 to 0.15 N per rotor): the flight stays safe.
+    let text = format!(
+        "{}{SMALL_FOREST}[actuation]\nrotor_limits = true\n",
+        common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")
+    );
+    let res = run(&scenario(&dir, &text));
+    assert_eq!(res.summary.status, NavigationStatus::Reached, "{}", res.summary.message);
+    assert_safe(&res);
+    let check = |res: &NavigationResult| {
+        let a = &res.summary.actuation;
+        assert!(a.rotor_limits);
+        assert!(a.max_thrust_n > 0.0 && a.max_thrust_n <= a.thrust_max_n, "{a:?}");
+        let saturated = res.samples.iter().filter(|s| s.saturated_rotors > 0).count() as u64;
+        assert_eq!(a.saturated_steps, saturated);
+        let worst = res.samples.iter().map(|s| s.force_deficit_n).fold(0.0, f64::max);
+        assert_eq!(a.max_force_deficit_n, worst);
+        let worst = res.samples.iter().map(|s| s.torque_deficit_n_m).fold(0.0, f64::max);
+        assert_eq!(a.max_torque_deficit_n_m, worst);
+        assert_eq!(a.first_saturated_s, res.samples.iter().find(|s| s.saturated_rotors > 0).map(|s| s.t_s));
+    };
+    check(&res);
+    // Tight limits (0.03 to 0.06 N; hovering takes 0.048 N a rotor): saturation is recorded
+    // with its deficit.
+    let tight = open_flight("[actuation]\nrotor_limits = true\nthrust_min_n = 0.03\nthrust_max_n = 0.06\n");
+    let t = run(&scenario(&dir, &tight));
+    check(&t);
+    let a = &t.summary.actuation;
+    assert!(a.saturated_steps > 0 && a.max_force_deficit_n + a.max_torque_deficit_n_m > 0.0, "{a:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,6 +1,7 @@
 //! The scenario configuration of `hamnav navigate` (`configs/navigate-*.toml`): the robot, the
 //! world, start and goal, the loop rates, the LiDAR, the governor, the map and planner, the
-//! safety margin's distance source and the run limits. Every field is checked and an error names
+//! safety margin's distance source, the run limits, the actuators (`[actuation]`) and the
+//! disturbances (`[disturbance]`). Every field is checked and an error names
 //! the file, the field and the value.
 
 use std::path::{Path, PathBuf};
@@ -11,6 +12,8 @@ use hamnav_sim::{LidarConfig, WorldConfig};
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::actuation::ActuationConfig;
+use super::disturbance::DisturbanceConfig;
 use super::method::{CarrotConfig, CbfConfig};
 
 /// Where the robot starts: at rest (or with the given world-frame velocity), level, facing
@@ -269,6 +272,12 @@ pub struct ScenarioConfig {
     /// The barrier of the `cbf-qp` method.
     #[serde(default)]
     pub cbf: CbfConfig,
+    /// The plant's actuators (rotor limits; off by default).
+    #[serde(default)]
+    pub actuation: ActuationConfig,
+    /// Wind, state-estimate noise and payload (each off by default).
+    #[serde(default)]
+    pub disturbance: DisturbanceConfig,
     /// The folder relative paths are resolved against (the configuration file's folder).
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -388,6 +397,8 @@ impl ScenarioConfig {
         positive("logging.voxels_radius_m", self.logging.voxels_radius_m)?;
         self.direct.validate("direct")?;
         self.cbf.validate()?;
+        self.actuation.validate()?;
+        self.disturbance.validate()?;
         Ok(())
     }
 

@@ -35,9 +35,11 @@ use hamnav_control::{Controller, ControllerOutput};
 use hamnav_governor::{Aabb, PlanStatus, Planner, path_clear, path_length_m};
 use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
 use hamnav_sim::{Lidar, Scan, Simulator, World};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector6};
 
+use super::actuation::Actuation;
 use super::config::ScenarioConfig;
+use super::disturbance::Disturbances;
 use super::method::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
 use super::outputs::LiveLog;
 use super::record::{
@@ -123,7 +125,9 @@ pub(crate) struct RunStats {
 
 /// The margin of the reference in force at a control step.
 struct Margin {
+    /// The state the navigator sees (the truth, or the estimate under state noise).
     x: VelocityState,
+    /// The true position and speed (for the record).
     p: Point3<f64>,
     speed_m_s: f64,
     dbar_m: f64,
@@ -136,6 +140,7 @@ pub(crate) struct Navigator<'a, M: HamiltonianModel> {
     config: &'a ScenarioConfig,
     world: &'a World,
     robot_radius_m: f64,
+    robot_radius_source: String,
     goal: Point3<f64>,
     bounds: Aabb,
     bounds_source: BoundsSource,
@@ -145,6 +150,8 @@ pub(crate) struct Navigator<'a, M: HamiltonianModel> {
     cadence: Cadence,
     // The plant.
     sim: Simulator,
+    actuation: Actuation,
+    disturbances: Disturbances,
     lidar: Lidar,
     scan: Scan,
     // The navigator.
@@ -170,12 +177,15 @@ pub(crate) struct Parts<'a, M: HamiltonianModel> {
     pub(crate) config: &'a ScenarioConfig,
     pub(crate) world: &'a World,
     pub(crate) robot_radius_m: f64,
+    pub(crate) robot_radius_source: String,
     pub(crate) bounds: Aabb,
     pub(crate) bounds_source: BoundsSource,
     pub(crate) method_name: &'static str,
     pub(crate) stop: Option<&'static AtomicBool>,
     pub(crate) model_label: String,
     pub(crate) sim: Simulator,
+    pub(crate) actuation: Actuation,
+    pub(crate) disturbances: Disturbances,
     pub(crate) lidar: Lidar,
     pub(crate) scan: Scan,
     pub(crate) sensing: Sensing,
@@ -204,6 +214,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             config,
             world: parts.world,
             robot_radius_m: parts.robot_radius_m,
+            robot_radius_source: parts.robot_radius_source,
             goal: config.goal_m(),
             bounds: parts.bounds,
             bounds_source: parts.bounds_source,
@@ -211,6 +222,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             stop: parts.stop,
             model_label: parts.model_label,
             sim: parts.sim,
+            actuation: parts.actuation,
+            disturbances: parts.disturbances,
             lidar: parts.lidar,
             scan: parts.scan,
             sensing: parts.sensing,
@@ -279,6 +292,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             ControlFlow::Continue(s) => s,
             ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
         };
+        let applied = self.actuation.apply(t_s, input.as_slice())?;
+        let allocation = self.actuation.last();
         self.record(ControlSample {
             t_s,
             position_m: margin.p,
@@ -296,8 +311,11 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             status: step.status,
             move_accepted: step.accepted,
             input_correction: input.distance(&nominal),
+            saturated_rotors: allocation.map_or(0, |a| a.saturated_rotors as u32),
+            force_deficit_n: allocation.map_or(0.0, |a| a.force_deficit_n),
+            torque_deficit_n_m: allocation.map_or(0.0, |a| a.torque_deficit_n_m),
         })?;
-        if let ControlFlow::Break(end) = self.physics(&input)? {
+        if let ControlFlow::Break(end) = self.physics(&applied)? {
             return Ok(ControlFlow::Break(end));
         }
         self.k += 1;
@@ -380,7 +398,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         let g = self.method.position();
         let sensing = &self.sensing;
         let dbar = self.times.measure(Stage::Distance, || sensing.sensed(&g))?;
-        let x = *self.sim.state();
+        let truth = *self.sim.state();
+        let x = self.disturbances.estimate(&truth);
         let d = Sensing::margin_distance(dbar, self.robot_radius_m);
         let (controller, reference) = (&mut self.controller, self.method.reference());
         let computed = self.times.measure(Stage::Control, || controller.compute(&x, reference, d));
@@ -412,25 +431,26 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         }
         self.stats.prev_dbar_m = dbar;
         Ok(ControlFlow::Continue(Margin {
-            p: Point3::from(x.position()),
-            speed_m_s: x.zeta.fixed_rows::<3>(0).norm(),
+            p: Point3::from(truth.position()),
+            speed_m_s: truth.zeta.fixed_rows::<3>(0).norm(),
             x,
             dbar_m: dbar,
             out,
         }))
     }
 
-    /// The end checks (goal reached, timeout, no path for too long): an ending run records one
-    /// last sample at the held reference.
+    /// The end checks (goal reached, timeout, no path for too long), on the state the navigator
+    /// sees: an ending run records one last sample at the held reference.
     fn ending(&mut self, t_s: f64, m: &Margin) -> Option<End> {
-        let to_goal = (m.p - self.goal).norm();
+        let to_goal = (Point3::from(m.x.position()) - self.goal).norm();
+        let speed_m_s = m.x.zeta.fixed_rows::<3>(0).norm();
         let goal = &self.config.goal;
         let (status, message) = if to_goal <= goal.position_tolerance_m
-            && m.speed_m_s <= goal.velocity_tolerance_m_s
+            && speed_m_s <= goal.velocity_tolerance_m_s
         {
             self.stats.time_to_goal_s = Some(t_s);
             let text =
-                format!("reached the goal in {t_s:.2} s ({to_goal:.3} m from it at {:.3} m/s)", m.speed_m_s);
+                format!("reached the goal in {t_s:.2} s ({to_goal:.3} m from it at {speed_m_s:.3} m/s)");
             (NavigationStatus::Reached, text)
         } else if self.k >= self.cadence.max_steps {
             let text = format!("timeout after {t_s:.1} s, {to_goal:.2} m from the goal");
@@ -465,6 +485,9 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             status: StepStatus::Ended,
             move_accepted: false,
             input_correction: 0.0,
+            saturated_rotors: 0,
+            force_deficit_n: 0.0,
+            torque_deficit_n_m: 0.0,
         });
         Some(End { status, message })
     }
@@ -511,13 +534,21 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         self.samples.push(sample);
         let Some(l) = self.log.as_mut() else { return Ok(()) };
         if !self.k.is_multiple_of(self.cadence.control_per_log) {
+            // Every saturated step is logged, so the log shows where the thrust saturated.
+            if let Some(a) = self.actuation.last().filter(|a| a.is_saturated()) {
+                self.times.measure(Stage::Logging, || l.actuation(sample.t_s, a))?;
+            }
             return Ok(());
         }
         let (k_p, r) = (self.controller.gains().k_p(), self.robot_radius_m);
         let voxels = self.k.is_multiple_of(self.cadence.control_per_voxels);
         let (map, radius) = (&self.sensing.map, self.config.logging.voxels_radius_m);
+        let allocation = self.actuation.last();
         self.times.measure(Stage::Logging, || {
             l.control(&sample, k_p, r)?;
+            if let Some(a) = allocation {
+                l.actuation(sample.t_s, a)?;
+            }
             if voxels {
                 l.voxels(sample.t_s, map, &sample.position_m, radius)?;
             }
@@ -525,15 +556,24 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         })
     }
 
-    /// `physics` and `check`: the true dynamics with the input held for one control period,
-    /// each physics step checked against the true world (`d(p, O) > r`).
-    fn physics(&mut self, input: &Input) -> Result<Flow<()>> {
-        self.sim.set_input(input.as_slice())?;
+    /// `physics` and `check`: the true dynamics with the actuators' wrench held for one control
+    /// period (plus the wind, and the payload from its time on), each physics step checked
+    /// against the true world (`d(p, O) > r`).
+    fn physics(&mut self, applied: &Vector6<f64>) -> Result<Flow<()>> {
+        self.sim.set_input(applied.as_slice())?;
         let r = self.robot_radius_m;
         let mut min_next = f64::INFINITY;
         let mut end = None;
         let mut finite = true;
         for _ in 0..self.cadence.physics_per_control {
+            if let Some(body) = self.disturbances.payload_due(self.sim.time_s()) {
+                self.sim.replace_model(body)?;
+            }
+            if self.disturbances.has_wind() {
+                let mut u = *applied;
+                self.disturbances.add_wind(&self.sim.rotation(), u.as_mut_slice());
+                self.sim.set_input(u.as_slice())?;
+            }
             let sim = &mut self.sim;
             self.times.measure(Stage::Physics, || sim.step());
             let (sim, world) = (&self.sim, self.world);
@@ -548,7 +588,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                     message: format!(
                         "the simulated state is not finite at t = {:.3} s after the input u = {:?}; stopped there",
                         self.sim.time_s(),
-                        input.as_slice()
+                        applied.as_slice()
                     ),
                 });
                 break;
@@ -633,6 +673,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             min_clearance_m: stats.min_true_m - self.robot_radius_m,
             min_true_distance_m: stats.min_true_m,
             robot_radius_m: self.robot_radius_m,
+            robot_radius_source: self.robot_radius_source,
             min_delta_e: min_de,
             min_delta_e_time_s: min_de_t,
             negative_delta_e_steps: samples.iter().filter(|s| s.delta_e_m2 < 0.0).count() as u64,
@@ -668,6 +709,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             logging: self.logging,
             stage_seconds: times,
             outputs_s: 0.0,
+            actuation: self.actuation.summary(),
+            disturbance: self.disturbances.summary(),
         };
         Ok(NavigationResult {
             summary,

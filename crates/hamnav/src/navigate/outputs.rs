@@ -124,6 +124,31 @@ impl LiveLog {
         self.log.json("/safety", "hamnav.Safety", t, &sample)
     }
 
+    /// The rotor thrusts and the wrench deficit of a control step (`/actuation`, with rotor
+    /// limits on).
+    pub fn actuation(&mut self, t_s: f64, a: &hamnav_sim::Allocation) -> Result<()> {
+        #[derive(Serialize)]
+        struct ActuationSample<'a> {
+            thrusts_n: &'a [f64],
+            saturated_rotors: usize,
+            force_deficit_n: f64,
+            torque_deficit_n_m: f64,
+            wrench_made: [f64; 6],
+            solved_qp: bool,
+        }
+        let mut made = [0.0; 6];
+        made.copy_from_slice(a.wrench.as_slice());
+        let sample = ActuationSample {
+            thrusts_n: &a.thrusts_n,
+            saturated_rotors: a.saturated_rotors,
+            force_deficit_n: a.force_deficit_n,
+            torque_deficit_n_m: a.torque_deficit_n_m,
+            wrench_made: made,
+            solved_qp: a.solved_qp,
+        };
+        self.log.json("/actuation", "hamnav.Actuation", t_s, &sample)
+    }
+
     /// Occupied voxels within `radius_m` of `p` (`/map/occupied_local`, a point cloud of voxel
     /// centres).
     pub fn voxels(&mut self, t_s: f64, map: &OccupancyMap, p: &Point3<f64>, radius_m: f64) -> Result<()> {

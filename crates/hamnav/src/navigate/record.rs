@@ -12,6 +12,9 @@ use nalgebra::{Matrix3, Point3};
 use serde::Serialize;
 use serde::Serializer;
 
+pub use super::actuation::ActuationSummary;
+pub use super::disturbance::DisturbanceSummary;
+
 /// How a run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -243,6 +246,12 @@ pub struct ControlSample {
     /// `|u - u_nom|`: how far the method's filter moved the controller's input (0 without a
     /// filter, or when the filter left it alone).
     pub input_correction: f64,
+    /// Rotors at a thrust bound this step (0 without rotor limits).
+    pub saturated_rotors: u32,
+    /// `|f(A t) - f|`: the force the rotors could not make this step, N.
+    pub force_deficit_n: f64,
+    /// `|tau(A t) - tau|`: the torque the rotors could not make this step, N m.
+    pub torque_deficit_n_m: f64,
 }
 
 /// A control step whose `Delta E` came out negative: where it happened and what the navigator
@@ -300,8 +309,12 @@ pub struct Summary {
     pub min_clearance_m: f64,
     /// Least true distance `d(p, O)` over every physics step, m.
     pub min_true_distance_m: f64,
-    /// The robot's collision radius, m.
+    /// The robot's collision radius, m: the bounding sphere of its collision geometry and
+    /// rotor discs (`hamnav_sim::Hexarotor::collision_radius_m`).
     pub robot_radius_m: f64,
+    /// Which geometry of the URDF sets the collision radius, e.g. "rotor disc of link
+    /// `rotor_0` (0.0625 m from the centre of mass)".
+    pub robot_radius_source: String,
     /// Least `Delta E` over every control step, m^2.
     pub min_delta_e: f64,
     /// When it was least, s.
@@ -375,6 +388,10 @@ pub struct Summary {
     pub stage_seconds: StageTimes,
     /// Wall time of writing the plots and summary after the loop, s.
     pub outputs_s: f64,
+    /// The actuators: rotor limits, saturated steps, worst wrench deficit.
+    pub actuation: ActuationSummary,
+    /// The disturbances and what they did.
+    pub disturbance: DisturbanceSummary,
 }
 
 /// Everything a run produced.

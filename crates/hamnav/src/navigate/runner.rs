@@ -12,7 +12,9 @@ use hamnav_hamiltonian::{HamiltonianModel, Integrator, VelocityState};
 use hamnav_sim::{Hexarotor, Lidar, Scan, Simulator, SimulatorConfig, World};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
+use super::actuation::{Actuation, ActuationSummary};
 use super::config::ScenarioConfig;
+use super::disturbance::{DisturbanceSummary, Disturbances};
 use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
 use super::navigator::{Navigator, Parts};
 use super::outputs::LiveLog;
@@ -79,7 +81,7 @@ fn empty_result(
     options: &RunOptions,
     status: NavigationStatus,
     message: String,
-    robot_radius_m: f64,
+    (robot_radius_m, robot_radius_source): (f64, &str),
     (bounds, bounds_source): (Aabb, BoundsSource),
     true_distance_m: f64,
 ) -> NavigationResult {
@@ -100,6 +102,7 @@ fn empty_result(
             min_clearance_m: true_distance_m - robot_radius_m,
             min_true_distance_m: true_distance_m,
             robot_radius_m,
+            robot_radius_source: robot_radius_source.to_string(),
             min_delta_e: f64::NAN,
             min_delta_e_time_s: 0.0,
             negative_delta_e_steps: 0,
@@ -135,6 +138,17 @@ fn empty_result(
             logging: false,
             stage_seconds: StageTimes::default(),
             outputs_s: 0.0,
+            actuation: ActuationSummary {
+                rotor_limits: config.actuation.rotor_limits,
+                thrust_min_n: config.actuation.thrust_min_n,
+                thrust_max_n: config.actuation.thrust_max_n,
+                ..ActuationSummary::default()
+            },
+            disturbance: DisturbanceSummary {
+                any: config.disturbance.any(),
+                config: config.disturbance.clone(),
+                ..DisturbanceSummary::default()
+            },
         },
         samples: Vec::new(),
         plans: Vec::new(),
@@ -158,6 +172,7 @@ pub fn run_scenario<M: HamiltonianModel>(
     let src = config.source.display().to_string();
     let (robot, control, world) = load_scenario_assets(config)?;
     let r = robot.collision_radius_m();
+    let r_source = robot.collision_radius_source().to_string();
     let (bounds, bounds_source) = map_bounds(config, &world);
     let start = config.start_m();
     let goal = config.goal_m();
@@ -192,7 +207,7 @@ pub fn run_scenario<M: HamiltonianModel>(
             options,
             NavigationStatus::UnsafeStart,
             message,
-            r,
+            (r, &r_source),
             (bounds, bounds_source),
             d0,
         ));
@@ -205,6 +220,10 @@ pub fn run_scenario<M: HamiltonianModel>(
     let sim_config =
         SimulatorConfig { physics_rate_hz: config.rates.physics_hz, integrator: Integrator::LieRk4 };
     let sim = Simulator::new(robot.rigid_body().clone(), &sim_config, &x0)?;
+    let actuation =
+        Actuation::new(&config.actuation, &robot).with_context(|| format!("{src}: [actuation]"))?;
+    let disturbances = Disturbances::new(&config.disturbance, robot.rigid_body(), sim.dt_s())
+        .with_context(|| format!("{src}: [disturbance]"))?;
     let mut lidar = Lidar::new(config.lidar.clone())?;
     // The navigator.
     let map =
@@ -277,7 +296,8 @@ pub fn run_scenario<M: HamiltonianModel>(
         if let Some(l) = log {
             l.finish(&sensing.map)?;
         }
-        let mut res = empty_result(config, options, status, message, r, (bounds, bounds_source), d0);
+        let mut res =
+            empty_result(config, options, status, message, (r, &r_source), (bounds, bounds_source), d0);
         res.summary.min_delta_e = min_delta_e;
         res.summary.scans = 1;
         return Ok(res);
@@ -287,10 +307,13 @@ pub fn run_scenario<M: HamiltonianModel>(
         config,
         world: &world,
         robot_radius_m: r,
+        robot_radius_source: r_source,
         bounds,
         bounds_source,
         model_label: options.model_label.clone(),
         sim,
+        actuation,
+        disturbances,
         lidar,
         scan,
         sensing,

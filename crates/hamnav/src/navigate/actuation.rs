@@ -1,0 +1,136 @@
+//! The plant's actuators (beyond the paper, which applies the controller's wrench `u` of
+//! eq. stab_ctrl_law whatever it asks, `B = I`): with `[actuation] rotor_limits = true` the
+//! wrench is split into bounded rotor thrusts by the least-squares QP of
+//! `hamnav_sim::RotorAllocator`, and the plant gets the wrench those thrusts make. Every
+//! control step records whether a rotor was at a bound and the wrench deficit; the summary
+//! counts the saturated steps and keeps the worst deficit. Off by default: the plant then
+//! applies `u` exactly, as before.
+
+use anyhow::{Result, bail};
+use hamnav_sim::{Allocation, Hexarotor, RotorAllocator, RotorLimits};
+use nalgebra::Vector6;
+use serde::{Deserialize, Serialize};
+
+/// `[actuation]` of the scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuationConfig {
+    /// Allocate the controller's wrench to bounded rotor thrusts (false: the plant applies the
+    /// wrench exactly, the paper's `B = I`).
+    pub rotor_limits: bool,
+    /// Least thrust of each rotor, N.
+    pub thrust_min_n: f64,
+    /// Largest thrust of each rotor, N.
+    pub thrust_max_n: f64,
+}
+
+impl Default for ActuationConfig {
+    /// Off, with a Crazyflie-class motor's bounds (0 to 0.15 N per rotor) for when it is on.
+    fn default() -> Self {
+        let l = RotorLimits::default();
+        Self { rotor_limits: false, thrust_min_n: l.thrust_min_n, thrust_max_n: l.thrust_max_n }
+    }
+}
+
+impl ActuationConfig {
+    /// The bounds.
+    pub fn limits(&self) -> RotorLimits {
+        RotorLimits { thrust_min_n: self.thrust_min_n, thrust_max_n: self.thrust_max_n }
+    }
+
+    /// Checks the bounds (whether or not they are used); errors name the field and the value.
+    pub fn validate(&self) -> Result<()> {
+        if let Err(hamnav_sim::AllocationError::InvalidLimit { field, value, reason }) =
+            self.limits().validate()
+        {
+            bail!("`actuation.{field}` = {value}: {reason}");
+        }
+        Ok(())
+    }
+}
+
+/// What the actuators did over a run (`summary.json`'s `actuation`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ActuationSummary {
+    /// Whether the wrench was allocated to bounded rotor thrusts.
+    pub rotor_limits: bool,
+    /// The bounds, N.
+    pub thrust_min_n: f64,
+    /// The bounds, N.
+    pub thrust_max_n: f64,
+    /// Control steps with at least one rotor at a bound.
+    pub saturated_steps: u64,
+    /// The first of them, s.
+    pub first_saturated_s: Option<f64>,
+    /// The largest force deficit `|f(A t) - f|`, N.
+    pub max_force_deficit_n: f64,
+    /// When it happened, s.
+    pub max_force_deficit_s: Option<f64>,
+    /// The largest torque deficit `|tau(A t) - tau|`, N m.
+    pub max_torque_deficit_n_m: f64,
+    /// When it happened, s.
+    pub max_torque_deficit_s: Option<f64>,
+    /// The largest rotor thrust used, N.
+    pub max_thrust_n: f64,
+}
+
+/// The actuators of the plant: the allocator when rotor limits are on, and their record.
+pub(crate) struct Actuation {
+    allocator: Option<RotorAllocator>,
+    summary: ActuationSummary,
+    last: Option<Allocation>,
+}
+
+impl Actuation {
+    /// The actuators of `robot` as `config` sets them.
+    pub(crate) fn new(config: &ActuationConfig, robot: &Hexarotor) -> Result<Self> {
+        config.validate()?;
+        let allocator =
+            if config.rotor_limits { Some(RotorAllocator::new(robot, config.limits())?) } else { None };
+        Ok(Self {
+            allocator,
+            summary: ActuationSummary {
+                rotor_limits: config.rotor_limits,
+                thrust_min_n: config.thrust_min_n,
+                thrust_max_n: config.thrust_max_n,
+                ..ActuationSummary::default()
+            },
+            last: None,
+        })
+    }
+
+    /// The wrench the plant gets for the controller's `wanted` wrench at `t_s`: `wanted` itself
+    /// without rotor limits, else the wrench of the allocated thrusts (recorded).
+    pub(crate) fn apply(&mut self, t_s: f64, wanted: &[f64]) -> Result<Vector6<f64>> {
+        let w = Vector6::from_column_slice(wanted);
+        let Some(allocator) = &self.allocator else { return Ok(w) };
+        let a = allocator.allocate(&w)?;
+        let s = &mut self.summary;
+        if a.is_saturated() {
+            s.saturated_steps += 1;
+            s.first_saturated_s.get_or_insert(t_s);
+        }
+        if a.force_deficit_n > s.max_force_deficit_n {
+            s.max_force_deficit_n = a.force_deficit_n;
+            s.max_force_deficit_s = Some(t_s);
+        }
+        if a.torque_deficit_n_m > s.max_torque_deficit_n_m {
+            s.max_torque_deficit_n_m = a.torque_deficit_n_m;
+            s.max_torque_deficit_s = Some(t_s);
+        }
+        s.max_thrust_n = a.thrusts_n.iter().copied().fold(s.max_thrust_n, f64::max);
+        let made = a.wrench;
+        self.last = Some(a);
+        Ok(made)
+    }
+
+    /// The allocation of the last step (none without rotor limits).
+    pub(crate) fn last(&self) -> Option<&Allocation> {
+        self.last.as_ref()
+    }
+
+    /// The record of the run.
+    pub(crate) fn summary(&self) -> ActuationSummary {
+        self.summary.clone()
+    }
+}
