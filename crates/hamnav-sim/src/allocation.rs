@@ -8,8 +8,13 @@
 //! min_t |W (A t - u)|^2   subject to   t_min <= t_i <= t_max,
 //! ```
 //!
-//! solved by clarabel, with `W = diag(1, 1, 1, 1/L, 1/L, 1/L)` (`L` the arm length) so a
-//! torque error counts as the force at the arm's end that would make it: both in newtons.
+//! solved by clarabel, with `W = diag(w_1, .., w_6) diag(1, 1, 1, 1/L, 1/L, 1/L)` (`L` the arm
+//! length) so a torque error counts as the force at the arm's end that would make it: both in
+//! newtons. The priorities `w` default to [`DEFAULT_WRENCH_WEIGHTS`]: the body-z force (along the
+//! rotors' mean thrust axis) and the torques count 10 times the lateral force, so when the
+//! rotors cannot make the wrench the robot keeps its altitude and attitude and gives up lateral
+//! force first (fixed-tilt rotors make lateral force only by thrust differences: about 0.05 N
+//! at hover for `configs/hexarotor.urdf` with 0.15 N rotors).
 //! When the unconstrained least-squares solution `A^+ u` is within the bounds it is the QP's
 //! solution and is returned without calling the solver. The [`Allocation`] reports the thrusts,
 //! the wrench `A t` they make, the wrench deficit `A t - u` and the rotors at a bound.
@@ -20,6 +25,10 @@ use nalgebra::{DMatrix, DVector, Vector6};
 use serde::{Deserialize, Serialize};
 
 use crate::Hexarotor;
+
+/// The default priorities of the wrench's entries `[f_x, f_y, f_z, tau_x / L, tau_y / L,
+/// tau_z / L]` in the allocation's least squares (body frame).
+pub const DEFAULT_WRENCH_WEIGHTS: [f64; 6] = [1.0, 1.0, 10.0, 10.0, 10.0, 10.0];
 
 /// Per-rotor thrust bounds, N (every rotor the same).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -75,6 +84,14 @@ pub enum AllocationError {
         /// What it must satisfy.
         reason: &'static str,
     },
+    /// A wrench weight is not positive and finite.
+    #[error("rotor allocation: wrench weight {index} = {value}: must be positive and finite")]
+    InvalidWeight {
+        /// Which entry.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
     /// The wrench asked for is not finite.
     #[error("the wrench to allocate is not finite: {0:?}")]
     NonFiniteWrench([f64; 6]),
@@ -117,8 +134,22 @@ pub struct RotorAllocator {
 }
 
 impl RotorAllocator {
-    /// An allocator for `robot`'s rotors with `limits`.
+    /// An allocator for `robot`'s rotors with `limits` and [`DEFAULT_WRENCH_WEIGHTS`].
     pub fn new(robot: &Hexarotor, limits: RotorLimits) -> Result<Self, AllocationError> {
+        Self::with_weights(robot, limits, DEFAULT_WRENCH_WEIGHTS)
+    }
+
+    /// An allocator with the priorities `weights` of `[f_x, f_y, f_z, tau_x / L, tau_y / L,
+    /// tau_z / L]`.
+    pub fn with_weights(
+        robot: &Hexarotor,
+        limits: RotorLimits,
+        weights: [f64; 6],
+    ) -> Result<Self, AllocationError> {
+        if let Some((index, &value)) = weights.iter().enumerate().find(|(_, w)| !(w.is_finite() && **w > 0.0))
+        {
+            return Err(AllocationError::InvalidWeight { index, value });
+        }
         limits.validate()?;
         let a = robot.allocation_matrix();
         let a_pinv = a
@@ -126,7 +157,16 @@ impl RotorAllocator {
             .pseudo_inverse(1e-12)
             .map_err(|e| AllocationError::Solver(format!("pseudo-inverse of the allocation matrix: {e}")))?;
         let l = robot.arm_length_m();
-        Ok(Self { a, a_pinv, weights: [1.0, 1.0, 1.0, 1.0 / l, 1.0 / l, 1.0 / l], limits })
+        let mut w = weights;
+        for x in &mut w[3..] {
+            *x /= l;
+        }
+        Ok(Self { a, a_pinv, weights: w, limits })
+    }
+
+    /// The weights of the least squares, torque entries divided by the arm length.
+    pub fn weights(&self) -> [f64; 6] {
+        self.weights
     }
 
     /// The thrust bounds.

@@ -9,7 +9,7 @@ mod robot;
 mod simulator;
 mod world;
 
-pub use allocation::{Allocation, AllocationError, RotorAllocator, RotorLimits};
+pub use allocation::{Allocation, AllocationError, DEFAULT_WRENCH_WEIGHTS, RotorAllocator, RotorLimits};
 pub use flight::{HoldSchedule, RecordedFlight, fly_holds};
 pub use lidar::{Lidar, LidarConfig, LidarError, Scan, SensorMount};
 pub use pid::{PidController, PidError, PidGains};

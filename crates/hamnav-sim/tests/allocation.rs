@@ -19,12 +19,13 @@ fn hover(robot: &Hexarotor) -> Vector6<f64> {
     Vector6::new(0.0, 0.0, robot.mass_kg() * 9.80665, 0.0, 0.0, 0.0)
 }
 
-/// `|W (A t - u)|^2` with the allocator's weights (torques over the arm length).
+/// `|W (A t - u)|^2` with the default priorities, torques over the arm length.
 fn weighted_error(robot: &Hexarotor, t: &[f64], u: &Vector6<f64>) -> f64 {
     let a: DMatrix<f64> = robot.allocation_matrix();
     let e = &a * DVector::from_column_slice(t) - DVector::from_column_slice(u.as_slice());
     let l = robot.arm_length_m();
-    (0..6).map(|i| if i < 3 { e[i] * e[i] } else { (e[i] / l).powi(2) }).sum()
+    let w = hamnav_sim::DEFAULT_WRENCH_WEIGHTS;
+    (0..6).map(|i| if i < 3 { (w[i] * e[i]).powi(2) } else { (w[i] * e[i] / l).powi(2) }).sum()
 }
 
 #[test]
@@ -77,6 +78,9 @@ fn beyond_the_bounds_thrusts_stay_in_them_and_the_deficit_is_reported() {
         let d = made - u;
         assert!((d.fixed_rows::<3>(0).norm() - out.force_deficit_n).abs() < 1e-15);
         assert!((d.fixed_rows::<3>(3).norm() - out.torque_deficit_n_m).abs() < 1e-15);
+        let w = alloc.weights();
+        assert_eq!(w[2], 10.0);
+        assert!((w[3] - 10.0 / robot.arm_length_m()).abs() < 1e-12);
         let unconstrained = alloc.unconstrained(&u);
         let outside = unconstrained.iter().any(|&t| !(0.0..=0.15).contains(&t));
         assert_eq!(out.solved_qp, outside, "case {case}");
@@ -114,6 +118,10 @@ fn bad_limits_and_wrenches_are_errors_naming_them() {
         let msg = RotorAllocator::new(&robot, limits).unwrap_err().to_string();
         assert!(msg.contains(field), "{msg}");
     }
+    let msg = RotorAllocator::with_weights(&robot, RotorLimits::default(), [1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("weight 2 = 0"), "{msg}");
     let alloc = RotorAllocator::new(&robot, RotorLimits::default()).unwrap();
     let mut u = hover(&robot);
     u[4] = f64::NAN;

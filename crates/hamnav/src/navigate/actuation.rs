@@ -22,13 +22,22 @@ pub struct ActuationConfig {
     pub thrust_min_n: f64,
     /// Largest thrust of each rotor, N.
     pub thrust_max_n: f64,
+    /// Priorities of `[f_x, f_y, f_z, tau_x / L, tau_y / L, tau_z / L]` (body frame, `L` the arm
+    /// length) in the allocation's least squares [default: `hamnav_sim::DEFAULT_WRENCH_WEIGHTS`,
+    /// the thrust-axis force and the torques before the lateral force].
+    pub wrench_weights: [f64; 6],
 }
 
 impl Default for ActuationConfig {
     /// Off, with a Crazyflie-class motor's bounds (0 to 0.15 N per rotor) for when it is on.
     fn default() -> Self {
         let l = RotorLimits::default();
-        Self { rotor_limits: false, thrust_min_n: l.thrust_min_n, thrust_max_n: l.thrust_max_n }
+        Self {
+            rotor_limits: false,
+            thrust_min_n: l.thrust_min_n,
+            thrust_max_n: l.thrust_max_n,
+            wrench_weights: hamnav_sim::DEFAULT_WRENCH_WEIGHTS,
+        }
     }
 }
 
@@ -44,6 +53,12 @@ impl ActuationConfig {
             self.limits().validate()
         {
             bail!("`actuation.{field}` = {value}: {reason}");
+        }
+        if let Some(w) = self.wrench_weights.iter().find(|w| !(w.is_finite() && **w > 0.0)) {
+            bail!(
+                "`actuation.wrench_weights` = {:?}: every weight must be positive and finite (found {w})",
+                self.wrench_weights
+            );
         }
         Ok(())
     }
@@ -85,8 +100,11 @@ impl Actuation {
     /// The actuators of `robot` as `config` sets them.
     pub(crate) fn new(config: &ActuationConfig, robot: &Hexarotor) -> Result<Self> {
         config.validate()?;
-        let allocator =
-            if config.rotor_limits { Some(RotorAllocator::new(robot, config.limits())?) } else { None };
+        let allocator = if config.rotor_limits {
+            Some(RotorAllocator::with_weights(robot, config.limits(), config.wrench_weights)?)
+        } else {
+            None
+        };
         Ok(Self {
             allocator,
             summary: ActuationSummary {
