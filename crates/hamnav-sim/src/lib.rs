@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
+mod allocation;
 mod flight;
 mod lidar;
 mod pid;
@@ -8,10 +9,11 @@ mod robot;
 mod simulator;
 mod world;
 
+pub use allocation::{Allocation, AllocationError, DEFAULT_WRENCH_WEIGHTS, RotorAllocator, RotorLimits};
 pub use flight::{HoldSchedule, RecordedFlight, fly_holds};
 pub use lidar::{Lidar, LidarConfig, LidarError, Scan, SensorMount};
 pub use pid::{PidController, PidError, PidGains};
-pub use robot::{Hexarotor, RobotError, Rotor};
+pub use robot::{CollisionRadiusSource, Hexarotor, RobotError, Rotor};
 pub use simulator::{STATE_ROTATION_TOLERANCE, SimError, Simulator, SimulatorConfig};
 pub use world::{
     Bounds, ClearZone, ClutteredConfig, CustomWorldConfig, ForestConfig, MeshConfig, MeshObstacle, Primitive,
