@@ -4,6 +4,7 @@
 //! navigation with the reference governor of section 4.2 (`nav`) and the step-wise environment
 //! behind the Gymnasium wrapper (`env`). NumPy arrays in and out, float64; errors are
 //! `hamnav.HamnavError` carrying the Rust message.
+#![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
