@@ -106,3 +106,26 @@ fn libraries_are_documented() {
         }
     }
 }
+
+#[test]
+fn the_python_package_sits_on_top() {
+    // python/ (hamnav-python) uses the libraries and the app; nothing uses it.
+    let python = internal_deps(&root().join("python/Cargo.toml"));
+    let mut expected: BTreeSet<String> = LIBRARIES.iter().map(|s| s.to_string()).collect();
+    expected.insert("hamnav".into());
+    assert!(python.is_subset(&expected), "hamnav-python depends on {python:?}");
+    for krate in LIBRARIES.iter().copied().chain(["hamnav"]) {
+        let deps = internal_deps(&root().join("crates").join(krate).join("Cargo.toml"));
+        assert!(!deps.contains("hamnav-python"), "{krate} depends on hamnav-python");
+    }
+    let xtask = internal_deps(&root().join("xtask/Cargo.toml"));
+    assert!(!xtask.contains("hamnav-python"), "xtask depends on hamnav-python");
+    // Every module of the extension says what it is.
+    let mut files = Vec::new();
+    rust_files(&root().join("python/src"), &mut files);
+    assert!(!files.is_empty());
+    for file in &files {
+        let text = std::fs::read_to_string(file).unwrap_or_default();
+        assert!(text.trim_start().starts_with("//!"), "{} must start with a //! module doc", file.display());
+    }
+}
