@@ -107,6 +107,10 @@ def test_import_csv_and_npz_give_the_same_windows(tmp_path):
     from_npz, _ = hamnav.Dataset.import_logs([tmp_path / "log.npz"], windowing="fixed", steps=4)
     np.testing.assert_allclose(from_npz.q, from_csv.q, atol=1e-12)
     np.testing.assert_array_equal(from_npz.u, from_csv.u)
+    # NPY: one 2-D array in the default column order (t, p, R, v, w, then u0, u1, ...).
+    np.save(tmp_path / "log.npy", np.concatenate([t[:, None], q, zeta, u_rows], axis=1))
+    from_npy, _ = hamnav.Dataset.import_logs([tmp_path / "log.npy"], windowing="fixed", steps=4)
+    assert from_npy == from_csv
 
 
 def test_import_errors_name_the_file(tmp_path):

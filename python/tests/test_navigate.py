@@ -55,3 +55,23 @@ def test_bad_inputs():
         hamnav.navigate(cfg)
     with pytest.raises(hamnav.HamnavError, match="cannot read"):
         hamnav.navigate("/nonexistent/scenario.toml")
+
+
+def test_ctrl_c_stops_a_flight():
+    """A real SIGINT during a long flight sets the loop's stop flag and raises KeyboardInterrupt."""
+    import os
+    import signal
+    import threading
+    import time
+
+    cfg = hamnav.scenario_config("forest")
+    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+    start = time.perf_counter()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            hamnav.navigate(cfg)
+    finally:
+        timer.cancel()
+    # The whole flight takes far longer than the second before the signal and the stop after it.
+    assert time.perf_counter() - start < 30.0

@@ -88,3 +88,22 @@ def test_bad_configs_are_errors(small_data):
         hamnav.train("seed = [", train, test)
     with pytest.raises(TypeError):
         hamnav.train(42, train, test)
+
+
+def test_ctrl_c_stops_training_with_a_checkpoint(small_data, tmp_path):
+    """A real SIGINT (as Ctrl-C sends) is seen between iterations through PyErr_CheckSignals."""
+    import os
+    import signal
+    import threading
+
+    train, test = small_data
+    out = tmp_path / "run"
+    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            hamnav.train(small_train_config(iterations=10_000_000), train, test, out=out)
+    finally:
+        timer.cancel()
+    meta = json.loads((out / "checkpoint.json").read_text())
+    assert 0 < meta["iteration"] < 10_000_000
