@@ -50,15 +50,11 @@ pub struct Args {
     pub min_time_s: f64,
 }
 
-/// CPU time (user + system) of this process so far, in seconds (Linux `/proc/self/stat`;
-/// `None` elsewhere).
+/// CPU time of this process so far, in seconds (the navigation loop's process clock, also
+/// used by `eval.run.json`; `None` where it is not available).
 fn process_cpu_s() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the parenthesized command name; utime and stime are fields 14 and 15.
-    let rest = stat.rsplit_once(')')?.1;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    Some(ticks / 100.0)
+    let s = crate::navigate::process_cpu_s();
+    s.is_finite().then_some(s)
 }
 
 /// Runs the command; Ctrl-C (see [`crate::cli::stop_flag`]) stops it after the current
