@@ -15,11 +15,13 @@ fn root() -> PathBuf {
 fn internal_deps(manifest: &Path) -> BTreeSet<String> {
     let text = std::fs::read_to_string(manifest).unwrap_or_else(|e| panic!("{}: {e}", manifest.display()));
     let doc: toml::Table = text.parse().unwrap_or_else(|e| panic!("{}: {e}", manifest.display()));
+    // A crate's dev-dependency on itself (to turn its own features on in its tests) is not an edge.
+    let own = doc.get("package").and_then(|p| p.get("name")).and_then(|n| n.as_str()).unwrap_or("");
     let mut deps = BTreeSet::new();
     for kind in ["dependencies", "dev-dependencies", "build-dependencies"] {
         if let Some(table) = doc.get(kind).and_then(|t| t.as_table()) {
             for name in table.keys() {
-                if name.starts_with("hamnav") {
+                if name.starts_with("hamnav") && name != own {
                     deps.insert(name.clone());
                 }
             }

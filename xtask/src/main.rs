@@ -13,7 +13,10 @@
 //! cargo xtask evaluate-model --run DIR --data FILE...
 //! cargo xtask report
 //! cargo xtask bench train
+//! cargo xtask check-deps        (runs here, not in the app: every declared dependency is used)
 //! ```
+
+mod deps;
 
 use std::path::PathBuf;
 use std::process::{Command, ExitCode};
@@ -30,6 +33,8 @@ const COMMANDS: &[(&str, &str)] = &[
     ("report", "regenerate docs/results.md from the evaluation and training outputs"),
     ("bench", "performance experiments (e.g. `bench train`)"),
     ("experiment", "experiments behind the issues' claims (e.g. `experiment learned-control`)"),
+    ("configs", "list the built-in configurations or write copies to edit (`configs --out DIR`)"),
+    ("check-deps", "check that every dependency declared in the workspace's manifests is used"),
 ];
 
 fn usage() -> String {
@@ -60,6 +65,18 @@ fn main() -> Result<ExitCode> {
     if !COMMANDS.iter().any(|(name, _)| name == command) {
         eprint!("unknown command `{command}`\n\n{}", usage());
         return Ok(ExitCode::from(2));
+    }
+    if command == "check-deps" {
+        let problems = deps::check(&workspace_root())?;
+        for p in &problems {
+            eprintln!("{p}");
+        }
+        return Ok(if problems.is_empty() {
+            println!("check-deps: every declared dependency is used");
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(1)
+        });
     }
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
     // The user's working directory is kept, so relative paths in arguments mean what they say.

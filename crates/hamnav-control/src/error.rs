@@ -4,6 +4,7 @@
 
 /// A bad input to the controller or a state at which the control law does not exist.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum ControlError {
     /// A gain or setting is out of its domain.
     #[error("invalid {field} = {value}: {reason}")]

@@ -116,6 +116,7 @@ impl Default for RegulationSettings {
 
 /// How a regulation run ended.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum RegulationStatus {
     /// Both errors were within tolerance at the end of the run.
     Converged,

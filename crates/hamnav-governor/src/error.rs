@@ -6,6 +6,7 @@ use thiserror::Error;
 
 /// A bad parameter or input. Every variant names the offending field and its value.
 #[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
 pub enum GovernorError {
     /// A parameter that must be strictly positive (and finite) is not.
     #[error("`{field}` must be a finite number > 0, got {value}")]

@@ -85,6 +85,7 @@ impl PlannerConfig {
 /// The outcome of a planning query.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum PlanStatus {
     /// A path was found.
     Found,

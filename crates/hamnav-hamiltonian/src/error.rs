@@ -2,6 +2,7 @@
 
 /// An invalid model parameter or input.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum ModelError {
     /// A parameter is out of its domain.
     #[error("invalid {field} = {value}: {reason}")]

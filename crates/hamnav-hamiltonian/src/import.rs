@@ -132,6 +132,7 @@ pub struct ImportReport {
 /// An input that cannot be imported; each names the file and, when it applies, the line
 /// or row and the column.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ImportError {
     /// The file cannot be read.
     #[error("{file}: cannot read: {source}")]

@@ -6,6 +6,10 @@
 //! `s[i + j * r]`, so a block of consecutive columns is a contiguous sub-slice. The networks
 //! store their activations as `features x batch` matrices (one column per sample).
 
+// The batched passes serve the training engine; with `neural` alone only the single-sample
+// evaluation is used.
+#![cfg_attr(not(feature = "training"), allow(dead_code))]
+
 use std::ops::{Add, AddAssign, Mul, MulAssign, Neg, Sub};
 
 use faer::{Accum, MatMut, MatRef, Par};

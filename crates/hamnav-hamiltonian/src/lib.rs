@@ -1,52 +1,90 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
-mod adam;
-mod checkpoint;
-mod dataset;
+// Always: the model trait, the true rigid body, Hamilton's equations and their integrators.
 mod dynamics;
-mod engine;
 mod error;
-mod evaluation;
-mod import;
-mod kernels;
-mod lm;
-mod mlp;
 mod model;
-mod neural;
 mod rigid_body;
+
+// `neural`: the learned model.
+#[cfg(feature = "neural")]
+mod kernels;
+#[cfg(feature = "neural")]
+mod mlp;
+#[cfg(feature = "neural")]
+mod neural;
+
+// `data`: datasets, import, window rollouts.
+#[cfg(feature = "data")]
+mod dataset;
+#[cfg(feature = "data")]
+mod import;
+#[cfg(feature = "data")]
 mod rollout;
+
+#[cfg(any(feature = "neural", feature = "data"))]
 mod train_error;
+
+// `training`: the engine, optimizers, checkpoints and the evaluation against the truth.
+#[cfg(feature = "training")]
+mod adam;
+#[cfg(feature = "training")]
+mod checkpoint;
+#[cfg(feature = "training")]
+mod engine;
+#[cfg(feature = "training")]
+mod evaluation;
+#[cfg(feature = "training")]
+mod lm;
+#[cfg(feature = "training")]
 mod trainer;
 
-pub use adam::Adam;
-pub use checkpoint::{
-    CHECKPOINT_JSON, Checkpoint, CheckpointFiles, CheckpointMeta, MODEL_SAFETENSORS, OPTIMIZER_SAFETENSORS,
-    checkpoint_files, load_checkpoint, remove_stale_sets, save_checkpoint, write_atomic,
-};
+pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk4};
+pub use error::ModelError;
+pub use model::{HamiltonianModel, ModelTerms};
+pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
+
+#[cfg(feature = "neural")]
+pub use kernels::{Scalar, matmul_peak_gflops};
+#[cfg(feature = "neural")]
+pub use mlp::MlpLayout;
+#[cfg(feature = "neural")]
+pub use neural::{InputMatrixConfig, MassBlockConfig, ModelConfig, NeuralHamiltonian, PotentialConfig};
+
+#[cfg(feature = "data")]
 pub use dataset::{
     DATASET_METADATA_NAME, Dataset, DatasetError, DatasetMeta, FORMAT_VERSION, FlightTrajectory, ReadOptions,
     RecordId, WINDOW_SCHEMA_JSON, WINDOW_SCHEMA_NAME, WINDOW_TOPIC, Window,
 };
-pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk4};
-pub use engine::GradientMethod;
-pub use error::ModelError;
-pub use evaluation::{
-    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, evaluate_model, evaluate_model_until,
-    fit_scales, rollout_pair, rotation_sweep, rotation_sweep_until,
-};
+#[cfg(feature = "data")]
 pub use import::{
     DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable, VelocityFrame,
     Windowing, import_files, read_samples,
 };
-pub use kernels::{Scalar, matmul_peak_gflops};
-pub use lm::{LmConfig, LmState};
-pub use mlp::MlpLayout;
-pub use model::{HamiltonianModel, ModelTerms};
-pub use neural::{InputMatrixConfig, MassBlockConfig, ModelConfig, NeuralHamiltonian, PotentialConfig};
-pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
+#[cfg(feature = "data")]
 pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
+
+#[cfg(any(feature = "neural", feature = "data"))]
 pub use train_error::TrainError;
+
+#[cfg(feature = "training")]
+pub use adam::Adam;
+#[cfg(feature = "training")]
+pub use checkpoint::{
+    CHECKPOINT_JSON, Checkpoint, CheckpointFiles, CheckpointMeta, MODEL_SAFETENSORS, OPTIMIZER_SAFETENSORS,
+    checkpoint_files, load_checkpoint, remove_stale_sets, save_checkpoint, write_atomic,
+};
+#[cfg(feature = "training")]
+pub use engine::GradientMethod;
+#[cfg(feature = "training")]
+pub use evaluation::{
+    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, evaluate_model, evaluate_model_until,
+    fit_scales, rollout_pair, rotation_sweep, rotation_sweep_until,
+};
+#[cfg(feature = "training")]
+pub use lm::{LmConfig, LmState};
+#[cfg(feature = "training")]
 pub use trainer::{
     EvaluationConfig, LossEvaluator, LossRecord, MAX_MODEL_PARAMS, Optimizer, Precision, Schedule,
     StepOutcome, TrainConfig, Trainer, TrainingConfig, TruthConfig, check_dataset, dataset_hash,

@@ -19,6 +19,10 @@
 //! - weights: `W_hat_l += [delta | zdot_hat | z_hat]_{l+1} [g_hat | adot | a]_l^T`, a single
 //!   product over the three passes.
 
+// The batched passes serve the training engine; with `neural` alone only the single-sample
+// evaluation is used.
+#![cfg_attr(not(feature = "training"), allow(dead_code))]
+
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 

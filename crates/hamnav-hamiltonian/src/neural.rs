@@ -11,6 +11,9 @@
 //! The hexarotor default is the paper's (section 3.2): known mass and `U = m g z`, learned
 //! `J^-1(q)` and `B(q)`.
 
+// Some helpers serve only the training engine (feature `training`).
+#![cfg_attr(not(feature = "training"), allow(dead_code))]
+
 use hamnav_lie::Vector12;
 use nalgebra::{Dyn, Matrix3, Matrix6, OMatrix, U6, Vector3, Vector6};
 use rand::SeedableRng;

@@ -1,12 +1,16 @@
 //! Errors of the learned-model and training code: bad configuration, data or files, each
 //! naming what was wrong (the file, the field, the value).
 
+// Some helpers serve only the training engine (feature `training`).
+#![cfg_attr(not(feature = "training"), allow(dead_code))]
+
 use std::path::PathBuf;
 
 use crate::error::ModelError;
 
 /// An error of model construction, training, checkpoints or evaluation.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum TrainError {
     /// The model structure or an input is invalid.
     #[error(transparent)]

@@ -6,7 +6,6 @@
 //! The hat map is the one of section 2 of the paper: `hat(w) v = w x v`.
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
-use rand::Rng;
 
 /// Below this angle (rad) the closed forms switch to Taylor series.
 const SMALL_ANGLE: f64 = 1e-4;
@@ -155,10 +154,17 @@ pub fn is_rotation(r: &Matrix3<f64>, tol: f64) -> bool {
 
 /// A rotation drawn uniformly (Haar measure) from SO(3), with Shoemake's method. The rotation
 /// depends only on the numbers drawn from `rng`, so a seeded generator gives the same rotation.
-pub fn random_rotation<R: Rng + ?Sized>(rng: &mut R) -> Matrix3<f64> {
-    let u1: f64 = rng.random();
-    let u2: f64 = rng.random::<f64>() * std::f64::consts::TAU;
-    let u3: f64 = rng.random::<f64>() * std::f64::consts::TAU;
+#[cfg(feature = "rand")]
+pub fn random_rotation<R: rand::Rng + ?Sized>(rng: &mut R) -> Matrix3<f64> {
+    rotation_from_uniform([rng.random(), rng.random(), rng.random()])
+}
+
+/// Shoemake's map from three numbers uniform in [0, 1) to a rotation uniform on SO(3): the core
+/// of `random_rotation` (feature `rand`), usable with any source of random numbers.
+pub fn rotation_from_uniform(u: [f64; 3]) -> Matrix3<f64> {
+    let u1 = u[0];
+    let u2 = u[1] * std::f64::consts::TAU;
+    let u3 = u[2] * std::f64::consts::TAU;
     let a = (1.0 - u1).sqrt();
     let b = u1.sqrt();
     let q = Quaternion::new(a * u2.sin(), a * u2.cos(), b * u3.sin(), b * u3.cos());

@@ -73,6 +73,7 @@ impl RotorLimits {
 
 /// An allocation that cannot be set up or solved.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum AllocationError {
     /// A thrust bound is out of its domain.
     #[error("rotor limits: `{field}` = {value}: {reason}")]

@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 /// An invalid gain, limit or target, or an unreadable gains file.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum PidError {
     /// A gain or limit is out of its domain.
     #[error("invalid {field} = {value}: {reason}")]

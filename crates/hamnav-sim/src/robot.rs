@@ -28,6 +28,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// An error reading a robot description; each names the file and the offending element.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum RobotError {
     /// The file could not be read or is not valid URDF XML.
     #[error("{file}: cannot read the URDF: {reason}")]
@@ -135,7 +136,20 @@ pub struct Hexarotor {
     com_in_root_m: Vector3<f64>,
 }
 
+/// The URDF of the paper's hexarotor (section 3.2), built into the crate: the file
+/// `robots/hexarotor.urdf` of hamnav-sim (`configs/hexarotor.urdf` of the repository links to it).
+pub const PAPER_HEXAROTOR_URDF: &str = include_str!("../robots/hexarotor.urdf");
+
 impl Hexarotor {
+    /// The paper's hexarotor from the built-in [`PAPER_HEXAROTOR_URDF`]: no file needed.
+    pub fn paper() -> Self {
+        // The built-in file is checked by the tests (`paper_hexarotor_is_the_file`), so this
+        // cannot fail at run time.
+        #[allow(clippy::expect_used)]
+        Self::from_urdf_str(PAPER_HEXAROTOR_URDF, "hamnav-sim/robots/hexarotor.urdf (built in)")
+            .expect("the built-in hexarotor URDF is valid")
+    }
+
     /// Reads a robot from a URDF file (standard gravity).
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self, RobotError> {
         let path = path.as_ref();

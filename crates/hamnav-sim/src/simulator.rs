@@ -17,6 +17,7 @@ pub const STATE_ROTATION_TOLERANCE: f64 = 1e-6;
 
 /// An invalid simulator setting, input or state.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum SimError {
     /// A setting is out of its domain.
     #[error("invalid {field} = {value}: {reason}")]

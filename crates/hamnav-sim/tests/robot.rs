@@ -224,3 +224,16 @@ fn collision_radius_bounds_every_collision_shape_and_names_it() {
     let msg = err(&with_collision(r#"<sphere radius="-1"/>"#, r#"xyz="0 0 0""#));
     assert!(msg.contains("<sphere radius>") && msg.contains("-1"), "{msg}");
 }
+
+#[test]
+fn paper_hexarotor_is_the_file() {
+    // The built-in URDF is the repository's configs/hexarotor.urdf (a link to the crate's file).
+    let text = std::fs::read_to_string(urdf_path()).unwrap();
+    assert_eq!(text, hamnav_sim::PAPER_HEXAROTOR_URDF);
+    let built_in = Hexarotor::paper();
+    let from_file = Hexarotor::from_urdf_file(urdf_path()).unwrap();
+    assert_eq!(built_in.mass_kg(), from_file.mass_kg());
+    assert_eq!(built_in.inertia_kg_m2(), from_file.inertia_kg_m2());
+    assert_eq!(built_in.allocation_matrix(), from_file.allocation_matrix());
+    assert_eq!(built_in.collision_radius_m(), from_file.collision_radius_m());
+}

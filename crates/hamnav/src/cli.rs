@@ -7,12 +7,21 @@ use clap::{Parser, Subcommand};
 
 /// Safe autonomous navigation with a learned SE(3) Hamiltonian model.
 #[derive(Debug, Parser)]
-#[command(name = "hamnav", version, about)]
+#[command(name = "hamnav", version, about, after_help = EXIT_CODES)]
 pub struct Cli {
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
 }
+
+/// The exit codes of every command (also in the README).
+pub const EXIT_CODES: &str = "Exit codes:
+  0    success (navigate: the goal was reached)
+  1    error: bad input (the message names the file, field and value) or a failed step
+  2    bad command line (unknown option, missing value)
+  3    navigate: the flight ended without reaching the goal (collision, timeout, no path, ...);
+       its outputs are written and summary.json says why
+  130  interrupted (Ctrl-C): long commands stop at a safe point and keep their checkpoints";
 
 /// The user commands.
 #[derive(Debug, Subcommand)]
@@ -35,6 +44,8 @@ pub enum Command {
     Bench(crate::bench::Args),
     /// Experiments too heavy for the test suite (e.g. `experiment learned-control`).
     Experiment(crate::experiment::Args),
+    /// List the built-in configurations, write copies to edit (`--out configs`) or print one.
+    Configs(crate::builtin::Args),
 }
 
 /// The exit status of a command stopped by Ctrl-C (128 + SIGINT, as shells report it).
@@ -106,5 +117,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Report(args) => crate::report::run(args),
         Command::Bench(args) => crate::bench::run(args),
         Command::Experiment(args) => crate::experiment::run(args),
+        Command::Configs(args) => crate::builtin::run(args),
     }
 }

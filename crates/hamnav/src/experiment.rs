@@ -16,8 +16,6 @@ use hamnav_hamiltonian::{NeuralHamiltonian, write_atomic};
 use hamnav_sim::Hexarotor;
 use serde::Serialize;
 
-use crate::train::find_upwards;
-
 /// Options of this command.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -107,7 +105,7 @@ pub struct LearnedControlReport {
 fn default_file(given: &Option<PathBuf>, rel: &str) -> Result<PathBuf> {
     match given {
         Some(p) => Ok(p.clone()),
-        None => find_upwards(rel).with_context(|| format!("cannot find {rel} in this folder or its parents")),
+        None => crate::builtin::default_config(rel),
     }
 }
 

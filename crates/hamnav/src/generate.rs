@@ -31,6 +31,9 @@ const MAX_WINDOWS: f64 = 1e7;
 /// Options of this command.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// `--set SECTION.KEY=VALUE` overrides of the configuration.
+    #[command(flatten)]
+    pub overrides: crate::overrides::SetArgs,
     /// The configuration (TOML) [default: configs/generate-data.toml, looked up in the
     /// working directory and its parents].
     #[arg(long, value_name = "FILE")]
@@ -309,27 +312,15 @@ pub fn metadata(config: &GenerateConfig, robot: &Hexarotor, split: &str) -> Resu
     })
 }
 
-/// Finds the default configuration in the working directory or one of its parents.
-fn find_default_config() -> Result<PathBuf> {
-    let cwd = std::env::current_dir().context("cannot read the working directory")?;
-    for dir in cwd.ancestors() {
-        let candidate = dir.join(DEFAULT_CONFIG);
-        if candidate.is_file() {
-            return Ok(candidate);
-        }
-    }
-    bail!("{DEFAULT_CONFIG} not found in {} or its parents; pass --config FILE", cwd.display())
-}
-
 /// Runs the command. Ctrl-C (see [`crate::cli::stop_flag`]) stops it before the next flight
 /// with status 130 and nothing written; each split is written to a temporary file and both
 /// are renamed into place only when both are complete.
 pub fn run(args: Args) -> Result<()> {
     let config_path = match &args.config {
         Some(p) => p.clone(),
-        None => find_default_config()?,
+        None => crate::builtin::default_config(DEFAULT_CONFIG)?,
     };
-    let mut config = GenerateConfig::from_file(&config_path)?;
+    let mut config = GenerateConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
     if let Some(seed) = args.seed {
         config.seed = seed;
     }

@@ -51,7 +51,7 @@ pub struct Args {
     /// The folder the dataset is written to.
     #[arg(long, value_name = "DIR", default_value = "datasets")]
     pub out: PathBuf,
-    /// Output name: writes <NAME>-train.mcap (and <NAME>-test.mcap with --test-flights)
+    /// Output name: writes `<NAME>-train.mcap` (and `<NAME>-test.mcap` with --test-flights)
     /// [default: the first input's file stem].
     #[arg(long)]
     pub name: Option<String>,
@@ -81,7 +81,7 @@ pub struct Args {
     /// Required control dimension (e.g. the model's input dimension).
     #[arg(long)]
     pub input_dim: Option<usize>,
-    /// Put the last K flights in <NAME>-test.mcap.
+    /// Put the last K flights in `<NAME>-test.mcap`.
     #[arg(long, default_value_t = 0)]
     pub test_flights: usize,
 }

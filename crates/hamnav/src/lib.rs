@@ -2,6 +2,7 @@
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
 pub mod bench;
+pub mod builtin;
 pub mod cli;
 pub mod eval;
 pub mod experiment;
@@ -10,6 +11,7 @@ pub mod generate;
 pub mod import;
 pub mod model_eval;
 pub mod navigate;
+pub mod overrides;
 pub mod plot;
 pub mod report;
 pub mod train;

@@ -95,7 +95,10 @@ pub enum ModelChoice {
 /// Options of this command.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The experiment [configs/navigate-<scenario>.toml].
+    /// `--set SECTION.KEY=VALUE` overrides of the configuration.
+    #[command(flatten)]
+    pub overrides: crate::overrides::SetArgs,
+    /// The experiment (`configs/navigate-<scenario>.toml`).
     #[arg(long, value_enum, default_value = "forest")]
     pub scenario: Scenario,
     /// A scenario file instead of the experiment's default.
@@ -112,8 +115,8 @@ pub struct Args {
     /// runs/train, trained first if missing].
     #[arg(long, value_name = "PATH")]
     pub checkpoint: Option<PathBuf>,
-    /// The run folder [default: runs/navigate/<scenario>-<model> for the governor,
-    /// runs/navigate/<scenario>-<method>-<model> otherwise].
+    /// The run folder (default: `runs/navigate/<scenario>-<model>` for the governor,
+    /// `runs/navigate/<scenario>-<method>-<model>` otherwise).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// No MCAP log and no plots (summary.json only): to measure the loop without logging.
@@ -135,14 +138,20 @@ pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
             data.display()
         );
         let out = data.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("datasets"));
-        crate::generate::run(crate::generate::Args { config: None, out, seed: None })
-            .context("generating the default dataset")?;
+        crate::generate::run(crate::generate::Args {
+            config: None,
+            out,
+            seed: None,
+            overrides: Default::default(),
+        })
+        .context("generating the default dataset")?;
     }
     eprintln!(
         "navigate: no trained model in {}: training the default model (configs/train.toml)",
         checkpoint.display()
     );
     let args = crate::train::Args {
+        overrides: Default::default(),
         config: None,
         data,
         test_data: None,
@@ -321,12 +330,10 @@ pub fn run(args: Args) -> Result<()> {
         Some(p) => p.clone(),
         None => {
             let rel = format!("configs/navigate-{}.toml", args.scenario.name());
-            crate::train::find_upwards(&rel).with_context(|| {
-                format!("{rel} not found in the working directory or its parents (pass --config)")
-            })?
+            crate::builtin::default_config(&rel)?
         }
     };
-    let config = ScenarioConfig::from_file(&config_path)?;
+    let config = ScenarioConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
     let model_name = args.model.name();
     let out = args.out.clone().unwrap_or_else(|| match args.method {
         MethodChoice::Governor => PathBuf::from(format!("runs/navigate/{}-{model_name}", config.name)),

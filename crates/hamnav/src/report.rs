@@ -505,6 +505,7 @@ fn ensure_held_out(args: &Args, train: &Path, test: &Path) -> Result<u64> {
             args.held_out.display()
         );
         crate::generate::run(crate::generate::Args {
+            overrides: Default::default(),
             config: Some(config_path),
             out: args.held_out.clone(),
             seed: Some(seed),

@@ -39,6 +39,9 @@ pub const DEFAULT_DATA: &str = "datasets/hexarotor-train.mcap";
 /// Options of this command.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
+    /// `--set SECTION.KEY=VALUE` overrides of the configuration.
+    #[command(flatten)]
+    pub overrides: crate::overrides::SetArgs,
     /// The configuration (TOML) [default: configs/train.toml, looked up in the working
     /// directory and its parents; with --resume, the checkpoint's own].
     #[arg(long, value_name = "FILE")]
@@ -223,7 +226,12 @@ pub fn find_upwards(rel: &str) -> Option<PathBuf> {
 /// Reads a training configuration file.
 pub fn read_config(path: &Path) -> Result<TrainConfig> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let config: TrainConfig = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    parse_config(&text, path)
+}
+
+/// Parses and checks a training configuration; `path` names it in errors.
+pub fn parse_config(text: &str, path: &Path) -> Result<TrainConfig> {
+    let config: TrainConfig = toml::from_str(text).with_context(|| format!("parsing {}", path.display()))?;
     config.validate().with_context(|| format!("in {}", path.display()))?;
     Ok(config)
 }
@@ -307,10 +315,9 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         }
         let path = match &args.config {
             Some(p) => p.clone(),
-            None => find_upwards(DEFAULT_CONFIG)
-                .with_context(|| format!("{DEFAULT_CONFIG} not found (pass --config)"))?,
+            None => crate::builtin::default_config(DEFAULT_CONFIG)?,
         };
-        let config = read_config(&path)?;
+        let config = parse_config(&args.overrides.read(&path)?, &path)?;
         Trainer::new(config, &train, &test).with_context(|| {
             format!("setting up training on {} and {}", args.data.display(), test_file.display())
         })?

@@ -116,6 +116,7 @@ fn train_stops_on_ctrl_c_during_the_final_evaluation_and_resumes() {
         resume: true,
         stop_after: None,
         quiet: true,
+        overrides: Default::default(),
     };
     let RunOutcome::Finished(m) = run_training(&args, &AtomicBool::new(false)).unwrap() else {
         panic!("not finished")
@@ -160,6 +161,7 @@ fn experiment_learned_control_stops_on_ctrl_c_and_writes_no_report() {
         resume: false,
         stop_after: None,
         quiet: true,
+        overrides: Default::default(),
     };
     assert!(matches!(run_training(&args, &AtomicBool::new(false)).unwrap(), RunOutcome::Finished(_)));
     // The barely trained B is badly conditioned: accept it (this test is about Ctrl-C).

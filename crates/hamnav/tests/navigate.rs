@@ -646,12 +646,14 @@ fn a_model_trained_in_the_test_flies_the_small_forest_safely() {
     assert!(generate.contains(&urdf()));
     std::fs::write(dir.join("generate.toml"), generate).unwrap();
     hamnav::generate::run(hamnav::generate::Args {
+        overrides: Default::default(),
         config: Some(dir.join("generate.toml")),
         out: dir.join("data"),
         seed: None,
     })
     .unwrap();
     let args = hamnav::train::Args {
+        overrides: Default::default(),
         config: Some(configs.join("train.toml")),
         data: dir.join("data/hexarotor-train.mcap"),
         test_data: None,

@@ -63,6 +63,7 @@ fn the_report_shows_what_the_commands_wrote() {
     flights(2, 3, 6, 12).write(dir.join("held-out/sim-test.mcap"), &meta).unwrap();
     std::fs::write(dir.join("train.toml"), common::config(4, 1e-2)).unwrap();
     let train_args = hamnav::train::Args {
+        overrides: Default::default(),
         config: Some(dir.join("train.toml")),
         data: dir.join("sim-train.mcap"),
         test_data: None,

@@ -28,6 +28,7 @@ fn setup(dir: &Path, iterations: u64, lr: f64, inputs: usize) -> Args {
         resume: false,
         stop_after: None,
         quiet: true,
+        overrides: Default::default(),
     }
 }
 

@@ -56,6 +56,7 @@ fn train_on(name: &str, train: Dataset, test: Dataset) -> serde_json::Value {
         resume: false,
         stop_after: None,
         quiet: true,
+        overrides: Default::default(),
     };
     let (tx, rx) = std::sync::mpsc::channel();
     let worker = args.clone();

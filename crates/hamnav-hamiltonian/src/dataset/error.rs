@@ -29,6 +29,7 @@ impl fmt::Display for RecordId {
 
 /// An unreadable or invalid dataset.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum DatasetError {
     /// The file could not be opened, read, written or renamed.
     #[error("{file}: cannot {action}: {source}")]

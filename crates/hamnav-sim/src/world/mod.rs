@@ -122,6 +122,7 @@ impl Default for WorldConfig {
 
 /// Why a world could not be made. Every variant names the file or field at fault.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum WorldError {
     /// A file could not be read.
     #[error("{path}: cannot read: {source}")]

@@ -176,8 +176,14 @@ impl EvalConfig {
     pub fn from_file(file: &Path) -> Result<Self> {
         let text =
             std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
-        let mut config: Self = toml::from_str(&text)
-            .with_context(|| format!("{}: invalid evaluation config", file.display()))?;
+        Self::from_toml_str(&text, file)
+    }
+
+    /// Parses and checks an evaluation config; `file` names it in errors and its folder
+    /// resolves relative paths.
+    pub fn from_toml_str(text: &str, file: &Path) -> Result<Self> {
+        let mut config: Self =
+            toml::from_str(text).with_context(|| format!("{}: invalid evaluation config", file.display()))?;
         config.base_dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
         config.source = file.to_path_buf();
         config.validate().with_context(|| format!("{}: invalid evaluation config", file.display()))?;

@@ -44,6 +44,9 @@ pub enum Timing {
 /// Options of this command.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// `--set SECTION.KEY=VALUE` overrides of the configuration.
+    #[command(flatten)]
+    pub overrides: crate::overrides::SetArgs,
     /// The evaluation config [configs/eval.toml].
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -261,8 +264,7 @@ fn write_outputs(config: &EvalConfig, out: &Path, rows: &mut [Row], note: &str) 
 fn find_config(path: &Option<PathBuf>) -> Result<PathBuf> {
     match path {
         Some(p) => Ok(p.clone()),
-        None => crate::train::find_upwards("configs/eval.toml")
-            .context("configs/eval.toml not found in the working directory or its parents (pass --config)"),
+        None => crate::builtin::default_config("configs/eval.toml"),
     }
 }
 
@@ -293,7 +295,8 @@ pub fn scenario_text(config: &EvalConfig, which: &str) -> Result<String> {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
-    let mut config = EvalConfig::from_file(&find_config(&args.config)?)?;
+    let config_path = find_config(&args.config)?;
+    let mut config = EvalConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
     if let Some(n) = args.worlds {
         config.set_worlds(n);
     }

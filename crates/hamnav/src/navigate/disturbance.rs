@@ -98,7 +98,7 @@ impl DisturbanceConfig {
     }
 
     /// Checks every field; errors name the field and the value. `mass_kg` is checked against
-    /// the robot in [`Disturbances::new`].
+    /// the robot when the disturbances are set up for a run.
     pub fn validate(&self) -> Result<()> {
         if let Some(w) = &self.wind {
             if let Some(x) = w.force_n.iter().find(|x| !x.is_finite()) {
