@@ -13,7 +13,7 @@ pub use allocation::{Allocation, AllocationError, DEFAULT_WRENCH_WEIGHTS, RotorA
 pub use flight::{HoldSchedule, RecordedFlight, fly_holds};
 pub use lidar::{Lidar, LidarConfig, LidarError, Scan, SensorMount};
 pub use pid::{PidController, PidError, PidGains};
-pub use robot::{CollisionRadiusSource, Hexarotor, RobotError, Rotor};
+pub use robot::{CollisionRadiusSource, Hexarotor, RobotError, Rotor, Visual, VisualGeometry};
 pub use simulator::{STATE_ROTATION_TOLERANCE, SimError, Simulator, SimulatorConfig};
 pub use world::{
     Bounds, ClearZone, ClutteredConfig, CustomWorldConfig, ForestConfig, MeshConfig, MeshObstacle, Primitive,

@@ -24,6 +24,7 @@
 use std::path::{Path, PathBuf};
 
 use hamnav_hamiltonian::{RigidBody, STANDARD_GRAVITY_M_S2};
+use hamnav_lie::Pose;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// An error reading a robot description; each names the file and the offending element.
@@ -124,6 +125,62 @@ impl std::fmt::Display for CollisionRadiusSource {
     }
 }
 
+/// The shape of a URDF `<visual>` (sizes as in URDF: a box's full edge lengths, a cylinder's
+/// or capsule's radius and length along its local z axis).
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum VisualGeometry {
+    /// A ball.
+    Sphere {
+        /// Radius, m.
+        radius_m: f64,
+    },
+    /// A box.
+    Box {
+        /// Full edge lengths along the local x, y, z axes, m.
+        size_m: Vector3<f64>,
+    },
+    /// A cylinder along the local z axis.
+    Cylinder {
+        /// Radius, m.
+        radius_m: f64,
+        /// Length, m.
+        length_m: f64,
+    },
+    /// A capsule along the local z axis (`length_m` between the centres of its end caps).
+    Capsule {
+        /// Radius, m.
+        radius_m: f64,
+        /// Length of the inner segment, m.
+        length_m: f64,
+    },
+    /// A mesh file, as named in the URDF (not read here).
+    Mesh {
+        /// The `filename` attribute.
+        filename: String,
+        /// The `scale` attribute (1 when absent).
+        scale: Vector3<f64>,
+    },
+}
+
+/// One `<visual>` element of the URDF placed in the body frame (origin at the centre of mass,
+/// axes of the root link), with its material's colour: what a viewer draws for the robot
+/// (the Foxglove log's `/robot/model`). Visuals play no part in the dynamics.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct Visual {
+    /// The link the visual belongs to.
+    pub link: String,
+    /// The visual's frame in the body frame (`body_from_visual`).
+    pub body_from_visual: Pose,
+    /// Its shape.
+    pub geometry: VisualGeometry,
+    /// The material's colour (red, green, blue, alpha in [0, 1]): the visual's own
+    /// `<material><color>`, else the robot-level `<material>` of that name; none when neither
+    /// gives one.
+    pub rgba: Option<[f64; 4]>,
+}
+
 /// A multirotor read from URDF: the true rigid-body model, its rotors and collision radius.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Hexarotor {
@@ -133,6 +190,7 @@ pub struct Hexarotor {
     arm_length_m: f64,
     collision: CollisionRadiusSource,
     com_in_root_m: Vector3<f64>,
+    visuals: Vec<Visual>,
 }
 
 impl Hexarotor {
@@ -202,6 +260,12 @@ impl Hexarotor {
     /// The centre of mass in the root link's frame (m).
     pub fn com_in_root_m(&self) -> &Vector3<f64> {
         &self.com_in_root_m
+    }
+
+    /// Every `<visual>` of the links attached to the root, in the body frame (for drawing the
+    /// robot; file order).
+    pub fn visuals(&self) -> &[Visual] {
+        &self.visuals
     }
 
     /// The map from rotor thrusts (N, one column per rotor, up to six) to the body wrench
@@ -529,7 +593,85 @@ fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Hexarotor,
         });
     }
     let collision = bounding_sphere(robot, &frames, &com, &rotors, &file)?;
-    Ok(Hexarotor { name: robot.name.clone(), body, rotors, arm_length_m, collision, com_in_root_m: com })
+    let visuals = visuals(robot, &frames, &com, &file)?;
+    Ok(Hexarotor {
+        name: robot.name.clone(),
+        body,
+        rotors,
+        arm_length_m,
+        collision,
+        com_in_root_m: com,
+        visuals,
+    })
+}
+
+/// The links' `<visual>` elements in the body frame (origin at `com`), with their colours.
+fn visuals(
+    robot: &urdf_rs::Robot,
+    frames: &[Option<Frame>],
+    com: &Vector3<f64>,
+    file: &Path,
+) -> Result<Vec<Visual>, RobotError> {
+    let mut out = Vec::new();
+    for (i, link) in robot.links.iter().enumerate() {
+        let Some(frame) = frames[i] else { continue };
+        for (k, v) in link.visual.iter().enumerate() {
+            let field = |what: &str| format!("link `{}` <visual> {k} {what}", link.name);
+            let xyz = finite3(file, field("<origin xyz>"), &v.origin.xyz)?;
+            let rpy = finite3(file, field("<origin rpy>"), &v.origin.rpy)?;
+            let positive = |what: &str, x: f64| {
+                if x.is_finite() && x > 0.0 {
+                    Ok(x)
+                } else {
+                    Err(RobotError::InvalidValue {
+                        file: file.to_path_buf(),
+                        field: field(what),
+                        value: format!("{x}"),
+                        reason: "must be finite and > 0",
+                    })
+                }
+            };
+            let geometry = match &v.geometry {
+                urdf_rs::Geometry::Sphere { radius } => {
+                    VisualGeometry::Sphere { radius_m: positive("<sphere radius>", *radius)? }
+                }
+                urdf_rs::Geometry::Box { size } => {
+                    let s = finite3(file, field("<box size>"), size)?;
+                    for x in s.iter() {
+                        positive("<box size>", *x)?;
+                    }
+                    VisualGeometry::Box { size_m: s }
+                }
+                urdf_rs::Geometry::Cylinder { radius, length } => VisualGeometry::Cylinder {
+                    radius_m: positive("<cylinder radius>", *radius)?,
+                    length_m: positive("<cylinder length>", *length)?,
+                },
+                urdf_rs::Geometry::Capsule { radius, length } => VisualGeometry::Capsule {
+                    radius_m: positive("<capsule radius>", *radius)?,
+                    length_m: positive("<capsule length>", *length)?,
+                },
+                urdf_rs::Geometry::Mesh { filename, scale } => VisualGeometry::Mesh {
+                    filename: filename.clone(),
+                    scale: match scale {
+                        Some(s) => finite3(file, field("<mesh scale>"), s)?,
+                        None => Vector3::repeat(1.0),
+                    },
+                },
+            };
+            let color_of = |m: &urdf_rs::Material| m.color.as_ref().map(|c| c.rgba.0);
+            let rgba = v.material.as_ref().and_then(|m| {
+                color_of(m).or_else(|| robot.materials.iter().find(|g| g.name == m.name).and_then(color_of))
+            });
+            let rotation = frame.rotation * rpy_rotation(&[rpy.x, rpy.y, rpy.z]);
+            out.push(Visual {
+                link: link.name.clone(),
+                body_from_visual: Pose::new(rotation, frame.translation + frame.rotation * xyz - com),
+                geometry,
+                rgba: rgba.filter(|c| c.iter().all(|x| x.is_finite())),
+            });
+        }
+    }
+    Ok(out)
 }
 
 /// The furthest distance from the origin of a circle of radius `r` centred at `c` in the plane

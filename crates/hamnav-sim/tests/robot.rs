@@ -224,3 +224,46 @@ fn collision_radius_bounds_every_collision_shape_and_names_it() {
     let msg = err(&with_collision(r#"<sphere radius="-1"/>"#, r#"xyz="0 0 0""#));
     assert!(msg.contains("<sphere radius>") && msg.contains("-1"), "{msg}");
 }
+
+#[test]
+fn visuals_of_the_paper_hexarotor_sit_on_the_rotors_with_their_colours() {
+    use hamnav_sim::VisualGeometry;
+    let robot = Hexarotor::from_urdf_file(urdf_path()).unwrap();
+    let visuals = robot.visuals();
+    // base_link's hub and one disc per rotor.
+    assert_eq!(visuals.len(), 7);
+    assert_eq!(visuals[0].link, "base_link");
+    assert_eq!(visuals[0].geometry, VisualGeometry::Cylinder { radius_m: 0.015, length_m: 0.01 });
+    // The centre of mass is the base's origin, so the hub sits at the body origin.
+    assert!(visuals[0].body_from_visual.translation.amax() < 1e-15);
+    // Colours come from the robot-level materials the visuals name.
+    assert_eq!(visuals[0].rgba, Some([0.6, 0.6, 0.6, 1.0]));
+    for (v, r) in visuals[1..].iter().zip(robot.rotors()) {
+        assert_eq!(v.link, r.name);
+        assert_eq!(v.geometry, VisualGeometry::Cylinder { radius_m: 0.0225, length_m: 0.004 });
+        assert_eq!(v.rgba, Some([0.2, 0.2, 0.2, 0.6]));
+        // The disc is centred on the rotor and its axis is the thrust axis.
+        assert!((v.body_from_visual.translation - r.position_m).amax() < 1e-15);
+        assert!((v.body_from_visual.rotation.column(2) - r.thrust_axis).amax() < 1e-15);
+    }
+}
+
+#[test]
+fn visuals_follow_the_centre_of_mass_and_name_bad_sizes() {
+    use hamnav_sim::VisualGeometry;
+    // COMPOSITE's centre of mass is at z = 0.01; a visual box on prop_b (x = -0.2, z = 0.01 in
+    // the root frame) with an inline colour and an offset of 0.03 along z.
+    let text = COMPOSITE.replace(
+        r#"<link name="prop_b">"#,
+        r#"<link name="prop_b"><visual><origin xyz="0 0 0.03"/><geometry><box size="0.1 0.2 0.3"/></geometry>
+           <material name="red"><color rgba="1 0 0 1"/></material></visual>"#,
+    );
+    let robot = Hexarotor::from_urdf_str(&text, "composite.urdf").unwrap();
+    let v = robot.visuals().iter().find(|v| v.link == "prop_b").unwrap();
+    assert_eq!(v.geometry, VisualGeometry::Box { size_m: Vector3::new(0.1, 0.2, 0.3) });
+    assert_eq!(v.rgba, Some([1.0, 0.0, 0.0, 1.0]));
+    assert!((v.body_from_visual.translation - Vector3::new(-0.2, 0.0, 0.03)).amax() < 1e-15);
+    let bad = text.replace(r#"size="0.1 0.2 0.3""#, r#"size="0.1 -0.2 0.3""#);
+    let msg = err(&bad);
+    assert!(msg.contains("link `prop_b` <visual> 0 <box size>") && msg.contains("-0.2"), "{msg}");
+}

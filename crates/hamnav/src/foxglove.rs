@@ -1,8 +1,10 @@
-//! MCAP logs that Foxglove opens: messages are JSON with Foxglove's well-known schemas
-//! (`foxglove.FrameTransform`, `foxglove.PoseInFrame`, `foxglove.PointCloud`,
-//! `foxglove.SceneUpdate`) plus plain JSON time series with their own schema, so Foxglove's
-//! 3D panel shows the robot, the governor, the path, the scans and the map, and its Plot panel
-//! plots the safety margins. Log times are simulated time in nanoseconds.
+//! MCAP logs that Foxglove opens with no setup: messages are JSON under Foxglove's published
+//! JSON schemas (`foxglove.FrameTransform`, `foxglove.PoseInFrame`, `foxglove.PointCloud`,
+//! `foxglove.SceneUpdate`, vendored in `crates/hamnav/schemas/foxglove/` and embedded as each
+//! channel's schema), plus plain JSON time series with a schema of their own, so Foxglove's 3D
+//! panel shows the true world, the robot model, the governor, the path, the scans and the map,
+//! and its Plot panel plots the safety margins of eq. pbf. Log times are simulated time in
+//! nanoseconds.
 //!
 //! The file is written to a temporary name and renamed on [`FoxgloveLog::finish`], so an
 //! interrupted run never leaves a truncated log under the final name.
@@ -13,9 +15,19 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use hamnav_lie::Pose;
 use nalgebra::{Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 use serde_json::{Value, json};
+
+/// Foxglove's published JSON schemas, `(name, schema)`, vendored from the npm package
+/// `@foxglove/schemas` 2.1.0 (MIT; see `schemas/foxglove/README.md`).
+pub const FOXGLOVE_SCHEMAS: [(&str, &str); 4] = [
+    ("foxglove.FrameTransform", include_str!("../schemas/foxglove/FrameTransform.json")),
+    ("foxglove.PoseInFrame", include_str!("../schemas/foxglove/PoseInFrame.json")),
+    ("foxglove.PointCloud", include_str!("../schemas/foxglove/PointCloud.json")),
+    ("foxglove.SceneUpdate", include_str!("../schemas/foxglove/SceneUpdate.json")),
+];
 
 /// An RGBA colour with channels in [0, 1].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -37,7 +49,9 @@ impl Color {
     }
 }
 
-/// A primitive of a `foxglove.SceneUpdate` entity.
+/// A primitive of a `foxglove.SceneUpdate` entity. Poses are `frame_from_shape` in the
+/// entity's frame; a primitive with a non-finite size or pose is left out of the message
+/// (Foxglove's schemas have no place for NaN or infinity).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Primitive {
     /// A sphere of the given diameter.
@@ -55,6 +69,30 @@ pub enum Primitive {
         centers: Vec<Point3<f64>>,
         /// Edge length in metres.
         size_m: f64,
+        /// Colour.
+        color: Color,
+    },
+    /// A box with a pose.
+    Box {
+        /// `frame_from_box` (the box's centre and axes).
+        pose: Pose,
+        /// Full edge lengths along the box's axes, m.
+        size_m: Vector3<f64>,
+        /// Colour.
+        color: Color,
+    },
+    /// A cylinder, or a cone or frustum, along the local z axis, centred on the pose.
+    Cylinder {
+        /// `frame_from_cylinder`.
+        pose: Pose,
+        /// Diameter at the bottom (local `z = -length_m / 2`) before `bottom_scale`, m.
+        diameter_m: f64,
+        /// Length along the axis, m.
+        length_m: f64,
+        /// Scale of the bottom face's diameter (1 for a cylinder).
+        bottom_scale: f64,
+        /// Scale of the top face's diameter (1 for a cylinder, 0 for a cone's apex).
+        top_scale: f64,
         /// Colour.
         color: Color,
     },
@@ -78,6 +116,50 @@ pub enum Primitive {
         /// Colour.
         color: Color,
     },
+    /// A triangle list: every three vertices are one triangle.
+    Triangles {
+        /// Vertices, three per triangle.
+        points: Vec<Point3<f64>>,
+        /// Colour.
+        color: Color,
+    },
+}
+
+impl Primitive {
+    /// Whether every number of the primitive is finite (what Foxglove's schemas can carry).
+    fn is_finite(&self) -> bool {
+        let pose_ok = |p: &Pose| p.rotation.iter().chain(p.translation.iter()).all(|x| x.is_finite());
+        let pts_ok = |v: &[Point3<f64>]| v.iter().all(|p| p.coords.iter().all(|x| x.is_finite()));
+        match self {
+            Primitive::Sphere { center, diameter_m, .. } => pts_ok(&[*center]) && diameter_m.is_finite(),
+            Primitive::Cubes { centers, size_m, .. } => pts_ok(centers) && size_m.is_finite(),
+            Primitive::Box { pose, size_m, .. } => pose_ok(pose) && size_m.iter().all(|x| x.is_finite()),
+            Primitive::Cylinder { pose, diameter_m, length_m, bottom_scale, top_scale, .. } => {
+                pose_ok(pose) && [diameter_m, length_m, bottom_scale, top_scale].iter().all(|x| x.is_finite())
+            }
+            Primitive::LineStrip { points, thickness_m, .. } => pts_ok(points) && thickness_m.is_finite(),
+            Primitive::Arrow { tail, rotation, length_m, .. } => {
+                pts_ok(&[*tail]) && rotation.iter().all(|x| x.is_finite()) && length_m.is_finite()
+            }
+            Primitive::Triangles { points, .. } => pts_ok(points),
+        }
+    }
+}
+
+/// One `foxglove.SceneEntity`: an id, the frame its primitives are in, and whether it moves
+/// with that frame (`frame_locked`: a robot model in `base_link`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Entity<'a> {
+    /// The entity id (a later message with the same id on the same topic replaces it).
+    pub id: &'a str,
+    /// The frame of the primitives' poses.
+    pub frame_id: &'a str,
+    /// Whether the entity follows its frame as the frame moves.
+    pub frame_locked: bool,
+    /// `key = value` pairs Foxglove shows when the entity is selected.
+    pub metadata: &'a [(&'a str, &'a str)],
+    /// The primitives.
+    pub primitives: &'a [Primitive],
 }
 
 /// Writes a Foxglove-compatible MCAP log.
@@ -112,6 +194,10 @@ fn pose(p: &Vector3<f64>, r: &Matrix3<f64>) -> Value {
     json!({ "position": vec3(p), "orientation": quat(r) })
 }
 
+fn pose_of(p: &Pose) -> Value {
+    pose(&p.translation, &p.rotation)
+}
+
 /// Standard base64 (RFC 4648) with padding, for the `bytes` fields of Foxglove JSON messages.
 fn base64(bytes: &[u8]) -> String {
     const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
@@ -127,64 +213,80 @@ fn base64(bytes: &[u8]) -> String {
     out
 }
 
-/// JSON schemas of the well-known Foxglove messages used here (the fields this log writes).
-fn well_known_schema(name: &str) -> Value {
-    let num = json!({ "type": "number" });
-    let time = json!({ "type": "object", "title": "time", "properties": {
-        "sec": { "type": "integer", "minimum": 0 }, "nsec": { "type": "integer", "minimum": 0 } } });
-    let vector3 = json!({ "title": "foxglove.Vector3", "type": "object",
-        "properties": { "x": num, "y": num, "z": num } });
-    let quaternion = json!({ "title": "foxglove.Quaternion", "type": "object",
-        "properties": { "x": num, "y": num, "z": num, "w": num } });
-    let pose = json!({ "title": "foxglove.Pose", "type": "object",
-        "properties": { "position": vector3, "orientation": quaternion } });
-    let color = json!({ "title": "foxglove.Color", "type": "object",
-        "properties": { "r": num, "g": num, "b": num, "a": num } });
-    let body = match name {
-        "foxglove.FrameTransform" => json!({ "properties": {
-            "timestamp": time, "parent_frame_id": { "type": "string" },
-            "child_frame_id": { "type": "string" }, "translation": vector3, "rotation": quaternion } }),
-        "foxglove.PoseInFrame" => json!({ "properties": {
-            "timestamp": time, "frame_id": { "type": "string" }, "pose": pose } }),
-        "foxglove.PointCloud" => json!({ "properties": {
-            "timestamp": time, "frame_id": { "type": "string" }, "pose": pose,
-            "point_stride": { "type": "integer", "minimum": 0 },
-            "fields": { "type": "array", "items": { "title": "foxglove.PackedElementField", "type": "object",
-                "properties": { "name": { "type": "string" }, "offset": { "type": "integer", "minimum": 0 },
-                    "type": { "title": "foxglove.NumericType", "type": "integer" } } } },
-            "data": { "type": "string", "contentEncoding": "base64" } } }),
-        _ => {
-            // foxglove.SceneUpdate
-            let entity = json!({ "title": "foxglove.SceneEntity", "type": "object", "properties": {
-                "timestamp": time, "frame_id": { "type": "string" }, "id": { "type": "string" },
-                "lifetime": { "type": "object", "title": "duration", "properties": {
-                    "sec": { "type": "integer" }, "nsec": { "type": "integer", "minimum": 0 } } },
-                "frame_locked": { "type": "boolean" },
-                "spheres": { "type": "array", "items": { "title": "foxglove.SpherePrimitive", "type": "object",
-                    "properties": { "pose": pose, "size": vector3, "color": color } } },
-                "cubes": { "type": "array", "items": { "title": "foxglove.CubePrimitive", "type": "object",
-                    "properties": { "pose": pose, "size": vector3, "color": color } } },
-                "arrows": { "type": "array", "items": { "title": "foxglove.ArrowPrimitive", "type": "object",
-                    "properties": { "pose": pose, "shaft_length": num, "shaft_diameter": num,
-                        "head_length": num, "head_diameter": num, "color": color } } },
-                "lines": { "type": "array", "items": { "title": "foxglove.LinePrimitive", "type": "object",
-                    "properties": { "type": { "type": "integer" }, "pose": pose, "thickness": num,
-                        "scale_invariant": { "type": "boolean" },
-                        "points": { "type": "array", "items": { "title": "foxglove.Point3", "type": "object",
-                            "properties": { "x": num, "y": num, "z": num } } },
-                        "color": color, "colors": { "type": "array", "items": color },
-                        "indices": { "type": "array", "items": { "type": "integer", "minimum": 0 } } } } } } });
-            json!({ "properties": {
-                "deletions": { "type": "array", "items": { "title": "foxglove.SceneEntityDeletion", "type": "object",
-                    "properties": { "timestamp": time, "type": { "type": "integer" }, "id": { "type": "string" } } } },
-                "entities": { "type": "array", "items": entity } } })
+/// The published schema of a Foxglove message (`FOXGLOVE_SCHEMAS`).
+fn well_known_schema(name: &str) -> Result<&'static str> {
+    FOXGLOVE_SCHEMAS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, s)| *s)
+        .with_context(|| format!("no vendored Foxglove schema named {name}"))
+}
+
+/// The JSON schema of a plain JSON message, from its first value: every field required,
+/// numbers `number` (or `null`: serde writes a NaN or an infinite value as `null`, e.g. the
+/// sensed distance with nothing in range), arrays of numbers.
+fn own_schema(schema_name: &str, value: &Value) -> Value {
+    let mut props = serde_json::Map::new();
+    let mut required = Vec::new();
+    if let Some(o) = value.as_object() {
+        for (k, v) in o {
+            let ty = match v {
+                Value::String(_) => json!({ "type": "string" }),
+                Value::Bool(_) => json!({ "type": "boolean" }),
+                Value::Object(_) => json!({ "type": "object" }),
+                Value::Array(_) => json!({ "type": "array", "items": { "type": ["number", "null"] } }),
+                _ => json!({ "type": ["number", "null"] }),
+            };
+            props.insert(k.clone(), ty);
+            required.push(Value::String(k.clone()));
         }
-    };
-    let mut schema = json!({ "title": name, "type": "object" });
-    if let (Some(obj), Some(props)) = (schema.as_object_mut(), body.get("properties")) {
-        obj.insert("properties".into(), props.clone());
     }
-    schema
+    json!({ "title": schema_name, "type": "object", "properties": props, "required": required })
+}
+
+fn entity_json(t_s: f64, e: &Entity<'_>) -> Value {
+    let (mut spheres, mut cubes, mut cylinders, mut lines, mut arrows, mut triangles) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let identity = Matrix3::identity();
+    for p in e.primitives.iter().filter(|p| p.is_finite()) {
+        match p {
+            Primitive::Sphere { center, diameter_m, color } => spheres.push(json!({
+                "pose": pose(&center.coords, &identity),
+                "size": vec3(&Vector3::repeat(*diameter_m)), "color": color })),
+            Primitive::Cubes { centers, size_m, color } => {
+                for c in centers {
+                    cubes.push(json!({ "pose": pose(&c.coords, &identity),
+                        "size": vec3(&Vector3::repeat(*size_m)), "color": color }));
+                }
+            }
+            Primitive::Box { pose, size_m, color } => {
+                cubes.push(json!({ "pose": pose_of(pose), "size": vec3(size_m), "color": color }))
+            }
+            Primitive::Cylinder { pose, diameter_m, length_m, bottom_scale, top_scale, color } => cylinders
+                .push(json!({ "pose": pose_of(pose),
+                    "size": vec3(&Vector3::new(*diameter_m, *diameter_m, *length_m)),
+                    "bottom_scale": bottom_scale, "top_scale": top_scale, "color": color })),
+            Primitive::LineStrip { points, thickness_m, color } => lines.push(json!({
+                "type": 0, "pose": pose(&Vector3::zeros(), &identity), "thickness": thickness_m,
+                "scale_invariant": false,
+                "points": points.iter().map(|q| vec3(&q.coords)).collect::<Vec<_>>(),
+                "color": color, "colors": [], "indices": [] })),
+            Primitive::Arrow { tail, rotation, length_m, color } => arrows.push(json!({
+                "pose": pose(&tail.coords, rotation), "shaft_length": 0.7 * length_m,
+                "shaft_diameter": 0.08 * length_m, "head_length": 0.3 * length_m,
+                "head_diameter": 0.2 * length_m, "color": color })),
+            Primitive::Triangles { points, color } => triangles.push(json!({
+                "pose": pose(&Vector3::zeros(), &identity),
+                "points": points.iter().map(|q| vec3(&q.coords)).collect::<Vec<_>>(),
+                "color": color, "colors": [], "indices": [] })),
+        }
+    }
+    let metadata: Vec<Value> = e.metadata.iter().map(|(k, v)| json!({ "key": k, "value": v })).collect();
+    json!({
+        "timestamp": time(t_s), "frame_id": e.frame_id, "id": e.id,
+        "lifetime": { "sec": 0, "nsec": 0 }, "frame_locked": e.frame_locked, "metadata": metadata,
+        "arrows": arrows, "cubes": cubes, "spheres": spheres, "cylinders": cylinders,
+        "lines": lines, "triangles": triangles, "texts": [], "models": [] })
 }
 
 impl FoxgloveLog {
@@ -207,14 +309,19 @@ impl FoxgloveLog {
         })
     }
 
-    fn channel(&mut self, topic: &str, schema_name: &str, schema: impl FnOnce() -> Value) -> Result<u16> {
+    fn channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema: impl FnOnce() -> Result<Vec<u8>>,
+    ) -> Result<u16> {
         if let Some(&id) = self.channels.get(topic) {
             return Ok(id);
         }
         let schema_id = match self.schemas.get(schema_name) {
             Some(&id) => id,
             None => {
-                let data = serde_json::to_vec(&schema())?;
+                let data = schema()?;
                 let id = self.writer.add_schema(schema_name, "jsonschema", &data)?;
                 self.schemas.insert(schema_name.to_string(), id);
                 id
@@ -242,7 +349,8 @@ impl FoxgloveLog {
     }
 
     fn well_known(&mut self, topic: &str, schema_name: &str, t_s: f64, message: &Value) -> Result<()> {
-        let id = self.channel(topic, schema_name, || well_known_schema(schema_name))?;
+        let id =
+            self.channel(topic, schema_name, || Ok(well_known_schema(schema_name)?.as_bytes().to_vec()))?;
         self.write(id, t_s, message)
     }
 
@@ -292,7 +400,8 @@ impl FoxgloveLog {
         self.well_known(topic, "foxglove.PointCloud", t_s, &msg)
     }
 
-    /// A `foxglove.SceneUpdate` replacing the entity `id` on `topic` with `primitives`.
+    /// A `foxglove.SceneUpdate` replacing the entity `id` on `topic` with `primitives` (in
+    /// `frame`, not frame-locked).
     pub fn scene(
         &mut self,
         topic: &str,
@@ -301,39 +410,20 @@ impl FoxgloveLog {
         id: &str,
         primitives: &[Primitive],
     ) -> Result<()> {
-        let (mut spheres, mut cubes, mut lines, mut arrows) = (vec![], vec![], vec![], vec![]);
-        let identity = Matrix3::identity();
-        for p in primitives {
-            match p {
-                Primitive::Sphere { center, diameter_m, color } => spheres.push(json!({
-                    "pose": pose(&center.coords, &identity),
-                    "size": vec3(&Vector3::repeat(*diameter_m)), "color": color })),
-                Primitive::Cubes { centers, size_m, color } => {
-                    for c in centers {
-                        cubes.push(json!({ "pose": pose(&c.coords, &identity),
-                            "size": vec3(&Vector3::repeat(*size_m)), "color": color }));
-                    }
-                }
-                Primitive::LineStrip { points, thickness_m, color } => lines.push(json!({
-                    "type": 0, "pose": pose(&Vector3::zeros(), &identity), "thickness": thickness_m,
-                    "scale_invariant": false,
-                    "points": points.iter().map(|q| vec3(&q.coords)).collect::<Vec<_>>(),
-                    "color": color, "colors": [], "indices": [] })),
-                Primitive::Arrow { tail, rotation, length_m, color } => arrows.push(json!({
-                    "pose": pose(&tail.coords, rotation), "shaft_length": 0.7 * length_m,
-                    "shaft_diameter": 0.08 * length_m, "head_length": 0.3 * length_m,
-                    "head_diameter": 0.2 * length_m, "color": color })),
-            }
-        }
-        let msg = json!({ "deletions": [], "entities": [ {
-            "timestamp": time(t_s), "frame_id": frame, "id": id,
-            "lifetime": { "sec": 0, "nsec": 0 }, "frame_locked": false,
-            "spheres": spheres, "cubes": cubes, "lines": lines, "arrows": arrows } ] });
+        let entity = Entity { id, frame_id: frame, frame_locked: false, metadata: &[], primitives };
+        self.scene_entities(topic, t_s, &[entity])
+    }
+
+    /// A `foxglove.SceneUpdate` adding or replacing `entities` on `topic`; each stays until it
+    /// is replaced (lifetime 0).
+    pub fn scene_entities(&mut self, topic: &str, t_s: f64, entities: &[Entity<'_>]) -> Result<()> {
+        let entities: Vec<Value> = entities.iter().map(|e| entity_json(t_s, e)).collect();
+        let msg = json!({ "deletions": [], "entities": entities });
         self.well_known(topic, "foxglove.SceneUpdate", t_s, &msg)
     }
 
     /// A plain JSON message (e.g. a time series sample) with a schema named `schema_name`
-    /// derived from the message's own fields (all numbers).
+    /// derived from the first message's fields (every field required; see `own_schema`).
     pub fn json<T: Serialize>(
         &mut self,
         topic: &str,
@@ -342,26 +432,8 @@ impl FoxgloveLog {
         message: &T,
     ) -> Result<()> {
         let value = serde_json::to_value(message)?;
-        let id = self.channel(topic, schema_name, || {
-            let props: serde_json::Map<String, Value> = value
-                .as_object()
-                .map(|o| {
-                    o.iter()
-                        .map(|(k, v)| {
-                            let ty = match v {
-                                Value::String(_) => "string",
-                                Value::Bool(_) => "boolean",
-                                Value::Object(_) => "object",
-                                Value::Array(_) => "array",
-                                _ => "number",
-                            };
-                            (k.clone(), json!({ "type": ty }))
-                        })
-                        .collect()
-                })
-                .unwrap_or_default();
-            json!({ "title": schema_name, "type": "object", "properties": props })
-        })?;
+        let id =
+            self.channel(topic, schema_name, || Ok(serde_json::to_vec(&own_schema(schema_name, &value))?))?;
         self.write(id, t_s, &value)
     }
 

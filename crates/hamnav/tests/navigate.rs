@@ -285,9 +285,12 @@ fn check_mcap(path: &Path, s: &hamnav::navigate::Summary) {
                 assert!(json["pose"]["position"]["x"].is_number(), "{json}");
                 assert!(json["pose"]["orientation"]["w"].is_number(), "{json}");
             }
-            "/lidar/points" | "/map/occupied" | "/map/occupied_local" => {
+            "/lidar/points" => {
                 assert!(json["point_stride"].as_u64().unwrap_or(0) > 0, "{json}");
                 assert!(json["fields"].as_array().is_some_and(|f| !f.is_empty()), "{json}");
+            }
+            "/map/occupied" | "/map/occupied_local" => {
+                assert!(json["entities"][0]["cubes"].is_array(), "{json}");
             }
             _ => {}
         }
@@ -308,8 +311,10 @@ fn check_mcap(path: &Path, s: &hamnav::navigate::Summary) {
         ("/governor/scene", "foxglove.SceneUpdate"),
         ("/path", "foxglove.SceneUpdate"),
         ("/lidar/points", "foxglove.PointCloud"),
-        ("/map/occupied_local", "foxglove.PointCloud"),
-        ("/map/occupied", "foxglove.PointCloud"),
+        ("/map/occupied_local", "foxglove.SceneUpdate"),
+        ("/map/occupied", "foxglove.SceneUpdate"),
+        ("/world/ground_truth", "foxglove.SceneUpdate"),
+        ("/robot/model", "foxglove.SceneUpdate"),
         ("/safety", "hamnav.Safety"),
     ] {
         let (sn, n) = topics.get(topic).unwrap_or_else(|| panic!("no {topic} in {topics:?}"));

@@ -635,8 +635,9 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             .map(|v| self.sensing.map.voxel_center(v))
             .collect();
         if let Some(l) = self.log {
-            let map = &self.sensing.map;
-            times.measure(Stage::Logging, || l.finish(map))?;
+            // The final map is stamped at the end of the flight, when it was complete.
+            let (map, t_end_s) = (&self.sensing.map, self.sim.time_s());
+            times.measure(Stage::Logging, || l.finish(t_end_s, map))?;
         }
         let wall_total = self.loop_start.elapsed().as_secs_f64().max(wall);
         let cpu_s = thread_cpu_s() - self.cpu_start_s;

@@ -1,7 +1,9 @@
-//! The outputs of a navigation run: the Foxglove MCAP log written during the loop (robot pose and
-//! TF, governor `g`, local projected goal `gbar`, local safe set and obstacle-distance spheres,
-//! the path, LiDAR points, occupied voxels, and the time series of `Delta E`, `2 H_d / k_p`,
-//! `d(p, O)` and speed), the paper's plots of section 5 (Figs. 3 and 4: top and side views with
+//! The outputs of a navigation run: the Foxglove MCAP log written during the loop (the true
+//! world on `/world/ground_truth`, the robot model from the URDF's visuals on `/robot/model`,
+//! robot pose and TF, governor `g`, local projected goal `gbar`, local safe set and
+//! obstacle-distance spheres, the path, LiDAR points, occupied voxels as cubes, and the time
+//! series of `Delta E`, `2 H_d / k_p`, `d(p, O)` and speed; the topics are listed in
+//! `docs/foxglove.md`), the paper's plots of section 5 (Figs. 3 and 4: top and side views with
 //! trajectory, path and scans; `Delta E` with `2 H_d / k_p`; `d(p, O)`; heading along the path)
 //! as PNG and SVG, and `summary.json`.
 
@@ -9,16 +11,66 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use hamnav_governor::OccupancyMap;
-use hamnav_sim::World;
-use nalgebra::{Point3, Vector3};
+use hamnav_lie::Pose;
+use hamnav_sim::{Hexarotor, VisualGeometry, World};
+use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 use serde::Serialize;
 
 use super::record::{ControlSample, NavigationResult};
-use crate::foxglove::{Color, FoxgloveLog, Primitive};
+use crate::foxglove::{Color, Entity, FoxgloveLog, Primitive};
 use crate::plot::{Figure, Panel, Series};
 
 /// The world frame's name in the log.
 const WORLD: &str = "world";
+/// The robot's body frame (origin at the centre of mass), child of [`WORLD`] on `/tf`.
+const BODY: &str = "base_link";
+/// The colour of the true world's obstacles.
+const TRUTH_COLOR: Color = Color::rgba(0.55, 0.42, 0.3, 0.85);
+/// The colour of occupied voxels.
+const VOXEL_COLOR: Color = Color::rgba(0.84, 0.15, 0.16, 0.55);
+
+/// The primitives of an analytic obstacle (a capsule is a cylinder and two spheres).
+fn obstacle_primitives(p: &hamnav_sim::Primitive, color: Color, out: &mut Vec<Primitive>) {
+    let pose = p.world_from_shape();
+    let cylinder = |radius_m: f64, length_m: f64, top_scale: f64| Primitive::Cylinder {
+        pose,
+        diameter_m: 2.0 * radius_m,
+        length_m,
+        bottom_scale: 1.0,
+        top_scale,
+        color,
+    };
+    match p {
+        hamnav_sim::Primitive::Sphere { position_m, radius_m } => {
+            out.push(Primitive::Sphere { center: *position_m, diameter_m: 2.0 * radius_m, color })
+        }
+        hamnav_sim::Primitive::Box { size_m, .. } => {
+            out.push(Primitive::Box { pose, size_m: *size_m, color })
+        }
+        hamnav_sim::Primitive::Cylinder { radius_m, length_m, .. } => {
+            out.push(cylinder(*radius_m, *length_m, 1.0))
+        }
+        // Base disc at local z = -length / 2, apex at +length / 2: the top face shrinks to 0.
+        hamnav_sim::Primitive::Cone { radius_m, length_m, .. } => {
+            out.push(cylinder(*radius_m, *length_m, 0.0))
+        }
+        hamnav_sim::Primitive::Capsule { radius_m, length_m, .. } => {
+            out.push(cylinder(*radius_m, *length_m, 1.0));
+            for side in [-0.5, 0.5] {
+                let c = pose.translation + pose.rotation * Vector3::new(0.0, 0.0, side * length_m);
+                out.push(Primitive::Sphere { center: Point3::from(c), diameter_m: 2.0 * radius_m, color });
+            }
+        }
+    }
+}
+
+/// The frame of a segment from the origin to `tip`: centred on its middle, z axis along it.
+fn segment_pose(tip: &Vector3<f64>) -> Pose {
+    let z = tip.normalize();
+    let rotation = Rotation3::rotation_between(&Vector3::z(), &z)
+        .unwrap_or_else(|| Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    Pose::new(rotation.into_inner(), tip * 0.5)
+}
 
 /// The MCAP log written while the loop runs.
 pub struct LiveLog {
@@ -44,6 +96,126 @@ impl LiveLog {
         Ok(Self { log: FoxgloveLog::create(path)? })
     }
 
+    /// The true world (`/world/ground_truth`, once, at `t_s`): the simulator's obstacles, which
+    /// the navigator never sees, as Foxglove primitives (spheres, boxes, cylinders, cones;
+    /// capsules as a cylinder and two spheres), meshes as triangle lists, and the ground plane
+    /// as a thin box under the world's bounds grown by 5 m. Each entity's metadata says it is
+    /// the ground truth.
+    pub fn world(&mut self, t_s: f64, world: &World) -> Result<()> {
+        let truth = "ground truth: the simulated world, not what the navigator knows";
+        let description = world.description().to_string();
+        let metadata = [("source", truth), ("world", description.as_str())];
+        let mut obstacles = Vec::new();
+        for p in world.primitives() {
+            obstacle_primitives(p, TRUTH_COLOR, &mut obstacles);
+        }
+        let meshes: Vec<Primitive> = world
+            .meshes()
+            .iter()
+            .map(|m| {
+                let mesh = m.to_triangle_mesh();
+                let points =
+                    mesh.triangles.iter().flat_map(|t| t.map(|i| mesh.vertices[i as usize])).collect();
+                Primitive::Triangles { points, color: Color::rgba(0.6, 0.6, 0.62, 0.9) }
+            })
+            .collect();
+        let mut ground = Vec::new();
+        if let Some(z) = world.ground_z_m() {
+            let b = world.bounds();
+            let (lo, hi) = (b.min_m.coords.add_scalar(-5.0), b.max_m.coords.add_scalar(5.0));
+            let thickness_m = 0.02;
+            let center = Vector3::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), z - 0.5 * thickness_m);
+            ground.push(Primitive::Box {
+                pose: Pose::new(Matrix3::identity(), center),
+                size_m: Vector3::new(hi.x - lo.x, hi.y - lo.y, thickness_m),
+                color: Color::rgba(0.35, 0.45, 0.3, 0.6),
+            });
+        }
+        let entities: Vec<Entity<'_>> = [("obstacles", &obstacles), ("meshes", &meshes), ("ground", &ground)]
+            .into_iter()
+            .map(|(id, primitives)| Entity {
+                id,
+                frame_id: WORLD,
+                frame_locked: false,
+                metadata: &metadata,
+                primitives: primitives.as_slice(),
+            })
+            .collect();
+        self.log.scene_entities("/world/ground_truth", t_s, &entities)
+    }
+
+    /// The robot model (`/robot/model`, once, at `t_s`): the URDF's visuals in `base_link`
+    /// (the body frame at the centre of mass, which `/tf` moves), frame-locked so the model
+    /// follows the robot, and an arm (a thin cylinder) from the centre to each rotor. Mesh
+    /// visuals are not drawn (their files are not read); the metadata counts them.
+    pub fn robot(&mut self, t_s: f64, robot: &Hexarotor) -> Result<()> {
+        let grey = [0.6, 0.6, 0.6, 1.0];
+        let mut primitives = Vec::new();
+        let mut meshes = 0usize;
+        for v in robot.visuals() {
+            let [r, g, b, a] = v.rgba.unwrap_or(grey);
+            let color = Color::rgba(r, g, b, a);
+            let pose = v.body_from_visual;
+            let cylinder = |radius_m: f64, length_m: f64| Primitive::Cylinder {
+                pose,
+                diameter_m: 2.0 * radius_m,
+                length_m,
+                bottom_scale: 1.0,
+                top_scale: 1.0,
+                color,
+            };
+            match &v.geometry {
+                VisualGeometry::Sphere { radius_m } => primitives.push(Primitive::Sphere {
+                    center: Point3::from(pose.translation),
+                    diameter_m: 2.0 * radius_m,
+                    color,
+                }),
+                VisualGeometry::Box { size_m } => {
+                    primitives.push(Primitive::Box { pose, size_m: *size_m, color })
+                }
+                VisualGeometry::Cylinder { radius_m, length_m } => {
+                    primitives.push(cylinder(*radius_m, *length_m))
+                }
+                VisualGeometry::Capsule { radius_m, length_m } => {
+                    primitives.push(cylinder(*radius_m, *length_m));
+                    for side in [-0.5, 0.5] {
+                        let c = pose.translation + pose.rotation * Vector3::new(0.0, 0.0, side * length_m);
+                        primitives.push(Primitive::Sphere {
+                            center: Point3::from(c),
+                            diameter_m: 2.0 * radius_m,
+                            color,
+                        });
+                    }
+                }
+                // A mesh, or a shape this code does not know yet: not drawn, counted.
+                _ => meshes += 1,
+            }
+        }
+        for rotor in robot.rotors() {
+            let length_m = rotor.position_m.norm();
+            if length_m > 0.0 {
+                primitives.push(Primitive::Cylinder {
+                    pose: segment_pose(&rotor.position_m),
+                    diameter_m: 0.1 * robot.arm_length_m(),
+                    length_m,
+                    bottom_scale: 1.0,
+                    top_scale: 1.0,
+                    color: Color::rgba(0.25, 0.25, 0.25, 1.0),
+                });
+            }
+        }
+        let skipped = meshes.to_string();
+        let metadata = [("robot", robot.name()), ("visuals_not_drawn", skipped.as_str())];
+        let entity = Entity {
+            id: "robot",
+            frame_id: BODY,
+            frame_locked: true,
+            metadata: &metadata,
+            primitives: &primitives,
+        };
+        self.log.scene_entities("/robot/model", t_s, &[entity])
+    }
+
     /// A LiDAR scan's returns (`/lidar/points`).
     pub fn scan(&mut self, t_s: f64, points: &[Point3<f64>]) -> Result<()> {
         self.log.point_cloud("/lidar/points", t_s, WORLD, points)
@@ -67,7 +239,7 @@ impl LiveLog {
     /// One control step: TF, poses, governor spheres and the safety time series.
     pub fn control(&mut self, s: &ControlSample, _k_p: f64, robot_radius_m: f64) -> Result<()> {
         let t = s.t_s;
-        self.log.frame_transform("/tf", t, WORLD, "base_link", &s.position_m.coords, &s.rotation)?;
+        self.log.frame_transform("/tf", t, WORLD, BODY, &s.position_m.coords, &s.rotation)?;
         self.log.pose("/robot/pose", t, WORLD, &s.position_m.coords, &s.rotation)?;
         self.log.pose("/governor/reference", t, WORLD, &s.governor_m.coords, &s.reference_rotation)?;
         let heading = s.rotation;
@@ -149,20 +321,24 @@ impl LiveLog {
         self.log.json("/actuation", "hamnav.Actuation", t_s, &sample)
     }
 
-    /// Occupied voxels within `radius_m` of `p` (`/map/occupied_local`, a point cloud of voxel
-    /// centres).
+    /// Occupied voxels within `radius_m` of `p` (`/map/occupied_local`, one cube per voxel,
+    /// sorted so the log is the same from run to run).
     pub fn voxels(&mut self, t_s: f64, map: &OccupancyMap, p: &Point3<f64>, radius_m: f64) -> Result<()> {
         let mut pts = Vec::new();
         map.occupied_centers_within(p, radius_m, &mut pts);
-        // Sorted, so that the log is the same from run to run.
         pts.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z)));
-        self.log.point_cloud("/map/occupied_local", t_s, WORLD, &pts)
+        let cubes = [Primitive::Cubes { centers: pts, size_m: map.voxel_size_m(), color: VOXEL_COLOR }];
+        self.log.scene("/map/occupied_local", t_s, WORLD, "occupied", &cubes)
     }
 
-    /// Logs the whole final map (`/map/occupied`) and closes the file.
-    pub fn finish(mut self, map: &OccupancyMap) -> Result<PathBuf> {
-        let pts: Vec<Point3<f64>> = map.occupied_voxels().into_iter().map(|v| map.voxel_center(v)).collect();
-        self.log.point_cloud("/map/occupied", 0.0, WORLD, &pts)?;
+    /// Logs the whole final map (`/map/occupied`, one cube per occupied voxel) at `t_end_s`,
+    /// the time the map was complete, and closes the file.
+    pub fn finish(mut self, t_end_s: f64, map: &OccupancyMap) -> Result<PathBuf> {
+        let mut pts: Vec<Point3<f64>> =
+            map.occupied_voxels().into_iter().map(|v| map.voxel_center(v)).collect();
+        pts.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z)));
+        let cubes = [Primitive::Cubes { centers: pts, size_m: map.voxel_size_m(), color: VOXEL_COLOR }];
+        self.log.scene("/map/occupied", t_end_s, WORLD, "occupied", &cubes)?;
         self.log.finish()
     }
 }

@@ -259,7 +259,12 @@ pub fn run_scenario<M: HamiltonianModel>(
     let loop_start = Instant::now();
     let cpu_start_s = thread_cpu_s();
     let mut log = match &options.mcap_path {
-        Some(p) => Some(times.measure(Stage::Logging, || LiveLog::create(p))?),
+        Some(p) => Some(times.measure(Stage::Logging, || -> Result<LiveLog> {
+            let mut l = LiveLog::create(p)?;
+            l.world(0.0, &world)?;
+            l.robot(0.0, &robot)?;
+            Ok(l)
+        })?),
         None => None,
     };
 
@@ -298,7 +303,7 @@ pub fn run_scenario<M: HamiltonianModel>(
     };
     if let Some((status, message, min_delta_e)) = refused {
         if let Some(l) = log {
-            l.finish(&sensing.map)?;
+            l.finish(0.0, &sensing.map)?;
         }
         let mut res =
             empty_result(config, options, status, message, (r, &r_source), (bounds, bounds_source), d0);
