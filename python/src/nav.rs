@@ -122,6 +122,7 @@ pub fn navigate<'py>(
         model_label: label,
         method: self::method(method)?,
         stop: Some(&crate::STOP),
+        checkpoint: None,
     };
     let result = crate::run_interruptibly(py, move || match out {
         Some(dir) => run_and_write(&config, model, options, Path::new(&dir), no_log),

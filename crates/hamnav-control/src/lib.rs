@@ -17,5 +17,5 @@ pub use error::ControlError;
 pub use gains::{ControlConfig, DEFAULT_MAX_CONDITION_NUMBER, Gains, paper_hexarotor_inertia_kg_m2};
 pub use regulation::{
     ControlHold, RegulationOutcome, RegulationSettings, RegulationStatus, Trial, TrialDistribution, regulate,
-    run_trials, run_trials_until,
+    run_trials, run_trials_reporting, run_trials_until,
 };

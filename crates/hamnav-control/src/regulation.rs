@@ -537,6 +537,35 @@ pub fn run_trials_until<P: HamiltonianModel, M: HamiltonianModel>(
     threads: usize,
     stop: &AtomicBool,
 ) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError> {
+    run_trials_reporting(
+        plant_model,
+        controller_model,
+        config,
+        distribution,
+        seed,
+        count,
+        settings,
+        threads,
+        stop,
+        &|| {},
+    )
+}
+
+/// [`run_trials_until`] calling `on_trial_done` after each trial finishes (from the worker
+/// that ran it, in any order; e.g. to advance a progress bar). The results do not depend on
+/// it.
+pub fn run_trials_reporting<P: HamiltonianModel, M: HamiltonianModel>(
+    plant_model: &P,
+    controller_model: &M,
+    config: &ControlConfig,
+    distribution: &TrialDistribution,
+    seed: u64,
+    count: u64,
+    settings: &RegulationSettings,
+    threads: usize,
+    stop: &AtomicBool,
+    on_trial_done: &(dyn Fn() + Sync),
+) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError> {
     settings.validate()?;
     // Fail early (and only once) on a model the controller cannot use.
     Controller::new(controller_model, config.clone())?;
@@ -548,6 +577,7 @@ pub fn run_trials_until<P: HamiltonianModel, M: HamiltonianModel>(
         let mut plant = Dynamics::new(plant_model);
         let mut controller = Controller::new(controller_model, config.clone())?;
         let outcome = regulate(&mut plant, &mut controller, &trial.start, &trial.reference, settings)?;
+        on_trial_done();
         Ok(Some((trial, outcome)))
     };
     let pool =

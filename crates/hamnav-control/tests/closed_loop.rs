@@ -441,3 +441,33 @@ fn trials_do_not_depend_on_threads() {
     assert!(t.start.position().norm() <= 2.0 && t.reference.position_m().norm() <= 2.0);
     assert!(t.start.zeta.fixed_rows::<3>(0).norm() <= 1.0 && t.start.zeta.fixed_rows::<3>(3).norm() <= 2.0);
 }
+
+#[test]
+fn reporting_trials_calls_back_once_per_trial_and_changes_nothing() {
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    let body = RigidBody::paper_hexarotor();
+    let settings = RegulationSettings { duration_s: 0.5, ..RegulationSettings::paper_hexarotor() };
+    let config = ControlConfig::paper_hexarotor();
+    let dist = TrialDistribution::paper_hexarotor();
+    let plain = run_trials(&body, &body, &config, &dist, SEED, 4, &settings, 2).unwrap();
+    let done = AtomicU64::new(0);
+    let stop = AtomicBool::new(false);
+    let reported = hamnav_control::run_trials_reporting(
+        &body,
+        &body,
+        &config,
+        &dist,
+        SEED,
+        4,
+        &settings,
+        2,
+        &stop,
+        &|| {
+            done.fetch_add(1, Ordering::SeqCst);
+        },
+    )
+    .unwrap()
+    .unwrap();
+    assert_eq!(reported, plain);
+    assert_eq!(done.load(Ordering::SeqCst), 4);
+}

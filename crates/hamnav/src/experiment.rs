@@ -33,8 +33,8 @@ pub enum Experiment {
     LearnedControl(LearnedControlArgs),
 }
 
-/// Options of `learned-control`.
-#[derive(Debug, clap::Args)]
+/// Options of `learned-control` (also its resolved configuration, written beside the report).
+#[derive(Debug, clap::Args, Serialize)]
 pub struct LearnedControlArgs {
     /// The training run (or its checkpoint.json) whose model the controller uses.
     #[arg(long, value_name = "DIR", default_value = "runs/train")]
@@ -150,7 +150,18 @@ pub fn learned_control_until(
         attitude_tolerance_rad: args.attitude_tolerance_deg.to_radians(),
         ..RegulationSettings::paper_hexarotor()
     };
-    let Some(results) = hamnav_control::run_trials_until(
+    let bar = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        indicatif::ProgressBar::new(args.trials)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "learned-control {bar:30} {pos}/{len} trials  [{elapsed_precise}, eta {eta}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let results = hamnav_control::run_trials_reporting(
         robot.rigid_body(),
         &model,
         &control,
@@ -160,8 +171,10 @@ pub fn learned_control_until(
         &settings,
         args.threads,
         stop,
-    )?
-    else {
+        &|| bar.inc(1),
+    );
+    bar.finish_and_clear();
+    let Some(results) = results? else {
         return Ok(None);
     };
     let mut position_errors: Vec<f64> = results.iter().map(|(_, o)| o.final_position_error_m).collect();
@@ -192,6 +205,25 @@ pub fn learned_control_until(
     }))
 }
 
+/// Writes `<report>.config.toml` (the resolved options) and `<report>.provenance.json` beside
+/// the report (`crate::provenance`): the code version, the seed, and the hashes of the
+/// checkpoint, the robot and the gains.
+fn write_learned_control_provenance(args: &LearnedControlArgs) -> Result<()> {
+    let stem = args.out.file_stem().map_or("learned-control".into(), |s| s.to_string_lossy().into_owned());
+    let dir = args.out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    let config_name = format!("{stem}.config.toml");
+    crate::provenance::write_resolved_config(dir, &config_name, "experiment learned-control", args)?;
+    let mut record = crate::provenance::Provenance::new("experiment learned-control", args, &config_name)?;
+    for input in crate::provenance::checkpoint_files(&args.checkpoint)? {
+        record = record.input(input);
+    }
+    let record = record
+        .input_file("robot", &default_file(&args.robot, "configs/hexarotor.urdf")?)?
+        .input_file("control", &default_file(&args.control, "configs/control.toml")?)?;
+    record.write_as(&dir.join(format!("{stem}.provenance.json")))?;
+    Ok(())
+}
+
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     match args.experiment {
@@ -209,6 +241,7 @@ pub fn run(args: Args) -> Result<()> {
             // Atomically: a report is either the old one or the whole new one.
             write_atomic(&args.out, serde_json::to_string_pretty(&report)?.as_bytes())
                 .with_context(|| format!("cannot write {}", args.out.display()))?;
+            write_learned_control_provenance(&args)?;
             println!(
                 "learned-control: {}/{} trials converged within {:.1} mm and {:.2} deg in {:.0} s \
                  (worst final error {:.3} mm, {:.4} deg; median {:.3} mm; {} controller failures; \

@@ -374,6 +374,19 @@ pub fn run(args: Args) -> Result<()> {
         std::fs::rename(partial(split), path(split))
             .with_context(|| format!("cannot write {}", path(split).display()))?;
     }
+    // What made the datasets: `<name>.config.toml` (the resolved configuration, the seed
+    // applied) and `<name>.provenance.json`, with the datasets' hashes.
+    let config_name = format!("{}.config.toml", config.name);
+    crate::provenance::write_resolved_config(&args.out, &config_name, "generate-data", &config)?;
+    let mut record = crate::provenance::Provenance::new("generate-data", &config, &config_name)?
+        .source(&config_path)
+        .input_file("robot", &robot_path)?;
+    for (split, ds) in splits {
+        let hash = hamnav_hamiltonian::dataset_hash(&[ds]);
+        record =
+            record.output(crate::provenance::InputFile::hash(split, &path(split))?.with_dataset_hash(hash));
+    }
+    record.write_as(&args.out.join(format!("{}.provenance.json", config.name)))?;
     for (split, ds) in splits {
         let path = path(split);
         let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);

@@ -11,5 +11,6 @@ pub mod import;
 pub mod model_eval;
 pub mod navigate;
 pub mod plot;
+pub mod provenance;
 pub mod report;
 pub mod train;

@@ -174,8 +174,11 @@ pub fn is_finished_run(dir: &Path) -> bool {
 }
 
 /// The files a navigation run writes into its folder.
-pub const RUN_OUTPUTS: [&str; 10] = [
+pub const RUN_OUTPUTS: [&str; 13] = [
     "summary.json",
+    "trajectory.csv",
+    crate::provenance::PROVENANCE_FILE,
+    crate::provenance::RESOLVED_CONFIG_FILE,
     "navigation.mcap",
     "top_view.png",
     "top_view.svg",
@@ -207,7 +210,9 @@ pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
         }
     }
     let options = RunOptions { mcap_path: (!no_log).then(|| out.join("navigation.mcap")), ..options };
+    write_provenance(config, &options, out)?;
     let mut result = run_scenario(config, model, &options)?;
+    write_trajectory(&out.join("trajectory.csv"), &result)?;
     let t = std::time::Instant::now();
     // The plots and the trace are optional: one that cannot be written is named in the summary
     // and on stderr, and loses none of the others.
@@ -230,6 +235,84 @@ pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
     result.summary.outputs_s = t.elapsed().as_secs_f64();
     write_summary(out, &result)?;
     Ok(result)
+}
+
+/// Writes the run's `config.resolved.toml` (the scenario with every default filled in) and
+/// `provenance.json` (the code version, the scenario's seeds, and the hashes of the robot, the
+/// gains file and the learned model's checkpoint): before the flight, so an interrupted run
+/// has them too.
+fn write_provenance(config: &ScenarioConfig, options: &RunOptions, out: &Path) -> Result<()> {
+    use crate::provenance::{Provenance, RESOLVED_CONFIG_FILE, checkpoint_files, write_resolved_config};
+    // The copy names its files by absolute paths, so that it runs from the run folder too.
+    let absolute = |p: &Path| std::path::absolute(config.resolve(p)).unwrap_or_else(|_| config.resolve(p));
+    let mut resolved = config.clone();
+    resolved.robot = absolute(&config.robot);
+    resolved.control = config.control.as_deref().map(absolute);
+    match &mut resolved.world {
+        hamnav_sim::WorldConfig::File { path } => *path = absolute(path),
+        hamnav_sim::WorldConfig::Custom(c) => {
+            for m in &mut c.mesh {
+                m.path = absolute(&m.path);
+            }
+        }
+        _ => {}
+    }
+    write_resolved_config(out, RESOLVED_CONFIG_FILE, "navigate", &resolved)?;
+    let mut record = Provenance::new("navigate", &resolved, RESOLVED_CONFIG_FILE)?;
+    if !config.source.as_os_str().is_empty() {
+        record = record.source(&config.source);
+    }
+    let robot = config.resolve(&config.robot);
+    record = record.input_file("robot", &robot)?;
+    if let Some(c) = &config.control {
+        record = record.input_file("control", &config.resolve(c))?;
+    }
+    if let Some(ckpt) = &options.checkpoint {
+        for f in checkpoint_files(ckpt)? {
+            record = record.input(f);
+        }
+    }
+    record.write(out)?;
+    Ok(())
+}
+
+/// Writes `trajectory.csv`: one line per control step, the time, the robot's position (m) and
+/// attitude (unit quaternion `world_from_body`, x y z w), its speed, the governor `g` (m),
+/// `Delta E` and `2 H_d / k_p` (m^2), the sensed `dbar(g, O)` and the true `d(p, O)` (m).
+pub fn write_trajectory(path: &Path, result: &NavigationResult) -> Result<()> {
+    use std::fmt::Write as _;
+    let mut text = String::from(
+        "t_s,x_m,y_m,z_m,qx,qy,qz,qw,speed_m_s,gx_m,gy_m,gz_m,delta_e_m2,energy_m2,sensed_distance_m,true_distance_m\n",
+    );
+    for s in &result.samples {
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+            s.rotation,
+        ));
+        let (p, g) = (s.position_m, s.governor_m);
+        let _ = writeln!(
+            text,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            s.t_s,
+            p.x,
+            p.y,
+            p.z,
+            q.i,
+            q.j,
+            q.k,
+            q.w,
+            s.speed_m_s,
+            g.x,
+            g.y,
+            g.z,
+            s.delta_e_m2,
+            s.energy_m2,
+            s.sensed_distance_m,
+            s.true_distance_m
+        );
+    }
+    let tmp = path.with_extension("csv.tmp");
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Writes one CSV line per control step (a debugging aid: `HAMNAV_NAVIGATE_TRACE=FILE`).
@@ -338,6 +421,7 @@ pub fn run(args: Args) -> Result<()> {
         model_label: model_name.to_string(),
         method: args.method,
         stop: Some(crate::cli::stop_flag()),
+        checkpoint: None,
     };
     let result = match args.model {
         ModelChoice::True => {
@@ -351,6 +435,7 @@ pub fn run(args: Args) -> Result<()> {
             }
             let model = NeuralHamiltonian::load(&checkpoint)
                 .with_context(|| format!("loading the learned model from {}", checkpoint.display()))?;
+            let options = RunOptions { checkpoint: Some(checkpoint), ..options };
             run_and_write(&config, model, options, &out, args.no_log)?
         }
     };

@@ -5,13 +5,15 @@
 //! `loss_log.csv`, checkpoints (`checkpoint.json` and the folder it names, holding
 //! `model.safetensors` and `optimizer.safetensors`, committed as one set every
 //! `checkpoint_every` iterations and at the end, see [`hamnav_hamiltonian::save_checkpoint`]),
-//! `metrics.json`, and the plots of section 3.2 (loss curve, learned `J^-1` and `B` along a
+//! `metrics.json`, `config.resolved.toml` and `provenance.json` (`crate::provenance`: the
+//! code version, the seeds, the data's and the checkpoints' hashes), and the plots of section 3.2 (loss curve, learned `J^-1` and `B` along a
 //! test flight after the best scale, open-loop rollouts of the test windows, the held-out 1-s tails of the
 //! training flights; `hamnav evaluate-model` scores a run on flights of another seed), PNG and SVG.
 //! `--resume` continues a stopped run exactly, whatever instant it was stopped or killed at:
-//! every file is written to a temporary name and renamed into place, the loss log is
-//! rewritten from the checkpoint on resuming, and a resumed run's outputs equal an
-//! uninterrupted run's byte for byte (but the wall times in `metrics.json`). Ctrl-C saves a
+//! every file is written to a temporary name and renamed into place (but `loss_log.csv`, which
+//! grows a flushed line per iteration so that it can be followed live, and is rewritten from
+//! the checkpoint on resuming), and a resumed run's outputs equal an uninterrupted run's byte
+//! for byte (but the wall times in `metrics.json` and the invocation in `provenance.json`). Ctrl-C saves a
 //! checkpoint before exiting (during the final evaluation it stops that, which `--resume`
 //! redoes); a non-finite loss or gradient stops with a message and keeps the last good
 //! checkpoint.
@@ -23,13 +25,17 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{
     CHECKPOINT_JSON, Dataset, Evaluation, Flight, HamiltonianModel, LossRecord, NeuralHamiltonian, RigidBody,
-    RotationSweep, StepOutcome, TrainConfig, Trainer, evaluate_model_until, flights_from_windows,
-    load_checkpoint, remove_stale_sets, rollout_pair, rotation_sweep_until, save_checkpoint, write_atomic,
+    RotationSweep, StepOutcome, TrainConfig, Trainer, dataset_hash, evaluate_model_until,
+    flights_from_windows, load_checkpoint, remove_stale_sets, rollout_pair, rotation_sweep_until,
+    save_checkpoint, write_atomic,
 };
 use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::plot::{Figure, Panel, Series};
+use crate::provenance::{
+    InputFile, Provenance, RESOLVED_CONFIG_FILE, checkpoint_files, write_resolved_config,
+};
 
 /// The default configuration file, looked up in the working directory and its parents.
 pub const DEFAULT_CONFIG: &str = "configs/train.toml";
@@ -250,7 +256,12 @@ fn read_dataset(path: &Path) -> Result<Dataset> {
 
 /// The files of the run folder written by [`write_atomic`] (whose temporary `<name>.tmp` a
 /// killed run can leave behind).
-const ATOMIC_OUTPUTS: [&str; 2] = ["loss_log.csv", "metrics.json"];
+const ATOMIC_OUTPUTS: [&str; 4] = [
+    "loss_log.csv",
+    "metrics.json",
+    crate::provenance::PROVENANCE_FILE,
+    crate::provenance::RESOLVED_CONFIG_FILE,
+];
 /// Plots are drawn into `<run>/.plots-tmp-<pid>` and renamed into place when all are drawn.
 const PLOTS_TMP_PREFIX: &str = ".plots-tmp-";
 
@@ -288,9 +299,11 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
     let test_file = test_path(args);
     let test = read_dataset(&test_file)?;
     let ckpt_json = args.out.join(CHECKPOINT_JSON);
+    let mut config_source = None;
     let mut trainer = if args.resume {
         let ckpt =
             load_checkpoint(&args.out).with_context(|| format!("resuming from {}", args.out.display()))?;
+        config_source.clone_from(&args.config);
         let config = match &args.config {
             Some(p) => read_config(p)?,
             None => ckpt.meta.config.clone(),
@@ -311,6 +324,7 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
                 .with_context(|| format!("{DEFAULT_CONFIG} not found (pass --config)"))?,
         };
         let config = read_config(&path)?;
+        config_source = Some(path);
         Trainer::new(config, &train, &test).with_context(|| {
             format!("setting up training on {} and {}", args.data.display(), test_file.display())
         })?
@@ -321,7 +335,6 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         // The loss log and the metrics follow the checkpoint: a run killed after a commit but
         // before the loss log's rewrite, or resumed with more iterations after it finished,
         // must not show another state's outputs.
-        write_loss_log(&args.out, trainer.history())?;
         if !trainer.finished() {
             remove_if_exists(&args.out.join("metrics.json"))?;
         }
@@ -331,6 +344,24 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
             remove_if_exists(&args.out.join(name))?;
         }
     }
+    // What this run is made of, before it starts: the resolved configuration, the code, the
+    // data (and, resuming, the checkpoint it continues), hashed.
+    let mut record = Provenance::new("train", trainer.config(), RESOLVED_CONFIG_FILE)?
+        .input(InputFile::hash("train_data", &args.data)?.with_dataset_hash(dataset_hash(&[&train])))
+        .input(InputFile::hash("test_data", &test_file)?.with_dataset_hash(dataset_hash(&[&test])));
+    if let Some(p) = &config_source {
+        record = record.source(p);
+    }
+    if args.resume {
+        for f in checkpoint_files(&args.out)? {
+            record = record.input(InputFile { role: format!("resumed_{}", f.role), ..f });
+        }
+    }
+    write_resolved_config(&args.out, RESOLVED_CONFIG_FILE, "train", trainer.config())?;
+    record.write(&args.out)?;
+    // The loss log starts from the checkpoint's history (empty for a fresh run) and grows a
+    // line per iteration, flushed, so a plot can follow it while the run goes on.
+    let mut loss_log = LossLog::rewrite(&args.out, trainer.history())?;
     let total = trainer.total_iterations();
     let every = trainer.config().training.checkpoint_every;
     let show = !args.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -350,7 +381,7 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
     while !trainer.finished() {
         if stop.load(Ordering::SeqCst) || args.stop_after.is_some_and(|n| this_run >= n) {
             save_checkpoint(&args.out, &trainer)?;
-            write_loss_log(&args.out, trainer.history())?;
+            loss_log.append(trainer.history(), usize::MAX)?;
             bar.abandon();
             eprintln!(
                 "stopped at iteration {}; checkpoint saved in {} (continue with --resume)",
@@ -371,7 +402,7 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
                 ));
             }
             StepOutcome::NonFinite { train_loss, bad_gradients } => {
-                write_loss_log(&args.out, trainer.history())?;
+                loss_log.append(trainer.history(), usize::MAX)?;
                 bar.abandon();
                 eprintln!(
                     "error: iteration {}: the training loss is {train_loss} with {bad_gradients} non-finite gradient entries; \
@@ -389,9 +420,10 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
             }
         }
         this_run += 1;
+        // Every record but the newest, which the final evaluation may still replace.
+        loss_log.append(trainer.history(), trainer.history().len().saturating_sub(1))?;
         if trainer.iteration() % every == 0 && !trainer.finished() {
             save_checkpoint(&args.out, &trainer)?;
-            write_loss_log(&args.out, trainer.history())?;
             last_checkpoint = Some(trainer.iteration());
         }
     }
@@ -399,7 +431,13 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
     let iterations_run = trainer.iteration() - first;
     let final_rec = trainer.record_final();
     save_checkpoint(&args.out, &trainer)?;
-    write_loss_log(&args.out, trainer.history())?;
+    loss_log.append(trainer.history(), usize::MAX)?;
+    drop(loss_log);
+    // The trained model, hashed as it was committed.
+    for f in checkpoint_files(&args.out)? {
+        record = record.output(f);
+    }
+    record.write(&args.out)?;
     bar.finish_and_clear();
     let stopped = || -> Result<RunOutcome> {
         eprintln!(
@@ -496,23 +534,79 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
     Ok(RunOutcome::Finished(Box::new(metrics)))
 }
 
+const LOSS_LOG_HEADER: &str = "iteration,train_loss,test_loss,learning_rate,lm_damping,lm_objective\n";
+
+/// One line of `loss_log.csv`.
+fn loss_line(r: &LossRecord) -> String {
+    let opt = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:e}"));
+    format!(
+        "{},{:e},{},{:e},{},{}\n",
+        r.iteration,
+        r.train_loss,
+        opt(r.test_loss),
+        r.learning_rate,
+        opt(r.damping),
+        opt(r.objective)
+    )
+}
+
 /// Writes `loss_log.csv` (atomically).
 pub fn write_loss_log(dir: &Path, history: &[LossRecord]) -> Result<()> {
-    let mut s = String::from("iteration,train_loss,test_loss,learning_rate,lm_damping,lm_objective\n");
-    let opt = |x: Option<f64>| x.map_or(String::new(), |x| format!("{x:e}"));
+    let mut s = String::from(LOSS_LOG_HEADER);
     for r in history {
-        s.push_str(&format!(
-            "{},{:e},{},{:e},{},{}\n",
-            r.iteration,
-            r.train_loss,
-            opt(r.test_loss),
-            r.learning_rate,
-            opt(r.damping),
-            opt(r.objective)
-        ));
+        s.push_str(&loss_line(r));
     }
     write_atomic(&dir.join("loss_log.csv"), s.as_bytes())?;
     Ok(())
+}
+
+/// `loss_log.csv` while training runs: written whole from a history, then appended to a line
+/// per record and flushed, so `tail -f` or a plot follows the run. Its lines are always the
+/// first records of the trainer's history; a record already written that the history no
+/// longer holds as written (the final evaluation replacing it) makes it rewrite the file.
+struct LossLog {
+    dir: PathBuf,
+    file: std::fs::File,
+    written: usize,
+    last: Option<LossRecord>,
+}
+
+impl LossLog {
+    /// Writes the file from `history` (atomically) and opens it for appending.
+    fn rewrite(dir: &Path, history: &[LossRecord]) -> Result<Self> {
+        write_loss_log(dir, history)?;
+        let path = dir.join("loss_log.csv");
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("cannot open {} for appending", path.display()))?;
+        Ok(Self { dir: dir.to_path_buf(), file, written: history.len(), last: history.last().copied() })
+    }
+
+    /// Appends the records of `history` up to index `upto` (exclusive) not yet written, and
+    /// flushes.
+    fn append(&mut self, history: &[LossRecord], upto: usize) -> Result<()> {
+        use std::io::Write as _;
+        let upto = upto.min(history.len());
+        let consistent = self.written <= history.len()
+            && (self.written == 0 || history.get(self.written - 1) == self.last.as_ref());
+        if !consistent {
+            *self = Self::rewrite(&self.dir, &history[..upto])?;
+            return Ok(());
+        }
+        if upto <= self.written {
+            return Ok(());
+        }
+        let text: String = history[self.written..upto].iter().map(loss_line).collect();
+        let path = self.dir.join("loss_log.csv");
+        self.file
+            .write_all(text.as_bytes())
+            .with_context(|| format!("cannot append to {}", path.display()))?;
+        self.file.flush().with_context(|| format!("cannot append to {}", path.display()))?;
+        self.written = upto;
+        self.last = history.get(upto - 1).copied();
+        Ok(())
+    }
 }
 
 /// What the plots show.

@@ -113,6 +113,14 @@ fn sharded_merged_and_threaded_runs_write_the_same_bytes() {
         }
         assert!(r.wall_s.is_none() && r.control_us_per_step.is_none());
     }
+    // The provenance record names the resolved config the folder holds and the worlds' seeds.
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("one/provenance.json")).unwrap()).unwrap();
+    assert_eq!(
+        (record["command"].as_str(), record["config_file"].as_str()),
+        (Some("eval"), Some("eval.config.toml"))
+    );
+    assert!(!record["seeds"].as_object().unwrap().is_empty(), "{}", record["seeds"]);
     // Two shards, one thread each, merged: the same bytes as the unsharded two-thread run.
     run(&config, &dir.join("s1"), Some((1, 2)), 1);
     run(&config, &dir.join("s2"), Some((2, 2)), 1);

@@ -59,6 +59,22 @@ fn default_config_writes_432_training_windows_deterministically() {
     assert_eq!(meta.seed, Some(2022));
     let config: GenerateConfig = toml::from_str(&meta.config).unwrap();
     assert_eq!(config, GenerateConfig::from_file(&root().join("configs/generate-data.toml")).unwrap());
+    // Beside the datasets: the resolved configuration and the provenance record, with the
+    // seed and each dataset's file and content hashes.
+    let resolved: GenerateConfig =
+        toml::from_str(&std::fs::read_to_string(a.join("hexarotor.config.toml")).unwrap()).unwrap();
+    assert_eq!(resolved, config);
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("hexarotor.provenance.json")).unwrap()).unwrap();
+    assert_eq!(
+        (record["command"].as_str(), record["seeds"]["seed"].as_i64()),
+        (Some("generate-data"), Some(2022))
+    );
+    let outputs = record["outputs"].as_array().unwrap();
+    assert_eq!(outputs.len(), 2);
+    assert_eq!(outputs[0]["dataset_hash"], hamnav_hamiltonian::dataset_hash(&[&train]));
+    assert_eq!(outputs[1]["dataset_hash"], hamnav_hamiltonian::dataset_hash(&[&test]));
+    assert_eq!(outputs[0]["bytes"], std::fs::metadata(a.join("hexarotor-train.mcap")).unwrap().len());
 
     for flight in 0..18 {
         // Training windows: the first second of the flight, 120 Hz samples, starting at 0.

@@ -191,6 +191,31 @@ fn experiment_learned_control_stops_on_ctrl_c_and_writes_no_report() {
     assert!(took < PROMPT, "answered after {took:?}");
     assert!(!report.exists());
     assert!(files_in(&dir).iter().all(|n| !n.contains("tmp")), "{:?}", files_in(&dir));
+    // Run to the end (two short trials; whether they converge does not matter here): the
+    // report, the resolved options and the provenance record, with the checkpoint's hashes.
+    let out = Command::new(BIN)
+        .args(["experiment", "learned-control", "--trials", "2", "--duration-s", "0.05", "--checkpoint"])
+        .arg(dir.join("run"))
+        .arg("--robot")
+        .arg(repo("configs/hexarotor.urdf"))
+        .arg("--control")
+        .arg(dir.join("control.toml"))
+        .arg("--out")
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(report.exists(), "{}", String::from_utf8_lossy(&out.stderr));
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.provenance.json")).unwrap()).unwrap();
+    assert_eq!(record["command"], "experiment learned-control");
+    assert_eq!(record["seeds"]["seed"], 4);
+    let roles: Vec<&str> =
+        record["inputs"].as_array().unwrap().iter().map(|i| i["role"].as_str().unwrap()).collect();
+    assert_eq!(roles, ["checkpoint", "model", "robot", "control"]);
+    assert!(record["inputs"][0]["dataset_hash"].as_str().is_some_and(|h| h.len() == 64));
+    let options: toml::Value =
+        toml::from_str(&std::fs::read_to_string(dir.join("report.config.toml")).unwrap()).unwrap();
+    assert_eq!(options["trials"].as_integer(), Some(2));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

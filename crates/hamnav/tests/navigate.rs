@@ -228,6 +228,7 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
     // The MCAP log reads back: its summary section, every topic Foxglove shows with its
     // schema, message counts that match the run, and JSON payloads.
     check_mcap(&out.join("navigation.mcap"), s);
+    check_run_record(&out, &config, &res);
     assert!(s.output_errors.is_empty(), "{:?}", s.output_errors);
     // A plot that cannot be written (here its file name is taken by a folder) loses none of
     // the others, and the error names it.
@@ -249,8 +250,49 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     left.sort();
-    assert_eq!(left, ["summary.json"]);
+    assert_eq!(left, ["config.resolved.toml", "provenance.json", "summary.json", "trajectory.csv"]);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The run folder's reproducibility record: `trajectory.csv` with a line per control step,
+/// `config.resolved.toml` that reads back as the same scenario (its files by absolute path),
+/// and `provenance.json` with the code version, the seeds and the URDF's SHA-256.
+fn check_run_record(out: &Path, config: &ScenarioConfig, res: &NavigationResult) {
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert!(lines.next().unwrap().starts_with("t_s,x_m,y_m,z_m,qx,qy,qz,qw,"));
+    let rows: Vec<Vec<f64>> =
+        lines.map(|l| l.split(',').map(|x| x.parse::<f64>().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), res.samples.len());
+    let last = (rows.last().unwrap(), res.samples.last().unwrap());
+    assert_eq!((last.0[0], last.0[1], last.0[12]), (last.1.t_s, last.1.position_m.x, last.1.delta_e_m2));
+    let resolved = ScenarioConfig::from_file(&out.join("config.resolved.toml")).unwrap();
+    assert!(resolved.robot.is_absolute(), "{}", resolved.robot.display());
+    assert_eq!(resolved.robot, std::path::absolute(config.resolve(&config.robot)).unwrap());
+    let same = ScenarioConfig {
+        robot: config.robot.clone(),
+        base_dir: config.base_dir.clone(),
+        source: config.source.clone(),
+        ..resolved
+    };
+    assert_eq!(&same, config, "config.resolved.toml is not the scenario that ran");
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("provenance.json")).unwrap()).unwrap();
+    assert_eq!(record["schema"], "hamnav.provenance/1");
+    assert_eq!(record["command"], "navigate");
+    assert_eq!(record["config_file"], "config.resolved.toml");
+    assert_eq!(record["code"]["hamnav_version"], env!("CARGO_PKG_VERSION"));
+    let commit = record["code"]["git_commit"].as_str().unwrap();
+    assert!(commit == "unknown" || commit.len() == 40, "{commit}");
+    // The LiDAR's noise seed is a seed of the scenario.
+    assert!(record["seeds"].as_object().unwrap().keys().any(|k| k.ends_with("seed")), "{}", record["seeds"]);
+    let robot = &record["inputs"][0];
+    assert_eq!(robot["role"], "robot");
+    let urdf = std::fs::read(config.resolve(&config.robot)).unwrap();
+    assert_eq!(robot["bytes"], urdf.len() as u64);
+    use sha2::Digest as _;
+    let hex: String = sha2::Sha256::digest(&urdf).iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(robot["sha256"], hex);
 }
 
 /// Reads an MCAP log back with the mcap crate's readers and checks it against the run's summary.

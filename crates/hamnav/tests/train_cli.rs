@@ -231,3 +231,58 @@ fn the_shipped_configs_parse_and_validate() {
     );
     assert_eq!((paper.training.iterations, paper.training.learning_rate), (5000, 1e-3));
 }
+
+/// The loss log can be followed while training runs: with no checkpoint due before the end,
+/// its lines appear (flushed) during the run, and the run folder records its configuration
+/// and provenance (code version, seed, the datasets' hashes) from the start.
+#[test]
+fn the_loss_log_grows_while_training_runs_and_the_run_is_recorded() {
+    use std::sync::atomic::Ordering;
+    let dir = temp_dir("live");
+    let args = setup(&dir, 400, 1e-2, 6);
+    let config = std::fs::read_to_string(dir.join("train.toml"))
+        .unwrap()
+        .replace("checkpoint_every = 2", "checkpoint_every = 1000");
+    std::fs::write(dir.join("train.toml"), config).unwrap();
+    let stop = AtomicBool::new(false);
+    let out = args.out.clone();
+    let seen = std::thread::scope(|scope| {
+        let watcher = scope.spawn(|| {
+            // Lines in the loss log while no checkpoint (written at the end or on a stop) exists.
+            let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+            while std::time::Instant::now() < deadline {
+                let lines =
+                    std::fs::read_to_string(out.join("loss_log.csv")).map_or(0, |t| t.lines().count());
+                if lines >= 4 && !out.join("checkpoint.json").exists() {
+                    stop.store(true, Ordering::SeqCst);
+                    return Some(lines - 1);
+                }
+                std::thread::sleep(std::time::Duration::from_micros(200));
+            }
+            None
+        });
+        let outcome = run_training(&args, &stop).unwrap();
+        (watcher.join().unwrap(), outcome)
+    });
+    let (lines, outcome) = seen;
+    let lines = lines.expect("no loss-log line appeared before the run ended");
+    let RunOutcome::Stopped { iteration } = outcome else { panic!("{outcome:?}") };
+    assert!(lines >= 3 && (iteration as usize) >= lines, "{lines} lines seen, stopped at {iteration}");
+    // After the stop the log holds every record of the checkpoint.
+    let ckpt = load_checkpoint(&args.out).unwrap();
+    let text = std::fs::read_to_string(args.out.join("loss_log.csv")).unwrap();
+    assert_eq!(text.lines().count(), 1 + ckpt.meta.history.len());
+    // The record of the run.
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(args.out.join("provenance.json")).unwrap()).unwrap();
+    assert_eq!(record["command"], "train");
+    assert_eq!(record["seeds"]["seed"], 3);
+    assert_eq!(record["inputs"][0]["role"], "train_data");
+    assert_eq!(record["inputs"][0]["sha256"].as_str().unwrap().len(), 64);
+    let train = hamnav_hamiltonian::Dataset::read(dir.join("sim-train.mcap")).unwrap();
+    assert_eq!(record["inputs"][0]["dataset_hash"], hamnav_hamiltonian::dataset_hash(&[&train]));
+    let resolved = std::fs::read_to_string(args.out.join("config.resolved.toml")).unwrap();
+    let back: hamnav_hamiltonian::TrainConfig = toml::from_str(&resolved).unwrap();
+    assert_eq!(&back, &ckpt.meta.config);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

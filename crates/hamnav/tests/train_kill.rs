@@ -5,8 +5,9 @@
 //! and plots), and resumed with `--resume` (or started again when no checkpoint was committed
 //! yet), until it finishes. After every kill the run folder holds a complete checkpoint (or
 //! none), and in the end every output (weights, optimizer state, checkpoint metadata, loss
-//! log, metrics but their wall times, plots) equals the uninterrupted run's byte for byte,
-//! with no file left over.
+//! log, metrics but their wall times, plots, the resolved configuration; `provenance.json`
+//! records the invocation, so only its presence is compared) equals the uninterrupted run's
+//! byte for byte, with no file left over.
 
 mod common;
 
@@ -69,6 +70,12 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
                 continue;
             }
             let mut bytes = std::fs::read(&path).unwrap();
+            if path.file_name().is_some_and(|n| n == "provenance.json") {
+                // The record of the invocation (its command line and time), not an output:
+                // only its presence and schema are compared.
+                let json: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+                bytes = json["schema"].as_str().unwrap().as_bytes().to_vec();
+            }
             if path.file_name().is_some_and(|n| n == "metrics.json") {
                 let text = String::from_utf8(bytes).unwrap();
                 let kept: Vec<&str> = text

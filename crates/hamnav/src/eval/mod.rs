@@ -425,6 +425,17 @@ pub fn evaluate(
             None
         },
     };
+    // What this evaluation is made of: the resolved config (eval.config.toml), the code, the
+    // seeds, the learned model's checkpoint.
+    let mut record = crate::provenance::Provenance::new("eval", config, CONFIG_COPY)?.source(&config.source);
+    let ckpt = checkpoint.clone().unwrap_or_else(|| PathBuf::from(crate::navigate::DEFAULT_CHECKPOINT));
+    let have_ckpt = ckpt.is_file() || crate::navigate::is_finished_run(&ckpt);
+    if have_ckpt && mine.iter().any(|f| f.row.model == ModelChoice::Learned) {
+        for f in crate::provenance::checkpoint_files(&ckpt)? {
+            record = record.input(f);
+        }
+    }
+    record.write(out)?;
     let bar = if progress && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         indicatif::ProgressBar::new(todo.len() as u64)
     } else {

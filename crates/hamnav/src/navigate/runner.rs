@@ -36,6 +36,9 @@ pub struct RunOptions {
     pub method: MethodChoice,
     /// A stop flag (Ctrl-C): when set, the run ends with `interrupted` and its outputs.
     pub stop: Option<&'static AtomicBool>,
+    /// The training run (folder or `checkpoint.json`) of a learned model, hashed into the run
+    /// folder's `provenance.json` by [`super::run_and_write`] (none for the true model).
+    pub checkpoint: Option<std::path::PathBuf>,
 }
 
 fn yaw_rotation(yaw_rad: f64) -> Matrix3<f64> {
