@@ -13,5 +13,6 @@ pub mod model_eval;
 pub mod navigate;
 pub mod overrides;
 pub mod plot;
+pub mod provenance;
 pub mod report;
 pub mod train;
