@@ -218,13 +218,15 @@ impl PyDataset {
 
     /// Imports flight logs (CSV, NPY, NPZ; the layout of `docs/dataset-format.md`), as
     /// `hamnav import-data` does. Returns `(dataset, report)` with the report a dict
-    /// (samples, flights, windows, steps, input_dim, dropped_holds, dropped_intervals).
+    /// (samples, flights, windows, steps, input_dim, dropped_holds, dropped_intervals, warnings).
     ///
     /// windowing: "holds" (one window per constant-control hold, N the most common hold
     /// length) or "fixed" (windows of exactly `steps` steps). velocity_frame: "body" or
     /// "world" (the logged linear velocity's frame). columns: the column names of an NPY array.
+    /// control_timing: "applies-from-sample" (sample k's control acts from t_k on; default) or
+    /// "produced-sample" (it acted until t_k); `warnings` names a timing the data fit better.
     #[staticmethod]
-    #[pyo3(signature = (paths, format=None, windowing="holds", steps=None, velocity_frame="body", columns=None, rotation_tolerance=1e-6, control_tolerance=1e-9, expected_input_dim=None))]
+    #[pyo3(signature = (paths, format=None, windowing="holds", steps=None, velocity_frame="body", columns=None, rotation_tolerance=1e-6, control_tolerance=1e-9, expected_input_dim=None, control_timing="applies-from-sample"))]
     fn import_logs<'py>(
         py: Python<'py>,
         paths: Vec<PathBuf>,
@@ -236,7 +238,17 @@ impl PyDataset {
         rotation_tolerance: f64,
         control_tolerance: f64,
         expected_input_dim: Option<usize>,
+        control_timing: &str,
     ) -> PyResult<(Self, Bound<'py, PyDict>)> {
+        let control_timing = match control_timing {
+            "applies-from-sample" => hamnav_hamiltonian::ControlTiming::AppliesFromSample,
+            "produced-sample" => hamnav_hamiltonian::ControlTiming::ProducedSample,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "`control_timing` = {other:?}: expected \"applies-from-sample\" or \"produced-sample\""
+                )));
+            }
+        };
         let windowing = match windowing {
             "holds" => Windowing::Holds,
             "fixed" => Windowing::Fixed,
@@ -264,6 +276,7 @@ impl PyDataset {
             control_tolerance,
             columns,
             expected_input_dim,
+            control_timing,
         };
         let (inner, r) = import_files(&paths, &options).map_err(err)?;
         let d = PyDict::new(py);
@@ -274,6 +287,7 @@ impl PyDataset {
         d.set_item("input_dim", r.input_dim)?;
         d.set_item("dropped_holds", r.dropped_holds)?;
         d.set_item("dropped_intervals", r.dropped_intervals)?;
+        d.set_item("warnings", r.warnings.clone())?;
         Ok((Self { inner }, d))
     }
 

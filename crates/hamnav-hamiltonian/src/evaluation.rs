@@ -10,6 +10,23 @@
 //! is learned too, `g_v` does the same for the linear block and rows 0..3 (and the potential,
 //! which the metrics do not compare). Each `g` minimizes the summed squared relative
 //! Frobenius errors of its block and its rows of `B` over every test sample.
+//!
+//! Gauge-free forms: the products `J^-1 B_w` (angular acceleration per unit input) and
+//! `A_v B_v` (linear) do not depend on `g`, so they need no fit; weighted on the right by
+//! `S^(1/2)`, with `S = E[u u^T]` the second moment of the test flights' controls, their
+//! relative error is `sqrt(E |dA u|^2 / E |A u|^2)`: the RMS error of the accelerations the
+//! data's own controls produce. These are the headline numbers for `B`. An entry `B_ij`
+//! moves the accelerations of its row's block by `(M^-1)_ii sigma_j` per unit (`sigma_j` the
+//! RMS of input `j`); a fit that gets those accelerations to a fraction `eps` of their RMS
+//! `a_i` (the truth's, from the test controls) pins `B_ij` only to `eps a_i / ((M^-1)_ii
+//! sigma_j)`. Entries for which that exceeds the RMS entry of `B` at `eps =`
+//! [`WEAK_ENTRY_RATIO`] (1%), i.e. `(M^-1)_ii sigma_j |B|_rms < eps a_i`, are named weakly
+//! identified: the
+//! data barely determine them (for the hexarotor, the force rows x torque columns);
+//! `b_rel_err` includes them, `b_rel_err_identified` does not.
+//!
+//! The truth is the caller's [`RigidBody`] with its own constant `B` (`B = I` for the paper's
+//! hexarotor, the rotor map for a quadrotor); a model whose input count differs is refused.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -23,6 +40,23 @@ use crate::neural::{MassHead, NeuralHamiltonian};
 use crate::rigid_body::RigidBody;
 use crate::rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
 use crate::train_error::TrainError;
+
+/// The relative accuracy of the accelerations assumed for naming weak entries of `B`: an entry
+/// is weakly identified when a fit of its block's accelerations to this fraction of their RMS
+/// pins it only to worse than the RMS entry of `B` (see the module docs).
+pub const WEAK_ENTRY_RATIO: f64 = 1e-2;
+
+/// Refuses a model whose input count differs from the truth's.
+fn check_inputs(model: &NeuralHamiltonian, truth: &RigidBody) -> Result<(), TrainError> {
+    if model.input_dim() != truth.input_dim() {
+        return Err(TrainError::InputMismatch {
+            what: "the evaluation's truth ([evaluation.truth], the columns of its B)".into(),
+            model: model.input_dim(),
+            other: truth.input_dim(),
+        });
+    }
+    Ok(())
+}
 
 /// The fitted scales of the two blocks of `M^-1` (1 for a known block).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -59,8 +93,12 @@ pub struct FlightEvaluation {
     pub flight: u32,
     /// Max over the flight's samples of `|g J_theta^-1 - J^-1|_F / |J^-1|_F`.
     pub j_inv_rel_err: f64,
-    /// Max over the samples of `|B_theta scaled - B|_F / |B|_F` (None when B is not 6 x 6).
+    /// Max over the samples of `|B_theta scaled - B|_F / |B|_F`.
     pub b_rel_err: Option<f64>,
+    /// Max over the samples of the gauge-free `|J_theta^-1 B_theta,w - J^-1 B_w|_F /
+    /// |J^-1 B_w|_F` (no scale fitted).
+    #[serde(default)]
+    pub j_inv_b_rel_err: Option<f64>,
     /// Max position error of the open-loop rollout, m.
     pub rollout_pos_err_m: f64,
     /// Max attitude error of the open-loop rollout, degrees.
@@ -84,6 +122,32 @@ pub struct Evaluation {
     /// flights: the relative error of the wrench that typical controls produce (entries of
     /// `B` weighted by how much their input actually moves).
     pub b_rel_err_control_weighted: Option<f64>,
+    /// The scaled `B`'s relative error over the entries that are not weakly identified
+    /// ([`Self::weak_b_entries`] left out; equal to `b_rel_err` when there are none).
+    #[serde(default)]
+    pub b_rel_err_identified: Option<f64>,
+    /// Gauge-free (no scale): max over every test sample of `|J_theta^-1 B_theta,w -
+    /// J^-1 B_w|_F / |J^-1 B_w|_F`, the angular acceleration per unit input.
+    #[serde(default)]
+    pub j_inv_b_rel_err: Option<f64>,
+    /// Gauge-free and control-weighted: max over the samples of `|dA S^(1/2)|_F /
+    /// |A S^(1/2)|_F` for `A = J^-1 B_w`, `S = E[u u^T]` on the test flights: the relative RMS
+    /// error of the angular accelerations the data's controls produce.
+    #[serde(default)]
+    pub j_inv_b_rel_err_control_weighted: Option<f64>,
+    /// The same two for the linear block `A_v B_v` (the force rows): plain.
+    #[serde(default)]
+    pub m_inv_b_linear_rel_err: Option<f64>,
+    /// And control-weighted.
+    #[serde(default)]
+    pub m_inv_b_linear_rel_err_control_weighted: Option<f64>,
+    /// The RMS of each input on the test flights.
+    #[serde(default)]
+    pub control_rms: Vec<f64>,
+    /// The entries `[row, column]` of `B` the data barely determine (see the module docs and
+    /// [`WEAK_ENTRY_RATIO`]).
+    #[serde(default)]
+    pub weak_b_entries: Vec<[usize; 2]>,
     /// Max position error of the 1-s open-loop rollouts, m.
     pub rollout_pos_err_m: f64,
     /// Max attitude error of the rollouts, degrees.
@@ -148,7 +212,8 @@ fn rows_of_b(b: &OMatrix<f64, U6, Dyn>, rows: std::ops::Range<usize>) -> Vec<f64
 pub fn fit_scales(model: &NeuralHamiltonian, truth: &RigidBody, flights: &[Flight]) -> ScaleFit {
     let heads = model.heads();
     let t_minv = truth.m_inv();
-    let t_b = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(model.input_dim()));
+    let t_b = truth.input_matrix();
+    let same_inputs = model.input_dim() == truth.input_dim();
     let mut fit = ScaleFit { linear: 1.0, angular: 1.0 };
     for b in 0..2 {
         if !matches!(heads.mass[b], MassHead::Learned { .. }) {
@@ -161,9 +226,9 @@ pub fn fit_scales(model: &NeuralHamiltonian, truth: &RigidBody, flights: &[Fligh
             for x in &f.states {
                 let m = model.inverse_mass(&x.q);
                 a.push((m.fixed_view::<3, 3>(3 * b, 3 * b).into_owned(), at));
-                if model.input_dim() == 6 {
+                if same_inputs {
                     let bm = model.input_matrix(&x.q);
-                    c.push((rows_of_b(&bm, 3 * b..3 * b + 3), rows_of_b(&t_b, 3 * b..3 * b + 3)));
+                    c.push((rows_of_b(&bm, 3 * b..3 * b + 3), rows_of_b(t_b, 3 * b..3 * b + 3)));
                 }
             }
         }
@@ -177,9 +242,10 @@ pub fn fit_scales(model: &NeuralHamiltonian, truth: &RigidBody, flights: &[Fligh
     fit
 }
 
-/// Evaluates `model` on the held-out flights of `test` against the true vehicle `truth`
-/// (`B = I` when the model has 6 inputs): scaled `J^-1`/`B` errors along every flight and
-/// open-loop rollouts of `rollout_s` seconds with the recorded controls.
+/// Evaluates `model` on the held-out flights of `test` against the true vehicle `truth` (with
+/// its own `B`; a model with another number of inputs is refused with
+/// [`TrainError::InputMismatch`]): scaled `J^-1`/`B` errors and the gauge-free ones along
+/// every flight, and open-loop rollouts of `rollout_s` seconds with the recorded controls.
 pub fn evaluate_model(
     model: &NeuralHamiltonian,
     truth: &RigidBody,
@@ -209,24 +275,31 @@ pub fn evaluate_model_until(
             reason: "has no flight with two samples".into(),
         });
     }
+    check_inputs(model, truth)?;
     let scale = fit_scales(model, truth, &flights);
     let t_minv = truth.m_inv();
     let t_j: Matrix3<f64> = t_minv.fixed_view::<3, 3>(3, 3).into_owned();
     let t_v: Matrix3<f64> = t_minv.fixed_view::<3, 3>(0, 0).into_owned();
-    let six = model.input_dim() == 6;
-    let t_b = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(model.input_dim()));
+    let t_b = truth.input_matrix().clone();
     let m_in = model.input_dim();
-    let mut rms = vec![0.0; m_in];
+    // The controls' second moment S = E[u u^T], their RMS and S^(1/2).
+    let mut second = nalgebra::DMatrix::<f64>::zeros(m_in, m_in);
     let mut count = 0usize;
     for f in &flights {
         for u in &f.controls {
-            for j in 0..m_in.min(u.len()) {
-                rms[j] += u[j] * u[j];
-            }
+            let u =
+                nalgebra::DVector::from_iterator(m_in, (0..m_in).map(|j| u.get(j).copied().unwrap_or(0.0)));
+            second += &u * u.transpose();
             count += 1;
         }
     }
-    let weights: Vec<f64> = rms.iter().map(|s| (s / count.max(1) as f64).sqrt()).collect();
+    second /= count.max(1) as f64;
+    let weights: Vec<f64> = (0..m_in).map(|j| second[(j, j)].max(0.0).sqrt()).collect();
+    let sqrt_second = {
+        let eig = nalgebra::SymmetricEigen::new(second.clone());
+        let d = eig.eigenvalues.map(|l| l.max(0.0).sqrt());
+        &eig.eigenvectors * nalgebra::DMatrix::from_diagonal(&d) * eig.eigenvectors.transpose()
+    };
     let weigh = |b: &OMatrix<f64, U6, Dyn>| {
         let mut w = b.clone();
         for j in 0..w.ncols() {
@@ -236,27 +309,83 @@ pub fn evaluate_model_until(
         }
         w
     };
+    // The weak entries: a fit of the accelerations of row i's block to a fraction eps of
+    // their RMS a_i (the truth's accelerations from the test controls, M^-1 B S^(1/2)) pins
+    // B_ij to about eps a_i / ((M^-1)_ii sigma_j); an entry is weak when that exceeds the RMS
+    // entry of B at eps = WEAK_ENTRY_RATIO.
+    let block_rms = |r0: usize| -> f64 {
+        let rows_b = nalgebra::DMatrix::from_fn(3, m_in, |i, j| t_b[(r0 + i, j)]);
+        let a = t_minv.fixed_view::<3, 3>(r0, r0).into_owned();
+        let a = nalgebra::DMatrix::from_fn(3, 3, |i, j| a[(i, j)]);
+        (a * rows_b * &sqrt_second).norm() / 3f64.sqrt()
+    };
+    let (a_lin, a_ang) = (block_rms(0), block_rms(3));
+    let b_rms = t_b.norm() / ((6 * m_in) as f64).sqrt();
+    let weak: Vec<[usize; 2]> = (0..6)
+        .flat_map(|i| (0..m_in).map(move |j| (i, j)))
+        .filter(|&(i, j)| {
+            let a = if i < 3 { a_lin } else { a_ang };
+            let sensitivity = t_minv[(i, i)].abs() * weights[j] * b_rms;
+            a > 0.0 && sensitivity < WEAK_ENTRY_RATIO * a
+        })
+        .map(|(i, j)| [i, j])
+        .collect();
+    let mask = |b: &OMatrix<f64, U6, Dyn>| {
+        let mut w = b.clone();
+        for [i, j] in &weak {
+            w[(*i, *j)] = 0.0;
+        }
+        w
+    };
+    let rows = |b: &OMatrix<f64, U6, Dyn>, r0: usize| -> nalgebra::DMatrix<f64> {
+        nalgebra::DMatrix::from_fn(3, b.ncols(), |i, j| b[(r0 + i, j)])
+    };
+    let t_ang = t_j * rows(&t_b, 3);
+    let t_lin = t_v * rows(&t_b, 0);
+    let t_ang_w = &t_ang * &sqrt_second;
+    let t_lin_w = &t_lin * &sqrt_second;
     let t_bw = weigh(&t_b);
-    let mut bw_err: f64 = 0.0;
+    let t_b_id = mask(&t_b);
+    // A non-finite error (a model that outputs NaN) counts as infinite, not as 0
+    // (`f64::max` would drop a NaN).
+    let worst = |acc: f64, e: f64| acc.max(if e.is_nan() { f64::INFINITY } else { e });
+    let rel = |d: f64, n: f64| if n > 0.0 { Some(d / n) } else { None };
+    let (mut bw_err, mut bid_err, mut lin_err): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    let (mut ang_err, mut ang_w_err, mut lv_err, mut lv_w_err): (f64, f64, f64, f64) = (0.0, 0.0, 0.0, 0.0);
     let mut out = Vec::new();
-    let mut lin_err: f64 = 0.0;
     for f in &flights {
-        let (mut je, mut be): (f64, f64) = (0.0, 0.0);
+        let (mut je, mut be, mut ge): (f64, f64, f64) = (0.0, 0.0, 0.0);
         for x in &f.states {
             let m = model.inverse_mass(&x.q);
-            let j = scale.block(1, &m.fixed_view::<3, 3>(3, 3).into_owned());
-            // A non-finite error (a model that outputs NaN) counts as infinite, not as 0
-            // (`f64::max` would drop a NaN).
-            let worst = |acc: f64, e: f64| acc.max(if e.is_nan() { f64::INFINITY } else { e });
+            let raw_b = model.input_matrix(&x.q);
+            let j_raw: Matrix3<f64> = m.fixed_view::<3, 3>(3, 3).into_owned();
+            let v_raw: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+            let j = scale.block(1, &j_raw);
             je = worst(je, (j - t_j).norm() / t_j.norm());
-            let v = scale.block(0, &m.fixed_view::<3, 3>(0, 0).into_owned());
+            let v = scale.block(0, &v_raw);
             lin_err = worst(lin_err, (v - t_v).norm() / t_v.norm());
-            if six {
-                let b = scale.input_matrix(&model.input_matrix(&x.q));
-                be = worst(be, (&b - &t_b).norm() / t_b.norm());
-                if t_bw.norm() > 0.0 {
-                    bw_err = worst(bw_err, (weigh(&b) - &t_bw).norm() / t_bw.norm());
-                }
+            let b = scale.input_matrix(&raw_b);
+            be = worst(be, (&b - &t_b).norm() / t_b.norm());
+            if t_bw.norm() > 0.0 {
+                bw_err = worst(bw_err, (weigh(&b) - &t_bw).norm() / t_bw.norm());
+            }
+            if t_b_id.norm() > 0.0 {
+                bid_err = worst(bid_err, (mask(&b) - &t_b_id).norm() / t_b_id.norm());
+            }
+            let ang = j_raw * rows(&raw_b, 3);
+            let lin = v_raw * rows(&raw_b, 0);
+            if let Some(e) = rel((&ang - &t_ang).norm(), t_ang.norm()) {
+                ge = worst(ge, e);
+                ang_err = worst(ang_err, e);
+            }
+            if let Some(e) = rel(((&ang - &t_ang) * &sqrt_second).norm(), t_ang_w.norm()) {
+                ang_w_err = worst(ang_w_err, e);
+            }
+            if let Some(e) = rel((&lin - &t_lin).norm(), t_lin.norm()) {
+                lv_err = worst(lv_err, e);
+            }
+            if let Some(e) = rel(((&lin - &t_lin) * &sqrt_second).norm(), t_lin_w.norm()) {
+                lv_w_err = worst(lv_w_err, e);
             }
         }
         if stop.load(Ordering::SeqCst) {
@@ -273,7 +402,8 @@ pub fn evaluate_model_until(
         out.push(FlightEvaluation {
             flight: f.flight,
             j_inv_rel_err: je,
-            b_rel_err: six.then_some(be),
+            b_rel_err: Some(be),
+            j_inv_b_rel_err: (t_ang.norm() > 0.0).then_some(ge),
             rollout_pos_err_m: pe,
             rollout_att_err_deg: ae,
             rollout_s: pre.t_s[pre.t_s.len() - 1] - pre.t_s[0],
@@ -284,9 +414,16 @@ pub fn evaluate_model_until(
         scale,
         j_inv_rel_err: max(&|f| f.j_inv_rel_err),
         m_inv_linear_rel_err: lin_err,
-        b_rel_err: six.then(|| max(&|f| f.b_rel_err.unwrap_or(0.0))),
+        b_rel_err: Some(max(&|f| f.b_rel_err.unwrap_or(0.0))),
         // Undefined when no control ever moves (the weighted truth is 0).
-        b_rel_err_control_weighted: (six && t_bw.norm() > 0.0).then_some(bw_err),
+        b_rel_err_control_weighted: (t_bw.norm() > 0.0).then_some(bw_err),
+        b_rel_err_identified: (t_b_id.norm() > 0.0).then_some(bid_err),
+        j_inv_b_rel_err: (t_ang.norm() > 0.0).then_some(ang_err),
+        j_inv_b_rel_err_control_weighted: (t_ang_w.norm() > 0.0).then_some(ang_w_err),
+        m_inv_b_linear_rel_err: (t_lin.norm() > 0.0).then_some(lv_err),
+        m_inv_b_linear_rel_err_control_weighted: (t_lin_w.norm() > 0.0).then_some(lv_w_err),
+        control_rms: weights,
+        weak_b_entries: weak,
         rollout_pos_err_m: max(&|f| f.rollout_pos_err_m),
         rollout_att_err_deg: max(&|f| f.rollout_att_err_deg),
         flights: out,
@@ -301,6 +438,7 @@ pub fn rollout_pair(
     rollout_s: f64,
     method: RolloutMethod,
 ) -> Result<(Flight, Vec<VelocityState>, Vec<VelocityState>), TrainError> {
+    check_inputs(model, truth)?;
     let pre = flight.prefix(rollout_s);
     let learned = rollout(model, &pre.states[0], &pre.t_s, &pre.controls, method)?;
     let true_states = rollout(truth, &pre.states[0], &pre.t_s, &pre.controls, method)?;
@@ -347,7 +485,8 @@ pub struct RotationSweep {
     pub seed: u64,
     /// Relative Frobenius error of the scaled `J^-1`.
     pub j_inv_rel_err: Spread,
-    /// Relative Frobenius error of the scaled `B` (None when `B` is not 6 x 6).
+    /// Relative Frobenius error of the scaled `B` (None when the model's and the truth's
+    /// input counts differ).
     pub b_rel_err: Option<Spread>,
     /// Condition number of the scaled `B` (its largest over its smallest singular value;
     /// infinite when rank deficient).
@@ -376,7 +515,8 @@ fn random_tilted_rotation<R: rand::Rng>(rng: &mut R, max_tilt_rad: f64) -> Matri
 /// rotations whose tilt is at most `max_tilt_deg` (rejection sampling with
 /// [`hamnav_lie::random_rotation`], seeded by `seed`, or for tilts below ~20 degrees a direct
 /// draw; 180 degrees is the whole of SO(3)), scaled by `scale` (from [`fit_scales`] on the
-/// test flights), against `truth` with `B = I`.
+/// test flights), against `truth` with its `B` (the `B` errors are absent when the input
+/// counts differ).
 pub fn rotation_sweep(
     model: &NeuralHamiltonian,
     truth: &RigidBody,
@@ -405,7 +545,8 @@ pub fn rotation_sweep_until(
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let t_j: Matrix3<f64> = truth.m_inv().fixed_view::<3, 3>(3, 3).into_owned();
     let m = model.input_dim();
-    let t_b = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(m));
+    let t_b = truth.input_matrix();
+    let same_inputs = m == truth.input_dim();
     let min_cos = max_tilt_deg.to_radians().cos();
     let direct = max_tilt_deg < 180.0 && 0.5 * (1.0 - min_cos) < MIN_REJECTION_ACCEPTANCE;
     let (mut je, mut be, mut cond) = (Vec::new(), Vec::new(), Vec::new());
@@ -427,8 +568,8 @@ pub fn rotation_sweep_until(
         let j = scale.block(1, &terms.m_inv.fixed_view::<3, 3>(3, 3).into_owned());
         je.push((j - t_j).norm() / t_j.norm());
         let b = scale.input_matrix(&terms.b);
-        if m == 6 {
-            be.push((&b - &t_b).norm() / t_b.norm());
+        if same_inputs {
+            be.push((&b - t_b).norm() / t_b.norm());
         }
         let sv = b.clone().svd(false, false).singular_values;
         let (hi, lo) = sv.iter().fold((0.0f64, f64::INFINITY), |(h, l), s| (h.max(*s), l.min(*s)));
@@ -439,7 +580,7 @@ pub fn rotation_sweep_until(
         max_tilt_deg,
         seed,
         j_inv_rel_err: Spread::of(&mut je),
-        b_rel_err: (m == 6).then(|| Spread::of(&mut be)),
+        b_rel_err: same_inputs.then(|| Spread::of(&mut be)),
         b_cond: Spread::of(&mut cond),
     })
 }

@@ -3,9 +3,19 @@
 //! matrix and/or quaternion), body velocities and control, grouped into flights, cut into
 //! windows of constant control, and shifted to start at position 0 (section 3.1).
 //!
-//! Sample `k`'s control is the command applied from `t_k` until `t_(k+1)`. A hold is a
-//! maximal run of samples with the same control; the window of a hold ends at the sample
-//! that follows it (the first sample of the next hold), exactly as the generated data does.
+//! Control timing ([`ControlTiming`]): by default sample `k`'s control is the command applied
+//! from `t_k` until `t_(k+1)` (it *acts from its sample on*, as the generated data logs it);
+//! logs that record with each sample the command that *produced* it (applied from `t_(k-1)`
+//! to `t_k`) are shifted by one sample. A wrong guess imports silently but fits far worse, so
+//! [`import_files`] also fits the one-step velocity changes `(zeta_(k+1) - zeta_k) / dt`
+//! linearly in the rigid body's rate terms (`u`, `R^T e3`, `w x v`, `w_i w_j`, 1) under both
+//! conventions and warns
+//! ([`ImportReport::warnings`]) when the other one fits markedly better.
+//!
+//! A hold is a maximal run of samples with the same control; the window of a hold ends at the
+//! sample that follows it (the first sample of the next hold), exactly as the generated data
+//! does. NPZ archives may also hold per-window arrays (the paper's `(windows, N + 1, ...)`
+//! layout, `t` of shape `(W, N + 1)`, controls `(W, m)`): each window is then its own flight.
 //! The layouts and column names are documented in `docs/dataset-format.md`.
 
 use std::collections::BTreeMap;
@@ -52,6 +62,51 @@ pub enum VelocityFrame {
     World,
 }
 
+/// Which interval a logged control acted on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ControlTiming {
+    /// Sample `k`'s control acts from `t_k` until `t_(k+1)` (the default; the generated data).
+    #[default]
+    AppliesFromSample,
+    /// Sample `k`'s control acted from `t_(k-1)` until `t_k`: it produced sample `k` (shifted
+    /// one sample back on import; a flight's first control is then unused).
+    ProducedSample,
+}
+
+impl ControlTiming {
+    /// The other convention.
+    pub fn other(self) -> Self {
+        match self {
+            Self::AppliesFromSample => Self::ProducedSample,
+            Self::ProducedSample => Self::AppliesFromSample,
+        }
+    }
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::AppliesFromSample => "applies-from-sample",
+            Self::ProducedSample => "produced-sample",
+        }
+    }
+}
+
+/// The other convention fits the one-step velocity changes with residuals at most this
+/// fraction of the chosen one's: a warning.
+pub const TIMING_WARNING_RATIO: f64 = 0.5;
+
+/// The one-step fits of both control timings ([`ImportReport::timing_check`]).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct TimingCheck {
+    /// RMS residual of the one-step fit of `(zeta_(k+1) - zeta_k) / dt` with the chosen timing,
+    /// each component relative to its RMS (so 1 means the fit explains nothing).
+    pub chosen_rms: f64,
+    /// The same with the other timing.
+    pub other_rms: f64,
+    /// Intervals fitted.
+    pub intervals: usize,
+}
+
 /// How samples are cut into windows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Windowing {
@@ -87,6 +142,8 @@ pub struct ImportOptions {
     pub columns: Option<Vec<String>>,
     /// The control dimension the dataset must have, if any.
     pub expected_input_dim: Option<usize>,
+    /// Which interval a logged control acted on.
+    pub control_timing: ControlTiming,
 }
 
 impl Default for ImportOptions {
@@ -100,6 +157,7 @@ impl Default for ImportOptions {
             control_tolerance: 1e-9,
             columns: None,
             expected_input_dim: None,
+            control_timing: ControlTiming::AppliesFromSample,
         }
     }
 }
@@ -111,7 +169,7 @@ pub const DEFAULT_NPY_COLUMNS: [&str; 19] = [
 ];
 
 /// What an import produced.
-#[derive(Clone, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Debug, PartialEq, Default)]
 pub struct ImportReport {
     /// Samples read.
     pub samples: usize,
@@ -127,6 +185,10 @@ pub struct ImportReport {
     pub dropped_holds: usize,
     /// Sample intervals left out of every window (hold remainders and dropped holds).
     pub dropped_intervals: usize,
+    /// The one-step fits under both control timings (absent with too few intervals).
+    pub timing_check: Option<TimingCheck>,
+    /// Warnings: the data imported, but look unlike what the options say.
+    pub warnings: Vec<String>,
 }
 
 /// An input that cannot be imported; each names the file and, when it applies, the line
@@ -426,28 +488,32 @@ pub fn import_files(
         tables.push(read_samples(path, options)?);
     }
     let mut report = ImportReport::default();
-    // Flights: (table, sample indices), in order of appearance.
-    let mut flights: Vec<(usize, Vec<usize>)> = Vec::new();
-    for (ti, table) in tables.iter().enumerate() {
-        report.samples += table.t_s.len();
-        match &table.flight {
-            None => flights.push((ti, (0..table.t_s.len()).collect())),
-            Some(labels) => {
-                let mut order: Vec<i64> = Vec::new();
-                let mut groups: BTreeMap<i64, Vec<usize>> = BTreeMap::new();
-                for (i, l) in labels.iter().enumerate() {
-                    let g = groups.entry(*l).or_default();
-                    if g.is_empty() {
-                        order.push(*l);
+    let flights_of = |tables: &[SampleTable]| -> Vec<(usize, Vec<usize>)> {
+        let mut flights = Vec::new();
+        for (ti, table) in tables.iter().enumerate() {
+            match &table.flight {
+                None => flights.push((ti, (0..table.t_s.len()).collect())),
+                Some(labels) => {
+                    let mut order: Vec<i64> = Vec::new();
+                    let mut groups: BTreeMap<i64, Vec<usize>> = BTreeMap::new();
+                    for (i, l) in labels.iter().enumerate() {
+                        let g = groups.entry(*l).or_default();
+                        if g.is_empty() {
+                            order.push(*l);
+                        }
+                        g.push(i);
                     }
-                    g.push(i);
-                }
-                for l in order {
-                    flights.push((ti, groups.remove(&l).unwrap_or_default()));
+                    for l in order {
+                        flights.push((ti, groups.remove(&l).unwrap_or_default()));
+                    }
                 }
             }
         }
-    }
+        flights
+    };
+    // Flights: (table, sample indices), in order of appearance.
+    let flights = flights_of(&tables);
+    report.samples = tables.iter().map(|t| t.t_s.len()).sum();
     // Times strictly increasing within each flight.
     for (ti, idx) in &flights {
         let tab = &tables[*ti];
@@ -463,6 +529,29 @@ pub fn import_files(
                     ),
                 });
             }
+        }
+    }
+    // The one-step fits under both timings (before shifting: the fit shifts itself), then the
+    // controls moved to the intervals they acted on.
+    report.timing_check = timing_check(&tables, &flights, options.control_timing);
+    if let Some(c) = report.timing_check
+        && c.other_rms < TIMING_WARNING_RATIO * c.chosen_rms
+    {
+        report.warnings.push(format!(
+            "the controls look like they follow the other timing: with --control-timing {} the one-step velocity \
+             changes fit with an RMS residual of {:.3e}, {:.1}x smaller than with {} ({:.3e}, {} intervals); check \
+             whether each logged control acts from its sample on or produced it",
+            options.control_timing.other().name(),
+            c.other_rms,
+            c.chosen_rms / c.other_rms.max(f64::MIN_POSITIVE),
+            options.control_timing.name(),
+            c.chosen_rms,
+            c.intervals
+        ));
+    }
+    if options.control_timing == ControlTiming::ProducedSample {
+        for (ti, idx) in &flights {
+            shift_produced(&mut tables[*ti].u, idx);
         }
     }
     let input_dim = tables[0].u.first().map_or(0, Vec::len);
@@ -605,6 +694,100 @@ pub fn import_files(
     report.steps = steps;
     report.input_dim = input_dim;
     Ok((ds, report))
+}
+
+/// Moves each control of a flight (sample indices `idx`) from the sample it produced to the
+/// sample its interval starts at: `u[idx[k]] = u[idx[k + 1]]`; the last sample keeps the
+/// control before it (it starts no interval).
+fn shift_produced(u: &mut [Vec<f64>], idx: &[usize]) {
+    for k in 0..idx.len().saturating_sub(1) {
+        u[idx[k]] = u[idx[k + 1]].clone();
+    }
+    if idx.len() >= 2 {
+        u[idx[idx.len() - 1]] = u[idx[idx.len() - 2]].clone();
+    }
+}
+
+/// The RMS residual of the least-squares fit of `(zeta_(k+1) - zeta_k) / dt` over every
+/// interval, per component, linear in `[c_k, R^T e3, w x v, w_i w_j, 1]` (the rigid body's
+/// rate: control, gravity in the body frame, the transport and gyroscopic terms, each at the
+/// interval's midpoint) with `c_k` the control acting on interval `k` under `timing` (`u_k`
+/// applied from the sample, `u_(k+1)` produced). The columns are scaled to unit RMS.
+fn one_step_rms(
+    tables: &[SampleTable],
+    flights: &[(usize, Vec<usize>)],
+    timing: ControlTiming,
+) -> Option<(f64, usize)> {
+    let m = tables.first()?.u.first()?.len();
+    let cols = m + 13;
+    let mut rows: Vec<f64> = Vec::new();
+    let mut targets: Vec<f64> = Vec::new();
+    for (ti, idx) in flights {
+        let tab = &tables[*ti];
+        for k in 0..idx.len().saturating_sub(1) {
+            let (a, b) = (idx[k], idx[k + 1]);
+            let dt = tab.t_s[b] - tab.t_s[a];
+            if dt <= 0.0 {
+                continue;
+            }
+            let c = match timing {
+                ControlTiming::AppliesFromSample => &tab.u[a],
+                ControlTiming::ProducedSample => &tab.u[b],
+            };
+            if c.len() != m {
+                return None;
+            }
+            let mid_z = (tab.zeta[a] + tab.zeta[b]) * 0.5;
+            let v = Vector3::new(mid_z[0], mid_z[1], mid_z[2]);
+            let w = Vector3::new(mid_z[3], mid_z[4], mid_z[5]);
+            let wv = w.cross(&v);
+            rows.extend_from_slice(c);
+            // R^T e3 is the third row of R: q[9..12].
+            for j in 9..12 {
+                rows.push(0.5 * (tab.q[a][j] + tab.q[b][j]));
+            }
+            rows.extend_from_slice(&[wv.x, wv.y, wv.z]);
+            rows.extend_from_slice(&[w.x * w.x, w.y * w.y, w.z * w.z, w.x * w.y, w.x * w.z, w.y * w.z, 1.0]);
+            let d = (tab.zeta[b] - tab.zeta[a]) / dt;
+            targets.extend(d.iter());
+        }
+    }
+    let n = rows.len() / cols;
+    if n < 4 * cols {
+        return None;
+    }
+    let x = nalgebra::DMatrix::from_row_slice(n, cols, &rows);
+    let y = nalgebra::DMatrix::from_row_slice(n, 6, &targets);
+    let scale: Vec<f64> = (0..cols)
+        .map(|j| {
+            let s = (x.column(j).norm_squared() / n as f64).sqrt();
+            if s > 0.0 { 1.0 / s } else { 0.0 }
+        })
+        .collect();
+    let xs = nalgebra::DMatrix::from_fn(n, cols, |i, j| x[(i, j)] * scale[j]);
+    // Each output component scaled to unit RMS too, so linear and angular rates weigh alike.
+    let yscale: Vec<f64> = (0..6)
+        .map(|j| {
+            let s = (y.column(j).norm_squared() / n as f64).sqrt();
+            if s > 0.0 { 1.0 / s } else { 0.0 }
+        })
+        .collect();
+    let ys = nalgebra::DMatrix::from_fn(n, 6, |i, j| y[(i, j)] * yscale[j]);
+    let svd = xs.clone().svd(true, true);
+    let beta = svd.solve(&ys, 1e-10).ok()?;
+    let r = &ys - &xs * beta;
+    Some(((r.norm_squared() / (6 * n) as f64).sqrt(), n))
+}
+
+/// [`TimingCheck`] of `timing` against the other timing.
+fn timing_check(
+    tables: &[SampleTable],
+    flights: &[(usize, Vec<usize>)],
+    timing: ControlTiming,
+) -> Option<TimingCheck> {
+    let (chosen_rms, intervals) = one_step_rms(tables, flights, timing)?;
+    let (other_rms, _) = one_step_rms(tables, flights, timing.other())?;
+    Some(TimingCheck { chosen_rms, other_rms, intervals })
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1065,28 +1248,49 @@ fn read_npz(path: &Path) -> Result<Columns, ImportError> {
     }
     let t = array(&mut zip, path, "t")?.ok_or_else(|| missing("t"))?;
     let n = t.values.len();
+    // Per-sample arrays (`t` of shape (n,)) or per-window ones (`t` of shape (W, S), S = N + 1
+    // samples per window; every other array then starts with (W, S), the controls with (W,)).
+    let per_window = match t.shape.as_slice() {
+        [_] => None,
+        [w, s] if *s >= 2 => Some((*w, *s)),
+        _ => None,
+    };
+    let want_t = "(n,) per sample, or (W, N + 1) per window";
     let shape_err = |name: &str, shape: &[usize], want: &str| ImportError::Format {
         file: path.to_path_buf(),
         reason: format!("array `{name}` has shape {shape:?}, expected {want} (n = {n} samples, from `t`)"),
     };
-    if t.shape.len() != 1 {
-        return Err(shape_err("t", &t.shape, "(n,)"));
+    if t.shape.len() != 1 && per_window.is_none() {
+        return Err(shape_err("t", &t.shape, want_t));
     }
+    // The leading dimensions every per-sample array must have: [n] or [W, S].
+    let lead: Vec<usize> = match per_window {
+        None => vec![n],
+        Some((w, s)) => vec![w, s],
+    };
+    let lead_text = if per_window.is_some() { "(W, N + 1" } else { "(n" };
     let mut data = BTreeMap::new();
     data.insert("t".to_string(), t.values);
-    // (n, k) arrays, or (n,) when k = 1; `R` may also be (n, 3, 3).
+    // (lead..., k) arrays, or (lead...) when k = 1; `R` may also be (lead..., 3, 3).
     let mut columns =
         |name: &str, cols: &[&str], data: &mut BTreeMap<String, Vec<f64>>| -> Result<bool, ImportError> {
             let Some(a) = array(&mut zip, path, name)? else { return Ok(false) };
             let k = cols.len();
-            let ok = match a.shape.as_slice() {
-                [rows] => *rows == n && k == 1,
-                [rows, c] => *rows == n && *c == k,
-                [rows, 3, 3] => *rows == n && k == 9,
-                _ => false,
+            let ok = a.shape.len() >= lead.len() && a.shape[..lead.len()] == lead[..] && {
+                let rest = &a.shape[lead.len()..];
+                match rest {
+                    [] => k == 1,
+                    [c] => *c == k,
+                    [3, 3] => k == 9,
+                    _ => false,
+                }
             };
             if !ok {
-                let want = if k == 9 { "(n, 3, 3) or (n, 9)".to_string() } else { format!("(n, {k})") };
+                let want = if k == 9 {
+                    format!("{lead_text}, 3, 3) or {lead_text}, 9)")
+                } else {
+                    format!("{lead_text}, {k})")
+                };
                 return Err(shape_err(name, &a.shape, &want));
             }
             for (j, c) in cols.iter().enumerate() {
@@ -1116,19 +1320,53 @@ fn read_npz(path: &Path) -> Result<Columns, ImportError> {
         return Err(missing("w"));
     }
     let Some(u) = array(&mut zip, path, "u")? else { return Err(missing("u")) };
-    let m = match u.shape.as_slice() {
-        [rows] if *rows == n => 1,
-        [rows, m] if *rows == n && *m >= 1 => *m,
-        _ => return Err(shape_err("u", &u.shape, "(n, m) or (n,)")),
-    };
-    for j in 0..m {
-        data.insert(format!("u{j}"), (0..n).map(|i| u.values[i * m + j]).collect());
-    }
-    if let Some(fl) = array(&mut zip, path, "flight")? {
-        if fl.shape != [n] {
-            return Err(shape_err("flight", &fl.shape, "(n,)"));
+    match per_window {
+        None => {
+            let m = match u.shape.as_slice() {
+                [rows] if *rows == n => 1,
+                [rows, m] if *rows == n && *m >= 1 => *m,
+                _ => return Err(shape_err("u", &u.shape, "(n, m) or (n,)")),
+            };
+            for j in 0..m {
+                data.insert(format!("u{j}"), (0..n).map(|i| u.values[i * m + j]).collect());
+            }
         }
-        data.insert("flight".to_string(), fl.values);
+        Some((w, s)) => {
+            // (W, m): one control per window, on every sample of it; or (W, N + 1, m).
+            let (m, per_sample) = match u.shape.as_slice() {
+                [rows] if *rows == w => (1, false),
+                [rows, m] if *rows == w && *m >= 1 => (*m, false),
+                [rows, ss, m] if *rows == w && *ss == s && *m >= 1 => (*m, true),
+                _ => return Err(shape_err("u", &u.shape, "(W, m), (W,) or (W, N + 1, m) per window")),
+            };
+            for j in 0..m {
+                let col = (0..n)
+                    .map(|i| if per_sample { u.values[i * m + j] } else { u.values[(i / s) * m + j] })
+                    .collect();
+                data.insert(format!("u{j}"), col);
+            }
+        }
+    }
+    match (array(&mut zip, path, "flight")?, per_window) {
+        (Some(fl), None) => {
+            if fl.shape != [n] {
+                return Err(shape_err("flight", &fl.shape, "(n,)"));
+            }
+            data.insert("flight".to_string(), fl.values);
+        }
+        (Some(_), Some(_)) => {
+            return Err(ImportError::Format {
+                file: path.to_path_buf(),
+                reason:
+                    "per-window arrays (`t` of shape (W, N + 1)) take no `flight` array: each window is its \
+                         own flight"
+                        .into(),
+            });
+        }
+        (None, Some((_, s))) => {
+            data.insert("flight".to_string(), (0..n).map(|i| (i / s) as f64).collect());
+        }
+        (None, None) => {}
     }
     Ok(Columns { file: path.to_path_buf(), row_label: "row", rows: (0..n).collect(), data })
 }

@@ -32,19 +32,19 @@ pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk
 pub use engine::GradientMethod;
 pub use error::ModelError;
 pub use evaluation::{
-    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, evaluate_model, evaluate_model_until,
-    fit_scales, rollout_pair, rotation_sweep, rotation_sweep_until,
+    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, WEAK_ENTRY_RATIO, evaluate_model,
+    evaluate_model_until, fit_scales, rollout_pair, rotation_sweep, rotation_sweep_until,
 };
 pub use import::{
-    DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable, VelocityFrame,
-    Windowing, import_files, read_samples,
+    ControlTiming, DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable,
+    TIMING_WARNING_RATIO, TimingCheck, VelocityFrame, Windowing, import_files, read_samples,
 };
 pub use kernels::{Scalar, matmul_peak_gflops};
 pub use lm::{LmConfig, LmState};
 pub use mlp::MlpLayout;
 pub use model::{HamiltonianModel, ModelTerms};
 pub use neural::{InputMatrixConfig, MassBlockConfig, ModelConfig, NeuralHamiltonian, PotentialConfig};
-pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
+pub use rigid_body::{MAX_RIGID_BODY_INPUTS, RigidBody, STANDARD_GRAVITY_M_S2};
 pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
 pub use train_error::TrainError;
 pub use trainer::{

@@ -1,8 +1,11 @@
 //! The true model of section 3.2: a rigid body with `M = diag(m I, J)`, potential
-//! `U = m g e3^T p` and `B = I` (the input is the 6-D body wrench `[force, torque]`).
+//! `U = m g e3^T p` and a constant input matrix `B`: `B = I` for the paper's fully-actuated
+//! hexarotor (the input is the 6-D body wrench `[force, torque]`), or any constant `6 x m`
+//! matrix ([`RigidBody::with_input_matrix`]), e.g. the `6 x 4` map from a quadrotor's rotor
+//! thrusts to the body wrench (eq. Ham_sys_pf_nlin with an under-actuated `B`).
 
 use hamnav_lie::Vector12;
-use nalgebra::{Matrix3, Matrix6, Vector6};
+use nalgebra::{Dyn, Matrix3, Matrix6, OMatrix, U6, Vector6};
 
 use crate::error::ModelError;
 use crate::model::{HamiltonianModel, ModelTerms};
@@ -17,7 +20,11 @@ pub struct RigidBody {
     inertia_kg_m2: Matrix3<f64>,
     gravity_m_s2: f64,
     m_inv: Matrix6<f64>,
+    input_matrix: OMatrix<f64, U6, Dyn>,
 }
+
+/// The most inputs a rigid body's input matrix may have (a sanity bound on user input).
+pub const MAX_RIGID_BODY_INPUTS: usize = 64;
 
 impl RigidBody {
     /// A rigid body of mass `mass_kg`, body-frame inertia `inertia_kg_m2` about its centre of
@@ -56,7 +63,35 @@ impl RigidBody {
         let mut m_inv = Matrix6::zeros();
         m_inv.fixed_view_mut::<3, 3>(0, 0).fill_diagonal(1.0 / mass_kg);
         m_inv.fixed_view_mut::<3, 3>(3, 3).copy_from(&j_inv);
-        Ok(Self { mass_kg, inertia_kg_m2, gravity_m_s2, m_inv })
+        let input_matrix = OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(6));
+        Ok(Self { mass_kg, inertia_kg_m2, gravity_m_s2, m_inv, input_matrix })
+    }
+
+    /// The same body driven through the constant input matrix `b` (`6 x m`, `1 <= m <=`
+    /// [`MAX_RIGID_BODY_INPUTS`]): the body wrench is `B u`. Errors when an entry is not
+    /// finite or the size is out of range.
+    pub fn with_input_matrix(mut self, b: OMatrix<f64, U6, Dyn>) -> Result<Self, ModelError> {
+        if b.ncols() == 0 || b.ncols() > MAX_RIGID_BODY_INPUTS {
+            return Err(ModelError::InvalidParameter {
+                field: "input_matrix",
+                value: format!("6 x {}", b.ncols()),
+                reason: "must have between 1 and 64 columns",
+            });
+        }
+        if !b.iter().all(|x| x.is_finite()) {
+            return Err(ModelError::InvalidParameter {
+                field: "input_matrix",
+                value: format!("{:?}", b.as_slice()),
+                reason: "must be finite",
+            });
+        }
+        self.input_matrix = b;
+        Ok(self)
+    }
+
+    /// The constant input matrix `B` (`6 x` [`HamiltonianModel::input_dim`]).
+    pub fn input_matrix(&self) -> &OMatrix<f64, U6, Dyn> {
+        &self.input_matrix
     }
 
     /// The paper's hexarotor: `m = 0.027 kg`, `J = 1e-5 diag(2.4, 2.4, 3.2) kg m^2`.
@@ -99,15 +134,14 @@ impl RigidBody {
 
 impl HamiltonianModel for RigidBody {
     fn input_dim(&self) -> usize {
-        6
+        self.input_matrix.ncols()
     }
 
     fn evaluate(&self, q: &Vector12, out: &mut ModelTerms) {
         out.m_inv = self.m_inv;
         out.b.fill(0.0);
-        for i in 0..out.b.ncols().min(6) {
-            out.b[(i, i)] = 1.0;
-        }
+        let m = out.b.ncols().min(self.input_matrix.ncols());
+        out.b.columns_mut(0, m).copy_from(&self.input_matrix.columns(0, m));
         let mg = self.mass_kg * self.gravity_m_s2;
         out.potential = mg * q[2];
         out.grad_potential = Vector12::zeros();

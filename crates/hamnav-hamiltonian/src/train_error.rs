@@ -29,6 +29,17 @@ pub enum TrainError {
         /// What is wrong.
         reason: String,
     },
+    /// The model and something it is used with (the evaluation's truth, a dataset) have
+    /// different numbers of inputs.
+    #[error("the model has {model} inputs but {what} has {other}")]
+    InputMismatch {
+        /// What the model was paired with.
+        what: String,
+        /// The model's inputs.
+        model: usize,
+        /// Its inputs.
+        other: usize,
+    },
     /// A named tensor is missing from a checkpoint.
     #[error("tensor `{name}` is missing")]
     MissingTensor {

@@ -149,27 +149,85 @@ pub struct TrainingConfig {
     pub checkpoint_every: u64,
 }
 
-/// The known truth used by the evaluation (the simulated vehicle).
+/// The known truth used by the evaluation (the simulated vehicle): `M = diag(m I, J)`,
+/// `U = m g z` and a constant input matrix `B`.
+///
+/// Either explicit (`mass_kg`, `inertia_kg_m2`, `input_matrix`), or `robot`: a URDF that the
+/// app (`hamnav train`) reads with `hamnav-sim` and replaces these fields with (its mass,
+/// inertia and the input matrix of its rotor layout), keeping the path as provenance. The
+/// library itself never reads `robot`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TruthConfig {
     /// Mass in kg.
+    #[serde(default = "default_truth_mass_kg")]
     pub mass_kg: f64,
     /// Inertia in kg m^2 (rows).
+    #[serde(default = "default_truth_inertia_kg_m2")]
     pub inertia_kg_m2: [[f64; 3]; 3],
+    /// The input matrix `B`, six rows of `m` entries each (`[force; torque]` per unit input);
+    /// absent means `B = I` (six inputs: the body wrench, the paper's hexarotor).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_matrix: Option<Vec<Vec<f64>>>,
+    /// The robot's URDF the app builds the truth from (relative to the configuration file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<std::path::PathBuf>,
+}
+
+fn default_truth_mass_kg() -> f64 {
+    0.027
+}
+
+fn default_truth_inertia_kg_m2() -> [[f64; 3]; 3] {
+    [[2.4e-5, 0.0, 0.0], [0.0, 2.4e-5, 0.0], [0.0, 0.0, 3.2e-5]]
 }
 
 impl TruthConfig {
-    /// The true rigid body (standard gravity).
+    /// The number of inputs of the truth (the columns of `B`).
+    pub fn input_dim(&self) -> usize {
+        self.input_matrix.as_ref().and_then(|rows| rows.first()).map_or(6, Vec::len)
+    }
+
+    /// The input matrix `B` (6 x [`Self::input_dim`]), checked.
+    pub fn input_matrix(&self) -> Result<nalgebra::OMatrix<f64, nalgebra::U6, nalgebra::Dyn>, TrainError> {
+        use nalgebra::{Dyn, OMatrix, U6};
+        let Some(rows) = &self.input_matrix else {
+            return Ok(OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(6)));
+        };
+        let m = self.input_dim();
+        if rows.len() != 6 || m == 0 || rows.iter().any(|r| r.len() != m) {
+            let shape: Vec<usize> = rows.iter().map(Vec::len).collect();
+            return Err(TrainError::config(
+                "evaluation.truth.input_matrix",
+                format!("rows of lengths {shape:?}"),
+                "must be 6 rows of the same positive length (one entry per input)",
+            ));
+        }
+        Ok(OMatrix::<f64, U6, Dyn>::from_fn_generic(U6, Dyn(m), |i, j| rows[i][j]))
+    }
+
+    /// Sets `B` from a matrix (e.g. the one of a robot's rotor layout).
+    pub fn set_input_matrix(&mut self, b: &nalgebra::OMatrix<f64, nalgebra::U6, nalgebra::Dyn>) {
+        self.input_matrix = Some((0..6).map(|i| (0..b.ncols()).map(|j| b[(i, j)]).collect()).collect());
+    }
+
+    /// The true rigid body (standard gravity) with its input matrix.
     pub fn rigid_body(&self) -> Result<crate::rigid_body::RigidBody, TrainError> {
         let j = nalgebra::Matrix3::from_fn(|i, k| self.inertia_kg_m2[i][k]);
-        Ok(crate::rigid_body::RigidBody::new(self.mass_kg, j, crate::rigid_body::STANDARD_GRAVITY_M_S2)?)
+        let body =
+            crate::rigid_body::RigidBody::new(self.mass_kg, j, crate::rigid_body::STANDARD_GRAVITY_M_S2)?;
+        Ok(body.with_input_matrix(self.input_matrix()?)?)
     }
 }
 
 impl Default for TruthConfig {
     fn default() -> Self {
-        Self { mass_kg: 0.027, inertia_kg_m2: [[2.4e-5, 0.0, 0.0], [0.0, 2.4e-5, 0.0], [0.0, 0.0, 3.2e-5]] }
+        Self {
+            mass_kg: default_truth_mass_kg(),
+            inertia_kg_m2: default_truth_inertia_kg_m2(),
+            input_matrix: None,
+            robot: None,
+        }
     }
 }
 
@@ -183,7 +241,7 @@ pub struct EvaluationConfig {
     /// Integrator of the rollouts.
     #[serde(default)]
     pub rollout: RolloutMethod,
-    /// The true vehicle (`B = I`).
+    /// The true vehicle (`M`, `U = m g z`, `B`; `B = I` unless set).
     #[serde(default)]
     pub truth: TruthConfig,
     /// Random orientations of the extrapolation check (`metrics.json`'s `so3_*` and

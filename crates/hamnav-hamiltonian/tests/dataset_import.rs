@@ -493,3 +493,117 @@ fn bad_array_inputs_are_named() {
     let e = import_files(&[p], &ImportOptions::default()).unwrap_err().to_string();
     assert!(e.contains("not a readable NPZ (zip) archive"), "{e}");
 }
+
+/// A log whose control changes at every sample (a controller at the sample rate): holds of one
+/// sample, so the timing of every control matters.
+fn log_changing_every_sample(samples: usize) -> Log {
+    let mut l = log(0, samples, 1);
+    for (j, u) in l.u.iter_mut().enumerate() {
+        let s = (j as f64 * 0.7).sin();
+        u[0] = 0.02 * s;
+        u[1] = -0.015 * (j as f64 * 1.3).cos();
+        u[2] = 0.26 + 0.03 * s;
+        u[3] = 2e-5 * (j as f64 * 0.9).sin();
+        u[4] = -1e-5 * s;
+        u[5] = 1e-5 * (j as f64 * 0.4).cos();
+    }
+    // Re-fly with these controls so that sample j's control acts on [t_j, t_(j+1)).
+    let body = RigidBody::paper_hexarotor();
+    let mut dynamics = Dynamics::new(&body);
+    let mut x = VelocityState { q: l.q[0], zeta: l.zeta[0] };
+    for j in 0..samples {
+        x = dynamics.step_velocity(&x, &l.u[j], 1.0 / 120.0, Integrator::LieRk4).unwrap();
+        l.q[j + 1] = x.q;
+        l.zeta[j + 1] = x.zeta;
+    }
+    l
+}
+
+#[test]
+fn control_timing_is_explicit_and_the_other_one_is_warned_about() {
+    use hamnav_hamiltonian::ControlTiming;
+    let dir = temp_dir("timing");
+    let l = log_changing_every_sample(120);
+    let want = expected(std::slice::from_ref(&l), 1);
+    let p = write(&dir, "applies.csv", &csv(std::slice::from_ref(&l), false, Rot::Matrix, false));
+    let (ds, report) = import_files(std::slice::from_ref(&p), &ImportOptions::default()).unwrap();
+    assert_eq!(ds, want);
+    let c = report.timing_check.unwrap();
+    assert!(report.warnings.is_empty() && c.chosen_rms < 0.1 * c.other_rms, "{c:?} {:?}", report.warnings);
+    // The same flight logged with each sample's producing control: the default warns (and
+    // names the option), the matching option imports the recorded windows exactly.
+    let mut produced = log_changing_every_sample(120);
+    for j in (1..produced.u.len()).rev() {
+        produced.u[j] = produced.u[j - 1].clone();
+    }
+    let p = write(&dir, "produced.csv", &csv(std::slice::from_ref(&produced), false, Rot::Matrix, false));
+    let (_, report) = import_files(std::slice::from_ref(&p), &ImportOptions::default()).unwrap();
+    assert_eq!(report.warnings.len(), 1, "{report:?}");
+    assert!(report.warnings[0].contains("--control-timing produced-sample"), "{}", report.warnings[0]);
+    let options = ImportOptions { control_timing: ControlTiming::ProducedSample, ..ImportOptions::default() };
+    let (ds, report) = import_files(&[p], &options).unwrap();
+    assert!(report.warnings.is_empty(), "{:?}", report.warnings);
+    // The first logged control (which acted before the log) is dropped; the rest match.
+    assert_eq!(ds.len(), want.len());
+    for (a, b) in ds.windows.iter().zip(&want.windows) {
+        assert_eq!((a.t_s.clone(), a.u.clone()), (b.t_s.clone(), b.u.clone()));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn per_window_arrays_of_the_papers_layout() {
+    // (W, N + 1, ...) arrays, one control per window: each window its own flight.
+    let dir = temp_dir("per-window");
+    let (holds, n) = (4, 5);
+    let l = log(0, holds, n);
+    let want = expected(std::slice::from_ref(&l), n);
+    let (w, s) = (holds as u64, (n + 1) as u64);
+    let (mut t, mut p, mut r, mut v, mut om, mut u) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    for h in 0..holds {
+        for k in h * n..=(h + 1) * n {
+            t.push(l.t[k]);
+            p.extend(l.q[k].iter().take(3));
+            r.extend(l.q[k].iter().skip(3));
+            v.extend(l.zeta[k].iter().take(3));
+            om.extend(l.zeta[k].iter().skip(3));
+        }
+        u.extend(&l.u[h * n]);
+    }
+    let path = dir.join("windows.npz");
+    npz(
+        &path,
+        &[
+            ("t", npy_bytes(&[w, s], &t)),
+            ("p", npy_bytes(&[w, s, 3], &p)),
+            ("R", npy_bytes(&[w, s, 3, 3], &r)),
+            ("v", npy_bytes(&[w, s, 3], &v)),
+            ("w", npy_bytes(&[w, s, 3], &om)),
+            ("u", npy_bytes(&[w, 6], &u)),
+        ],
+        true,
+    );
+    let (ds, report) = import_files(std::slice::from_ref(&path), &ImportOptions::default()).unwrap();
+    assert_eq!((report.flights, report.windows, report.steps), (holds, holds, n));
+    for (k, (a, b)) in ds.windows.iter().zip(&want.windows).enumerate() {
+        assert_eq!((a.flight, a.index), (k as u32, 0));
+        assert_eq!((&a.t_s, &a.u, &a.q, &a.zeta), (&b.t_s, &b.u, &b.q, &b.zeta));
+    }
+    // A control array of the wrong shape is named with the per-window layout.
+    let bad = dir.join("bad.npz");
+    npz(
+        &bad,
+        &[
+            ("t", npy_bytes(&[w, s], &t)),
+            ("p", npy_bytes(&[w, s, 3], &p)),
+            ("R", npy_bytes(&[w, s, 3, 3], &r)),
+            ("v", npy_bytes(&[w, s, 3], &v)),
+            ("w", npy_bytes(&[w, s, 3], &om)),
+            ("u", npy_bytes(&[w + 1, 6], &[u.clone(), vec![0.0; 6]].concat())),
+        ],
+        false,
+    );
+    let e = import_files(&[bad], &ImportOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("bad.npz") && e.contains("`u`") && e.contains("(W, m)"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

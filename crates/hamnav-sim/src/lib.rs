@@ -3,6 +3,7 @@
 
 mod allocation;
 mod flight;
+mod geometric;
 mod lidar;
 mod pid;
 mod robot;
@@ -11,6 +12,7 @@ mod world;
 
 pub use allocation::{Allocation, AllocationError, DEFAULT_WRENCH_WEIGHTS, RotorAllocator, RotorLimits};
 pub use flight::{HoldSchedule, RecordedFlight, fly_holds};
+pub use geometric::{GeometricController, GeometricGains};
 pub use lidar::{Lidar, LidarConfig, LidarError, Scan, SensorMount};
 pub use pid::{PidController, PidError, PidGains};
 pub use robot::{CollisionRadiusSource, Hexarotor, RobotError, Rotor};

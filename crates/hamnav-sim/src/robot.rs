@@ -19,11 +19,21 @@
 //!   or blade flapping; for the tilted discs of `configs/hexarotor.urdf` the furthest disc point
 //!   is 0.0623 m, the bound 0.0625 m). A rotor without a cylinder counts as its centre. Mesh
 //!   collision geometry is refused (it cannot be bounded without reading the mesh).
-//!   [`Hexarotor::collision_radius_source`] names the geometry that sets the radius.
+//!   [`Hexarotor::collision_radius_source`] names the geometry that sets the radius;
+//! - a rotor on a `continuous` joint spins about its joint `<axis>`: an axis along `+z` of the
+//!   rotor frame is counter-clockwise about the thrust axis, `-z` clockwise (any other axis
+//!   is refused). Its propeller drag torque on the body is `-s k T a` for spin sign `s`,
+//!   thrust `T` along axis `a`, with the torque-to-thrust ratio `k` (m) of the robot-level
+//!   element `<rotor_drag torque_per_thrust_m="..."/>` (0 when absent; urdf-rs ignores the
+//!   element, it is read from the text). Rotors on `fixed` joints have no drag torque;
+//! - the input of the true model ([`Hexarotor::input_matrix`]): the 6-D body wrench (`B = I`,
+//!   the paper's hexarotor) when the rotors span every wrench, otherwise the rotor thrusts
+//!   in N, with `B` the rotor map ([`Hexarotor::allocation_matrix`]): `6 x 4` for a quadrotor
+//!   (under-actuated: every thrust along body z).
 
 use std::path::{Path, PathBuf};
 
-use hamnav_hamiltonian::{RigidBody, STANDARD_GRAVITY_M_S2};
+use hamnav_hamiltonian::{HamiltonianModel, RigidBody, STANDARD_GRAVITY_M_S2};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// An error reading a robot description; each names the file and the offending element.
@@ -99,6 +109,9 @@ pub struct Rotor {
     pub thrust_axis: Vector3<f64>,
     /// The propeller radius in metres, when the rotor link has a cylinder visual or collision.
     pub radius_m: Option<f64>,
+    /// The spin about the thrust axis: `1` counter-clockwise, `-1` clockwise, `0` not
+    /// declared (a `fixed` joint: no drag torque).
+    pub spin: f64,
 }
 
 /// Which geometry sets the collision radius: the element of the robot whose bounding distance
@@ -130,6 +143,7 @@ pub struct Hexarotor {
     name: String,
     body: RigidBody,
     rotors: Vec<Rotor>,
+    drag_torque_per_thrust_m: f64,
     arm_length_m: f64,
     collision: CollisionRadiusSource,
     com_in_root_m: Vector3<f64>,
@@ -163,7 +177,7 @@ impl Hexarotor {
         &self.name
     }
 
-    /// The true model `M = diag(m I, J)`, `U = m g z`, `B = I`.
+    /// The true model `M = diag(m I, J)`, `U = m g z`, with [`Self::input_matrix`] as `B`.
     pub fn rigid_body(&self) -> &RigidBody {
         &self.body
     }
@@ -204,20 +218,37 @@ impl Hexarotor {
         &self.com_in_root_m
     }
 
-    /// The map from rotor thrusts (N, one column per rotor, up to six) to the body wrench
-    /// `[force, torque]`: column `i` is `[a_i, r_i x a_i]` for thrust axis `a_i` at `r_i`.
-    /// Propeller drag torques are not modelled. Full rank means the rotors can produce any
-    /// wrench (full actuation, as `B = I` of the paper assumes).
+    /// The torque-to-thrust ratio `k` of the propellers' drag torque, m (0 when the file
+    /// declares none).
+    pub fn drag_torque_per_thrust_m(&self) -> f64 {
+        self.drag_torque_per_thrust_m
+    }
+
+    /// Whether the rotors span every body wrench (the allocation matrix has rank 6): the
+    /// robot is then driven by the wrench, `B = I`.
+    pub fn is_fully_actuated(&self) -> bool {
+        self.allocation_condition_number().is_finite()
+    }
+
+    /// The input matrix `B` of the true model: `B = I` (6 inputs, the body wrench) for a
+    /// fully-actuated robot, the rotor map [`Self::allocation_matrix`] (one input per rotor,
+    /// its thrust in N) otherwise.
+    pub fn input_matrix(&self) -> nalgebra::OMatrix<f64, nalgebra::U6, nalgebra::Dyn> {
+        input_matrix_of(&self.rotors, self.drag_torque_per_thrust_m)
+    }
+
+    /// The number of inputs of the true model (the columns of [`Self::input_matrix`]).
+    pub fn input_dim(&self) -> usize {
+        self.body.input_dim()
+    }
+
+    /// The map from rotor thrusts (N, one column per rotor) to the body wrench
+    /// `[force, torque]`: column `i` is `[a_i, r_i x a_i - s_i k a_i]` for thrust axis `a_i`
+    /// at `r_i`, spin `s_i` and drag ratio `k` (the drag term is 0 for rotors without a
+    /// declared spin). Full rank means the rotors can produce any wrench (full actuation, as
+    /// `B = I` of the paper assumes).
     pub fn allocation_matrix(&self) -> nalgebra::DMatrix<f64> {
-        let mut a = nalgebra::DMatrix::zeros(6, self.rotors.len());
-        for (i, r) in self.rotors.iter().enumerate() {
-            let m = r.position_m.cross(&r.thrust_axis);
-            for k in 0..3 {
-                a[(k, i)] = r.thrust_axis[k];
-                a[(3 + k, i)] = m[k];
-            }
-        }
-        a
+        allocation_of(&self.rotors, self.drag_torque_per_thrust_m)
     }
 
     /// The condition number (largest over smallest singular value) of
@@ -231,6 +262,54 @@ impl Hexarotor {
         let max = s.iter().copied().fold(0.0, f64::max);
         let min = s.iter().copied().fold(f64::INFINITY, f64::min);
         if min > 0.0 { max / min } else { f64::INFINITY }
+    }
+}
+
+/// The rotor map of [`Hexarotor::allocation_matrix`].
+fn allocation_of(rotors: &[Rotor], drag_m: f64) -> nalgebra::DMatrix<f64> {
+    let mut a = nalgebra::DMatrix::zeros(6, rotors.len());
+    for (i, r) in rotors.iter().enumerate() {
+        let m = r.position_m.cross(&r.thrust_axis) - r.thrust_axis * (r.spin * drag_m);
+        for k in 0..3 {
+            a[(k, i)] = r.thrust_axis[k];
+            a[(3 + k, i)] = m[k];
+        }
+    }
+    a
+}
+
+/// The input matrix of [`Hexarotor::input_matrix`].
+fn input_matrix_of(rotors: &[Rotor], drag_m: f64) -> nalgebra::OMatrix<f64, nalgebra::U6, nalgebra::Dyn> {
+    use nalgebra::{Dyn, OMatrix, U6};
+    let a = allocation_of(rotors, drag_m);
+    let full = a.ncols() >= 6 && a.clone().svd(false, false).singular_values.iter().all(|s| *s > 1e-9);
+    if full {
+        OMatrix::<f64, U6, Dyn>::identity_generic(U6, Dyn(6))
+    } else {
+        OMatrix::<f64, U6, Dyn>::from_fn_generic(U6, Dyn(a.ncols()), |i, j| a[(i, j)])
+    }
+}
+
+/// The `torque_per_thrust_m` attribute of a robot-level `<rotor_drag>` element (0 when
+/// absent).
+fn rotor_drag_from_text(text: &str, file: &Path) -> Result<f64, RobotError> {
+    let Some(pos) = text.find("<rotor_drag") else { return Ok(0.0) };
+    let rest = &text[pos..];
+    let tag = &rest[..rest.find('>').unwrap_or(rest.len())];
+    let invalid = |value: String| RobotError::InvalidValue {
+        file: file.to_path_buf(),
+        field: "<rotor_drag torque_per_thrust_m>".into(),
+        value,
+        reason: "must be a finite, non-negative number of metres",
+    };
+    let Some(a) = tag.find("torque_per_thrust_m=") else { return Err(invalid("missing".into())) };
+    let v = &tag[a + "torque_per_thrust_m=".len()..];
+    let quote = v.chars().next().unwrap_or('"');
+    let v = v.trim_start_matches(quote);
+    let v = &v[..v.find(quote).unwrap_or(v.len())];
+    match v.trim().parse::<f64>() {
+        Ok(k) if k.is_finite() && k >= 0.0 => Ok(k),
+        _ => Err(invalid(v.to_string())),
     }
 }
 
@@ -509,11 +588,30 @@ fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Hexarotor,
                 }
                 _ => None,
             });
+        let joint = parent_joint[i].map(|j| &robot.joints[j]);
+        let spin = match joint {
+            Some(j) if matches!(j.joint_type, urdf_rs::JointType::Continuous) => {
+                let axis = finite3(&file, format!("joint `{}` <axis xyz>", j.name), &j.axis.xyz)?;
+                let n = axis.norm();
+                if n > 0.0 && (axis.x.abs() + axis.y.abs()) <= 1e-9 * n {
+                    axis.z.signum()
+                } else {
+                    return Err(RobotError::InvalidValue {
+                        file,
+                        field: format!("joint `{}` <axis xyz>", j.name),
+                        value: format!("{:?}", j.axis.xyz.0),
+                        reason: "a rotor's continuous joint must spin about its z axis (0 0 1 or 0 0 -1)",
+                    });
+                }
+            }
+            _ => 0.0,
+        };
         rotors.push(Rotor {
             name: link.name.clone(),
             position_m: frame.translation - com,
             thrust_axis: frame.rotation.column(2).into_owned(),
             radius_m,
+            spin,
         });
     }
     if rotors.is_empty() {
@@ -529,7 +627,24 @@ fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Hexarotor,
         });
     }
     let collision = bounding_sphere(robot, &frames, &com, &rotors, &file)?;
-    Ok(Hexarotor { name: robot.name.clone(), body, rotors, arm_length_m, collision, com_in_root_m: com })
+    let drag_torque_per_thrust_m = rotor_drag_from_text(text, &file)?;
+    let body = body.with_input_matrix(input_matrix_of(&rotors, drag_torque_per_thrust_m)).map_err(|e| {
+        RobotError::InvalidValue {
+            file: file.clone(),
+            field: "the rotors' input matrix".into(),
+            value: e.to_string(),
+            reason: "must be finite with 1 to 64 rotors",
+        }
+    })?;
+    Ok(Hexarotor {
+        name: robot.name.clone(),
+        body,
+        rotors,
+        drag_torque_per_thrust_m,
+        arm_length_m,
+        collision,
+        com_in_root_m: com,
+    })
 }
 
 /// The furthest distance from the origin of a circle of radius `r` centred at `c` in the plane

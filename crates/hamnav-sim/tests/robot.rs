@@ -50,6 +50,61 @@ fn paper_hexarotor_from_the_config_urdf() {
     assert_eq!(robot.rigid_body(), &hamnav_hamiltonian::RigidBody::paper_hexarotor());
 }
 
+#[test]
+fn crazyflie_class_quadrotor_from_the_config_urdf() {
+    let path = urdf_path().with_file_name("quadrotor.urdf");
+    let robot = Hexarotor::from_urdf_file(&path).unwrap();
+    assert_eq!(robot.name(), "quadrotor");
+    assert_eq!(robot.mass_kg(), 0.027);
+    let j = Matrix3::from_diagonal(&Vector3::new(1.4e-5, 1.4e-5, 2.17e-5));
+    assert!((robot.inertia_kg_m2() - j).amax() < 1e-20);
+    assert_eq!(robot.rotors().len(), 4);
+    assert!((robot.arm_length_m() - 0.046).abs() < 1e-15);
+    assert!((robot.collision_radius_m() - (0.046 + 0.0231)).abs() < 1e-12);
+    assert_eq!(robot.drag_torque_per_thrust_m(), 0.0251);
+    // Every thrust along body z, spins alternating: under-actuated, driven by the thrusts.
+    assert!(!robot.is_fully_actuated());
+    assert_eq!(robot.input_dim(), 4);
+    let b = robot.input_matrix();
+    assert_eq!((b.nrows(), b.ncols()), (6, 4));
+    let k = 0.0251;
+    for (i, r) in robot.rotors().iter().enumerate() {
+        assert!((r.thrust_axis - Vector3::z()).norm() < 1e-15);
+        assert_eq!(r.spin, if i % 2 == 0 { 1.0 } else { -1.0 });
+        // Column i: [e3; r_i x e3 - s_i k e3].
+        let torque = r.position_m.cross(&Vector3::z()) - Vector3::z() * (r.spin * k);
+        for row in 0..3 {
+            assert_eq!(b[(row, i)], if row == 2 { 1.0 } else { 0.0 });
+            assert!((b[(3 + row, i)] - torque[row]).abs() < 1e-15);
+        }
+    }
+    // Rank 4: collective thrust and three torques are reachable, lateral forces are not.
+    let sv = b.clone().svd(false, false).singular_values;
+    assert!(sv.iter().all(|s| *s > 1e-3), "{sv}");
+    // The true model is driven through this B.
+    assert_eq!(robot.rigid_body().input_matrix(), &b);
+    // The hexarotor keeps B = I.
+    let hex = Hexarotor::from_urdf_file(urdf_path()).unwrap();
+    assert!(hex.is_fully_actuated());
+    assert_eq!(hex.input_dim(), 6);
+}
+
+#[test]
+fn a_rotor_spinning_about_another_axis_is_refused() {
+    let text = std::fs::read_to_string(urdf_path().with_file_name("quadrotor.urdf")).unwrap().replacen(
+        "<axis xyz=\"0 0 1\"/>",
+        "<axis xyz=\"1 0 0\"/>",
+        1,
+    );
+    let e = Hexarotor::from_urdf_str(&text, "q.urdf").unwrap_err().to_string();
+    assert!(e.contains("q.urdf") && e.contains("arm_0") && e.contains("<axis xyz>"), "{e}");
+    let bad = std::fs::read_to_string(urdf_path().with_file_name("quadrotor.urdf"))
+        .unwrap()
+        .replace("torque_per_thrust_m=\"0.0251\"", "torque_per_thrust_m=\"-1\"");
+    let e = Hexarotor::from_urdf_str(&bad, "q.urdf").unwrap_err().to_string();
+    assert!(e.contains("rotor_drag") && e.contains("-1"), "{e}");
+}
+
 const COMPOSITE: &str = r#"<?xml version="1.0"?>
 <robot name="quad">
   <link name="body">

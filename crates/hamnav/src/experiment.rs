@@ -138,7 +138,16 @@ pub fn learned_control_until(
             args.checkpoint.display()
         )
     })?;
-    let robot = Hexarotor::from_urdf_file(default_file(&args.robot, "configs/hexarotor.urdf")?)?;
+    let robot_file = default_file(&args.robot, "configs/hexarotor.urdf")?;
+    let robot = Hexarotor::from_urdf_file(&robot_file)?;
+    {
+        use crate::inputs::{InputSide, check_inputs};
+        use hamnav_hamiltonian::HamiltonianModel;
+        check_inputs(&[
+            InputSide::model(model.input_dim(), &args.checkpoint),
+            InputSide::robot(&robot, &robot_file),
+        ])?;
+    }
     let control = ControlConfig::from_toml_file(&default_file(&args.control, "configs/control.toml")?)?;
     let distribution = TrialDistribution {
         max_tilt_rad: args.max_tilt_deg.to_radians(),

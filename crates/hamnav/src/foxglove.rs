@@ -88,6 +88,22 @@ pub struct FoxgloveLog {
     sequence: u32,
     tmp_path: PathBuf,
     path: PathBuf,
+    // Declared after `writer`, so dropped after it: removes the temporary file of a log that
+    // was never finished (a run that failed), so no `.mcap.tmp` is left behind.
+    cleanup: RemoveOnDrop,
+}
+
+/// Removes a file when dropped, unless disarmed.
+struct RemoveOnDrop {
+    path: Option<PathBuf>,
+}
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        if let Some(p) = self.path.take() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
 }
 
 fn time(t_s: f64) -> Value {
@@ -193,6 +209,7 @@ impl FoxgloveLog {
         let tmp_path = path.with_extension("mcap.tmp");
         let file =
             File::create(&tmp_path).with_context(|| format!("cannot create {}", tmp_path.display()))?;
+        let cleanup = RemoveOnDrop { path: Some(tmp_path.clone()) };
         let options = mcap::WriteOptions::new().library("hamnav").compression(Some(mcap::Compression::Zstd));
         let writer = options
             .create(BufWriter::new(file))
@@ -204,6 +221,7 @@ impl FoxgloveLog {
             sequence: 0,
             tmp_path,
             path: path.to_path_buf(),
+            cleanup,
         })
     }
 
@@ -372,6 +390,7 @@ impl FoxgloveLog {
         std::fs::rename(&self.tmp_path, &self.path).with_context(|| {
             format!("cannot rename {} to {}", self.tmp_path.display(), self.path.display())
         })?;
+        self.cleanup.path = None;
         Ok(self.path)
     }
 }
@@ -430,6 +449,11 @@ mod tests {
         assert_eq!(messages[2].channel.schema.as_ref().unwrap().name, "foxglove.PointCloud");
         assert_eq!(messages[4].log_time, 200_000_000);
         assert!(!dir.join("log.mcap.tmp").exists());
+        // A log dropped unfinished (a failed run) leaves no temporary file behind.
+        let unfinished = FoxgloveLog::create(&dir.join("failed.mcap")).unwrap();
+        assert!(dir.join("failed.mcap.tmp").exists());
+        drop(unfinished);
+        assert!(!dir.join("failed.mcap.tmp").exists() && !dir.join("failed.mcap").exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

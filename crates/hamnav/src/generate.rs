@@ -16,7 +16,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{Dataset, DatasetMeta, Integrator, VelocityState, Window};
 use hamnav_lie::{Pose, so3_exp};
-use hamnav_sim::{Hexarotor, HoldSchedule, PidController, PidGains, Simulator, fly_holds};
+use hamnav_sim::{
+    GeometricController, GeometricGains, Hexarotor, HoldSchedule, PidController, PidGains, Simulator,
+    fly_holds,
+};
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha12Rng;
@@ -35,6 +38,11 @@ pub struct Args {
     /// working directory and its parents].
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// The built-in configuration of a robot: `hexarotor` (configs/generate-data.toml, the
+    /// default: PID flights, body-wrench inputs) or `quadrotor`
+    /// (configs/generate-data-quadrotor.toml: geometric-controller flights, rotor-thrust inputs).
+    #[arg(long, value_name = "NAME", conflicts_with = "config")]
+    pub robot: Option<String>,
     /// The folder the datasets are written to.
     #[arg(long, value_name = "DIR", default_value = "datasets")]
     pub out: PathBuf,
@@ -77,6 +85,18 @@ pub struct TargetRanges {
     pub max_yaw_change_deg: f64,
 }
 
+/// The controller that flies the data.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// The PID pose controller (`[pid]`): a body wrench, for a fully-actuated robot (`B = I`).
+    #[default]
+    Pid,
+    /// The geometric controller of Lee, Leok and McClamroch (`[geometric]`): rotor thrusts,
+    /// for a quadrotor (4 rotors along body z, `B` its 6 x 4 rotor map).
+    Geometric,
+}
+
 /// The `generate-data` configuration (`configs/generate-data.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -105,8 +125,15 @@ pub struct GenerateConfig {
     pub initial: InitialRanges,
     /// Desired poses.
     pub target: TargetRanges,
-    /// PID gains and limits.
+    /// The controller flying the data.
+    #[serde(default)]
+    pub controller: ControllerKind,
+    /// PID gains and limits (with `controller = "pid"`).
+    #[serde(default)]
     pub pid: PidGains,
+    /// Geometric-controller gains and thrust limits (with `controller = "geometric"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geometric: Option<GeometricGains>,
 }
 
 impl GenerateConfig {
@@ -171,6 +198,13 @@ impl GenerateConfig {
         half("target.position_half_extent_m", &self.target.position_half_extent_m)?;
         angle("target.max_angle_deg", self.target.max_angle_deg)?;
         self.pid.validate().context("[pid]")?;
+        match (self.controller, &self.geometric) {
+            (ControllerKind::Geometric, None) => {
+                bail!("controller = \"geometric\" needs a [geometric] table")
+            }
+            (_, Some(g)) => g.validate().context("[geometric]")?,
+            _ => {}
+        }
         Ok(())
     }
 
@@ -252,25 +286,66 @@ pub fn generate_until(
     let (x0, _) = flight_setup(config, 0);
     let mut sim = Simulator::new(robot.rigid_body().clone(), &sim_config, &x0)?;
     let mut pid = PidController::new(config.pid.clone(), robot.rigid_body())?;
+    let mut geometric = match (config.controller, &config.geometric) {
+        (ControllerKind::Geometric, Some(g)) => Some(
+            GeometricController::new(g.clone(), robot.rigid_body())
+                .context("[geometric]: the robot cannot be flown by the geometric controller")?,
+        ),
+        _ => None,
+    };
+    if geometric.is_none() && robot.input_dim() != 6 {
+        bail!(
+            "controller = \"pid\" flies a body wrench (6 inputs), but the robot {} has {} inputs (rotor thrusts): \
+             use controller = \"geometric\" (e.g. configs/generate-data-quadrotor.toml)",
+            config.robot.display(),
+            robot.input_dim()
+        );
+    }
     for flight in 0..config.flights {
         if stop.load(Ordering::SeqCst) {
             return Ok(None);
         }
         let (x0, target) = flight_setup(config, flight);
         sim.reset(&x0)?;
-        pid.reset();
-        pid.set_target(&target)?;
-        let recorded = fly_holds(&mut sim, &schedule, holds, |x| pid.update(x, hold_s))?;
-        for k in 0..recorded.holds() {
-            let range = recorded.hold_samples(k);
-            let q: Vec<_> = recorded.states[range.clone()].iter().map(|s| s.q).collect();
+        let (t_s, states, controls): (Vec<f64>, Vec<VelocityState>, Vec<Vec<f64>>) = match geometric.as_mut()
+        {
+            None => {
+                pid.reset();
+                pid.set_target(&target)?;
+                let recorded = fly_holds(&mut sim, &schedule, holds, |x| pid.update(x, hold_s))?;
+                let controls = recorded.controls.iter().map(|u| u.as_slice().to_vec()).collect();
+                (recorded.t_s, recorded.states, controls)
+            }
+            Some(ctrl) => {
+                ctrl.set_target(&target)?;
+                // The same zero-order hold as `fly_holds`, with the rotor thrusts as the input.
+                let n = schedule.samples_per_hold() as usize;
+                let (mut t_s, mut states, mut controls) =
+                    (vec![sim.time_s()], vec![*sim.state()], Vec::new());
+                for _ in 0..holds {
+                    let u = ctrl.update(sim.state());
+                    sim.set_input(u.as_slice())?;
+                    controls.push(u.as_slice().to_vec());
+                    for _ in 0..n {
+                        sim.step_n(u64::from(schedule.physics_steps_per_sample()));
+                        t_s.push(sim.time_s());
+                        states.push(*sim.state());
+                    }
+                }
+                (t_s, states, controls)
+            }
+        };
+        let n = schedule.samples_per_hold() as usize;
+        for (k, u) in controls.into_iter().enumerate() {
+            let range = k * n..=(k + 1) * n;
+            let q: Vec<_> = states[range.clone()].iter().map(|s| s.q).collect();
             let window = Window::from_world_samples(
                 flight,
                 k as u32,
-                recorded.t_s[range.clone()].to_vec(),
+                t_s[range.clone()].to_vec(),
                 &q,
-                recorded.states[range].iter().map(|s| s.zeta).collect(),
-                recorded.controls[k].as_slice().to_vec(),
+                states[range].iter().map(|s| s.zeta).collect(),
+                u,
             );
             if k < n_train { train.push(window) } else { test.push(window) }
         }
@@ -297,8 +372,27 @@ pub fn metadata(config: &GenerateConfig, robot: &Hexarotor, split: &str) -> Resu
     extra.insert("control_rate_hz".to_string(), format!("{}", schedule.control_rate_hz()));
     extra.insert("sample_rate_hz".to_string(), format!("{}", schedule.sample_rate_hz()));
     extra.insert("physics_rate_hz".to_string(), format!("{}", schedule.physics_rate_hz()));
-    extra
-        .insert("input".to_string(), "body wrench [f_x, f_y, f_z, tau_x, tau_y, tau_z] (N, N m)".to_string());
+    let input = match config.controller {
+        ControllerKind::Pid => "body wrench [f_x, f_y, f_z, tau_x, tau_y, tau_z] (N, N m)".to_string(),
+        ControllerKind::Geometric => {
+            format!("rotor thrusts [T_0 .. T_{}] (N)", robot.input_dim().saturating_sub(1))
+        }
+    };
+    extra.insert("input".to_string(), input);
+    let b = robot.input_matrix();
+    extra.insert(
+        "input_matrix".to_string(),
+        format!(
+            "[{}]",
+            (0..6)
+                .map(|i| format!(
+                    "[{}]",
+                    (0..b.ncols()).map(|j| format!("{}", b[(i, j)])).collect::<Vec<_>>().join(", ")
+                ))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    );
     Ok(DatasetMeta {
         robot: robot.name().to_string(),
         split: split.to_string(),
@@ -325,9 +419,20 @@ fn find_default_config() -> Result<PathBuf> {
 /// with status 130 and nothing written; each split is written to a temporary file and both
 /// are renamed into place only when both are complete.
 pub fn run(args: Args) -> Result<()> {
-    let config_path = match &args.config {
-        Some(p) => p.clone(),
-        None => find_default_config()?,
+    let config_path = match (&args.config, args.robot.as_deref()) {
+        (Some(p), _) => p.clone(),
+        (None, None | Some("hexarotor")) => find_default_config()?,
+        (None, Some(name)) => {
+            if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+                bail!("--robot {name:?}: expected a robot name such as hexarotor or quadrotor");
+            }
+            let rel = format!("configs/generate-data-{name}.toml");
+            crate::train::find_upwards(&rel).with_context(|| {
+                format!(
+                    "--robot {name}: {rel} not found in the working directory or its parents (pass --config)"
+                )
+            })?
+        }
     };
     let mut config = GenerateConfig::from_file(&config_path)?;
     if let Some(seed) = args.seed {

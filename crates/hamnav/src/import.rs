@@ -1,13 +1,16 @@
 //! `hamnav import-data`: flight logs from CSV or NPY/NPZ arrays into the MCAP dataset format,
 //! so that users can train on their own flights. The windows are formed from holds of
 //! constant control (or fixed-length windows), shifted to start at position 0 (paper
-//! section 3.1) and checked like every dataset (see `docs/dataset-format.md`).
+//! section 3.1) and checked like every dataset (see `docs/dataset-format.md`). The control
+//! timing is explicit (`--control-timing`, with a warning when the data fit the other one
+//! better); NPZ archives may hold per-window arrays; the test split may come from its own
+//! files (`--test-input`).
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{
-    Dataset, DatasetMeta, ImportFormat, ImportOptions, VelocityFrame, Windowing, import_files,
+    ControlTiming, Dataset, DatasetMeta, ImportFormat, ImportOptions, VelocityFrame, Windowing, import_files,
 };
 
 /// The input layout.
@@ -37,6 +40,16 @@ pub enum FrameArg {
     Body,
     /// World frame (converted to the body frame).
     World,
+}
+
+/// Which interval a logged control acted on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum TimingArg {
+    /// Sample k's control acts from t_k until t_(k+1) (what `generate-data` logs).
+    AppliesFromSample,
+    /// Sample k's control acted from t_(k-1) until t_k: it produced sample k (shifted back one
+    /// sample on import).
+    ProducedSample,
 }
 
 /// Options of this command.
@@ -84,6 +97,14 @@ pub struct Args {
     /// Put the last K flights in <NAME>-test.mcap.
     #[arg(long, default_value_t = 0)]
     pub test_flights: usize,
+    /// The test split from separate file(s), imported with the same options and N, into
+    /// <NAME>-test.mcap (instead of --test-flights).
+    #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with = "test_flights")]
+    pub test_input: Vec<PathBuf>,
+    /// Which interval a logged control acted on [default: applies-from-sample]. A warning is
+    /// printed when the data fit the other timing markedly better (one-step fits of both).
+    #[arg(long, value_enum, default_value = "applies-from-sample")]
+    pub control_timing: TimingArg,
 }
 
 /// Runs the command.
@@ -111,8 +132,31 @@ pub fn run(args: Args) -> Result<()> {
         control_tolerance: args.control_tolerance,
         columns: args.columns.clone(),
         expected_input_dim: args.input_dim,
+        control_timing: match args.control_timing {
+            TimingArg::AppliesFromSample => ControlTiming::AppliesFromSample,
+            TimingArg::ProducedSample => ControlTiming::ProducedSample,
+        },
     };
     let (dataset, report) = import_files(&args.input, &options)?;
+    for w in &report.warnings {
+        eprintln!("import-data: warning: {}: {w}", args.input[0].display());
+    }
+    // A separate test split: the same options, the training split's N and inputs.
+    let separate_test = if args.test_input.is_empty() {
+        None
+    } else {
+        let test_options = ImportOptions {
+            steps: Some(report.steps),
+            expected_input_dim: Some(report.input_dim),
+            ..options.clone()
+        };
+        let (test, test_report) = import_files(&args.test_input, &test_options)
+            .with_context(|| "--test-input: importing the test split".to_string())?;
+        for w in &test_report.warnings {
+            eprintln!("import-data: warning: {}: {w}", args.test_input[0].display());
+        }
+        Some(test)
+    };
     let name = match &args.name {
         Some(n) => n.clone(),
         None => args.input[0]
@@ -133,9 +177,15 @@ pub fn run(args: Args) -> Result<()> {
     }
     let first_test = flights[flights.len() - args.test_flights..].first().copied().unwrap_or(u32::MAX);
     let (test, train): (Vec<_>, Vec<_>) = dataset.windows.into_iter().partition(|w| w.flight >= first_test);
+    let test = match separate_test {
+        Some(t) => t.windows,
+        None => test,
+    };
     let config = format!(
-        "inputs = {:?}\nwindowing = {:?}\nsteps = {}\nvelocity_frame = {:?}\nrotation_tolerance = {:e}\ncontrol_tolerance = {:e}\ntest_flights = {}\n",
+        "inputs = {:?}\ntest_inputs = {:?}\ncontrol_timing = {:?}\nwindowing = {:?}\nsteps = {}\nvelocity_frame = {:?}\nrotation_tolerance = {:e}\ncontrol_tolerance = {:e}\ntest_flights = {}\n",
         args.input.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        args.test_input.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        options.control_timing.name(),
         format!("{:?}", args.windowing).to_lowercase(),
         report.steps,
         format!("{:?}", args.velocity_frame).to_lowercase(),

@@ -8,6 +8,7 @@ pub mod experiment;
 pub mod foxglove;
 pub mod generate;
 pub mod import;
+pub mod inputs;
 pub mod model_eval;
 pub mod navigate;
 pub mod plot;

@@ -121,6 +121,19 @@ pub fn score_run(
     let config = ckpt.meta.config.clone();
     let finished = crate::navigate::is_finished_run(run);
     let threads = threads.unwrap_or(config.training.threads).max(1);
+    // Every pairing is checked before any is scored.
+    {
+        use crate::inputs::{InputSide, check_inputs};
+        use hamnav_hamiltonian::HamiltonianModel;
+        let source = run.join(hamnav_hamiltonian::CHECKPOINT_JSON);
+        for (label, data) in datasets {
+            check_inputs(&[
+                InputSide::model(ckpt.model.input_dim(), &source),
+                InputSide::dataset(data, label),
+                InputSide::truth(&config.evaluation.truth, &source),
+            ])?;
+        }
+    }
     let mut out = Vec::new();
     for (label, data) in datasets {
         let Some(s) = score(&ckpt.model, &config, data, label, threads, stop)? else { return Ok(None) };

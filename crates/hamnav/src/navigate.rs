@@ -135,7 +135,7 @@ pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
             data.display()
         );
         let out = data.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("datasets"));
-        crate::generate::run(crate::generate::Args { config: None, out, seed: None })
+        crate::generate::run(crate::generate::Args { config: None, robot: None, out, seed: None })
             .context("generating the default dataset")?;
     }
     eprintln!(
@@ -351,6 +351,16 @@ pub fn run(args: Args) -> Result<()> {
             }
             let model = NeuralHamiltonian::load(&checkpoint)
                 .with_context(|| format!("loading the learned model from {}", checkpoint.display()))?;
+            // Before the run folder is touched: the model must drive the scenario's robot.
+            let robot_file = config.resolve(&config.robot);
+            let (robot, _, _) = load_scenario_assets(&config)?;
+            crate::inputs::check_inputs(&[
+                crate::inputs::InputSide::model(
+                    hamnav_hamiltonian::HamiltonianModel::input_dim(&model),
+                    &checkpoint,
+                ),
+                crate::inputs::InputSide::robot(&robot, &robot_file),
+            ])?;
             run_and_write(&config, model, options, &out, args.no_log)?
         }
     };

@@ -506,6 +506,7 @@ fn ensure_held_out(args: &Args, train: &Path, test: &Path) -> Result<u64> {
         );
         crate::generate::run(crate::generate::Args {
             config: Some(config_path),
+            robot: None,
             out: args.held_out.clone(),
             seed: Some(seed),
         })?;

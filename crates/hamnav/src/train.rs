@@ -102,6 +102,27 @@ pub struct Metrics {
     /// The same for `B diag(control RMS)`: the relative error of the wrench typical controls
     /// produce.
     pub b_rel_err_control_weighted: Option<f64>,
+    /// Gauge-free (no scale fitted), the headline for `B`: max over the test samples of the
+    /// relative error of `J^-1 B_w` (the angular acceleration per unit input).
+    #[serde(default)]
+    pub j_inv_b_rel_err: Option<f64>,
+    /// The same weighted by the test controls' second moment `S^(1/2)`: the relative RMS error
+    /// of the angular accelerations the data's controls produce.
+    #[serde(default)]
+    pub j_inv_b_rel_err_control_weighted: Option<f64>,
+    /// Gauge-free, linear block: relative error of `M_v^-1 B_v` (force rows).
+    #[serde(default)]
+    pub m_inv_b_linear_rel_err: Option<f64>,
+    /// The same, control-weighted.
+    #[serde(default)]
+    pub m_inv_b_linear_rel_err_control_weighted: Option<f64>,
+    /// The scaled `B`'s relative error over the entries that are not weakly identified.
+    #[serde(default)]
+    pub b_rel_err_identified: Option<f64>,
+    /// The `[row, column]` entries of `B` the data barely determine (see
+    /// `hamnav_hamiltonian::WEAK_ENTRY_RATIO`).
+    #[serde(default)]
+    pub weak_b_entries: Vec<[usize; 2]>,
     /// Max position error of the open-loop rollouts of the test flights, m.
     pub rollout_pos_err_m: f64,
     /// Max attitude error of those rollouts, degrees.
@@ -206,6 +227,33 @@ pub fn non_identifiable(
     out
 }
 
+/// What the evaluation says the data cannot pin down: the common scale of `J^-1` and the
+/// torque rows of `B` (section 3.2; the gauge-free products are reported instead) and the
+/// weakly identified entries of `B`.
+pub fn gauge_notes(config: &TrainConfig, evaluation: &Evaluation) -> Vec<String> {
+    use hamnav_hamiltonian::{InputMatrixConfig, MassBlockConfig};
+    let mut out = Vec::new();
+    let learned_b = matches!(config.model.input_matrix, InputMatrixConfig::Learned { .. });
+    if matches!(config.model.angular_mass, MassBlockConfig::Learned { .. }) && learned_b {
+        out.push(format!(
+            "J^-1 and the torque rows of B: each only up to one common scale (fitted gamma_angular = {:.6}); \
+             j_inv_rel_err and b_rel_err are after that fit, j_inv_b_rel_err (J^-1 B_w) needs none",
+            evaluation.scale.angular
+        ));
+    }
+    if learned_b && !evaluation.weak_b_entries.is_empty() {
+        out.push(format!(
+            "B entries {:?} ([row, column]): a fit of the accelerations to {}% pins them only to worse than the \
+             RMS entry of B ((M^-1)_ii times the RMS of input j is that small), so the data barely determine \
+             them: b_rel_err includes them, b_rel_err_identified and the control-weighted errors do not (or \
+             weigh them by their effect)",
+            evaluation.weak_b_entries,
+            100.0 * hamnav_hamiltonian::WEAK_ENTRY_RATIO
+        ));
+    }
+    out
+}
+
 /// Looks `rel` up in the working directory and its parents.
 pub fn find_upwards(rel: &str) -> Option<PathBuf> {
     let mut dir = std::env::current_dir().ok()?;
@@ -220,12 +268,34 @@ pub fn find_upwards(rel: &str) -> Option<PathBuf> {
     }
 }
 
-/// Reads a training configuration file.
+/// Reads a training configuration file (with `[evaluation.truth] robot` resolved into the
+/// robot's mass, inertia and input matrix, [`crate::inputs::resolve_truth`]).
 pub fn read_config(path: &Path) -> Result<TrainConfig> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let config: TrainConfig = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let mut config: TrainConfig =
+        toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
     config.validate().with_context(|| format!("in {}", path.display()))?;
+    crate::inputs::resolve_truth(&mut config, path)?;
     Ok(config)
+}
+
+/// The input-dimension check of `train`, before any work: the model of `config` (read from
+/// `source`), both datasets and the evaluation's truth must have the same number of inputs.
+pub fn check_training_inputs(
+    config: &TrainConfig,
+    source: &Path,
+    train: &Dataset,
+    train_file: &Path,
+    test: &Dataset,
+    test_file: &Path,
+) -> Result<()> {
+    use crate::inputs::{InputSide, check_inputs};
+    check_inputs(&[
+        InputSide::model_config(config.model.inputs, source),
+        InputSide::dataset(train, train_file),
+        InputSide::dataset(test, test_file),
+        InputSide::truth(&config.evaluation.truth, source),
+    ])
 }
 
 fn test_path(args: &Args) -> PathBuf {
@@ -291,10 +361,11 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
     let mut trainer = if args.resume {
         let ckpt =
             load_checkpoint(&args.out).with_context(|| format!("resuming from {}", args.out.display()))?;
-        let config = match &args.config {
-            Some(p) => read_config(p)?,
-            None => ckpt.meta.config.clone(),
+        let (config, source) = match &args.config {
+            Some(p) => (read_config(p)?, p.clone()),
+            None => (ckpt.meta.config.clone(), args.out.join(CHECKPOINT_JSON)),
         };
+        check_training_inputs(&config, &source, &train, &args.data, &test, &test_file)?;
         Trainer::from_checkpoint(config, ckpt, &train, &test).with_context(|| {
             format!("resuming {} on {} and {}", args.out.display(), args.data.display(), test_file.display())
         })?
@@ -311,6 +382,7 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
                 .with_context(|| format!("{DEFAULT_CONFIG} not found (pass --config)"))?,
         };
         let config = read_config(&path)?;
+        check_training_inputs(&config, &path, &train, &args.data, &test, &test_file)?;
         Trainer::new(config, &train, &test).with_context(|| {
             format!("setting up training on {} and {}", args.data.display(), test_file.display())
         })?
@@ -465,6 +537,12 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         j_inv_rel_err: evaluation.j_inv_rel_err,
         b_rel_err: evaluation.b_rel_err,
         b_rel_err_control_weighted: evaluation.b_rel_err_control_weighted,
+        j_inv_b_rel_err: evaluation.j_inv_b_rel_err,
+        j_inv_b_rel_err_control_weighted: evaluation.j_inv_b_rel_err_control_weighted,
+        m_inv_b_linear_rel_err: evaluation.m_inv_b_linear_rel_err,
+        m_inv_b_linear_rel_err_control_weighted: evaluation.m_inv_b_linear_rel_err_control_weighted,
+        b_rel_err_identified: evaluation.b_rel_err_identified,
+        weak_b_entries: evaluation.weak_b_entries.clone(),
         rollout_pos_err_m: evaluation.rollout_pos_err_m,
         rollout_att_err_deg: evaluation.rollout_att_err_deg,
         rollout_s: config.evaluation.rollout_s,
@@ -488,8 +566,12 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         tilt90_b_rel_err_max: sweeps[1].b_rel_err.map(|s| s.max),
         tilt90_b_cond_max: sweeps[1].b_cond.max,
         rotation_sweeps: sweeps,
+        non_identifiable: {
+            let mut v = non_identifiable(&config, &train, &test, data_max_tilt_deg);
+            v.extend(gauge_notes(&config, &evaluation));
+            v
+        },
         evaluation,
-        non_identifiable: non_identifiable(&config, &train, &test, data_max_tilt_deg),
     };
     let json = serde_json::to_vec_pretty(&metrics)?;
     write_atomic(&args.out.join("metrics.json"), &json)?;
@@ -635,39 +717,46 @@ fn draw_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<Option
     if stopped() {
         return Ok(None);
     }
-    if model.input_dim() == 6 {
+    if model.input_dim() == truth.input_dim() {
         let bs: Vec<_> =
             flight.states.iter().map(|x| evaluation.scale.input_matrix(&model.input_matrix(&x.q))).collect();
+        let t_b = truth.input_matrix();
         let t_end = flight.t_s[flight.t_s.len() - 1] - t0;
-        let mut diag = Vec::new();
-        let mut off = Vec::new();
+        let mut nonzero = Vec::new();
+        let mut zero = Vec::new();
         for i in 0..6 {
-            for j in 0..6 {
+            for j in 0..t_b.ncols() {
                 let pts: Vec<(f64, f64)> =
                     flight.t_s.iter().zip(&bs).map(|(t, b)| (t - t0, b[(i, j)])).collect();
-                if i == j {
-                    diag.push(Series::line(format!("B{i}{i}"), i, pts));
+                let v = t_b[(i, j)];
+                if v != 0.0 {
+                    let k = nonzero.len() / 2;
+                    nonzero.push(Series::line(format!("B{i}{j}"), k % 7, pts));
+                    nonzero.push(Series::dashed(
+                        if k == 0 { "truth" } else { "" },
+                        7,
+                        vec![(0.0, v), (t_end, v)],
+                    ));
                 } else {
-                    off.push(Series::line(if off.is_empty() { "off-diagonal entries" } else { "" }, 0, pts));
+                    zero.push(Series::line(if zero.is_empty() { "entries that are 0" } else { "" }, 0, pts));
                 }
             }
         }
-        diag.push(Series::dashed("truth", 7, vec![(0.0, 1.0), (t_end, 1.0)]));
-        off.push(Series::dashed("truth", 7, vec![(0.0, 0.0), (t_end, 0.0)]));
+        zero.push(Series::dashed("truth", 7, vec![(0.0, 0.0), (t_end, 0.0)]));
         Figure::new(
             vec![
                 Panel {
-                    title: "Learned B (diagonal), torque rows / gamma".into(),
+                    title: "Learned B (entries non-zero in the truth), torque rows / gamma".into(),
                     x_label: "t (s)".into(),
-                    y_label: "B_ii".into(),
-                    series: diag,
+                    y_label: "B_ij".into(),
+                    series: nonzero,
                     ..Default::default()
                 },
                 Panel {
-                    title: "Learned B (off-diagonal), scaled".into(),
+                    title: "Learned B (entries zero in the truth), scaled".into(),
                     x_label: "t (s)".into(),
                     y_label: "B_ij".into(),
-                    series: off,
+                    series: zero,
                     ..Default::default()
                 },
             ],

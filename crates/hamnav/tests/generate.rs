@@ -133,7 +133,7 @@ fn bad_configurations_are_named() {
     // A missing robot names the config and the robot file.
     let path = dir.join("robot.toml");
     std::fs::write(&path, good.replace("robot = \"hexarotor.urdf\"", "robot = \"nope.urdf\"")).unwrap();
-    let args = hamnav::generate::Args { config: Some(path), out: dir.join("out"), seed: None };
+    let args = hamnav::generate::Args { config: Some(path), robot: None, out: dir.join("out"), seed: None };
     let e = format!("{:#}", hamnav::generate::run(args).unwrap_err());
     assert!(e.contains("robot.toml") && e.contains("nope.urdf"), "{e}");
 }

@@ -647,6 +647,7 @@ fn a_model_trained_in_the_test_flies_the_small_forest_safely() {
     std::fs::write(dir.join("generate.toml"), generate).unwrap();
     hamnav::generate::run(hamnav::generate::Args {
         config: Some(dir.join("generate.toml")),
+        robot: None,
         out: dir.join("data"),
         seed: None,
     })

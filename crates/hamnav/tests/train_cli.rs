@@ -204,9 +204,46 @@ fn corrupt_checkpoints_give_clear_errors_naming_the_file() {
 fn a_dataset_with_the_wrong_control_dimension_is_rejected_clearly() {
     let dir = temp_dir("dims");
     let args = setup(&dir, 2, 1e-2, 4);
+    let started = std::time::Instant::now();
     let err = format!("{:#}", run_training(&args, &no_stop()).unwrap_err());
-    assert!(err.contains("4 control inputs") && err.contains("model.inputs") && err.contains("6"), "{err}");
-    assert!(err.contains("sim-train.mcap"), "{err}");
+    assert!(err.contains("has 6 inputs") && err.contains("model.inputs") && err.contains("has 4"), "{err}");
+    assert!(err.contains("sim-train.mcap") && err.contains("train.toml"), "{err}");
+    // Refused up front: no run folder, no training time spent.
+    assert!(!args.out.exists() && started.elapsed().as_secs_f64() < 5.0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_four_input_model_trains_against_a_six_by_four_truth() {
+    // The issue-14 case: 4-input data (say a quadrotor's) and a 4-input model. With the
+    // evaluation's truth left at B = I (6 inputs) it is refused before training; with an
+    // explicit 6 x 4 B it trains and writes a complete metrics.json, gauge-free numbers included.
+    let dir = temp_dir("four-inputs");
+    let mut args = setup(&dir, 2, 1e-2, 4);
+    let config =
+        std::fs::read_to_string(args.config.as_ref().unwrap()).unwrap().replace("inputs = 6", "inputs = 4");
+    std::fs::write(args.config.as_ref().unwrap(), &config).unwrap();
+    let err = format!("{:#}", run_training(&args, &no_stop()).unwrap_err());
+    assert!(
+        err.contains("evaluation's truth") && err.contains("has 6") && err.contains("has 4 inputs"),
+        "{err}"
+    );
+    let b = "[[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0], \
+             [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]";
+    std::fs::write(
+        args.config.as_ref().unwrap(),
+        format!("{config}\n[evaluation.truth]\nmass_kg = 0.027\ninput_matrix = {b}\n"),
+    )
+    .unwrap();
+    args.out = dir.join("run4");
+    let RunOutcome::Finished(m) = run_training(&args, &no_stop()).unwrap() else { panic!("not finished") };
+    assert!(m.b_rel_err.is_some_and(f64::is_finite));
+    assert!(
+        m.j_inv_b_rel_err.is_some_and(f64::is_finite) && m.m_inv_b_linear_rel_err.is_some_and(f64::is_finite)
+    );
+    assert!(m.j_inv_b_rel_err_control_weighted.is_some_and(f64::is_finite));
+    assert!(args.out.join("metrics.json").exists() && args.out.join("input_matrix.png").exists());
+    assert!(m.non_identifiable.iter().any(|n| n.contains("common scale")), "{:?}", m.non_identifiable);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -217,6 +254,12 @@ fn the_shipped_configs_parse_and_validate() {
         let c = hamnav::train::read_config(&root.join(name)).unwrap();
         assert_eq!(c.model.inputs, 6, "{name}");
     }
+    // The quadrotor's: 4 inputs, and the truth read from its URDF (6 x 4 rotor map).
+    let q = hamnav::train::read_config(&root.join("configs/train-quadrotor.toml")).unwrap();
+    assert_eq!((q.model.inputs, q.evaluation.truth.input_dim()), (4, 4));
+    assert_eq!(q.evaluation.truth.inertia_kg_m2[2][2], 2.17e-5);
+    let b = q.evaluation.truth.input_matrix().unwrap();
+    assert_eq!((b[(2, 0)], b[(0, 0)]), (1.0, 0.0));
     let paper = hamnav::train::read_config(&root.join("configs/train-paper.toml")).unwrap();
     let m = NeuralHamiltonian::new(&paper.model, 0).unwrap();
     // 9-400-400-400-6 and 9-400-400-36.

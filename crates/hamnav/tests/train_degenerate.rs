@@ -118,7 +118,10 @@ fn hover_only_flights_train_and_evaluate() {
     let hover = |_: u32, _: u32, _: &VelocityState| vec![0.0, 0.0, MG, 0.0, 0.0, 0.0];
     let still = |f: u32| start(0.3 * f as f64, Vector3::zeros(), Vector3::zeros());
     let m = train_on("hover", dataset(2, 4, still, hover), dataset(2, 3, still, hover));
-    assert_finite("hover", &m, "metrics", &[]);
+    // A single excited input (the thrust) leaves every non-zero entry of the truth weakly
+    // identified next to the torque rows x that input, and the data's controls make no angular
+    // acceleration: b_rel_err_identified and the weighted J^-1 B_w error are then undefined.
+    assert_finite("hover", &m, "metrics", &["b_rel_err_identified", "j_inv_b_rel_err_control_weighted"]);
     assert!(m["data_max_tilt_deg"].as_f64().unwrap() < 1e-6, "{}", m["data_max_tilt_deg"]);
     let flags = non_identifiable(&m);
     assert!(flags.iter().any(|f| f.contains("J^-1")), "{flags:?}");
@@ -134,7 +137,10 @@ fn flights_along_one_axis_only_train_and_evaluate() {
     };
     let still = |f: u32| start(0.0, Vector3::new(0.0, 0.0, 0.01 * f as f64), Vector3::zeros());
     let m = train_on("one-axis", dataset(2, 4, still, bob), dataset(2, 3, still, bob));
-    assert_finite("one-axis", &m, "metrics", &[]);
+    // A single excited input (the thrust) leaves every non-zero entry of the truth weakly
+    // identified next to the torque rows x that input, and the data's controls make no angular
+    // acceleration: b_rel_err_identified and the weighted J^-1 B_w error are then undefined.
+    assert_finite("one-axis", &m, "metrics", &["b_rel_err_identified", "j_inv_b_rel_err_control_weighted"]);
     let flags = non_identifiable(&m);
     assert!(flags.iter().any(|f| f.contains("J^-1")), "{flags:?}");
 }
@@ -145,7 +151,10 @@ fn flights_that_yaw_but_never_tilt_train_and_evaluate() {
     let hover = |_: u32, _: u32, _: &VelocityState| vec![0.0, 0.0, MG, 0.0, 0.0, 0.0];
     let spin = |f: u32| start(f as f64, Vector3::zeros(), Vector3::new(0.0, 0.0, 0.5 + 0.5 * f as f64));
     let m = train_on("yaw", dataset(2, 4, spin, hover), dataset(2, 3, spin, hover));
-    assert_finite("yaw", &m, "metrics", &[]);
+    // A single excited input (the thrust) leaves every non-zero entry of the truth weakly
+    // identified next to the torque rows x that input, and the data's controls make no angular
+    // acceleration: b_rel_err_identified and the weighted J^-1 B_w error are then undefined.
+    assert_finite("yaw", &m, "metrics", &["b_rel_err_identified", "j_inv_b_rel_err_control_weighted"]);
     let flags = non_identifiable(&m);
     assert!(flags.iter().any(|f| f.contains("never tilt")), "{flags:?}");
 }
@@ -157,7 +166,17 @@ fn flights_without_any_control_train_and_evaluate() {
     let still = |f: u32| start(0.5 * f as f64, Vector3::zeros(), Vector3::zeros());
     let m = train_on("no-control", dataset(2, 4, still, none), dataset(2, 3, still, none));
     // No control ever moves: the control-weighted error of B is undefined.
-    assert_finite("no-control", &m, "metrics", &["b_rel_err_control_weighted"]);
+    assert_finite(
+        "no-control",
+        &m,
+        "metrics",
+        &[
+            "b_rel_err_control_weighted",
+            "b_rel_err_identified",
+            "j_inv_b_rel_err_control_weighted",
+            "m_inv_b_linear_rel_err_control_weighted",
+        ],
+    );
     assert!(m["b_rel_err_control_weighted"].is_null());
     let flags = non_identifiable(&m);
     assert!(flags.iter().any(|f| f.contains("B")), "{flags:?}");

@@ -417,10 +417,23 @@ pub fn evaluate(
             if checkpoint.is_none() && !crate::navigate::is_finished_run(&ckpt) {
                 crate::navigate::train_default_model(&ckpt, !progress)?;
             }
-            Some(
-                NeuralHamiltonian::load(&ckpt)
-                    .with_context(|| format!("loading the learned model from {}", ckpt.display()))?,
-            )
+            let model = NeuralHamiltonian::load(&ckpt)
+                .with_context(|| format!("loading the learned model from {}", ckpt.display()))?;
+            // The model must drive every family's robot: checked before any flight.
+            for family in &config.families {
+                let s = world_scenario(config, family, 0)?;
+                let robot_file = s.resolve(&s.robot);
+                let robot = hamnav_sim::Hexarotor::from_urdf_file(&robot_file)
+                    .with_context(|| format!("family {:?}: `robot`", family.name))?;
+                use crate::inputs::{InputSide, check_inputs};
+                use hamnav_hamiltonian::HamiltonianModel;
+                check_inputs(&[
+                    InputSide::model(model.input_dim(), &ckpt),
+                    InputSide::robot(&robot, &robot_file),
+                ])
+                .with_context(|| format!("family {:?}", family.name))?;
+            }
+            Some(model)
         } else {
             None
         },

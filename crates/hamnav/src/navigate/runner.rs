@@ -173,6 +173,16 @@ pub fn run_scenario<M: HamiltonianModel>(
     config.validate().with_context(|| format!("{}: invalid scenario", config.source.display()))?;
     let src = config.source.display().to_string();
     let (robot, control, world) = load_scenario_assets(config)?;
+    // Before anything is set up or written: the controller's model must have the plant's inputs.
+    crate::inputs::check_inputs(&[
+        crate::inputs::InputSide {
+            what: format!("the {} model", options.model_label),
+            inputs: model.input_dim(),
+            meaning: "columns of its B".into(),
+        },
+        crate::inputs::InputSide::robot(&robot, config.resolve(&config.robot)),
+    ])
+    .with_context(|| format!("{src}: the model cannot drive this robot"))?;
     let r = robot.collision_radius_m();
     let r_source = robot.collision_radius_source().to_string();
     let (bounds, bounds_source) = map_bounds(config, &world);
