@@ -43,7 +43,7 @@ mod trainer;
 pub use dynamics::{Dynamics, Integrator, MomentumState, VelocityState, rk4, rkmk4};
 pub use error::ModelError;
 pub use model::{HamiltonianModel, ModelTerms};
-pub use rigid_body::{RigidBody, STANDARD_GRAVITY_M_S2};
+pub use rigid_body::{MAX_RIGID_BODY_INPUTS, RigidBody, STANDARD_GRAVITY_M_S2};
 
 #[cfg(feature = "neural")]
 pub use kernels::{Scalar, matmul_peak_gflops};
@@ -59,8 +59,8 @@ pub use dataset::{
 };
 #[cfg(feature = "data")]
 pub use import::{
-    DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable, VelocityFrame,
-    Windowing, import_files, read_samples,
+    ControlTiming, DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable,
+    TIMING_WARNING_RATIO, TimingCheck, VelocityFrame, Windowing, import_files, read_samples,
 };
 #[cfg(feature = "data")]
 pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
@@ -79,8 +79,8 @@ pub use checkpoint::{
 pub use engine::GradientMethod;
 #[cfg(feature = "training")]
 pub use evaluation::{
-    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, evaluate_model, evaluate_model_until,
-    fit_scales, rollout_pair, rotation_sweep, rotation_sweep_until,
+    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, WEAK_ENTRY_RATIO, evaluate_model,
+    evaluate_model_until, fit_scales, rollout_pair, rotation_sweep, rotation_sweep_until,
 };
 #[cfg(feature = "training")]
 pub use lm::{LmConfig, LmState};

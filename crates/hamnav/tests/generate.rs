@@ -151,6 +151,7 @@ fn bad_configurations_are_named() {
     std::fs::write(&path, good.replace("robot = \"hexarotor.urdf\"", "robot = \"nope.urdf\"")).unwrap();
     let args = hamnav::generate::Args {
         config: Some(path),
+        robot: None,
         out: dir.join("out"),
         seed: None,
         overrides: Default::default(),

@@ -695,6 +695,7 @@ fn a_model_trained_in_the_test_flies_the_small_forest_safely() {
     hamnav::generate::run(hamnav::generate::Args {
         overrides: Default::default(),
         config: Some(dir.join("generate.toml")),
+        robot: None,
         out: dir.join("data"),
         seed: None,
     })
