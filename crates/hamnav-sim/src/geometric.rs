@@ -13,7 +13,7 @@
 //! `B`), each thrust clamped to `[thrust_min_n, thrust_max_n]`.
 
 use hamnav_hamiltonian::{RigidBody, VelocityState};
-use hamnav_lie::{Pose, is_rotation, rotation_error};
+use hamnav_lie::{Pose, rotation_error};
 use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
@@ -116,14 +116,7 @@ impl GeometricController {
 
     /// Sets the desired pose (its heading is used; its tilt cannot be held while hovering).
     pub fn set_target(&mut self, target: &Pose) -> Result<(), PidError> {
-        if !target.translation.iter().all(|x| x.is_finite()) {
-            return Err(PidError::InvalidTarget {
-                reason: format!("position {:?} is not finite", target.translation.as_slice()),
-            });
-        }
-        if !is_rotation(&target.rotation, 1e-6) {
-            return Err(PidError::InvalidTarget { reason: "rotation is not on SO(3) within 1e-6".into() });
-        }
+        crate::pid::check_target(target)?;
         self.target = *target;
         Ok(())
     }

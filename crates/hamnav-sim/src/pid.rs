@@ -177,14 +177,7 @@ impl PidController {
     /// Sets the desired pose `world_from_body` (the integral is kept; call [`Self::reset`] to
     /// clear it).
     pub fn set_target(&mut self, target: &Pose) -> Result<(), PidError> {
-        if !target.translation.iter().all(|x| x.is_finite()) {
-            return Err(PidError::InvalidTarget {
-                reason: format!("position {:?} is not finite", target.translation.as_slice()),
-            });
-        }
-        if !is_rotation(&target.rotation, 1e-6) {
-            return Err(PidError::InvalidTarget { reason: "rotation is not on SO(3) within 1e-6".into() });
-        }
+        check_target(target)?;
         self.target = *target;
         Ok(())
     }
@@ -252,4 +245,18 @@ fn scale_into_box(v: &Vector3<f64>, limit: &[f64; 3]) -> (Vector3<f64>, bool) {
         }
     }
     if s < 1.0 { (v * s, true) } else { (*v, false) }
+}
+
+/// Checks a desired pose: a finite position and a rotation on SO(3) (within 1e-6); shared by
+/// the PID and the geometric controller.
+pub(crate) fn check_target(target: &Pose) -> Result<(), PidError> {
+    if !target.translation.iter().all(|x| x.is_finite()) {
+        return Err(PidError::InvalidTarget {
+            reason: format!("position {:?} is not finite", target.translation.as_slice()),
+        });
+    }
+    if !is_rotation(&target.rotation, 1e-6) {
+        return Err(PidError::InvalidTarget { reason: "rotation is not on SO(3) within 1e-6".into() });
+    }
+    Ok(())
 }
