@@ -98,7 +98,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub test_flights: usize,
     /// The test split from separate file(s), imported with the same options and N, into
-    /// <NAME>-test.mcap (instead of --test-flights).
+    /// `<NAME>-test.mcap` (instead of --test-flights).
     #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with = "test_flights")]
     pub test_input: Vec<PathBuf>,
     /// Which interval a logged control acted on [default: applies-from-sample]. A warning is
