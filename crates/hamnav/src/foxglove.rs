@@ -188,29 +188,70 @@ impl Drop for RemoveOnDrop {
     }
 }
 
-fn time(t_s: f64) -> Value {
+// The messages are written from typed, borrowed structs rather than `serde_json::Value` trees:
+// a map log holds thousands of cubes, and building a tree of maps per cube cost more than the
+// whole navigation step (issue 12's Foxglove logging made the default flight 2.4x slower).
+
+#[derive(Serialize)]
+struct Time {
+    sec: u64,
+    nsec: u64,
+}
+
+#[derive(Serialize)]
+struct Xyz {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Serialize)]
+struct Quat {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Serialize)]
+struct PoseMsg {
+    position: Xyz,
+    orientation: Quat,
+}
+
+const IDENTITY_QUAT: Quat = Quat { x: 0.0, y: 0.0, z: 0.0, w: 1.0 };
+
+/// An empty list of a field hamnav does not fill (`texts`, `models`, `colors`, ...).
+type Empty = [(); 0];
+
+fn time(t_s: f64) -> Time {
     let ns = to_ns(t_s);
-    json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
+    Time { sec: ns / 1_000_000_000, nsec: ns % 1_000_000_000 }
 }
 
 fn to_ns(t_s: f64) -> u64 {
     (t_s.max(0.0) * 1e9).round() as u64
 }
 
-fn vec3(v: &Vector3<f64>) -> Value {
-    json!({ "x": v.x, "y": v.y, "z": v.z })
+fn vec3(v: &Vector3<f64>) -> Xyz {
+    Xyz { x: v.x, y: v.y, z: v.z }
 }
 
-fn quat(r: &Matrix3<f64>) -> Value {
+fn quat(r: &Matrix3<f64>) -> Quat {
     let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r));
-    json!({ "x": q.i, "y": q.j, "z": q.k, "w": q.w })
+    Quat { x: q.i, y: q.j, z: q.k, w: q.w }
 }
 
-fn pose(p: &Vector3<f64>, r: &Matrix3<f64>) -> Value {
-    json!({ "position": vec3(p), "orientation": quat(r) })
+fn pose(p: &Vector3<f64>, r: &Matrix3<f64>) -> PoseMsg {
+    PoseMsg { position: vec3(p), orientation: quat(r) }
 }
 
-fn pose_of(p: &Pose) -> Value {
+/// A pose at `p` with the identity rotation (no quaternion conversion).
+fn position_pose(p: &Vector3<f64>) -> PoseMsg {
+    PoseMsg { position: vec3(p), orientation: IDENTITY_QUAT }
+}
+
+fn pose_of(p: &Pose) -> PoseMsg {
     pose(&p.translation, &p.rotation)
 }
 
@@ -260,49 +301,160 @@ fn own_schema(schema_name: &str, value: &Value) -> Value {
     json!({ "title": schema_name, "type": "object", "properties": props, "required": required })
 }
 
-fn entity_json(t_s: f64, e: &Entity<'_>) -> Value {
-    let (mut spheres, mut cubes, mut cylinders, mut lines, mut arrows, mut triangles) =
-        (vec![], vec![], vec![], vec![], vec![], vec![]);
-    let identity = Matrix3::identity();
+/// A cube or a sphere of `foxglove.SceneEntity` (the same fields).
+#[derive(Serialize)]
+struct ShapeMsg<'a> {
+    pose: PoseMsg,
+    size: Xyz,
+    color: &'a Color,
+}
+
+#[derive(Serialize)]
+struct CylinderMsg<'a> {
+    pose: PoseMsg,
+    size: Xyz,
+    bottom_scale: f64,
+    top_scale: f64,
+    color: &'a Color,
+}
+
+#[derive(Serialize)]
+struct LineMsg<'a> {
+    #[serde(rename = "type")]
+    kind: u8,
+    pose: PoseMsg,
+    thickness: f64,
+    scale_invariant: bool,
+    points: Vec<Xyz>,
+    color: &'a Color,
+    colors: Empty,
+    indices: Empty,
+}
+
+#[derive(Serialize)]
+struct ArrowMsg<'a> {
+    pose: PoseMsg,
+    shaft_length: f64,
+    shaft_diameter: f64,
+    head_length: f64,
+    head_diameter: f64,
+    color: &'a Color,
+}
+
+#[derive(Serialize)]
+struct TrianglesMsg<'a> {
+    pose: PoseMsg,
+    points: Vec<Xyz>,
+    color: &'a Color,
+    colors: Empty,
+    indices: Empty,
+}
+
+#[derive(Serialize)]
+struct KeyValue<'a> {
+    key: &'a str,
+    value: &'a str,
+}
+
+#[derive(Serialize)]
+struct EntityMsg<'a> {
+    timestamp: Time,
+    frame_id: &'a str,
+    id: &'a str,
+    lifetime: Time,
+    frame_locked: bool,
+    metadata: Vec<KeyValue<'a>>,
+    arrows: Vec<ArrowMsg<'a>>,
+    cubes: Vec<ShapeMsg<'a>>,
+    spheres: Vec<ShapeMsg<'a>>,
+    cylinders: Vec<CylinderMsg<'a>>,
+    lines: Vec<LineMsg<'a>>,
+    triangles: Vec<TrianglesMsg<'a>>,
+    texts: Empty,
+    models: Empty,
+}
+
+#[derive(Serialize)]
+struct SceneUpdateMsg<'a> {
+    deletions: Empty,
+    entities: Vec<EntityMsg<'a>>,
+}
+
+fn points_msg(points: &[Point3<f64>]) -> Vec<Xyz> {
+    points.iter().map(|q| vec3(&q.coords)).collect()
+}
+
+fn entity_msg<'a>(t_s: f64, e: &Entity<'a>) -> EntityMsg<'a> {
+    let mut m = EntityMsg {
+        timestamp: time(t_s),
+        frame_id: e.frame_id,
+        id: e.id,
+        lifetime: Time { sec: 0, nsec: 0 },
+        frame_locked: e.frame_locked,
+        metadata: e.metadata.iter().map(|(key, value)| KeyValue { key, value }).collect(),
+        arrows: vec![],
+        cubes: vec![],
+        spheres: vec![],
+        cylinders: vec![],
+        lines: vec![],
+        triangles: vec![],
+        texts: [],
+        models: [],
+    };
     for p in e.primitives.iter().filter(|p| p.is_finite()) {
         match p {
-            Primitive::Sphere { center, diameter_m, color } => spheres.push(json!({
-                "pose": pose(&center.coords, &identity),
-                "size": vec3(&Vector3::repeat(*diameter_m)), "color": color })),
+            Primitive::Sphere { center, diameter_m, color } => m.spheres.push(ShapeMsg {
+                pose: position_pose(&center.coords),
+                size: vec3(&Vector3::repeat(*diameter_m)),
+                color,
+            }),
             Primitive::Cubes { centers, size_m, color } => {
-                for c in centers {
-                    cubes.push(json!({ "pose": pose(&c.coords, &identity),
-                        "size": vec3(&Vector3::repeat(*size_m)), "color": color }));
-                }
+                m.cubes.extend(centers.iter().map(|c| ShapeMsg {
+                    pose: position_pose(&c.coords),
+                    size: vec3(&Vector3::repeat(*size_m)),
+                    color,
+                }));
             }
             Primitive::Box { pose, size_m, color } => {
-                cubes.push(json!({ "pose": pose_of(pose), "size": vec3(size_m), "color": color }))
+                m.cubes.push(ShapeMsg { pose: pose_of(pose), size: vec3(size_m), color })
             }
-            Primitive::Cylinder { pose, diameter_m, length_m, bottom_scale, top_scale, color } => cylinders
-                .push(json!({ "pose": pose_of(pose),
-                    "size": vec3(&Vector3::new(*diameter_m, *diameter_m, *length_m)),
-                    "bottom_scale": bottom_scale, "top_scale": top_scale, "color": color })),
-            Primitive::LineStrip { points, thickness_m, color } => lines.push(json!({
-                "type": 0, "pose": pose(&Vector3::zeros(), &identity), "thickness": thickness_m,
-                "scale_invariant": false,
-                "points": points.iter().map(|q| vec3(&q.coords)).collect::<Vec<_>>(),
-                "color": color, "colors": [], "indices": [] })),
-            Primitive::Arrow { tail, rotation, length_m, color } => arrows.push(json!({
-                "pose": pose(&tail.coords, rotation), "shaft_length": 0.7 * length_m,
-                "shaft_diameter": 0.08 * length_m, "head_length": 0.3 * length_m,
-                "head_diameter": 0.2 * length_m, "color": color })),
-            Primitive::Triangles { points, color } => triangles.push(json!({
-                "pose": pose(&Vector3::zeros(), &identity),
-                "points": points.iter().map(|q| vec3(&q.coords)).collect::<Vec<_>>(),
-                "color": color, "colors": [], "indices": [] })),
+            Primitive::Cylinder { pose, diameter_m, length_m, bottom_scale, top_scale, color } => {
+                m.cylinders.push(CylinderMsg {
+                    pose: pose_of(pose),
+                    size: vec3(&Vector3::new(*diameter_m, *diameter_m, *length_m)),
+                    bottom_scale: *bottom_scale,
+                    top_scale: *top_scale,
+                    color,
+                })
+            }
+            Primitive::LineStrip { points, thickness_m, color } => m.lines.push(LineMsg {
+                kind: 0,
+                pose: position_pose(&Vector3::zeros()),
+                thickness: *thickness_m,
+                scale_invariant: false,
+                points: points_msg(points),
+                color,
+                colors: [],
+                indices: [],
+            }),
+            Primitive::Arrow { tail, rotation, length_m, color } => m.arrows.push(ArrowMsg {
+                pose: pose(&tail.coords, rotation),
+                shaft_length: 0.7 * length_m,
+                shaft_diameter: 0.08 * length_m,
+                head_length: 0.3 * length_m,
+                head_diameter: 0.2 * length_m,
+                color,
+            }),
+            Primitive::Triangles { points, color } => m.triangles.push(TrianglesMsg {
+                pose: position_pose(&Vector3::zeros()),
+                points: points_msg(points),
+                color,
+                colors: [],
+                indices: [],
+            }),
         }
     }
-    let metadata: Vec<Value> = e.metadata.iter().map(|(k, v)| json!({ "key": k, "value": v })).collect();
-    json!({
-        "timestamp": time(t_s), "frame_id": e.frame_id, "id": e.id,
-        "lifetime": { "sec": 0, "nsec": 0 }, "frame_locked": e.frame_locked, "metadata": metadata,
-        "arrows": arrows, "cubes": cubes, "spheres": spheres, "cylinders": cylinders,
-        "lines": lines, "triangles": triangles, "texts": [], "models": [] })
+    m
 }
 
 impl FoxgloveLog {
@@ -350,7 +502,7 @@ impl FoxgloveLog {
         Ok(id)
     }
 
-    fn write(&mut self, channel_id: u16, t_s: f64, message: &Value) -> Result<()> {
+    fn write(&mut self, channel_id: u16, t_s: f64, message: &impl Serialize) -> Result<()> {
         let data = serde_json::to_vec(message)?;
         let ns = to_ns(t_s);
         self.sequence = self.sequence.wrapping_add(1);
@@ -366,7 +518,13 @@ impl FoxgloveLog {
         Ok(())
     }
 
-    fn well_known(&mut self, topic: &str, schema_name: &str, t_s: f64, message: &Value) -> Result<()> {
+    fn well_known(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        t_s: f64,
+        message: &impl Serialize,
+    ) -> Result<()> {
         let id =
             self.channel(topic, schema_name, || Ok(well_known_schema(schema_name)?.as_bytes().to_vec()))?;
         self.write(id, t_s, message)
@@ -382,8 +540,21 @@ impl FoxgloveLog {
         translation: &Vector3<f64>,
         rotation: &Matrix3<f64>,
     ) -> Result<()> {
-        let msg = json!({ "timestamp": time(t_s), "parent_frame_id": parent, "child_frame_id": child,
-            "translation": vec3(translation), "rotation": quat(rotation) });
+        #[derive(Serialize)]
+        struct FrameTransformMsg<'a> {
+            timestamp: Time,
+            parent_frame_id: &'a str,
+            child_frame_id: &'a str,
+            translation: Xyz,
+            rotation: Quat,
+        }
+        let msg = FrameTransformMsg {
+            timestamp: time(t_s),
+            parent_frame_id: parent,
+            child_frame_id: child,
+            translation: vec3(translation),
+            rotation: quat(rotation),
+        };
         self.well_known(topic, "foxglove.FrameTransform", t_s, &msg)
     }
 
@@ -396,7 +567,13 @@ impl FoxgloveLog {
         position: &Vector3<f64>,
         rotation: &Matrix3<f64>,
     ) -> Result<()> {
-        let msg = json!({ "timestamp": time(t_s), "frame_id": frame, "pose": pose(position, rotation) });
+        #[derive(Serialize)]
+        struct PoseInFrameMsg<'a> {
+            timestamp: Time,
+            frame_id: &'a str,
+            pose: PoseMsg,
+        }
+        let msg = PoseInFrameMsg { timestamp: time(t_s), frame_id: frame, pose: pose(position, rotation) };
         self.well_known(topic, "foxglove.PoseInFrame", t_s, &msg)
     }
 
@@ -408,13 +585,32 @@ impl FoxgloveLog {
                 bytes.extend_from_slice(&(c as f32).to_le_bytes());
             }
         }
-        let msg = json!({
-            "timestamp": time(t_s), "frame_id": frame, "pose": pose(&Vector3::zeros(), &Matrix3::identity()),
-            "point_stride": 12,
-            "fields": [ { "name": "x", "offset": 0, "type": 7 }, { "name": "y", "offset": 4, "type": 7 },
-                        { "name": "z", "offset": 8, "type": 7 } ],
-            "data": base64(&bytes),
-        });
+        #[derive(Serialize)]
+        struct FieldMsg {
+            name: &'static str,
+            offset: u32,
+            #[serde(rename = "type")]
+            kind: u8,
+        }
+        #[derive(Serialize)]
+        struct PointCloudMsg<'a> {
+            timestamp: Time,
+            frame_id: &'a str,
+            pose: PoseMsg,
+            point_stride: u32,
+            fields: [FieldMsg; 3],
+            data: String,
+        }
+        // Type 7 is FLOAT32 in foxglove.NumericType.
+        let field = |name, offset| FieldMsg { name, offset, kind: 7 };
+        let msg = PointCloudMsg {
+            timestamp: time(t_s),
+            frame_id: frame,
+            pose: position_pose(&Vector3::zeros()),
+            point_stride: 12,
+            fields: [field("x", 0), field("y", 4), field("z", 8)],
+            data: base64(&bytes),
+        };
         self.well_known(topic, "foxglove.PointCloud", t_s, &msg)
     }
 
@@ -435,8 +631,8 @@ impl FoxgloveLog {
     /// A `foxglove.SceneUpdate` adding or replacing `entities` on `topic`; each stays until it
     /// is replaced (lifetime 0).
     pub fn scene_entities(&mut self, topic: &str, t_s: f64, entities: &[Entity<'_>]) -> Result<()> {
-        let entities: Vec<Value> = entities.iter().map(|e| entity_json(t_s, e)).collect();
-        let msg = json!({ "deletions": [], "entities": entities });
+        let msg =
+            SceneUpdateMsg { deletions: [], entities: entities.iter().map(|e| entity_msg(t_s, e)).collect() };
         self.well_known(topic, "foxglove.SceneUpdate", t_s, &msg)
     }
 
@@ -449,10 +645,10 @@ impl FoxgloveLog {
         t_s: f64,
         message: &T,
     ) -> Result<()> {
-        let value = serde_json::to_value(message)?;
-        let id =
-            self.channel(topic, schema_name, || Ok(serde_json::to_vec(&own_schema(schema_name, &value))?))?;
-        self.write(id, t_s, &value)
+        let id = self.channel(topic, schema_name, || {
+            Ok(serde_json::to_vec(&own_schema(schema_name, &serde_json::to_value(message)?))?)
+        })?;
+        self.write(id, t_s, message)
     }
 
     /// Finishes the file and moves it to its final name.
