@@ -409,7 +409,10 @@ pub fn evaluate_model_until(
             rollout_s: pre.t_s[pre.t_s.len() - 1] - pre.t_s[0],
         });
     }
-    let max = |f: &dyn Fn(&FlightEvaluation) -> f64| out.iter().map(f).fold(0.0f64, f64::max);
+    // A NaN error (a flight the model cannot evaluate) is the maximum, never dropped.
+    let max = |f: &dyn Fn(&FlightEvaluation) -> f64| {
+        out.iter().map(f).fold(0.0f64, |m, x| if m.is_nan() || x.is_nan() { f64::NAN } else { m.max(x) })
+    };
     Ok(Some(Evaluation {
         scale,
         j_inv_rel_err: max(&|f| f.j_inv_rel_err),

@@ -191,7 +191,7 @@ pub fn learned_control_until(
         results.iter().filter(|(_, o)| matches!(o.status, RegulationStatus::ControlFailed { .. })).count()
             as u64;
     let max_of = |f: &dyn Fn(&hamnav_control::RegulationOutcome) -> f64| {
-        results.iter().map(|(_, o)| f(o)).fold(0.0f64, f64::max)
+        crate::reduce::max_or_nan(results.iter().map(|(_, o)| f(o)))
     };
     Ok(Some(LearnedControlReport {
         checkpoint: args.checkpoint.display().to_string(),

@@ -15,5 +15,6 @@ pub mod navigate;
 pub mod overrides;
 pub mod plot;
 pub mod provenance;
+pub(crate) mod reduce;
 pub mod report;
 pub mod train;

@@ -385,6 +385,11 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         config_source.clone_from(&args.config);
         let (config, source) = match &args.config {
             Some(p) => (parse_config(&args.overrides.read(p)?, p)?, p.clone()),
+            None if !args.overrides.set.is_empty() => bail!(
+                "--set changes a configuration file, and this --resume has none: it continues with the \
+                 configuration saved in {} (pass --config FILE with --set to change it)",
+                args.out.join(CHECKPOINT_JSON).display()
+            ),
             None => (ckpt.meta.config.clone(), args.out.join(CHECKPOINT_JSON)),
         };
         check_training_inputs(&config, &source, &train, &args.data, &test, &test_file)?;
@@ -543,13 +548,14 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         return stopped();
     };
     let flights = flights_from_windows(&test)?;
-    let data_max_tilt_deg = train
-        .windows
-        .iter()
-        .chain(&test.windows)
-        .flat_map(|w| w.q.iter())
-        .map(|q| q[11].clamp(-1.0, 1.0).acos().to_degrees())
-        .fold(0.0f64, f64::max);
+    let data_max_tilt_deg = crate::reduce::max_or_nan(
+        train
+            .windows
+            .iter()
+            .chain(&test.windows)
+            .flat_map(|w| w.q.iter())
+            .map(|q| q[11].clamp(-1.0, 1.0).acos().to_degrees()),
+    );
     let e = &config.evaluation;
     let mut sweeps: Vec<RotationSweep> = Vec::new();
     for tilt in [180.0, 90.0, data_max_tilt_deg] {

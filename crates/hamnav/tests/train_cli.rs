@@ -46,6 +46,13 @@ fn stopped_and_resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
     // Stop after 3 iterations (as Ctrl-C does), then resume twice (2 more, then the rest).
     let part = Args { stop_after: Some(3), ..args.clone() };
     assert_eq!(run_training(&part, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 3 });
+    // An override with nothing to override (the checkpoint's own configuration) is refused,
+    // not dropped, and the run stays resumable.
+    let set = hamnav::overrides::parse("training.iterations=9").unwrap();
+    let overrides = hamnav::overrides::SetArgs { set: vec![set] };
+    let ignored = Args { resume: true, config: None, overrides, ..args.clone() };
+    let err = format!("{:#}", run_training(&ignored, &no_stop()).unwrap_err());
+    assert!(err.contains("--set") && err.contains("--config") && err.contains("checkpoint.json"), "{err}");
     let again = Args { stop_after: Some(2), resume: true, config: None, ..args.clone() };
     assert_eq!(run_training(&again, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 5 });
     let rest = Args { resume: true, config: None, ..args.clone() };
