@@ -26,7 +26,10 @@ model = hamnav.Model.load(run)
 config = model.config()
 q = np.zeros((4, 12))
 q[:, 3:] = np.eye(3).reshape(9)
-np.testing.assert_allclose(inverse_mass_from_tensors(tensors, config, q), model.inverse_mass(q), rtol=1e-12)
+# Error relative to the matrix's size, not entry by entry: off-diagonal entries are sums with
+# cancellation, where Rust's release build (fused multiply-adds) and NumPy differ by ~1e-13.
+expected = model.inverse_mass(q)
+np.testing.assert_allclose(inverse_mass_from_tensors(tensors, config, q), expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 print("NumPy reference of the weights matches hamnav's M^-1(q)")
 
 try:
@@ -79,5 +82,6 @@ state = {f"net.layers.{k.split('.', 1)[1]}": torch.from_numpy(v) for k, v in ten
 module.load_state_dict(state)
 with torch.no_grad():
     j_inv = module(torch.from_numpy(q)).numpy()
-np.testing.assert_allclose(j_inv, model.inverse_mass(q)[:, 3:, 3:], rtol=1e-12)
+expected_j_inv = model.inverse_mass(q)[:, 3:, 3:]
+np.testing.assert_allclose(j_inv, expected_j_inv, rtol=1e-12, atol=1e-12 * np.abs(expected_j_inv).max())
 print("PyTorch module matches hamnav's learned J^-1(q)")

@@ -1,5 +1,6 @@
 """The examples run (all but the quickstart, which trains the full default model)."""
 
+import importlib.util
 import pathlib
 import re
 import subprocess
@@ -23,6 +24,12 @@ def test_torch_weights(trained, tmp_path):
     _, _, run_dir = trained
     out = run("torch_weights.py", run_dir, cwd=tmp_path)
     assert "NumPy reference of the weights matches" in out
+    # With torch installed the PyTorch module must load the weights and match; without it the
+    # example says it skipped that half (CI has no torch: PyPI's wheel brings ~5 GB of CUDA).
+    if importlib.util.find_spec("torch") is None:
+        assert "torch is not installed" in out
+    else:
+        assert "PyTorch module matches hamnav's learned J^-1(q)" in out
 
 
 def test_bench_dynamics(trained, tmp_path):

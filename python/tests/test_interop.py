@@ -59,7 +59,12 @@ def test_numpy_forward_of_the_weights_reproduces_the_model(trained):
     tensors = model.tensors()
     cfg = model.config()
     q, _ = random_states(16, seed=21)
-    np.testing.assert_allclose(inverse_mass_from_tensors(tensors, cfg, q), model.inverse_mass(q), rtol=1e-12, atol=0)
+    # Relative to the matrix's size: off-diagonal entries are sums with cancellation, where a
+    # release build's fused multiply-adds and NumPy differ by ~1e-13 (entry-relative 3e-12).
+    expected = model.inverse_mass(q)
+    np.testing.assert_allclose(
+        inverse_mass_from_tensors(tensors, cfg, q), expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max()
+    )
     # B(q)[i, j] is a fixed scale times the network's output i + 6 j.
     o = mlp_forward(tensors, "input_matrix", q[:, 3:12])
     b = model.input_matrix(q)
