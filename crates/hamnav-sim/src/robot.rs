@@ -879,11 +879,29 @@ fn bounding_sphere(
                     });
                 }
             };
+            // Finite inputs can still overflow (an origin at 1e308 m): no finite sphere bounds it.
+            if !reach.is_finite() {
+                return Err(RobotError::InvalidValue {
+                    file: file.to_path_buf(),
+                    field: field("<origin xyz>"),
+                    value: format!("{:?}", [xyz.x, xyz.y, xyz.z]),
+                    reason: "puts the shape further from the centre of mass than a finite radius reaches",
+                });
+            }
             consider(&link.name, geometry, reach);
         }
     }
     for r in rotors {
-        consider(&r.name, "rotor disc", r.position_m.norm() + r.radius_m.unwrap_or(0.0));
+        let reach = r.position_m.norm() + r.radius_m.unwrap_or(0.0);
+        if !reach.is_finite() {
+            return Err(RobotError::InvalidValue {
+                file: file.to_path_buf(),
+                field: format!("rotor `{}` position", r.name),
+                value: format!("{:?}", r.position_m.as_slice()),
+                reason: "puts the rotor disc further from the centre of mass than a finite radius reaches",
+            });
+        }
+        consider(&r.name, "rotor disc", reach);
     }
     Ok(best)
 }

@@ -364,6 +364,22 @@ fn regression_forest_far_from_the_origin() {
 }
 
 #[test]
+fn regression_urdf_collision_out_of_reach() {
+    // Found by a long run of `urdf` (seed 3, case 3656 of 20000): a <collision> origin at
+    // xyz = "1e308 0 0" is finite, but its distance from the centre of mass overflows, and the
+    // robot was accepted with an infinite collision radius.
+    let text = String::from_utf8(read(&configs().join("hexarotor.urdf"))).unwrap();
+    let far = text.replacen(
+        "<origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><sphere",
+        "<origin xyz=\"1e308 1e308 0\" rpy=\"0 0 0\"/>\n      <geometry><sphere",
+        1,
+    );
+    assert_ne!(far, text);
+    let e = refused("far.urdf", far.as_bytes(), |p| Hexarotor::from_urdf_file(p));
+    assert!(e.contains("link `base_link` <collision> 0 <origin xyz>") && e.contains("1e308"), "{e}");
+}
+
+#[test]
 fn regression_urdf_nested_too_deep() {
     // urdf-rs builds and drops its element tree recursively: 200000 nested elements
     // overflowed the stack.
