@@ -59,6 +59,13 @@ pub enum ControlError {
     /// `p = M(q) zeta` of a measured velocity does not exist.
     #[error("M^-1(q) is not positive definite at this configuration")]
     SingularMass,
+    /// The under-actuated law's desired attitude does not exist at this state: the desired
+    /// thrust vector vanishes, or points along the reference heading (a 90 degree tilt).
+    #[error("no desired attitude at this state: {reason}")]
+    NoDesiredAttitude {
+        /// Which condition failed.
+        reason: &'static str,
+    },
     /// The state or the model's terms at it contain a NaN or an infinity.
     #[error("non-finite {what} at this state")]
     NonFinite {

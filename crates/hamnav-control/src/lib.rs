@@ -7,6 +7,7 @@ mod error;
 mod gains;
 mod regulation;
 mod svd;
+mod underactuated;
 
 pub use controller::{Controller, ControllerOutput};
 pub use energy::{
@@ -16,6 +17,10 @@ pub use energy::{
 pub use error::ControlError;
 pub use gains::{ControlConfig, DEFAULT_MAX_CONDITION_NUMBER, Gains, paper_hexarotor_inertia_kg_m2};
 pub use regulation::{
-    ControlHold, RegulationOutcome, RegulationSettings, RegulationStatus, Trial, TrialDistribution, regulate,
-    run_trials, run_trials_reporting, run_trials_until,
+    ControlHold, RegulationLaw, RegulationOutcome, RegulationSample, RegulationSettings, RegulationStatus,
+    Trial, TrialDistribution, regulate, run_law_trials, run_trials, run_trials_reporting, run_trials_until,
+};
+pub use underactuated::{
+    CertificateBounds, InputMatrixLimit, LyapunovConstants, LyapunovTerms, UnderactuatedConfig,
+    UnderactuatedController, UnderactuatedGains, UnderactuatedOutput,
 };

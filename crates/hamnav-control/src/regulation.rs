@@ -4,6 +4,10 @@
 //! checks convergence with the true model and, later, the learned model controlling the true
 //! plant.
 //!
+//! The helpers run any [`RegulationLaw`]: the IDA-PBC [`Controller`] (whose Lyapunov function
+//! is `H_d`) and the under-actuated [`crate::UnderactuatedController`] (whose Lyapunov function
+//! is `V` of `docs/quadrotor.md`). "`H_d`" below is the law's Lyapunov function.
+//!
 //! Every step records `H_d` (with the controller's model), its increase over the step, the
 //! position error against Proposition 1's bound `dbar`, and the dynamic safety margin. Two
 //! ways of applying the control are offered:
@@ -30,6 +34,80 @@ use crate::controller::{Controller, ControllerOutput};
 use crate::energy::Reference;
 use crate::error::ControlError;
 use crate::gains::ControlConfig;
+
+/// A control law the regulation helpers can run: it maps a measured state `(q, zeta)` and a
+/// reference to an input and a value of its Lyapunov function. Implemented by the IDA-PBC
+/// [`Controller`] (Lyapunov function `H_d`) and by [`crate::UnderactuatedController`].
+pub trait RegulationLaw {
+    /// What one evaluation returns.
+    type Output: RegulationSample;
+
+    /// The control at a measured state, with the truncated obstacle distance `dbar(p*, O)` of
+    /// the reference position (`f64::INFINITY` for none).
+    fn compute(
+        &mut self,
+        x: &VelocityState,
+        reference: &Reference,
+        obstacle_distance_m: f64,
+    ) -> Result<Self::Output, ControlError>;
+
+    /// The law's Lyapunov function alone at a measured state (J).
+    fn lyapunov_j(&mut self, x: &VelocityState, reference: &Reference) -> Result<f64, ControlError>;
+}
+
+/// What the regulation helpers read from one evaluation of a [`RegulationLaw`].
+pub trait RegulationSample {
+    /// The input `u` (one entry per model input).
+    fn u(&self) -> &[f64];
+    /// The law's Lyapunov function at the state (J).
+    fn lyapunov_j(&self) -> f64;
+    /// The position error `p - p*` (world frame, m).
+    fn position_error_m(&self) -> Vector3<f64>;
+    /// The attitude error the law converges to zero (rad).
+    fn attitude_error_rad(&self) -> f64;
+    /// The dynamic safety margin `Delta E` (m^2).
+    fn safety_margin_m2(&self) -> f64;
+    /// Whether the law's conditions for the Lyapunov decrease hold at this state (always for
+    /// the IDA-PBC law with an invertible `B`).
+    fn in_domain(&self) -> bool {
+        true
+    }
+}
+
+impl RegulationSample for ControllerOutput {
+    fn u(&self) -> &[f64] {
+        ControllerOutput::u(self)
+    }
+    fn lyapunov_j(&self) -> f64 {
+        self.desired_hamiltonian_j
+    }
+    fn position_error_m(&self) -> Vector3<f64> {
+        self.position_error_m
+    }
+    fn attitude_error_rad(&self) -> f64 {
+        self.attitude_error_rad
+    }
+    fn safety_margin_m2(&self) -> f64 {
+        self.safety_margin_m2
+    }
+}
+
+impl<M: HamiltonianModel> RegulationLaw for Controller<M> {
+    type Output = ControllerOutput;
+
+    fn compute(
+        &mut self,
+        x: &VelocityState,
+        reference: &Reference,
+        obstacle_distance_m: f64,
+    ) -> Result<ControllerOutput, ControlError> {
+        Controller::compute(self, x, reference, obstacle_distance_m)
+    }
+
+    fn lyapunov_j(&mut self, x: &VelocityState, reference: &Reference) -> Result<f64, ControlError> {
+        Ok(self.desired_energy(x, reference)?.total_j())
+    }
+}
 
 /// How the control input is applied between physics steps.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -171,6 +249,9 @@ pub struct RegulationOutcome {
     /// `max_t (|p(t) - p*| - dbar)`: Proposition 1 says it is `<= 0` when
     /// `Delta E(x0, x*) >= 0` (m).
     pub max_bound_violation_m: f64,
+    /// Control steps (the start included) at which the law's conditions for the Lyapunov
+    /// decrease did not hold ([`RegulationSample::in_domain`]; always 0 for IDA-PBC).
+    pub out_of_domain_steps: usize,
 }
 
 /// Tracks the statistics of a run.
@@ -194,19 +275,21 @@ struct Recorder {
     initial_margin: f64,
     min_margin: f64,
     max_violation: f64,
+    out_of_domain: usize,
 }
 
 impl Recorder {
-    fn new(settings: &RegulationSettings, first: &ControllerOutput) -> Self {
+    fn new(settings: &RegulationSettings, first: &impl RegulationSample) -> Self {
+        let h0 = first.lyapunov_j();
         let mut r = Self {
             tol_p: settings.position_tolerance_m,
             tol_r: settings.attitude_tolerance_rad,
             dbar: settings.obstacle_distance_m,
             dt: settings.dt_s,
             steps: 0,
-            initial_h: first.desired_hamiltonian_j,
-            prev_h: first.desired_hamiltonian_j,
-            last_h: first.desired_hamiltonian_j,
+            initial_h: h0,
+            prev_h: h0,
+            last_h: h0,
             last_p: 0.0,
             last_r: 0.0,
             last_outside_step: None,
@@ -215,9 +298,10 @@ impl Recorder {
             max_est: settings.estimate_step_error.then_some(0.0),
             max_beyond: settings.estimate_step_error.then_some(f64::NEG_INFINITY),
             max_p: 0.0,
-            initial_margin: first.safety_margin_m2,
+            initial_margin: first.safety_margin_m2(),
             min_margin: f64::INFINITY,
             max_violation: f64::NEG_INFINITY,
+            out_of_domain: 0,
         };
         r.observe(first, 0, None);
         r
@@ -225,8 +309,8 @@ impl Recorder {
 
     /// Records the state after `step` steps; `est` is the step-error estimate of the step that
     /// led to it.
-    fn observe(&mut self, out: &ControllerOutput, step: usize, est: Option<f64>) {
-        let h = out.desired_hamiltonian_j;
+    fn observe(&mut self, out: &impl RegulationSample, step: usize, est: Option<f64>) {
+        let h = out.lyapunov_j();
         if step > 0 {
             let increase = h - self.prev_h;
             if increase > self.max_increase {
@@ -241,14 +325,18 @@ impl Recorder {
         self.prev_h = h;
         self.last_h = h;
         self.steps = step;
-        let p_err = out.position_error_m.norm();
+        let p_err = out.position_error_m().norm();
+        let r_err = out.attitude_error_rad();
         self.last_p = p_err;
-        self.last_r = out.attitude_error_rad;
-        if !(p_err < self.tol_p && out.attitude_error_rad < self.tol_r) {
+        self.last_r = r_err;
+        if !(p_err < self.tol_p && r_err < self.tol_r) {
             self.last_outside_step = Some(step);
         }
+        if !out.in_domain() {
+            self.out_of_domain += 1;
+        }
         self.max_p = self.max_p.max(p_err);
-        self.min_margin = self.min_margin.min(out.safety_margin_m2);
+        self.min_margin = self.min_margin.min(out.safety_margin_m2());
         self.max_violation = self.max_violation.max(p_err - self.dbar);
     }
 
@@ -280,6 +368,7 @@ impl Recorder {
             initial_safety_margin_m2: self.initial_margin,
             min_safety_margin_m2: self.min_margin,
             max_bound_violation_m: self.max_violation,
+            out_of_domain_steps: self.out_of_domain,
         }
     }
 }
@@ -288,10 +377,10 @@ impl Recorder {
 /// the controller measures `(q, zeta)` of the plant at every step (or stage) and the plant is
 /// stepped with `plant`'s own model. Errors only for invalid settings or a start at which the
 /// plant's `M` or the controller cannot be evaluated; a failure later in the run is the
-/// outcome [`RegulationStatus::ControlFailed`].
-pub fn regulate<P: HamiltonianModel, M: HamiltonianModel>(
+/// outcome [`RegulationStatus::ControlFailed`]. `controller` is any [`RegulationLaw`].
+pub fn regulate<P: HamiltonianModel, L: RegulationLaw>(
     plant: &mut Dynamics<P>,
-    controller: &mut Controller<M>,
+    controller: &mut L,
     start: &VelocityState,
     reference: &Reference,
     settings: &RegulationSettings,
@@ -331,10 +420,10 @@ pub fn regulate<P: HamiltonianModel, M: HamiltonianModel>(
         };
         let est = match pair {
             Some((one, two)) => {
-                let h_one = controller.desired_energy(&plant.to_velocity(&one), reference);
-                let h_two = controller.desired_energy(&plant.to_velocity(&two), reference);
+                let h_one = controller.lyapunov_j(&plant.to_velocity(&one), reference);
+                let h_two = controller.lyapunov_j(&plant.to_velocity(&two), reference);
                 match (h_one, h_two) {
-                    (Ok(a), Ok(b)) => Some((a.total_j() - b.total_j()).abs() * 16.0 / 15.0),
+                    (Ok(a), Ok(b)) => Some((a - b).abs() * 16.0 / 15.0),
                     (Err(e), _) | (_, Err(e)) => {
                         failure = Some((t + dt, e));
                         break;
@@ -360,9 +449,9 @@ pub fn regulate<P: HamiltonianModel, M: HamiltonianModel>(
 
 /// One step with the control recomputed at every stage; with step doubling, also the result of
 /// two half steps.
-fn continuous_step<P: HamiltonianModel, M: HamiltonianModel>(
+fn continuous_step<P: HamiltonianModel, L: RegulationLaw>(
     plant: &mut Dynamics<P>,
-    controller: &mut Controller<M>,
+    controller: &mut L,
     x: &MomentumState,
     reference: &Reference,
     dt: f64,
@@ -417,6 +506,10 @@ pub struct TrialDistribution {
     /// Largest rotation away from a level pose of the start and reference orientations (rad);
     /// `pi` or more draws them uniformly from SO(3).
     pub max_tilt_rad: f64,
+    /// With `max_tilt_rad < pi`: the largest difference between the reference's heading and the
+    /// start's (rad), drawn uniformly in `[-max_heading_change_rad, max_heading_change_rad]`;
+    /// `pi` or more draws the two headings independently and uniformly.
+    pub max_heading_change_rad: f64,
 }
 
 impl TrialDistribution {
@@ -427,12 +520,29 @@ impl TrialDistribution {
             max_speed_m_s: 1.0,
             max_rate_rad_s: 2.0,
             max_tilt_rad: std::f64::consts::PI,
+            max_heading_change_rad: std::f64::consts::PI,
         }
     }
 
-    fn orientation(&self, rng: &mut ChaCha8Rng) -> nalgebra::Matrix3<f64> {
+    /// The quadrotor trials of `docs/quadrotor.md`: start and reference positions within
+    /// 1 m (so `|p - p*| <= 2 m`), start velocities up to 0.5 m/s and 1 rad/s, start tilts up
+    /// to 20 degrees, and a reference heading within 45 degrees of the start's (the law uses
+    /// only the reference's heading; its tilt is drawn as the start's but ignored).
+    pub fn quadrotor() -> Self {
+        Self {
+            max_position_m: 1.0,
+            max_speed_m_s: 0.5,
+            max_rate_rad_s: 1.0,
+            max_tilt_rad: 20f64.to_radians(),
+            max_heading_change_rad: 45f64.to_radians(),
+        }
+    }
+
+    /// An orientation and its heading draw; with `base_yaw`, the heading is `base_yaw` plus at
+    /// most `max_heading_change_rad` (the same random numbers are drawn either way).
+    fn orientation(&self, rng: &mut ChaCha8Rng, base_yaw: Option<f64>) -> (nalgebra::Matrix3<f64>, f64) {
         if self.max_tilt_rad >= std::f64::consts::PI {
-            return random_rotation(rng);
+            return (random_rotation(rng), 0.0);
         }
         let axis = loop {
             let v = in_ball(rng, 1.0);
@@ -441,8 +551,14 @@ impl TrialDistribution {
             }
         };
         let tilt = hamnav_lie::so3_exp(&(axis * (rng.random::<f64>() * self.max_tilt_rad)));
-        let yaw = (rng.random::<f64>() * 2.0 - 1.0) * std::f64::consts::PI;
-        hamnav_lie::so3_exp(&(Vector3::z() * yaw)) * tilt
+        let unit = rng.random::<f64>() * 2.0 - 1.0;
+        let yaw = match base_yaw {
+            Some(base) if self.max_heading_change_rad < std::f64::consts::PI => {
+                base + unit * self.max_heading_change_rad
+            }
+            _ => unit * std::f64::consts::PI,
+        };
+        (hamnav_lie::so3_exp(&(Vector3::z() * yaw)) * tilt, yaw)
     }
 
     /// Trial `index` of the stream seeded by `seed`; it depends only on `(seed, index)`.
@@ -450,11 +566,11 @@ impl TrialDistribution {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(index);
         let position = in_ball(&mut rng, self.max_position_m);
-        let rotation = self.orientation(&mut rng);
+        let (rotation, yaw) = self.orientation(&mut rng, None);
         let v = in_ball(&mut rng, self.max_speed_m_s);
         let w = in_ball(&mut rng, self.max_rate_rad_s);
         let ref_position = in_ball(&mut rng, self.max_position_m);
-        let ref_rotation = self.orientation(&mut rng);
+        let (ref_rotation, _) = self.orientation(&mut rng, Some(yaw));
         let start = VelocityState::from_pose(&position, &rotation, &v, &w);
         // random_rotation returns an exact rotation (to rounding), within tolerance.
         let reference = match Reference::new(ref_position, ref_rotation) {
@@ -567,16 +683,41 @@ pub fn run_trials_reporting<P: HamiltonianModel, M: HamiltonianModel>(
     stop: &AtomicBool,
     on_trial_done: &(dyn Fn() + Sync),
 ) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError> {
+    let make = || Controller::new(controller_model, config.clone());
+    run_law_trials(plant_model, &make, distribution, seed, count, settings, threads, stop, on_trial_done)
+}
+
+/// The trial harness for any [`RegulationLaw`]: trials `0..count` of `distribution` seeded by
+/// `seed`, the plant `plant_model` stepped under a law made by `make_law` (once per trial, on
+/// the worker that runs it; and once up front, so that a model the law cannot use fails
+/// early). `threads`, `stop` and `on_trial_done` as in [`run_trials_reporting`]; the result,
+/// in trial order, does not depend on `threads`.
+pub fn run_law_trials<P, L, F>(
+    plant_model: &P,
+    make_law: &F,
+    distribution: &TrialDistribution,
+    seed: u64,
+    count: u64,
+    settings: &RegulationSettings,
+    threads: usize,
+    stop: &AtomicBool,
+    on_trial_done: &(dyn Fn() + Sync),
+) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError>
+where
+    P: HamiltonianModel,
+    L: RegulationLaw,
+    F: Fn() -> Result<L, ControlError> + Sync,
+{
     settings.validate()?;
     // Fail early (and only once) on a model the controller cannot use.
-    Controller::new(controller_model, config.clone())?;
+    make_law()?;
     let run_one = |index: u64| -> Result<Option<(Trial, RegulationOutcome)>, ControlError> {
         if stop.load(Ordering::SeqCst) {
             return Ok(None);
         }
         let trial = distribution.sample(seed, index);
         let mut plant = Dynamics::new(plant_model);
-        let mut controller = Controller::new(controller_model, config.clone())?;
+        let mut controller = make_law()?;
         let outcome = regulate(&mut plant, &mut controller, &trial.start, &trial.reference, settings)?;
         on_trial_done();
         Ok(Some((trial, outcome)))

@@ -1,0 +1,180 @@
+//! The under-actuated energy-based law (`UnderactuatedController`, docs/quadrotor.md) on the
+//! true Crazyflie-class quadrotor (mass, inertia and the 6 x 4 rotor map of
+//! configs/quadrotor.urdf, written out here: this crate's tests do not use hamnav-sim):
+//! 200 seeded regulation trials converge; the Lyapunov function `V` does not rise over any
+//! control step of any run (beyond rounding); the attitude energy `E_R` follows its
+//! closed-loop rate `-k_w |e_W|^2` (which checks the feed-forward `Omega_d`, `Omega_d'`).
+
+use hamnav_control::{
+    ControlError, Reference, RegulationSettings, RegulationStatus, TrialDistribution, UnderactuatedConfig,
+    UnderactuatedController, run_law_trials,
+};
+use hamnav_hamiltonian::{Dynamics, MomentumState, RigidBody, STANDARD_GRAVITY_M_S2, VelocityState, rkmk4};
+use hamnav_lie::nalgebra::{Dyn, Matrix3, OMatrix, U6, Vector3, Vector6};
+use hamnav_lie::{Vector12, so3_exp};
+use std::sync::atomic::AtomicBool;
+
+const SEED: u64 = 20_261_218;
+
+/// The quadrotor of configs/quadrotor.urdf: 0.027 kg, J = diag(1.4e-5, 1.4e-5, 2.17e-5),
+/// four rotors in an X at 0.046 m, spins + - + -, drag ratio 0.0251 m.
+fn quadrotor() -> RigidBody {
+    let a = 0.046 / 2f64.sqrt();
+    let rotors = [(a, a, 1.0), (-a, a, -1.0), (-a, -a, 1.0), (a, -a, -1.0)];
+    let k = 0.0251;
+    let b = OMatrix::<f64, U6, Dyn>::from_fn_generic(U6, Dyn(4), |i, j| {
+        let (x, y, s) = rotors[j];
+        let torque = Vector3::new(x, y, 0.0).cross(&Vector3::z()) - Vector3::z() * (s * k);
+        match i {
+            0 | 1 => 0.0,
+            2 => 1.0,
+            _ => torque[i - 3],
+        }
+    });
+    RigidBody::new(
+        0.027,
+        Matrix3::from_diagonal(&Vector3::new(1.4e-5, 1.4e-5, 2.17e-5)),
+        STANDARD_GRAVITY_M_S2,
+    )
+    .unwrap()
+    .with_input_matrix(b)
+    .unwrap()
+}
+
+#[test]
+fn converges_from_200_random_states_and_v_never_rises() {
+    let body = quadrotor();
+    let config = UnderactuatedConfig::crazyflie();
+    let make = || UnderactuatedController::new(&body, config.clone());
+    // 15 s at a 2 ms physics step, the input computed at every step and held over it (a
+    // 500 Hz digital controller, as the simulator applies it), RKMK4.
+    let settings = RegulationSettings {
+        duration_s: 15.0,
+        position_tolerance_m: 1e-3,
+        attitude_tolerance_rad: 0.1f64.to_radians(),
+        ..RegulationSettings::paper_hexarotor()
+    };
+    let start = std::time::Instant::now();
+    let results = run_law_trials(
+        &body,
+        &make,
+        &TrialDistribution::quadrotor(),
+        SEED,
+        200,
+        &settings,
+        2,
+        &AtomicBool::new(false),
+        &|| {},
+    )
+    .unwrap()
+    .unwrap();
+    assert_eq!(results.len(), 200);
+    let (mut worst_p, mut worst_r, mut worst_settle, mut worst_rel, mut left_domain) =
+        (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0);
+    for (trial, out) in &results {
+        assert_eq!(out.status, RegulationStatus::Converged, "trial {}: {out:?}", trial.index);
+        worst_p = worst_p.max(out.final_position_error_m);
+        worst_r = worst_r.max(out.final_attitude_error_rad);
+        worst_settle = worst_settle.max(out.settling_time_s.unwrap());
+        left_domain += usize::from(out.out_of_domain_steps > 0);
+        // V does not rise over a control step by more than rounding (V is a sum of terms up to
+        // V(0) of ~100 operations; the hold's and the integrator's errors are below it here).
+        let rel = out.max_desired_hamiltonian_increase_j / out.initial_desired_hamiltonian_j;
+        worst_rel = worst_rel.max(rel);
+        assert!(rel <= 1e-12, "trial {}: V rose by {rel:e} of V(0) in one step", trial.index);
+        assert!(out.final_desired_hamiltonian_j < 1e-9 * out.initial_desired_hamiltonian_j);
+    }
+    println!(
+        "200 runs in {:.2?}: worst final error {worst_p:.3e} m, {:.3e} deg, settling {worst_settle:.2} s, max V rise per step {worst_rel:.2e} of V(0); {left_domain} runs left the certified domain",
+        start.elapsed(),
+        worst_r.to_degrees()
+    );
+}
+
+/// Along the closed loop (input recomputed at every stage) the attitude error dynamics are
+/// `e_W' = -k_r e_R - k_w e_W`, whatever the position does, so `E_R' = -k_w |e_W|^2`; and
+/// `V' < 0`. Checked by central differences of exact closed-loop steps.
+#[test]
+fn attitude_energy_follows_its_closed_loop_rate() {
+    let body = quadrotor();
+    let config = UnderactuatedConfig::crazyflie();
+    let mut controller = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let mut plant = Dynamics::new(&body);
+    let reference =
+        Reference::new(Vector3::new(0.6, -0.4, 0.3), so3_exp(&Vector3::new(0.0, 0.0, 0.5))).unwrap();
+    let start = VelocityState::from_pose(
+        &Vector3::new(-0.3, 0.2, -0.2),
+        &so3_exp(&Vector3::new(0.15, -0.1, 0.3)),
+        &Vector3::new(0.2, -0.1, 0.3),
+        &Vector3::new(0.4, -0.3, 0.2),
+    );
+    let x0 = plant.to_momentum(&start).unwrap();
+    let mut step = |x: &MomentumState, h: f64| -> MomentumState {
+        let mut rate = |q: &Vector12, p: &Vector6<f64>| {
+            let xs = MomentumState { q: *q, p: *p };
+            let vel = plant.to_velocity(&xs);
+            let out = controller.compute(&vel, &reference, f64::INFINITY).unwrap();
+            plant.momentum_rate(&xs, out.u())
+        };
+        let (q, p) = rkmk4(&x.q, &x.p, h, &mut rate);
+        MomentumState { q, p }
+    };
+    let mut c = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let mut plant2 = Dynamics::new(&body);
+    let mut eval = |x: &MomentumState| c.compute(&plant2.to_velocity(x), &reference, f64::INFINITY).unwrap();
+    // Central differences, Richardson-extrapolated (error O(h^4); the plain central difference
+    // at h = 1e-4 is off by 3e-6 relative, converging as h^2 to the rate below).
+    let h = 1e-3;
+    let mut central = |h: f64| {
+        let (a, b) = (eval(&step(&x0, h)), eval(&step(&x0, -h)));
+        ((a.attitude_energy - b.attitude_energy) / (2.0 * h), (a.lyapunov_j - b.lyapunov_j) / (2.0 * h))
+    };
+    let (coarse, fine) = (central(h), central(0.5 * h));
+    let rate = (4.0 * fine.0 - coarse.0) / 3.0;
+    let v_rate = (4.0 * fine.1 - coarse.1) / 3.0;
+    let now = eval(&x0);
+    let expected = -config.gains.k_w * now.angular_velocity_error.norm_squared();
+    println!("dE_R/dt {rate:.12e}, -k_w |e_W|^2 {expected:.12e}, dV/dt {v_rate:.6e}");
+    assert!((rate - expected).abs() <= 1e-8 * expected.abs(), "{rate:e} vs {expected:e}");
+    assert!(now.in_domain && v_rate < 0.0, "V' = {v_rate:e} in domain {}", now.in_domain);
+    // The input reaches the desired wrench but for its lateral force.
+    let lateral = (now.desired_wrench[0].powi(2) + now.desired_wrench[1].powi(2)).sqrt();
+    assert!((now.matching_residual - lateral).abs() <= 1e-12 * now.desired_force_n.norm());
+}
+
+#[test]
+fn refuses_states_and_settings_without_a_desired_attitude() {
+    let body = quadrotor();
+    // A position gain so stiff that a 2 m error could ask for a downward thrust.
+    let mut stiff = UnderactuatedConfig::crazyflie();
+    stiff.gains.k_p = 0.2;
+    let err = UnderactuatedController::new(&body, stiff).err().unwrap();
+    assert!(err.to_string().contains("max_position_error_m"), "{err}");
+    // At m g / k_p above the reference and at rest, F_d = m g e3 - k_p e_p vanishes.
+    let config = UnderactuatedConfig::crazyflie();
+    let mut controller = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let weight = 0.027 * STANDARD_GRAVITY_M_S2;
+    let reference = Reference::new(Vector3::zeros(), Matrix3::identity()).unwrap();
+    let at = VelocityState::from_pose(
+        &Vector3::new(0.0, 0.0, weight / config.gains.k_p),
+        &Matrix3::identity(),
+        &Vector3::zeros(),
+        &Vector3::zeros(),
+    );
+    let err = controller.compute(&at, &reference, f64::INFINITY).err().unwrap();
+    assert!(matches!(err, ControlError::NoDesiredAttitude { .. }), "{err}");
+    // A reference whose x axis is vertical gives no heading.
+    let up = Reference::new(Vector3::zeros(), so3_exp(&Vector3::new(0.0, -std::f64::consts::FRAC_PI_2, 0.0)))
+        .unwrap();
+    let hover = VelocityState::from_pose(
+        &Vector3::zeros(),
+        &Matrix3::identity(),
+        &Vector3::zeros(),
+        &Vector3::zeros(),
+    );
+    assert!(controller.compute(&hover, &up, f64::INFINITY).is_err());
+    // Bad TOML names the field.
+    let err = UnderactuatedConfig::from_toml_str("[gains]\nk_w = -1.0\n", "quad.toml").err().unwrap();
+    assert!(err.to_string().contains("quad.toml") && err.to_string().contains("gains.k_w"), "{err}");
+    assert!(UnderactuatedConfig::from_toml_str("[gains]\nk_q = 1.0\n", "quad.toml").is_err());
+}
