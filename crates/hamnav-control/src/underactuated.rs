@@ -13,11 +13,13 @@
 //!   with `k_w`: the desired angular acceleration is
 //!   `alpha_d = -k_r e_R - k_w e_W - (w x R^T R_d Omega_d - R^T R_d Omega_d')`,
 //!   `e_R = (R_d^T R - R^T R_d)^vee / 2`, `e_W = w - R^T R_d Omega_d`;
-//! - the desired body wrench `w_d = [R^T F_d; tau_d]`, with `tau_d` the model's torque for
-//!   `alpha_d` (its `M(q)`, `dM/dt`, `dT/dq`, `dU/dq` and `p^x zeta`, as eq. Ham_sys_pf_nlin),
-//!   is mapped to the inputs by `u = B^dagger w_d` (the model's `B(q)`): for a quadrotor the
-//!   thrust is the projection `F_d . b3` and the lateral part of `R^T F_d` is the matching
-//!   residual.
+//! - the desired body wrench `w_d = [f e3; tau_d]`, the thrust `f = F_d . b3` along body z
+//!   and `tau_d` the model's torque for `alpha_d` (its `M(q)`, `dM/dt`, `dT/dq`, `dU/dq` and
+//!   `p^x zeta`, as eq. Ham_sys_pf_nlin), is mapped to the inputs by `u = B^dagger w_d` (the
+//!   model's `B(q)`). The lateral part of `R^T F_d`, which no input makes, is left out of `w_d`
+//!   rather than handed to the least squares: with a learned `B` whose force rows are off by
+//!   0.03%, asking `B^dagger` for a 0.1 N lateral force buys it with torque errors several
+//!   times the needed 1e-4 N m (measured: 115 of 200 learned-model trials failed so).
 //!
 //! Its Lyapunov function (derivation, constants and conditions in `docs/quadrotor.md`) is
 //! `V = k_p |e_p|^2 / 2 + m |e_v|^2 / 2 + c1 e_p . e_v + gamma (k_r Psi + |e_W|^2 / 2 + c2 e_R . e_W)`
@@ -320,10 +322,14 @@ impl LyapunovTerms {
 pub struct UnderactuatedOutput {
     input: Vector6<f64>,
     input_dim: usize,
-    /// The desired body wrench `w_d = [R^T F_d; tau_d]`.
+    /// The desired body wrench `w_d = [(F_d . b3) e3; tau_d]`.
     pub desired_wrench: Vector6<f64>,
-    /// `|B u - w_d|`: for a quadrotor the lateral part of `R^T F_d`, `|F_d| sin(b3, b3_d)`.
+    /// `|B u - w_d|`: zero up to rounding for the true quadrotor (its `B` makes every
+    /// `[f e3; tau]`); the error of a learned `B` otherwise.
     pub matching_residual: f64,
+    /// The part of `F_d` no input makes, `|F_d - (F_d . b3) b3| = |F_d| sin angle(b3, b3_d)`
+    /// (N): the `X` of `docs/quadrotor.md` that the Lyapunov analysis bounds.
+    pub lateral_force_n: f64,
     /// The desired thrust vector `F_d` (world frame, N).
     pub desired_force_n: Vector3<f64>,
     /// The collective thrust the design asks for, `F_d . b3` (N).
@@ -564,8 +570,8 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
         let pw = Vector3::new(p[3], p[4], p[5]);
         let px_bottom = pv.cross(&v) + pw.cross(&w);
         let tau = Vector3::new(full[3], full[4], full[5]) - px_bottom;
-        let force_body = r.transpose() * f_d;
-        let desired_wrench = Vector6::new(force_body.x, force_body.y, force_body.z, tau.x, tau.y, tau.z);
+        let desired_wrench = Vector6::new(0.0, 0.0, thrust, tau.x, tau.y, tau.z);
+        let lateral_force_n = (f_d - b3 * thrust).norm();
 
         let (input, input_condition_number) =
             pseudo_inverse_solve(terms, &desired_wrench, self.config.input_matrix.max_condition_number)?;
@@ -604,6 +610,7 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
             input_dim: terms.input_dim(),
             desired_wrench,
             matching_residual,
+            lateral_force_n,
             desired_force_n: f_d,
             thrust_n: thrust,
             desired_rotation: r_d,

@@ -137,9 +137,13 @@ fn attitude_energy_follows_its_closed_loop_rate() {
     println!("dE_R/dt {rate:.12e}, -k_w |e_W|^2 {expected:.12e}, dV/dt {v_rate:.6e}");
     assert!((rate - expected).abs() <= 1e-8 * expected.abs(), "{rate:e} vs {expected:e}");
     assert!(now.in_domain && v_rate < 0.0, "V' = {v_rate:e} in domain {}", now.in_domain);
-    // The input reaches the desired wrench but for its lateral force.
-    let lateral = (now.desired_wrench[0].powi(2) + now.desired_wrench[1].powi(2)).sqrt();
-    assert!((now.matching_residual - lateral).abs() <= 1e-12 * now.desired_force_n.norm());
+    // The input makes the desired wrench [f e3; tau]; what it leaves out is the lateral force
+    // |F_d| sin angle(b3, b3_d).
+    assert!(now.matching_residual <= 1e-12 * now.desired_force_n.norm(), "{}", now.matching_residual);
+    // b3 = R e3, the third column of R (q holds the rows of R).
+    let b3 = Vector3::new(x0.q[5], x0.q[8], x0.q[11]);
+    let tilt = now.desired_force_n.normalize().dot(&b3).acos();
+    assert!((now.lateral_force_n - now.desired_force_n.norm() * tilt.sin()).abs() <= 1e-12);
 }
 
 #[test]

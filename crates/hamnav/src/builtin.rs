@@ -15,6 +15,7 @@ use anyhow::{Context, Result, bail};
 
 /// `(path relative to configs/, content)` of every built-in file, sorted by path.
 pub const FILES: &[(&str, &[u8])] = &[
+    ("control-quadrotor.toml", include_bytes!("../../../configs/control-quadrotor.toml")),
     ("control.toml", include_bytes!("../../../configs/control.toml")),
     ("eval.toml", include_bytes!("../../../configs/eval.toml")),
     ("generate-data-quadrotor.toml", include_bytes!("../../../configs/generate-data-quadrotor.toml")),

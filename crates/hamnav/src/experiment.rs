@@ -6,12 +6,22 @@
 //! states the IDA-PBC law of eq. (stab_ctrl_law), evaluated on `M_theta^-1`, `B_theta` and
 //! `U_theta`, regulates the true hexarotor to random reference poses. It reports the final
 //! position and attitude errors and whether `H_d` (with the learned model) decreased.
+//!
+//! For a robot that is not fully actuated (the quadrotor of `configs/quadrotor.urdf`) the
+//! controller is the under-actuated energy-based law of `docs/quadrotor.md`
+//! (`hamnav_control::UnderactuatedController`, gains from `configs/control-quadrotor.toml`),
+//! the trials are `TrialDistribution::quadrotor()` (its start tilt replaced by
+//! `--max-tilt-deg` when given), the reference's heading is regulated and its tilt ignored, and
+//! the Lyapunov function reported is that law's `V`.
 
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result, bail};
-use hamnav_control::{ControlConfig, RegulationSettings, RegulationStatus, TrialDistribution};
+use hamnav_control::{
+    ControlConfig, RegulationSettings, RegulationStatus, TrialDistribution, UnderactuatedConfig,
+    UnderactuatedController,
+};
 use hamnav_hamiltonian::{NeuralHamiltonian, write_atomic};
 use hamnav_sim::Hexarotor;
 use serde::Serialize;
@@ -27,7 +37,8 @@ pub struct Args {
 /// The experiments.
 #[derive(Debug, clap::Subcommand)]
 pub enum Experiment {
-    /// The learned model's controller regulating the true hexarotor from random states.
+    /// The learned model's controller regulating the true robot from random states (IDA-PBC
+    /// for the hexarotor, the under-actuated energy-based law for the quadrotor).
     LearnedControl(LearnedControlArgs),
 }
 
@@ -37,7 +48,8 @@ pub struct LearnedControlArgs {
     /// The training run (or its checkpoint.json) whose model the controller uses.
     #[arg(long, value_name = "DIR", default_value = "runs/train")]
     pub checkpoint: PathBuf,
-    /// The controller gains [default: configs/control.toml].
+    /// The controller gains [default: configs/control.toml, or configs/control-quadrotor.toml
+    /// for a robot that is not fully actuated].
     #[arg(long, value_name = "FILE")]
     pub control: Option<PathBuf>,
     /// The robot [default: configs/hexarotor.urdf].
@@ -49,11 +61,12 @@ pub struct LearnedControlArgs {
     /// Seed of the trial stream.
     #[arg(long, default_value_t = 4)]
     pub seed: u64,
-    /// Largest tilt of the start and reference orientations (degrees); the default is the
-    /// range of the generated training flights (every heading, tilts up to 60 degrees); 180
-    /// draws orientations uniformly from SO(3).
-    #[arg(long, default_value_t = 60.0)]
-    pub max_tilt_deg: f64,
+    /// Largest tilt of the start and reference orientations (degrees) [default: 60, the range
+    /// of the generated hexarotor flights (every heading); 20 for a robot that is not fully
+    /// actuated]; 180 draws orientations uniformly from SO(3).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_tilt_deg: Option<f64>,
     /// Length of every run (s).
     #[arg(long, default_value_t = 20.0)]
     pub duration_s: f64,
@@ -76,6 +89,9 @@ pub struct LearnedControlArgs {
 pub struct LearnedControlReport {
     /// The checkpoint used.
     pub checkpoint: String,
+    /// The control law: `ida-pbc` (eq. stab_ctrl_law) or `underactuated-energy`
+    /// (docs/quadrotor.md).
+    pub controller: String,
     /// Number of trials.
     pub trials: u64,
     /// Trials that ended within both tolerances.
@@ -88,8 +104,12 @@ pub struct LearnedControlReport {
     pub max_final_attitude_error_deg: f64,
     /// Worst settling time of the converged trials (s).
     pub max_settling_time_s: f64,
-    /// Largest increase of the learned `H_d` over one control step, relative to its start value.
+    /// Largest increase of the law's Lyapunov function (the learned `H_d`, or `V` of
+    /// docs/quadrotor.md) over one control step, relative to its start value.
     pub max_relative_hd_increase: f64,
+    /// Trials that left the law's certified decrease domain at some step (always 0 for
+    /// IDA-PBC).
+    pub out_of_domain_trials: u64,
     /// Trials whose controller failed (e.g. an ill-conditioned learned `B`).
     pub control_failures: u64,
     /// Settings.
@@ -100,6 +120,11 @@ pub struct LearnedControlReport {
     pub position_tolerance_m: f64,
     /// Wall time (s).
     pub wall_s: f64,
+}
+
+/// The default gains file for a fully actuated robot (IDA-PBC) or not (the under-actuated law).
+fn control_default(fully_actuated: bool) -> &'static str {
+    if fully_actuated { "configs/control.toml" } else { "configs/control-quadrotor.toml" }
 }
 
 fn default_file(given: &Option<PathBuf>, rel: &str) -> Result<PathBuf> {
@@ -124,7 +149,9 @@ pub fn learned_control_until(
     use crate::cli::check_range;
     check_range("--trials", args.trials as f64, 1.0, 1e6)?;
     check_range("--duration-s", args.duration_s, 1e-3, 3600.0)?;
-    check_range("--max-tilt-deg", args.max_tilt_deg, 0.0, 180.0)?;
+    if let Some(tilt) = args.max_tilt_deg {
+        check_range("--max-tilt-deg", tilt, 0.0, 180.0)?;
+    }
     // A tolerance of 0 can never be met; one past these bounds accepts any run.
     check_range("--position-tolerance-m", args.position_tolerance_m, 1e-9, 10.0)?;
     check_range("--attitude-tolerance-deg", args.attitude_tolerance_deg, 1e-9, 180.0)?;
@@ -146,11 +173,13 @@ pub fn learned_control_until(
             InputSide::robot(&robot, &robot_file),
         ])?;
     }
-    let control = ControlConfig::from_toml_file(&default_file(&args.control, "configs/control.toml")?)?;
-    let distribution = TrialDistribution {
-        max_tilt_rad: args.max_tilt_deg.to_radians(),
-        ..TrialDistribution::paper_hexarotor()
-    };
+    let fully_actuated = robot.is_fully_actuated();
+    let control_file = default_file(&args.control, control_default(fully_actuated))?;
+    let base =
+        if fully_actuated { TrialDistribution::paper_hexarotor() } else { TrialDistribution::quadrotor() };
+    let default_tilt_deg = if fully_actuated { 60.0 } else { base.max_tilt_rad.to_degrees() };
+    let max_tilt_deg = args.max_tilt_deg.unwrap_or(default_tilt_deg);
+    let distribution = TrialDistribution { max_tilt_rad: max_tilt_deg.to_radians(), ..base };
     let settings = RegulationSettings {
         duration_s: args.duration_s,
         position_tolerance_m: args.position_tolerance_m,
@@ -168,18 +197,35 @@ pub fn learned_control_until(
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let results = hamnav_control::run_trials_reporting(
-        robot.rigid_body(),
-        &model,
-        &control,
-        &distribution,
-        args.seed,
-        args.trials,
-        &settings,
-        args.threads,
-        stop,
-        &|| bar.inc(1),
-    );
+    let results = if fully_actuated {
+        let control = ControlConfig::from_toml_file(&control_file)?;
+        hamnav_control::run_trials_reporting(
+            robot.rigid_body(),
+            &model,
+            &control,
+            &distribution,
+            args.seed,
+            args.trials,
+            &settings,
+            args.threads,
+            stop,
+            &|| bar.inc(1),
+        )
+    } else {
+        let control = UnderactuatedConfig::from_toml_file(&control_file)?;
+        let make = || UnderactuatedController::new(&model, control.clone());
+        hamnav_control::run_law_trials(
+            robot.rigid_body(),
+            &make,
+            &distribution,
+            args.seed,
+            args.trials,
+            &settings,
+            args.threads,
+            stop,
+            &|| bar.inc(1),
+        )
+    };
     bar.finish_and_clear();
     let Some(results) = results? else {
         return Ok(None);
@@ -193,8 +239,10 @@ pub fn learned_control_until(
     let max_of = |f: &dyn Fn(&hamnav_control::RegulationOutcome) -> f64| {
         results.iter().map(|(_, o)| f(o)).fold(0.0f64, f64::max)
     };
+    let out_of_domain_trials = results.iter().filter(|(_, o)| o.out_of_domain_steps > 0).count() as u64;
     Ok(Some(LearnedControlReport {
         checkpoint: args.checkpoint.display().to_string(),
+        controller: if fully_actuated { "ida-pbc" } else { "underactuated-energy" }.into(),
         trials: args.trials,
         converged,
         max_final_position_error_m: max_of(&|o| o.final_position_error_m),
@@ -204,8 +252,9 @@ pub fn learned_control_until(
         max_relative_hd_increase: max_of(&|o| {
             o.max_desired_hamiltonian_increase_j / o.initial_desired_hamiltonian_j.max(f64::MIN_POSITIVE)
         }),
+        out_of_domain_trials,
         control_failures,
-        max_tilt_deg: args.max_tilt_deg,
+        max_tilt_deg,
         duration_s: args.duration_s,
         position_tolerance_m: args.position_tolerance_m,
         wall_s: start.elapsed().as_secs_f64(),
@@ -224,9 +273,11 @@ fn write_learned_control_provenance(args: &LearnedControlArgs) -> Result<()> {
     for input in crate::provenance::checkpoint_files(&args.checkpoint)? {
         record = record.input(input);
     }
+    let robot_file = default_file(&args.robot, "configs/hexarotor.urdf")?;
+    let fully_actuated = Hexarotor::from_urdf_file(&robot_file)?.is_fully_actuated();
     let record = record
-        .input_file("robot", &default_file(&args.robot, "configs/hexarotor.urdf")?)?
-        .input_file("control", &default_file(&args.control, "configs/control.toml")?)?;
+        .input_file("robot", &robot_file)?
+        .input_file("control", &default_file(&args.control, control_default(fully_actuated))?)?;
     record.write_as(&dir.join(format!("{stem}.provenance.json")))?;
     Ok(())
 }
@@ -250,9 +301,11 @@ pub fn run(args: Args) -> Result<()> {
                 .with_context(|| format!("cannot write {}", args.out.display()))?;
             write_learned_control_provenance(&args)?;
             println!(
-                "learned-control: {}/{} trials converged within {:.1} mm and {:.2} deg in {:.0} s \
+                "learned-control ({}): {}/{} trials converged within {:.1} mm and {:.2} deg in {:.0} s \
                  (worst final error {:.3} mm, {:.4} deg; median {:.3} mm; {} controller failures; \
-                 max H_d rise per step {:.1e} of H_d(0)); {:.1} s wall; report in {}",
+                 max Lyapunov rise per step {:.1e} of its start; {} trials left the certified domain); \
+                 {:.1} s wall; report in {}",
+                report.controller,
                 report.converged,
                 report.trials,
                 args.position_tolerance_m * 1e3,
@@ -263,6 +316,7 @@ pub fn run(args: Args) -> Result<()> {
                 report.median_final_position_error_m * 1e3,
                 report.control_failures,
                 report.max_relative_hd_increase,
+                report.out_of_domain_trials,
                 report.wall_s,
                 args.out.display()
             );
