@@ -59,6 +59,7 @@ use crate::energy::{
 };
 use crate::error::ControlError;
 use crate::gains::{ControlConfig, Gains};
+use crate::robust::MarginRule;
 use crate::svd::SmallSvd;
 
 /// Everything one evaluation of the controller produces, so that the navigation loop never
@@ -92,10 +93,16 @@ pub struct ControllerOutput {
     pub desired_hamiltonian_rate_w: f64,
     /// The truncated obstacle distance `dbar(p*, O)` the margin was computed with (m).
     pub obstacle_distance_m: f64,
-    /// The dynamic safety margin `Delta E = dbar^2 - 2 H_d / k_p` of eq. (pbf), in m^2.
+    /// The dynamic safety margin `Delta E = dbar^2 - 2 H_d / k_p` of eq. (pbf), in m^2, or
+    /// under [`MarginRule::Robust`] the conservative `dbar^2 - rho^2` of
+    /// [`crate::RobustMargin`].
     pub safety_margin_m2: f64,
     /// `sqrt(2 H_d / k_p)`: the closed loop keeps `|p(t) - p*|` below this for all future time.
     pub energy_radius_m: f64,
+    /// The radius the margin certifies (m), `Delta E = dbar^2 - certified_radius_m^2`: the
+    /// energy radius under [`MarginRule::Nominal`], the robust radius under
+    /// [`MarginRule::Robust`].
+    pub certified_radius_m: f64,
     /// The condition number `sigma_max / sigma_min` of `B(q)`.
     pub input_condition_number: f64,
 }
@@ -118,6 +125,7 @@ pub struct Controller<M> {
     model: M,
     config: ControlConfig,
     terms: ModelTerms,
+    margin: MarginRule,
 }
 
 impl<M: HamiltonianModel> Controller<M> {
@@ -128,7 +136,19 @@ impl<M: HamiltonianModel> Controller<M> {
             return Err(ControlError::UnsupportedInputDim { input_dim });
         }
         let terms = model.new_terms();
-        Ok(Self { model, config, terms })
+        Ok(Self { model, config, terms, margin: MarginRule::Nominal })
+    }
+
+    /// The controller with the safety margin evaluated by `rule` (the default is
+    /// [`MarginRule::Nominal`], eq. pbf).
+    pub fn with_margin(mut self, rule: MarginRule) -> Self {
+        self.margin = rule;
+        self
+    }
+
+    /// How the safety margin is evaluated.
+    pub fn margin_rule(&self) -> &MarginRule {
+        &self.margin
     }
 
     /// The model the controller shapes.
@@ -269,6 +289,15 @@ impl<M: HamiltonianModel> Controller<M> {
             return Err(ControlError::NonFinite { what: "desired Hamiltonian" });
         }
         let k_p = gains.k_p();
+        let position_error_m = pos - reference.position_m();
+        let (safety_margin, certified_radius_m) = match &self.margin {
+            MarginRule::Robust(robust) if robust.force_bound_n() > 0.0 => {
+                let h_r = robust.attitude_energy_j(energy.rotation_j, &w);
+                let radius_m2 = robust.certify(&position_error_m, &(r * v), h_r).radius_m2;
+                (obstacle_distance_m * obstacle_distance_m - radius_m2, radius_m2.sqrt())
+            }
+            _ => (safety_margin_m2(obstacle_distance_m, h_d, k_p), energy_radius_m(h_d, k_p)),
+        };
         Ok(ControllerOutput {
             input,
             input_dim: terms.input_dim(),
@@ -277,14 +306,15 @@ impl<M: HamiltonianModel> Controller<M> {
             momentum: *p,
             velocity: *zeta,
             coordinate_error: e,
-            position_error_m: pos - reference.position_m(),
+            position_error_m,
             attitude_error_rad: attitude_error_rad(&r, reference),
             energy,
             desired_hamiltonian_j: h_d,
             desired_hamiltonian_rate_w: -dissipation,
             obstacle_distance_m,
-            safety_margin_m2: safety_margin_m2(obstacle_distance_m, h_d, k_p),
+            safety_margin_m2: safety_margin,
             energy_radius_m: energy_radius_m(h_d, k_p),
+            certified_radius_m,
             input_condition_number,
         })
     }

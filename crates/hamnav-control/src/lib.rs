@@ -6,6 +6,7 @@ mod energy;
 mod error;
 mod gains;
 mod regulation;
+mod robust;
 mod svd;
 
 pub use controller::{Controller, ControllerOutput};
@@ -19,3 +20,4 @@ pub use regulation::{
     ControlHold, RegulationOutcome, RegulationSettings, RegulationStatus, Trial, TrialDistribution, regulate,
     run_trials, run_trials_reporting, run_trials_until,
 };
+pub use robust::{MarginRule, RobustCertificate, RobustMargin};

@@ -38,8 +38,8 @@ use hamnav_hamiltonian::{CHECKPOINT_JSON, NeuralHamiltonian};
 
 pub use actuation::{ActuationConfig, ActuationSummary};
 pub use config::{
-    DistanceSource, GoalConfig, LoggingConfig, MapSection, RatesConfig, RunConfig, SafetyConfig,
-    ScenarioConfig, StartConfig,
+    DistanceSource, GoalConfig, LoggingConfig, MapSection, MarginChoice, RatesConfig, RunConfig,
+    SafetyConfig, ScenarioConfig, StartConfig,
 };
 pub use disturbance::{DisturbanceConfig, DisturbanceSummary, PayloadConfig, StateNoiseConfig, WindConfig};
 pub use method::{CarrotConfig, CbfConfig, MethodChoice};

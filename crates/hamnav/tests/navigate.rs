@@ -463,6 +463,13 @@ fn bad_config_values_name_the_file_field_and_value() {
             "-1",
         ),
         ("[run]", "[disturbance.payload]\nmass_kg = inf\n[run]", "disturbance.payload.mass_kg", "inf"),
+        (
+            "[safety]",
+            "[safety]\nmargin = { robust = { force_bound_n = -0.01 } }",
+            "safety.margin.robust.force_bound_n",
+            "-0.01",
+        ),
+        ("[run]", "[disturbance.wind]\nmax_force_n = -1.0\n[run]", "disturbance.wind.max_force_n", "-1"),
     ] {
         let text = base.replacen(from, to, 1);
         assert_ne!(text, base, "{from}");
@@ -853,5 +860,37 @@ fn rotor_limits_keep_the_small_forest_safe_and_record_saturation() {
     check(&t);
     let a = &t.summary.actuation;
     assert!(a.saturated_steps > 0 && a.max_force_deficit_n + a.max_torque_deficit_n_m > 0.0, "{a:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The robust margin (`[safety] margin = { robust = ... }`) under wind up to its design bound,
+/// 0.01 N: a constant push across the flight plus gusts, the force clipped to the bound. The
+/// truth is checked at every physics step and the robust `Delta E` at every control step; the
+/// governor is slower than with the nominal margin. (Designed for 0.02 N it holds for good
+/// near the first tree: the sensed `dbar - r` there is below its 0.19 m rest radius.)
+#[test]
+fn the_robust_margin_keeps_the_small_forest_safe_under_wind_up_to_its_bound() {
+    let dir = temp_dir("robust-margin");
+    let robust = "[disturbance]\nseed = 5\n[disturbance.wind]\nforce_n = [0.0, -0.0075, 0.0]\ngust_std_n = 0.005\n\
+                  gust_time_constant_s = 0.5\nmax_force_n = 0.01\n";
+    let with_margin = |margin: &str| {
+        let text = format!("{}{SMALL_FOREST}{robust}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], ""));
+        text.replace(
+            "distance = \"scan_and_map\"",
+            &format!("distance = \"scan_and_map\"\nmargin = {margin}"),
+        )
+    };
+    let res = run(&scenario(&dir, &with_margin("{ robust = { force_bound_n = 0.01 } }")));
+    assert_eq!(res.summary.status, NavigationStatus::Reached, "{}", res.summary.message);
+    assert_safe(&res);
+    assert!((res.summary.disturbance.max_wind_force_n - 0.01).abs() < 1e-12, "{:?}", res.summary.disturbance);
+    // The same flight with the nominal margin gets there sooner.
+    let nominal = run(&scenario(&dir, &with_margin("\"nominal\"")));
+    assert_eq!(nominal.summary.status, NavigationStatus::Reached, "{}", nominal.summary.message);
+    let (t_r, t_n) = (res.summary.time_to_goal_s.unwrap(), nominal.summary.time_to_goal_s.unwrap());
+    assert!(t_r > t_n, "robust {t_r} s, nominal {t_n} s");
+    // A zero bound is the nominal margin, bit for bit.
+    let zero = run(&scenario(&dir, &with_margin("{ robust = { force_bound_n = 0.0 } }")));
+    assert_eq!(zero.samples, nominal.samples);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -107,6 +107,35 @@ pub struct SafetyConfig {
     /// Shorter governor steps tried (each half the last) before holding, when a move fails the
     /// guard.
     pub step_halvings: u32,
+    /// How the margin is evaluated: `"nominal"` (the paper's eq. pbf, the default) or
+    /// `{ robust = { force_bound_n = ... } }`, the conservative margin that still certifies
+    /// `d(p, O) > r` under any force of at most that norm on the centre of mass
+    /// (`hamnav_control::RobustMargin`, docs/robustness.md).
+    pub margin: MarginChoice,
+}
+
+/// `[safety] margin`: which dynamic safety margin the loop evaluates.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum MarginChoice {
+    /// The paper's `Delta E = dbar^2 - 2 H_d / k_p`: no disturbance assumed.
+    #[default]
+    Nominal,
+    /// The conservative margin for a disturbance force bounded in norm.
+    Robust {
+        /// The bound on the norm of the force (world or body frame: the same norm), N.
+        force_bound_n: f64,
+    },
+}
+
+impl MarginChoice {
+    /// The design bound, N (0 for the nominal margin).
+    pub fn force_bound_n(&self) -> f64 {
+        match self {
+            Self::Nominal => 0.0,
+            Self::Robust { force_bound_n } => *force_bound_n,
+        }
+    }
 }
 
 impl Default for SafetyConfig {
@@ -118,6 +147,7 @@ impl Default for SafetyConfig {
             range_noise_margin_m: None,
             accept_margin_m2: 1e-6,
             step_halvings: 3,
+            margin: MarginChoice::Nominal,
         }
     }
 }
@@ -391,6 +421,11 @@ impl ScenarioConfig {
         let g = self.safety.accept_margin_m2;
         if !(g.is_finite() && g >= 0.0) {
             bail!("`safety.accept_margin_m2` = {g}: must be finite and >= 0");
+        }
+        if let MarginChoice::Robust { force_bound_n } = self.safety.margin
+            && !(force_bound_n.is_finite() && force_bound_n >= 0.0)
+        {
+            bail!("`safety.margin.robust.force_bound_n` = {force_bound_n}: must be finite and >= 0");
         }
         if self.safety.step_halvings > 30 {
             bail!("`safety.step_halvings` = {}: must be at most 30", self.safety.step_halvings);

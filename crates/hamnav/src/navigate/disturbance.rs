@@ -8,6 +8,8 @@
 //!   standard deviation `gust_std_n`, stepped exactly at the physics rate:
 //!   `g_{k+1} = a g_k + sqrt(1 - a^2) sigma n_k`, `a = exp(-dt / tau)`, `n_k ~ N(0, 1)`;
 //!   the plant gets `u + [R^T f_w, 0]` (eq. Ham_sys_pf_nlin with the body-frame wrench);
+//!   with `max_force_n` the force is scaled down to at most that norm (a bounded disturbance,
+//!   what the robust margin of `[safety] margin` is designed for);
 //! - **state-estimate noise** (`[disturbance.state_noise]`): the controller and the safety
 //!   method see `p + n_p`, `R exp(n_R^)`, `v + n_v`, `w + n_w` (white Gaussian, drawn each
 //!   control step); the plant, the LiDAR, the safety check and the logged trajectory keep the
@@ -50,11 +52,15 @@ pub struct WindConfig {
     pub gust_std_n: f64,
     /// The gusts' time constant `L / V` (turbulence length over airspeed), s.
     pub gust_time_constant_s: f64,
+    /// When set, the force (constant part plus gusts) is scaled down to at most this norm, N:
+    /// a wind that respects the design bound of `[safety] margin = { robust = ... }`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_force_n: Option<f64>,
 }
 
 impl Default for WindConfig {
     fn default() -> Self {
-        Self { force_n: [0.0; 3], gust_std_n: 0.0, gust_time_constant_s: 1.0 }
+        Self { force_n: [0.0; 3], gust_std_n: 0.0, gust_time_constant_s: 1.0, max_force_n: None }
     }
 }
 
@@ -109,6 +115,9 @@ impl DisturbanceConfig {
             if !(tau.is_finite() && tau > 0.0) {
                 bail!("`disturbance.wind.gust_time_constant_s` = {tau}: must be finite and > 0");
             }
+            if let Some(m) = w.max_force_n {
+                non_negative("disturbance.wind.max_force_n", m)?;
+            }
         }
         if let Some(n) = &self.state_noise {
             non_negative("disturbance.state_noise.position_std_m", n.position_std_m)?;
@@ -150,6 +159,7 @@ pub(crate) struct Wind {
     gust_n: Vector3<f64>,
     std_n: f64,
     a: f64,
+    max_n: Option<f64>,
     rng: ChaCha8Rng,
 }
 
@@ -165,13 +175,18 @@ impl Wind {
             gust_n,
             std_n: config.gust_std_n,
             a: (-dt_s / config.gust_time_constant_s).exp(),
+            max_n: config.max_force_n,
             rng,
         }
     }
 
     /// The world-frame force now, N.
     pub(crate) fn force_n(&self) -> Vector3<f64> {
-        self.force_n + self.gust_n
+        let f = self.force_n + self.gust_n;
+        match self.max_n {
+            Some(max) if f.norm() > max => f * (max / f.norm()),
+            _ => f,
+        }
     }
 
     /// Advances the gusts by one step.

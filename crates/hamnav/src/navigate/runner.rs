@@ -6,14 +6,14 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use hamnav_control::{ControlConfig, Controller};
+use hamnav_control::{ControlConfig, Controller, MarginRule, RobustMargin};
 use hamnav_governor::{Aabb, Governor, OccupancyMap, Planner};
 use hamnav_hamiltonian::{HamiltonianModel, Integrator, VelocityState};
 use hamnav_sim::{Hexarotor, Lidar, Scan, Simulator, SimulatorConfig, World};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::actuation::{Actuation, ActuationSummary};
-use super::config::ScenarioConfig;
+use super::config::{MarginChoice, ScenarioConfig};
 use super::disturbance::{DisturbanceSummary, Disturbances};
 use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
 use super::navigator::{Navigator, Parts};
@@ -246,7 +246,17 @@ pub fn run_scenario<M: HamiltonianModel>(
     let map =
         OccupancyMap::new(config.map_config(r, Some(bounds))).with_context(|| format!("{src}: [map]"))?;
     let planner = Planner::new(config.planner).with_context(|| format!("{src}: [planner]"))?;
-    let mut controller = Controller::new(model, control)?;
+    let margin = match config.safety.margin {
+        MarginChoice::Nominal => MarginRule::Nominal,
+        MarginChoice::Robust { force_bound_n } => {
+            let body = robot.rigid_body();
+            MarginRule::Robust(
+                RobustMargin::new(force_bound_n, body.mass_kg(), body.inertia_kg_m2(), &control.gains)
+                    .with_context(|| format!("{src}: [safety] margin"))?,
+            )
+        }
+    };
+    let mut controller = Controller::new(model, control)?.with_margin(margin);
     let k_p = controller.gains().k_p();
     let method: Box<dyn SafetyMethod<M>> = match options.method {
         MethodChoice::Governor => {
