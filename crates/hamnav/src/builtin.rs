@@ -25,6 +25,7 @@ pub const FILES: &[(&str, &[u8])] = &[
     ("navigate-cluttered.toml", include_bytes!("../../../configs/navigate-cluttered.toml")),
     ("navigate-forest.toml", include_bytes!("../../../configs/navigate-forest.toml")),
     ("quadrotor.urdf", include_bytes!("../../../configs/quadrotor.urdf")),
+    ("sweep.toml", include_bytes!("../../../configs/sweep.toml")),
     ("train-paper.toml", include_bytes!("../../../configs/train-paper.toml")),
     ("train-quadrotor.toml", include_bytes!("../../../configs/train-quadrotor.toml")),
     ("train.toml", include_bytes!("../../../configs/train.toml")),

@@ -32,6 +32,9 @@ pub struct Args {
     /// The evaluation folder (`cargo xtask eval --out`).
     #[arg(long, value_name = "DIR", default_value = "runs/eval")]
     pub eval: PathBuf,
+    /// The robustness sweeps (`cargo xtask eval --sweep KIND` writes `<DIR>/<KIND>/sweep.csv`).
+    #[arg(long, value_name = "DIR", default_value = "runs/sweep")]
+    pub sweeps: PathBuf,
     /// The default training run.
     #[arg(long, value_name = "DIR", default_value = "runs/train")]
     pub train: PathBuf,
@@ -108,6 +111,7 @@ pub fn build(args: &Args) -> Result<String> {
         machine()
     );
     eval_section(&mut s, args, &plots)?;
+    sweep_section(&mut s, args, &plots)?;
     training_section(&mut s, args, &plots)?;
     external_section(&mut s);
     Ok(s)
@@ -275,6 +279,49 @@ fn eval_section(s: &mut String, args: &Args, plots: &Path) -> Result<()> {
         link(&args.out, &time_plot),
         link(&args.out, &clear_plot)
     );
+    Ok(())
+}
+
+/// The robustness sweeps found under `args.sweeps`: each one's table and plot.
+fn sweep_section(s: &mut String, args: &Args, plots: &Path) -> Result<()> {
+    let _ = writeln!(
+        s,
+        "## Robustness sweeps
+"
+    );
+    let found: Vec<_> = crate::eval::SWEEP_KINDS
+        .iter()
+        .map(|k| (*k, args.sweeps.join(k.name()).join("sweep.csv")))
+        .filter(|(_, p)| p.is_file())
+        .collect();
+    if found.is_empty() {
+        let _ = writeln!(
+            s,
+            "Not run yet: `cargo xtask eval --sweep wind|state-noise|lidar-noise|mass|data` writes {}/KIND/sweep.csv.\n",
+            args.sweeps.display()
+        );
+        return Ok(());
+    }
+    let _ = writeln!(
+        s,
+        "Made by `cargo xtask eval --sweep KIND` (`configs/sweep.toml`): every row flies the same seeded worlds of \
+         the evaluation's families at every size of one disturbance; governor-robust is the conservative margin of \
+         `[safety] margin = {{ robust = ... }}` (docs/robustness.md); every row uses the true model except in the \
+         data sweep. Rates with 95% Wilson intervals; median time to goal over the flights that reached it; least \
+         clearance over every flight of the cell.\n"
+    );
+    for (kind, csv) in found {
+        let records = crate::eval::read_sweep(&csv)?;
+        let copy = csv.with_file_name("sweep.config.toml");
+        let text =
+            std::fs::read_to_string(&copy).with_context(|| format!("cannot read {}", copy.display()))?;
+        let bound = crate::eval::SweepConfig::from_toml_str(&text, &copy)?.robust_force_bound_n;
+        let _ = writeln!(s, "### {} (`{}`)\n", kind.name(), link(&args.out, &csv));
+        let _ = writeln!(s, "{}", crate::eval::sweep_markdown(kind, &records, bound)?);
+        let plot =
+            save_png(crate::eval::sweep_figure(kind, &records)?, plots, &format!("sweep-{}", kind.name()))?;
+        let _ = writeln!(s, "![{} sweep]({})\n", kind.name(), link(&args.out, &plot));
+    }
     Ok(())
 }
 

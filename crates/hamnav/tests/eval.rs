@@ -218,3 +218,50 @@ fn wilson_intervals_match_known_values() {
     assert!(close(wilson_95(5, 10), (0.2366, 0.7634)), "{:?}", wilson_95(5, 10));
     assert!(close(wilson_95(81, 263), (0.2553, 0.3662)), "{:?}", wilson_95(81, 263));
 }
+
+/// `hamnav eval --sweep wind` on one small forest at two wind sizes: every row at every size,
+/// the table and the plot written, and the robust margin, at its design bound, safe with
+/// `Delta E >= 0` at every control step.
+#[test]
+fn a_tiny_wind_sweep_flies_every_row_at_every_size() {
+    use hamnav::eval::{SWEEP_ROWS, SweepConfig, SweepKind, read_sweep, run_sweep};
+    let dir = temp_dir("sweep");
+    base_scenario(&dir);
+    std::fs::write(
+        dir.join("eval.toml"),
+        "seed = 7\nworlds = 1\nmethods = [\"governor-true\"]\n[[family]]\nname = \"forest\"\nkind = \"forest\"\n\
+         scenario = \"base.toml\"\nsize_m = [12.0, 6.0]\ndensity_per_m2 = 0.08\nmin_gap_m = 1.5\ntimeout_s = 60.0\n",
+    )
+    .unwrap();
+    let file = dir.join("sweep.toml");
+    let text = "eval = \"eval.toml\"\nworlds = 1\nrobust_force_bound_n = 0.01\nwind_n = [0.0, 0.01]\n\
+                state_noise_m = [0.0]\nlidar_noise_m = [0.0]\npayload_kg = [0.0]\ndata_fractions = [1.0]\n";
+    std::fs::write(&file, text).unwrap();
+    let sweep = SweepConfig::from_toml_str(text, &file).unwrap();
+    let out = dir.join("out");
+    let msg = run_sweep(&sweep, SweepKind::Wind, &out, Some(2), true).unwrap();
+    assert!(msg.contains("8 flights"), "{msg}");
+    let rows = read_sweep(&out.join("sweep.csv")).unwrap();
+    assert_eq!(rows.len(), 8);
+    for size in [0.0, 0.01] {
+        for row in SWEEP_ROWS {
+            assert_eq!(rows.iter().filter(|r| r.size == size && r.method == row.name).count(), 1);
+        }
+    }
+    for r in rows.iter().filter(|r| r.method == "governor-robust") {
+        assert_ne!(r.status, "collision", "{r:?}");
+        assert!(r.min_delta_e >= 0.0 && r.min_clearance_m > 0.0, "{r:?}");
+    }
+    let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
+    assert!(md.contains("| wind norm (N) | method |") && md.contains("governor-robust"), "{md}");
+    assert!(
+        md.contains("Collisions up to its design bound (0.01 N): governor-robust 0 of 2 flights"),
+        "{md}"
+    );
+    assert!(out.join("sweep.png").is_file() && out.join("sweep.svg").is_file());
+    // Bad sizes name the field and the value.
+    let bad = SweepConfig::from_toml_str(&text.replace("wind_n = [0.0, 0.01]", "wind_n = [-1.0]"), &file);
+    let msg = format!("{:#}", bad.unwrap_err());
+    assert!(msg.contains("sweep.toml") && msg.contains("wind_n") && msg.contains("-1"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -79,6 +79,7 @@ fn the_report_shows_what_the_commands_wrote() {
 
     let args = Args {
         eval: eval.clone(),
+        sweeps: dir.join("no-sweeps"),
         train: dir.join("train"),
         train_paper: dir.join("no-such-run"),
         data: dir.join("sim-train.mcap"),
@@ -154,6 +155,7 @@ fn a_report_with_no_outputs_says_what_to_run() {
     flights(1, 2, 6, 4).write(dir.join("held-out/sim-test.mcap"), &meta).unwrap();
     let args = Args {
         eval: dir.join("eval"),
+        sweeps: dir.join("no-sweeps"),
         train: dir.join("train"),
         train_paper: dir.join("paper"),
         data: dir.join("sim-train.mcap"),

@@ -13,6 +13,7 @@
 //! into what one unsharded run writes.
 
 mod config;
+mod sweep;
 mod table;
 
 use std::collections::BTreeMap;
@@ -26,6 +27,10 @@ use hamnav_hamiltonian::NeuralHamiltonian;
 use rayon::prelude::*;
 
 pub use config::{EvalConfig, Family, FamilyKind, MethodRow, check_world, world_scenario};
+pub use sweep::{
+    SWEEP_KINDS, SWEEP_ROWS, SweepConfig, SweepKind, SweepRecord, SweepRow, read_sweep, run_sweep,
+    sweep_figure, sweep_markdown,
+};
 pub use table::{Row, csv_text, quantile, read_rows, summary_markdown, wilson_95};
 
 use crate::navigate::{
@@ -78,6 +83,13 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Run a robustness sweep instead of the evaluation: every method row at every size of one
+    /// disturbance (`configs/sweep.toml`), into `--out` [runs/sweep/KIND].
+    #[arg(long, value_enum, value_name = "KIND")]
+    pub sweep: Option<SweepKind>,
+    /// The sweep config [configs/sweep.toml].
+    #[arg(long, value_name = "FILE", requires = "sweep")]
+    pub sweep_config: Option<PathBuf>,
     /// Print the scenario TOML of one world (`FAMILY/INDEX`, e.g. `forest-dense/7`) instead of
     /// flying: `hamnav navigate --config FILE --method M` then replays that flight with its
     /// outputs (log, plots).
@@ -295,6 +307,16 @@ pub fn scenario_text(config: &EvalConfig, which: &str) -> Result<String> {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
+    if let Some(kind) = args.sweep {
+        let mut sweep = sweep::read_config(&args.sweep_config, &args.overrides)?;
+        if let Some(n) = args.worlds {
+            sweep.worlds = n;
+        }
+        sweep.validate().with_context(|| format!("{}: with the command line", sweep.source.display()))?;
+        let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/sweep").join(kind.name()));
+        println!("{}", run_sweep(&sweep, kind, &out, args.threads, args.quiet)?);
+        return Ok(());
+    }
     let config_path = find_config(&args.config)?;
     let mut config = EvalConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
     if let Some(n) = args.worlds {
