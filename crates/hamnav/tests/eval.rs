@@ -253,7 +253,11 @@ fn a_tiny_wind_sweep_flies_every_row_at_every_size() {
         assert!(r.min_delta_e >= 0.0 && r.min_clearance_m > 0.0, "{r:?}");
     }
     let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
-    assert!(md.contains("| wind norm (N) | method |") && md.contains("governor-robust"), "{md}");
+    assert!(
+        md.contains("| wind norm (N) | method | success | collision | timeout | other |")
+            && md.contains("governor-robust"),
+        "{md}"
+    );
     assert!(
         md.contains("Collisions up to its design bound (0.01 N): governor-robust 0 of 2 flights"),
         "{md}"

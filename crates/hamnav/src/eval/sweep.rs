@@ -510,6 +510,8 @@ struct Cell {
     reached: usize,
     collisions: usize,
     timeouts: usize,
+    /// The other statuses (e.g. `controller_error`) and their counts.
+    others: std::collections::BTreeMap<String, usize>,
     median_time_s: Option<f64>,
     min_clearance_m: f64,
 }
@@ -529,6 +531,13 @@ fn cell(records: &[SweepRecord], size: f64, method: &str) -> Result<Cell> {
         reached: sel.iter().filter(|r| r.status == "reached").count(),
         collisions: sel.iter().filter(|r| r.status == "collision").count(),
         timeouts: sel.iter().filter(|r| r.status == "timeout").count(),
+        others: sel
+            .iter()
+            .filter(|r| !["reached", "collision", "timeout"].contains(&r.status.as_str()))
+            .fold(std::collections::BTreeMap::new(), |mut m, r| {
+                *m.entry(r.status.clone()).or_insert(0) += 1;
+                m
+            }),
         median_time_s: if times.is_empty() { None } else { Some(quantile(&times, 0.5)?) },
         min_clearance_m: sel.iter().map(|r| r.min_clearance_m).fold(f64::INFINITY, f64::min),
     })
@@ -547,7 +556,7 @@ pub fn sweep_markdown(kind: SweepKind, records: &[SweepRecord], design_bound_n: 
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| {} | method | success | collision | timeout | median time to goal | least clearance |\n|---|---|---|---|---|---|---|",
+        "| {} | method | success | collision | timeout | other | median time to goal | least clearance |\n|---|---|---|---|---|---|---|---|",
         kind.size_label()
     );
     for size in sizes_of(records) {
@@ -556,9 +565,14 @@ pub fn sweep_markdown(kind: SweepKind, records: &[SweepRecord], design_bound_n: 
             if c.n == 0 {
                 continue;
             }
+            let others = if c.others.is_empty() {
+                "-".to_string()
+            } else {
+                c.others.iter().map(|(k, v)| format!("{v} {k}")).collect::<Vec<_>>().join(", ")
+            };
             let _ = writeln!(
                 s,
-                "| {size} | {} | {} | {} | {} | {} | {:.3} m |",
+                "| {size} | {} | {} | {} | {} | {others} | {} | {:.3} m |",
                 row.name,
                 rate(c.reached, c.n),
                 rate(c.collisions, c.n),
