@@ -6,6 +6,7 @@ mod energy;
 mod error;
 mod gains;
 mod regulation;
+mod robust;
 mod svd;
 mod underactuated;
 
@@ -24,3 +25,4 @@ pub use underactuated::{
     CertificateBounds, InputMatrixLimit, LyapunovConstants, LyapunovTerms, UnderactuatedConfig,
     UnderactuatedController, UnderactuatedGains, UnderactuatedOutput,
 };
+pub use robust::{MarginRule, RobustCertificate, RobustMargin};
