@@ -21,8 +21,8 @@ pub use regulation::{
     ControlHold, RegulationLaw, RegulationOutcome, RegulationSample, RegulationSettings, RegulationStatus,
     Trial, TrialDistribution, regulate, run_law_trials, run_trials, run_trials_reporting, run_trials_until,
 };
+pub use robust::{MarginRule, RobustCertificate, RobustMargin};
 pub use underactuated::{
     CertificateBounds, InputMatrixLimit, LyapunovConstants, LyapunovTerms, UnderactuatedConfig,
     UnderactuatedController, UnderactuatedGains, UnderactuatedOutput,
 };
-pub use robust::{MarginRule, RobustCertificate, RobustMargin};
