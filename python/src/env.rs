@@ -190,6 +190,14 @@ impl EnvCore {
             None => (AnyModel::Rigid(robot.rigid_body().clone()), String::new()),
             Some(m) => crate::nav::controller_model(m, &config)?,
         };
+        // The environment drives the robot by its wrench or its reference through IDA-PBC: a
+        // fully actuated robot.
+        let hamnav::navigate::LawConfig::FullyActuated(control) = control else {
+            return Err(PyValueError::new_err(format!(
+                "the environment needs a fully actuated robot (IDA-PBC); {} is under-actuated",
+                config.resolve(&config.robot).display()
+            )));
+        };
         let controller = Controller::new(controller_model, control).map_err(err)?;
         let (bounds, _) = map_bounds(&config, &world);
         let r0 = yaw(config.start.yaw_rad);

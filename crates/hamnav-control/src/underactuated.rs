@@ -229,9 +229,62 @@ pub struct LyapunovConstants {
     /// The level `V_max = lambda_z min(e_max^2, v_max^2 s^2)` below which (with
     /// `E_R < k_r psi_1`) the certificate holds for all future time (J).
     pub certified_level_j: f64,
+    /// The cascade certificate's attitude cross weight `c_a` (1/s), chosen to maximise
+    /// [`Self::attitude_decay_per_s`].
+    pub cascade_c2: f64,
+    /// `beta`: `V_a = k_r Psi + |e_W|^2 / 2 + c_a e_R . e_W` obeys `V_a' <= -beta V_a` while
+    /// `Psi <= psi_1` (1/s).
+    pub attitude_decay_per_s: f64,
+    /// `a = sqrt(2 k_p + 2 k_v^2 / m)`: `k_p |e_p| + k_v |e_v| <= a sqrt(E_p)` (sqrt(N/m)).
+    pub force_gain: f64,
 }
 
 impl LyapunovConstants {
+    /// The cascade certificate (`docs/quadrotor.md`, *A sharper margin*): the bound on
+    /// `sup_{t >= 0} |p(t) - p*|` for a reference held from now on, given the position
+    /// energy `E_p = k_p |e_p|^2 / 2 + m |e_v|^2 / 2` and the attitude terms `Psi`, `e_R`,
+    /// `e_W` now (`E_R = k_r Psi + |e_W|^2 / 2`). `None` when the state is outside its
+    /// premises: `E_R >= k_r psi_1`, or a bound that lets the desired thrust reach the
+    /// horizontal (`a S >= B`).
+    ///
+    /// `|e_R(t)| <= min(A, C e^{-beta t / 2})` with `A = sqrt(psi_0 (2 - psi_0))`,
+    /// `psi_0 = E_R / k_r`, and `C = sqrt(2 V_a / (k_r - c_a^2))`, so
+    /// `I = int_0^inf |e_R| dt <= 2 C / beta` (`C <= A`) or `(2 A / beta) (1 + ln(C / A))`;
+    /// then `sqrt(E_p(t)) <= S = (sqrt(E_p) + B / a) exp(a I / sqrt(2 m)) - B / a` and
+    /// `|e_p(t)| <= sqrt(2 / k_p) S`.
+    pub fn cascade_radius_m(
+        &self,
+        gains: &UnderactuatedGains,
+        max_attitude_psi: f64,
+        position_energy_j: f64,
+        psi: f64,
+        attitude_error: &Vector3<f64>,
+        angular_velocity_error: &Vector3<f64>,
+    ) -> Option<f64> {
+        let (k_r, k_p) = (gains.k_r, gains.k_p);
+        let attitude_energy = k_r * psi + 0.5 * angular_velocity_error.norm_squared();
+        if !(attitude_energy < k_r * max_attitude_psi && position_energy_j >= 0.0) {
+            return None;
+        }
+        let c_a = self.cascade_c2;
+        let beta = self.attitude_decay_per_s;
+        let v_a = (attitude_energy + c_a * attitude_error.dot(angular_velocity_error)).max(0.0);
+        let psi_0 = (attitude_energy / k_r).max(0.0);
+        let a_bound = (psi_0 * (2.0 - psi_0)).sqrt();
+        let c_bound = (2.0 * v_a / (k_r - c_a * c_a)).sqrt();
+        let integral = if c_bound <= a_bound {
+            2.0 * c_bound / beta
+        } else {
+            2.0 * a_bound / beta * (1.0 + (c_bound / a_bound).ln())
+        };
+        let a = self.force_gain;
+        let b_over_a = self.weight_n / a;
+        let kappa = a / (2.0 * self.mass_kg).sqrt();
+        let s = (position_energy_j.sqrt() + b_over_a) * (kappa * integral).exp() - b_over_a;
+        let radius = (2.0 / k_p).sqrt() * s;
+        (a * s < self.weight_n && radius.is_finite()).then_some(radius)
+    }
+
     /// The constants for mass `mass_kg` and weight `weight_n`. Errors (naming the fields) when
     /// `k_p e_max + k_v v_max >= weight_n`: the desired thrust could then vanish or point down.
     pub fn new(config: &UnderactuatedConfig, mass_kg: f64, weight_n: f64) -> Result<Self, ControlError> {
@@ -275,6 +328,8 @@ impl LyapunovConstants {
         let lambda_e = 0.5 * (k_p - c1 * c1 / m);
         let lambda_z = Matrix2::new(0.5 * k_p, 0.5 * c1, 0.5 * c1, 0.5 * m).symmetric_eigenvalues().min();
         let certified_level_j = lambda_z * e_max.powi(2).min(v_max.powi(2));
+        let (cascade_c2, attitude_decay_per_s) = cascade_attitude_rate(k_r, k_w, c.max_attitude_psi);
+        let force_gain = (2.0 * k_p + 2.0 * k_v * k_v / m).sqrt();
         let constants = Self {
             mass_kg: m,
             weight_n,
@@ -288,8 +343,24 @@ impl LyapunovConstants {
             lambda_e,
             lambda_z,
             certified_level_j,
+            cascade_c2,
+            attitude_decay_per_s,
+            force_gain,
         };
-        let all = [alpha, c1, c2, gamma, lambda_w1, lambda_w2, lambda_e, lambda_z, certified_level_j];
+        let all = [
+            alpha,
+            c1,
+            c2,
+            gamma,
+            lambda_w1,
+            lambda_w2,
+            lambda_e,
+            lambda_z,
+            certified_level_j,
+            cascade_c2,
+            attitude_decay_per_s,
+            force_gain,
+        ];
         if all.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
             return Err(ControlError::InvalidParameter {
                 field: "gains".into(),
@@ -365,9 +436,15 @@ pub struct UnderactuatedOutput {
     /// Whether the state is in the invariant certified set (`E_R < k_r psi_1` and
     /// `V < V_max`): `V` then never increases and `|p(t) - p*|^2 <= V / lambda_e` for ever.
     pub certified: bool,
+    /// The cascade certificate's bound on `|p(t) - p*|` for a reference held from now on
+    /// ([`LyapunovConstants::cascade_radius_m`], m); `None` outside its premises.
+    pub cascade_radius_m: Option<f64>,
+    /// The smaller of the radii certified here (`sqrt(V / lambda_e)` when [`Self::certified`],
+    /// the cascade radius when it holds; infinite when neither does), m.
+    pub certified_radius_m: f64,
     /// The truncated obstacle distance `dbar(p*, O)` used (m).
     pub obstacle_distance_m: f64,
-    /// `Delta E = dbar^2 - V / lambda_e` when certified, `-inf` otherwise (m^2).
+    /// `Delta E = dbar^2 - certified_radius_m^2`, `-inf` when no certificate holds (m^2).
     pub safety_margin_m2: f64,
     /// `sqrt(V / lambda_e)`: the bound on `|p(t) - p*|` when certified (m).
     pub energy_radius_m: f64,
@@ -381,7 +458,7 @@ impl UnderactuatedOutput {
         &self.input.as_slice()[..self.input_dim]
     }
 
-    /// Whether `Delta E >= 0` (which implies [`Self::certified`]).
+    /// Whether `Delta E >= 0` (which implies that a certificate holds).
     pub fn is_safe(&self) -> bool {
         self.safety_margin_m2 >= 0.0
     }
@@ -598,8 +675,19 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
             && e_v.norm() <= bounds.max_speed_m_s;
         let certified = attitude_energy < g.k_r * bounds.max_attitude_psi && v_total < k.certified_level_j;
         let energy_radius_m = (v_total.max(0.0) / k.lambda_e).sqrt();
-        let safety_margin_m2 = if certified {
-            obstacle_distance_m * obstacle_distance_m - v_total.max(0.0) / k.lambda_e
+        let position_energy_j = 0.5 * g.k_p * e_p.norm_squared() + 0.5 * m_c * e_v.norm_squared();
+        let cascade_radius_m =
+            k.cascade_radius_m(g, bounds.max_attitude_psi, position_energy_j, psi, &e_r, &e_w);
+        // Both certificates bound |p(t) - p*| for all future time: the margin takes the
+        // smaller radius of those that hold.
+        let certified_radius_m = match (certified, cascade_radius_m) {
+            (true, Some(c)) => energy_radius_m.min(c),
+            (true, None) => energy_radius_m,
+            (false, Some(c)) => c,
+            (false, None) => f64::INFINITY,
+        };
+        let safety_margin_m2 = if certified_radius_m.is_finite() {
+            obstacle_distance_m * obstacle_distance_m - certified_radius_m * certified_radius_m
         } else {
             f64::NEG_INFINITY
         };
@@ -627,6 +715,8 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
             lyapunov_j: v_total,
             in_domain,
             certified,
+            cascade_radius_m,
+            certified_radius_m,
             obstacle_distance_m,
             safety_margin_m2,
             energy_radius_m,
@@ -650,6 +740,35 @@ impl<M: HamiltonianModel> RegulationLaw for UnderactuatedController<M> {
     fn lyapunov_j(&mut self, x: &VelocityState, reference: &Reference) -> Result<f64, ControlError> {
         Ok(UnderactuatedController::compute(self, x, reference, f64::INFINITY)?.lyapunov_j)
     }
+}
+
+/// The cross weight `c_a` in `(0, min(k_w, sqrt(k_r), 4 k_r k_w / (k_w^2 + 4 k_r)))` that
+/// maximises the certified decay rate `beta` of `V_a = k_r Psi + |e_W|^2 / 2 + c_a e_R . e_W`,
+/// and that rate: `V_a' <= -z^T W z` (`z = (|e_R|, |e_W|)`,
+/// `W = [[c_a k_r, -c_a k_w / 2], [-c_a k_w / 2, k_w - c_a]]`) and `V_a <= z^T P z` with
+/// `P = [[k_r / (2 - psi_1), c_a / 2], [c_a / 2, 1 / 2]]` (as `Psi = |e_R|^2 / (2 - Psi)`), so
+/// `beta` is the least generalized eigenvalue of `(W, P)`. A fixed grid of 400 weights, so the
+/// choice is deterministic.
+fn cascade_attitude_rate(k_r: f64, k_w: f64, max_attitude_psi: f64) -> (f64, f64) {
+    let bound = k_w.min(k_r.sqrt()).min(4.0 * k_r * k_w / (k_w * k_w + 4.0 * k_r));
+    let mut best = (0.0, 0.0);
+    for i in 1..400 {
+        let c = bound * f64::from(i) / 400.0;
+        let w = Matrix2::new(c * k_r, -0.5 * c * k_w, -0.5 * c * k_w, k_w - c);
+        let p = Matrix2::new(k_r / (2.0 - max_attitude_psi), 0.5 * c, 0.5 * c, 0.5);
+        // det(W - beta P) = 0: qa beta^2 - qb beta + qc = 0, the least root.
+        let qa = p[(0, 0)] * p[(1, 1)] - p[(0, 1)] * p[(0, 1)];
+        let qb = w[(0, 0)] * p[(1, 1)] + w[(1, 1)] * p[(0, 0)] - 2.0 * w[(0, 1)] * p[(0, 1)];
+        let qc = w[(0, 0)] * w[(1, 1)] - w[(0, 1)] * w[(0, 1)];
+        if qa <= 0.0 || qc <= 0.0 {
+            continue;
+        }
+        let beta = (qb - (qb * qb - 4.0 * qa * qc).max(0.0).sqrt()) / (2.0 * qa);
+        if beta > best.1 {
+            best = (c, beta);
+        }
+    }
+    best
 }
 
 /// The unit vector `u = x / |x|` and its first two time derivatives from those of `x`:

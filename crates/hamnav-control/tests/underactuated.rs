@@ -182,3 +182,117 @@ fn refuses_states_and_settings_without_a_desired_attitude() {
     assert!(err.to_string().contains("quad.toml") && err.to_string().contains("gains.k_w"), "{err}");
     assert!(UnderactuatedConfig::from_toml_str("[gains]\nk_q = 1.0\n", "quad.toml").is_err());
 }
+
+/// The cascade certificate (docs/quadrotor.md, *A sharper margin*) as a property: from 60
+/// seeded states near the reference (the certified ones among them), with the reference held, the closed loop (input recomputed at every RKMK4
+/// stage, so the loop is the certificate's continuous one) never takes the robot further from
+/// the reference than the radius certified at the start. With a perfect attitude it is
+/// Proposition 1's radius `sqrt(2 E_p / k_p)`; near hover it certifies attitude errors the
+/// Lyapunov function `V` cannot.
+#[test]
+fn cascade_radius_bounds_every_future_position() {
+    use rand::{Rng, SeedableRng};
+    let body = quadrotor();
+    let config = UnderactuatedConfig::crazyflie();
+    let mut controller = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let mut checker = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let mut plant = Dynamics::new(&body);
+    let k = *controller.constants();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(SEED);
+    let ball = |rng: &mut rand_chacha::ChaCha8Rng, r: f64| loop {
+        let v = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        if v.norm() <= 1.0 {
+            break v * r;
+        }
+    };
+    let dt = 2e-3;
+    let (mut worst_ratio, mut tightest, mut uncertified) = (0.0f64, f64::INFINITY, 0);
+    for trial in 0..60 {
+        let yaw = rng.random_range(-3.0..3.0);
+        let tilt_axis =
+            Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0).normalize();
+        let tilt = rng.random_range(0.0..5f64.to_radians());
+        let r0 = so3_exp(&Vector3::new(0.0, 0.0, yaw)) * so3_exp(&(tilt_axis * tilt));
+        let start =
+            VelocityState::from_pose(&ball(&mut rng, 0.1), &r0, &ball(&mut rng, 0.1), &ball(&mut rng, 0.2));
+        let reference = Reference::new(
+            ball(&mut rng, 0.1),
+            so3_exp(&Vector3::new(0.0, 0.0, yaw + rng.random_range(-0.05..0.05))),
+        )
+        .unwrap();
+        let first = controller.compute(&start, &reference, f64::INFINITY).unwrap();
+        // States outside the premises (an attitude error that lets the bound reach the
+        // horizontal thrust) certify nothing; most of these do.
+        let Some(radius) = first.cascade_radius_m else {
+            uncertified += 1;
+            continue;
+        };
+        let mut x = plant.to_momentum(&start).unwrap();
+        let mut worst = first.position_error_m.norm();
+        for _ in 0..(8.0 / dt) as usize {
+            let mut rate = |q: &Vector12, p: &Vector6<f64>| {
+                let xs = MomentumState { q: *q, p: *p };
+                let vel = plant.to_velocity(&xs);
+                let out = controller.compute(&vel, &reference, f64::INFINITY).unwrap();
+                plant.momentum_rate(&xs, out.u())
+            };
+            let (q, p) = rkmk4(&x.q, &x.p, dt, &mut rate);
+            x = MomentumState { q, p };
+            let e = Vector3::new(x.q[0], x.q[1], x.q[2]) - reference.position_m();
+            worst = worst.max(e.norm());
+            assert!(
+                e.norm() <= radius * (1.0 + 1e-9),
+                "trial {trial}: |e_p| = {} > certified {radius}",
+                e.norm()
+            );
+        }
+        let end = checker.compute(&plant.to_velocity(&x), &reference, f64::INFINITY).unwrap();
+        assert!(
+            end.position_error_m.norm() < 1e-2,
+            "trial {trial} did not settle: {:?}",
+            end.position_error_m
+        );
+        worst_ratio = worst_ratio.max(worst / radius);
+        tightest = tightest.min(radius / worst);
+    }
+    println!(
+        "{} certified runs of 60: max_t |e_p| / certified radius at most {worst_ratio:.3} (the bound is at least {tightest:.2}x the excursion)",
+        60 - uncertified
+    );
+    assert!(uncertified <= 10, "{uncertified} of 60 starts not certified");
+
+    // A perfect attitude (R = R_d, w = R^T R_d Omega_d): Proposition 1's radius
+    // sqrt(2 E_p / k_p) (E_p without a cross term).
+    let (k_p, m) = (config.gains.k_p, k.mass_kg);
+    let (e_p, v) = (Vector3::new(0.3f64, -0.2, 0.1), Vector3::new(0.1f64, 0.05, -0.1));
+    let position_energy = 0.5 * k_p * e_p.norm_squared() + 0.5 * m * v.norm_squared();
+    let zero = Vector3::zeros();
+    let got = k.cascade_radius_m(&config.gains, 0.25, position_energy, 0.0, &zero, &zero).unwrap();
+    let expected = (2.0 * position_energy / k_p).sqrt();
+    assert!((got - expected).abs() <= 1e-12 * expected, "{got} vs {expected}");
+
+    let level = Reference::new(Vector3::zeros(), Matrix3::identity()).unwrap();
+    // At the reference, at rest, tilted by 3 degrees: V's certified set is left (about 0.3
+    // degrees at hover), the cascade certifies a radius well below a metre.
+    let tilted = so3_exp(&Vector3::new(3f64.to_radians(), 0.0, 0.0));
+    let hover = controller
+        .compute(
+            &VelocityState::from_pose(&Vector3::zeros(), &tilted, &Vector3::zeros(), &Vector3::zeros()),
+            &level,
+            1.0,
+        )
+        .unwrap();
+    println!(
+        "3 deg at hover: V certified {}, cascade radius {:?} m (beta {:.3} 1/s, c_a {:.3} 1/s)",
+        hover.certified, hover.cascade_radius_m, k.attitude_decay_per_s, k.cascade_c2
+    );
+    assert!(!hover.certified);
+    let r = hover.cascade_radius_m.unwrap();
+    assert!(r > 0.0 && r < 0.5, "{r}");
+    assert_eq!(hover.certified_radius_m, r);
+    assert!((hover.safety_margin_m2 - (1.0 - r * r)).abs() <= 1e-15);
+}

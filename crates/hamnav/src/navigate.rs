@@ -24,6 +24,7 @@
 mod actuation;
 mod config;
 mod disturbance;
+mod law;
 mod method;
 mod navigator;
 mod outputs;
@@ -49,7 +50,7 @@ pub use record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
     Stage, StageTimes, StepStatus, Summary,
 };
-pub use runner::{RunOptions, load_scenario_assets, map_bounds, run_scenario};
+pub use runner::{LawConfig, RunOptions, load_scenario_assets, map_bounds, run_scenario};
 
 /// The default checkpoint folder (the default `hamnav train` run).
 pub const DEFAULT_CHECKPOINT: &str = "runs/train";
@@ -83,7 +84,60 @@ impl Scenario {
     }
 }
 
-/// Which model the controller is built on (the plant is always the true hexarotor).
+/// The robot of a run (`--robot`): the scenario's own (the paper's hexarotor in the shipped
+/// scenarios), or the quadrotor of `configs/quadrotor.urdf` with the energy-based law of
+/// `configs/control-quadrotor.toml` in the same world.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum RobotChoice {
+    /// The scenario's `robot` and `control` (the hexarotor and IDA-PBC in the shipped ones).
+    #[default]
+    Hexarotor,
+    /// The Crazyflie-class quadrotor (`configs/quadrotor.urdf`, `configs/control-quadrotor.toml`,
+    /// default model `runs/train-quadrotor`).
+    Quadrotor,
+}
+
+/// The quadrotor's default training run (`--robot quadrotor`).
+pub const QUADROTOR_CHECKPOINT: &str = "runs/train-quadrotor";
+
+impl RobotChoice {
+    /// Whether this is the scenarios' own robot (not written into a resolved config).
+    pub fn is_scenario_default(&self) -> bool {
+        *self == Self::Hexarotor
+    }
+
+    /// The name in outputs ("hexarotor", "quadrotor").
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Hexarotor => "hexarotor",
+            Self::Quadrotor => "quadrotor",
+        }
+    }
+
+    /// The default checkpoint of the robot's learned model.
+    pub fn default_checkpoint(self) -> &'static str {
+        match self {
+            Self::Hexarotor => DEFAULT_CHECKPOINT,
+            Self::Quadrotor => QUADROTOR_CHECKPOINT,
+        }
+    }
+
+    /// Puts the robot into a scenario: the quadrotor replaces `robot` and `control` by the
+    /// built-in (or the checkout's) `configs/quadrotor.urdf` and `configs/control-quadrotor.toml`.
+    pub fn apply(self, config: &mut ScenarioConfig) -> Result<()> {
+        if self == Self::Quadrotor {
+            config.robot = std::path::absolute(crate::builtin::default_config("configs/quadrotor.urdf")?)?;
+            config.control =
+                Some(std::path::absolute(crate::builtin::default_config("configs/control-quadrotor.toml")?)?);
+        }
+        Ok(())
+    }
+}
+
+/// Which model the controller is built on (the plant is always the true robot of the scenario).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ModelChoice {
     /// The learned SE(3) Hamiltonian model of a training run.
@@ -107,12 +161,16 @@ pub struct Args {
     /// The model the controller is built on.
     #[arg(long, value_enum, default_value = "learned")]
     pub model: ModelChoice,
+    /// The robot: the scenario's (the hexarotor), or the quadrotor with its energy-based law
+    /// (docs/quadrotor.md) in the same world.
+    #[arg(long, value_enum, default_value = "hexarotor")]
+    pub robot: RobotChoice,
     /// The safety method: the paper's reference governor, the controller tracking a carrot
     /// along the path with no safety layer, or the carrot with a control-barrier QP filter.
     #[arg(long, value_enum, default_value = "governor")]
     pub method: MethodChoice,
     /// The training run (folder or its checkpoint.json) of the learned model [default:
-    /// runs/train, trained first if missing].
+    /// runs/train, or runs/train-quadrotor with --robot quadrotor; trained first if missing].
     #[arg(long, value_name = "PATH")]
     pub checkpoint: Option<PathBuf>,
     /// The run folder (default: `runs/navigate/<scenario>-<model>` for the governor,
@@ -130,7 +188,20 @@ pub struct Args {
 /// Generates the default dataset (if missing) and trains the default model into `checkpoint`,
 /// calling the `generate-data` and `train` commands' code.
 pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
-    let data = PathBuf::from(crate::train::DEFAULT_DATA);
+    train_robot_model(RobotChoice::Hexarotor, checkpoint, quiet)
+}
+
+/// [`train_default_model`] for a robot: the quadrotor's data come from `generate-data --robot
+/// quadrotor` (`datasets/quadrotor-train.mcap`) and its model from `configs/train-quadrotor.toml`.
+pub fn train_robot_model(robot: RobotChoice, checkpoint: &Path, quiet: bool) -> Result<()> {
+    let (data, robot_name, train_config) = match robot {
+        RobotChoice::Hexarotor => (PathBuf::from(crate::train::DEFAULT_DATA), None, None),
+        RobotChoice::Quadrotor => (
+            PathBuf::from("datasets/quadrotor-train.mcap"),
+            Some("quadrotor".to_string()),
+            Some(crate::builtin::default_config("configs/train-quadrotor.toml")?),
+        ),
+    };
     if !data.exists() {
         eprintln!(
             "navigate: no trained model in {} and no dataset {}: generating the data first",
@@ -140,7 +211,7 @@ pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
         let out = data.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("datasets"));
         crate::generate::run(crate::generate::Args {
             config: None,
-            robot: None,
+            robot: robot_name,
             out,
             seed: None,
             overrides: Default::default(),
@@ -148,12 +219,13 @@ pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
         .context("generating the default dataset")?;
     }
     eprintln!(
-        "navigate: no trained model in {}: training the default model (configs/train.toml)",
-        checkpoint.display()
+        "navigate: no trained model in {}: training the default model ({})",
+        checkpoint.display(),
+        train_config.as_deref().map_or("configs/train.toml".to_string(), |p| p.display().to_string())
     );
     let args = crate::train::Args {
         overrides: Default::default(),
-        config: None,
+        config: train_config,
         data,
         test_data: None,
         out: checkpoint.to_path_buf(),
@@ -417,11 +489,18 @@ pub fn run(args: Args) -> Result<()> {
             crate::builtin::default_config(&rel)?
         }
     };
-    let config = ScenarioConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
+    let mut config = ScenarioConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
+    args.robot.apply(&mut config)?;
     let model_name = args.model.name();
+    let robot_part = match args.robot {
+        RobotChoice::Hexarotor => String::new(),
+        RobotChoice::Quadrotor => "-quadrotor".to_string(),
+    };
     let out = args.out.clone().unwrap_or_else(|| match args.method {
-        MethodChoice::Governor => PathBuf::from(format!("runs/navigate/{}-{model_name}", config.name)),
-        m => PathBuf::from(format!("runs/navigate/{}-{}-{model_name}", config.name, m.name())),
+        MethodChoice::Governor => {
+            PathBuf::from(format!("runs/navigate/{}{robot_part}-{model_name}", config.name))
+        }
+        m => PathBuf::from(format!("runs/navigate/{}{robot_part}-{}-{model_name}", config.name, m.name())),
     });
     let options = RunOptions {
         mcap_path: None,
@@ -437,9 +516,10 @@ pub fn run(args: Args) -> Result<()> {
             run_and_write(&config, robot.rigid_body().clone(), options, &out, args.no_log)?
         }
         ModelChoice::Learned => {
-            let checkpoint = args.checkpoint.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_CHECKPOINT));
+            let checkpoint =
+                args.checkpoint.clone().unwrap_or_else(|| PathBuf::from(args.robot.default_checkpoint()));
             if args.checkpoint.is_none() && !is_finished_run(&checkpoint) {
-                train_default_model(&checkpoint, args.quiet)?;
+                train_robot_model(args.robot, &checkpoint, args.quiet)?;
             }
             let model = NeuralHamiltonian::load(&checkpoint)
                 .with_context(|| format!("loading the learned model from {}", checkpoint.display()))?;

@@ -894,3 +894,74 @@ fn the_robust_margin_keeps_the_small_forest_safe_under_wind_up_to_its_bound() {
     assert_eq!(zero.samples, nominal.samples);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn quadrotor_files() -> (String, String) {
+    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs").canonicalize().unwrap();
+    (
+        configs.join("quadrotor.urdf").display().to_string(),
+        configs.join("control-quadrotor.toml").display().to_string(),
+    )
+}
+
+/// The quadrotor (issue 14): the same loop with the under-actuated energy-based law and its
+/// certified margin (docs/quadrotor.md), the true model, the small forest: every physics step
+/// clear of the trees, `Delta E >= 0` at every control step, the goal reached.
+#[test]
+fn the_quadrotor_crosses_the_small_forest_safely() {
+    let dir = temp_dir("quadrotor");
+    let (urdf_q, control_q) = quadrotor_files();
+    // Its position loop is half as fast as the hexarotor's (1.5 rad/s, configs/control-quadrotor.toml),
+    // and it pays for its tilt in the margin: it needs more time.
+    let text = format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], ""))
+        .replace(
+            &format!("robot = \"{}\"", urdf()),
+            &format!("robot = \"{urdf_q}\"\ncontrol = \"{control_q}\""),
+        )
+        .replace("timeout_s = 60.0", "timeout_s = 120.0");
+    let config = scenario(&dir, &text);
+    let body = hamnav_sim::Hexarotor::from_urdf_file(&urdf_q).unwrap().rigid_body().clone();
+    let res = run_scenario(&config, body, &options("true")).unwrap();
+    let s = &res.summary;
+    println!(
+        "{}: {} in {:.1} s, clearance {:.3} m, least Delta E {:.4}, steps {:?}, rejected {}, mean speed {:.2}",
+        s.controller,
+        s.status.as_str(),
+        s.sim_time_s,
+        s.min_clearance_m,
+        s.min_delta_e,
+        s.reference_status_steps,
+        s.governor_moves_rejected,
+        s.mean_speed_m_s
+    );
+    assert_eq!(s.controller, "underactuated-energy");
+    assert_eq!(s.status, NavigationStatus::Reached, "{}", s.message);
+    assert_safe(&res);
+}
+
+/// What rests on a wrench (`B = I`) is refused up front for the quadrotor, naming the field.
+#[test]
+fn wrench_only_settings_are_refused_for_the_quadrotor() {
+    let dir = temp_dir("quadrotor-refused");
+    let (urdf_q, control_q) = quadrotor_files();
+    let base = format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")).replace(
+        &format!("robot = \"{}\"", urdf()),
+        &format!("robot = \"{urdf_q}\"\ncontrol = \"{control_q}\""),
+    );
+    let distance = "distance = \"scan_and_map\"";
+    for (text, field) in [
+        (format!("{base}[actuation]\nrotor_limits = true\n"), "rotor_limits"),
+        (format!("{base}[disturbance.wind]\nforce_n = [0.0, 0.01, 0.0]\n"), "[disturbance.wind]"),
+        (
+            base.replace(
+                distance,
+                &format!("{distance}\nmargin = {{ robust = {{ force_bound_n = 0.01 }} }}"),
+            ),
+            "[safety] margin",
+        ),
+    ] {
+        let config = scenario(&dir, &text);
+        let body = hamnav_sim::Hexarotor::from_urdf_file(&urdf_q).unwrap().rigid_body().clone();
+        let err = format!("{:#}", run_scenario(&config, body, &options("true")).unwrap_err());
+        assert!(err.contains(field) && err.contains("under-actuated"), "{field}: {err}");
+    }
+}

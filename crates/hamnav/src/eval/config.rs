@@ -13,7 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::navigate::{MethodChoice, ModelChoice, ScenarioConfig};
+use crate::navigate::{MethodChoice, ModelChoice, RobotChoice, ScenarioConfig};
 
 /// A method row of the evaluation: a safety method flown with a model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -160,6 +160,10 @@ pub struct EvalConfig {
     /// The families.
     #[serde(rename = "family")]
     pub families: Vec<Family>,
+    /// The robot every flight flies (`--robot`): the families' scenarios' own (the hexarotor),
+    /// or `"quadrotor"` in the same worlds.
+    #[serde(default, skip_serializing_if = "RobotChoice::is_scenario_default")]
+    pub robot: RobotChoice,
     /// The folder relative paths are resolved against.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -385,6 +389,7 @@ pub fn world_scenario(config: &EvalConfig, family: &Family, index: usize) -> Res
             s.map.bounds = Some(*bounds);
         }
     }
+    config.robot.apply(&mut s)?;
     s.validate().with_context(|| format!("family {:?} world {index}: invalid scenario", family.name))?;
     Ok(s)
 }

@@ -62,10 +62,15 @@ pub struct Args {
     /// `governor-learned,governor-true,direct,cbf-qp`.
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub methods: Option<Vec<String>>,
-    /// The output folder [runs/eval].
+    /// The output folder [runs/eval, or runs/eval-quadrotor with --robot quadrotor].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// The learned model's training run [runs/train, trained first if missing].
+    /// The robot of every flight (overrides the config's `robot`): the scenarios' hexarotor,
+    /// or the quadrotor with its energy-based law in the same worlds.
+    #[arg(long, value_enum)]
+    pub robot: Option<crate::navigate::RobotChoice>,
+    /// The learned model's training run [runs/train, or runs/train-quadrotor for the
+    /// quadrotor; trained first if missing].
     #[arg(long, value_name = "PATH")]
     pub checkpoint: Option<PathBuf>,
     /// Flights in parallel [default: all cores].
@@ -325,12 +330,18 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(m) = &args.methods {
         config.methods = m.clone();
     }
+    if let Some(r) = args.robot {
+        config.robot = r;
+    }
     config.validate().with_context(|| format!("{}: with the command line", config.source.display()))?;
     if let Some(which) = &args.print_scenario {
         print!("{}", scenario_text(&config, which)?);
         return Ok(());
     }
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/eval"));
+    let out = args.out.clone().unwrap_or_else(|| match config.robot {
+        crate::navigate::RobotChoice::Hexarotor => PathBuf::from("runs/eval"),
+        r => PathBuf::from(format!("runs/eval-{}", r.name())),
+    });
     if let Some(dirs) = &args.merge {
         return merge(&config, dirs, &out, args.timing);
     }
@@ -437,10 +448,9 @@ pub fn evaluate(
     let needs_learned = todo.iter().any(|f| f.row.model == ModelChoice::Learned);
     let models = Models {
         learned: if needs_learned {
-            let ckpt =
-                checkpoint.clone().unwrap_or_else(|| PathBuf::from(crate::navigate::DEFAULT_CHECKPOINT));
+            let ckpt = checkpoint.clone().unwrap_or_else(|| PathBuf::from(config.robot.default_checkpoint()));
             if checkpoint.is_none() && !crate::navigate::is_finished_run(&ckpt) {
-                crate::navigate::train_default_model(&ckpt, !progress)?;
+                crate::navigate::train_robot_model(config.robot, &ckpt, !progress)?;
             }
             let model = NeuralHamiltonian::load(&ckpt)
                 .with_context(|| format!("loading the learned model from {}", ckpt.display()))?;
@@ -466,7 +476,7 @@ pub fn evaluate(
     // What this evaluation is made of: the resolved config (eval.config.toml), the code, the
     // seeds, the learned model's checkpoint.
     let mut record = crate::provenance::Provenance::new("eval", config, CONFIG_COPY)?.source(&config.source);
-    let ckpt = checkpoint.clone().unwrap_or_else(|| PathBuf::from(crate::navigate::DEFAULT_CHECKPOINT));
+    let ckpt = checkpoint.clone().unwrap_or_else(|| PathBuf::from(config.robot.default_checkpoint()));
     let have_ckpt = ckpt.is_file() || crate::navigate::is_finished_run(&ckpt);
     if have_ckpt && mine.iter().any(|f| f.row.model == ModelChoice::Learned) {
         for f in crate::provenance::checkpoint_files(&ckpt)? {

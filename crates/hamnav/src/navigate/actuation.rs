@@ -11,6 +11,8 @@ use hamnav_sim::{Allocation, Hexarotor, RotorAllocator, RotorLimits};
 use nalgebra::Vector6;
 use serde::{Deserialize, Serialize};
 
+use super::method::Input;
+
 /// `[actuation]` of the scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -119,9 +121,13 @@ impl Actuation {
 
     /// The wrench the plant gets for the controller's `wanted` wrench at `t_s`: `wanted` itself
     /// without rotor limits, else the wrench of the allocated thrusts (recorded).
-    pub(crate) fn apply(&mut self, t_s: f64, wanted: &[f64]) -> Result<Vector6<f64>> {
-        let w = Vector6::from_column_slice(wanted);
-        let Some(allocator) = &self.allocator else { return Ok(w) };
+    pub(crate) fn apply(&mut self, t_s: f64, wanted: &Input) -> Result<Input> {
+        let Some(allocator) = &self.allocator else { return Ok(*wanted) };
+        // Rotor limits are refused up front for a robot not driven by its wrench.
+        if wanted.len != 6 {
+            bail!("rotor limits need a wrench-driven robot (6 inputs), the controller gave {}", wanted.len);
+        }
+        let w = Vector6::from_column_slice(wanted.as_slice());
         let a = allocator.allocate(&w)?;
         let s = &mut self.summary;
         if a.is_saturated() {
@@ -137,7 +143,7 @@ impl Actuation {
             s.max_torque_deficit_s = Some(t_s);
         }
         s.max_thrust_n = a.thrusts_n.iter().copied().fold(s.max_thrust_n, f64::max);
-        let made = a.wrench;
+        let made = Input::from_slice(a.wrench.as_slice());
         self.last = Some(a);
         Ok(made)
     }

@@ -17,10 +17,11 @@ mod governor;
 use std::ops::ControlFlow;
 
 use anyhow::Result;
-use hamnav_control::{Controller, ControllerOutput, Reference};
+use hamnav_control::Reference;
 use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
 use nalgebra::{Matrix3, Point3};
 
+use super::law::{LawOutput, TrackingLaw};
 use super::record::{NavigationStatus, StageTimes, StepStatus};
 use super::sensing::Sensing;
 
@@ -62,12 +63,12 @@ pub(crate) struct Input {
 }
 
 impl Input {
-    /// The controller output's input.
-    pub(crate) fn of(out: &ControllerOutput) -> Self {
-        let u = out.u();
+    /// The input with entries `u` (at most six).
+    pub(crate) fn from_slice(u: &[f64]) -> Self {
         let mut values = [0.0; 6];
-        values[..u.len()].copy_from_slice(u);
-        Self { values, len: u.len() }
+        let len = u.len().min(6);
+        values[..len].copy_from_slice(&u[..len]);
+        Self { values, len }
     }
 
     /// The entries.
@@ -105,10 +106,10 @@ pub(crate) struct StepContext<'a, M> {
     pub(crate) path: &'a [Point3<f64>],
     /// Which plan the path is (changes whenever a new path is found).
     pub(crate) path_id: u64,
-    /// The controller's output for the reference in force (its `Delta E`).
-    pub(crate) in_force: &'a ControllerOutput,
-    /// The controller, to evaluate candidate references.
-    pub(crate) controller: &'a mut Controller<M>,
+    /// The law's output for the reference in force (its `Delta E`).
+    pub(crate) in_force: &'a LawOutput,
+    /// The tracking law, to evaluate candidate references.
+    pub(crate) controller: &'a mut TrackingLaw<M>,
     /// The sensed distances.
     pub(crate) sensing: &'a Sensing,
     /// The robot radius `r`, m.
@@ -126,12 +127,7 @@ impl<M: HamiltonianModel> StepContext<'_, M> {
 
     /// The controller at `reference` with `dbar` (before the robot radius) `sensed_m`; a
     /// failure ends the run with `controller_error`.
-    pub(crate) fn control(
-        &mut self,
-        reference: &Reference,
-        sensed_m: f64,
-        what: &str,
-    ) -> Flow<ControllerOutput> {
+    pub(crate) fn control(&mut self, reference: &Reference, sensed_m: f64, what: &str) -> Flow<LawOutput> {
         let d = Sensing::margin_distance(sensed_m, self.robot_radius_m);
         match self.controller.compute(self.x, reference, d) {
             Ok(o) => ControlFlow::Continue(o),
@@ -149,8 +145,8 @@ impl<M: HamiltonianModel> StepContext<'_, M> {
 /// What a method did with the reference this step.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct ReferenceStep {
-    /// The controller output whose input is applied (at the reference now in force).
-    pub(crate) applied: ControllerOutput,
+    /// The law's output whose input is applied (at the reference now in force).
+    pub(crate) applied: LawOutput,
     /// The point the reference moved towards (the governor's `gbar`), m.
     pub(crate) projected_goal_m: Point3<f64>,
     /// The local safe set's radius, m (0 for methods without one).

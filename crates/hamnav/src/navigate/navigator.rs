@@ -31,15 +31,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::Result;
-use hamnav_control::{Controller, ControllerOutput};
 use hamnav_governor::{Aabb, PlanStatus, Planner, path_clear, path_length_m};
 use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
 use hamnav_sim::{Lidar, Scan, Simulator, World};
-use nalgebra::{Point3, Vector6};
+use nalgebra::Point3;
 
 use super::actuation::Actuation;
 use super::config::ScenarioConfig;
 use super::disturbance::Disturbances;
+use super::law::{LawOutput, TrackingLaw};
 use super::method::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
 use super::outputs::LiveLog;
 use super::record::{
@@ -131,7 +131,7 @@ struct Margin {
     p: Point3<f64>,
     speed_m_s: f64,
     dbar_m: f64,
-    out: ControllerOutput,
+    out: LawOutput,
 }
 
 /// The navigation loop's state: the plant (simulator, LiDAR), the navigator (sensing, planning,
@@ -157,7 +157,7 @@ pub(crate) struct Navigator<'a, M: HamiltonianModel> {
     // The navigator.
     sensing: Sensing,
     planning: Planning,
-    controller: Controller<M>,
+    controller: TrackingLaw<M>,
     method: Box<dyn SafetyMethod<M> + 'a>,
     // The sinks.
     samples: Vec<ControlSample>,
@@ -190,7 +190,7 @@ pub(crate) struct Parts<'a, M: HamiltonianModel> {
     pub(crate) scan: Scan,
     pub(crate) sensing: Sensing,
     pub(crate) planner: Planner,
-    pub(crate) controller: Controller<M>,
+    pub(crate) controller: TrackingLaw<M>,
     pub(crate) method: Box<dyn SafetyMethod<M> + 'a>,
     pub(crate) log: Option<LiveLog>,
     pub(crate) times: StageTimes,
@@ -287,12 +287,13 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         if let Some(end) = self.ending(t_s, &margin) {
             return Ok(ControlFlow::Break(end));
         }
-        let (g_in_force, r_in_force) = (self.method.position(), self.method.rotation());
+        let (g_in_force, r_in_force) =
+            (self.method.position(), self.controller.tracked_rotation(&self.method.rotation()));
         let (step, nominal, input) = match self.reference(t_s, &margin)? {
             ControlFlow::Continue(s) => s,
             ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
         };
-        let applied = self.actuation.apply(t_s, input.as_slice())?;
+        let applied = self.actuation.apply(t_s, &input)?;
         let allocation = self.actuation.last();
         self.record(ControlSample {
             t_s,
@@ -305,7 +306,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             local_safe_radius_m: step.local_safe_radius_m,
             sensed_distance_m: margin.dbar_m,
             delta_e_m2: margin.out.safety_margin_m2,
-            energy_m2: self.energy_m2(&margin.out),
+            energy_m2: margin.out.energy_m2,
             true_distance_m: self.stats.d_now_m,
             min_true_distance_next_m: f64::INFINITY,
             status: step.status,
@@ -329,10 +330,6 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             ));
         }
         Ok(ControlFlow::Continue(()))
-    }
-
-    fn energy_m2(&self, out: &ControllerOutput) -> f64 {
-        2.0 * out.desired_hamiltonian_j / self.controller.gains().k_p()
     }
 
     /// `sense`: a LiDAR scan from the true pose (the plant's sensor).
@@ -474,12 +471,12 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             rotation: m.x.rotation(),
             speed_m_s: m.speed_m_s,
             governor_m: g,
-            reference_rotation: self.method.rotation(),
+            reference_rotation: self.controller.tracked_rotation(&self.method.rotation()),
             projected_goal_m: g,
             local_safe_radius_m: 0.0,
             sensed_distance_m: m.dbar_m,
             delta_e_m2: m.out.safety_margin_m2,
-            energy_m2: self.energy_m2(&m.out),
+            energy_m2: m.out.energy_m2,
             true_distance_m: self.stats.d_now_m,
             min_true_distance_next_m: f64::INFINITY,
             status: StepStatus::Ended,
@@ -512,7 +509,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         };
         let flow = match self.method.update_reference(&mut ctx)? {
             ControlFlow::Continue(step) => {
-                let nominal = Input::of(&step.applied);
+                let nominal = step.applied.input;
                 match self.method.filter_input(&mut ctx, &nominal)? {
                     ControlFlow::Continue(input) => ControlFlow::Continue((step, nominal, input)),
                     ControlFlow::Break(end) => ControlFlow::Break(end),
@@ -540,12 +537,12 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             }
             return Ok(());
         }
-        let (k_p, r) = (self.controller.gains().k_p(), self.robot_radius_m);
+        let r = self.robot_radius_m;
         let voxels = self.k.is_multiple_of(self.cadence.control_per_voxels);
         let (map, radius) = (&self.sensing.map, self.config.logging.voxels_radius_m);
         let allocation = self.actuation.last();
         self.times.measure(Stage::Logging, || {
-            l.control(&sample, k_p, r)?;
+            l.control(&sample, r)?;
             if let Some(a) = allocation {
                 l.actuation(sample.t_s, a)?;
             }
@@ -559,7 +556,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
     /// `physics` and `check`: the true dynamics with the actuators' wrench held for one control
     /// period (plus the wind, and the payload from its time on), each physics step checked
     /// against the true world (`d(p, O) > r`).
-    fn physics(&mut self, applied: &Vector6<f64>) -> Result<Flow<()>> {
+    fn physics(&mut self, applied: &Input) -> Result<Flow<()>> {
         self.sim.set_input(applied.as_slice())?;
         let r = self.robot_radius_m;
         let mut min_next = f64::INFINITY;
@@ -571,7 +568,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             }
             if self.disturbances.has_wind() {
                 let mut u = *applied;
-                self.disturbances.add_wind(&self.sim.rotation(), u.as_mut_slice());
+                self.disturbances.add_wind(&self.sim.rotation(), &mut u.values[..u.len]);
                 self.sim.set_input(u.as_slice())?;
             }
             let sim = &mut self.sim;
@@ -666,6 +663,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             scenario: config.name.clone(),
             method: self.method_name.to_string(),
             model: self.model_label,
+            controller: self.controller.name().to_string(),
             time_to_goal_s: stats.time_to_goal_s,
             sim_time_s: sim_time,
             path_length_m: stats.flown_m,

@@ -237,7 +237,7 @@ impl LiveLog {
     }
 
     /// One control step: TF, poses, governor spheres and the safety time series.
-    pub fn control(&mut self, s: &ControlSample, _k_p: f64, robot_radius_m: f64) -> Result<()> {
+    pub fn control(&mut self, s: &ControlSample, robot_radius_m: f64) -> Result<()> {
         let t = s.t_s;
         self.log.frame_transform("/tf", t, WORLD, BODY, &s.position_m.coords, &s.rotation)?;
         self.log.pose("/robot/pose", t, WORLD, &s.position_m.coords, &s.rotation)?;

@@ -295,6 +295,9 @@ pub struct Summary {
     pub method: String,
     /// "true" or "learned" (or what the caller named the model).
     pub model: String,
+    /// The tracking law: "ida-pbc" (the paper's, for a fully actuated robot) or
+    /// "underactuated-energy" (the quadrotor's, docs/quadrotor.md).
+    pub controller: String,
     /// When the goal was reached (null otherwise), s.
     pub time_to_goal_s: Option<f64>,
     /// Simulated time, s.

@@ -6,7 +6,9 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use hamnav_control::{ControlConfig, Controller, MarginRule, RobustMargin};
+use hamnav_control::{
+    ControlConfig, Controller, MarginRule, RobustMargin, UnderactuatedConfig, UnderactuatedController,
+};
 use hamnav_governor::{Aabb, Governor, OccupancyMap, Planner};
 use hamnav_hamiltonian::{HamiltonianModel, Integrator, VelocityState};
 use hamnav_sim::{Hexarotor, Lidar, Scan, Simulator, SimulatorConfig, World};
@@ -15,6 +17,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use super::actuation::{Actuation, ActuationSummary};
 use super::config::{MarginChoice, ScenarioConfig};
 use super::disturbance::{DisturbanceSummary, Disturbances};
+use super::law::{TrackingLaw, law_name, level_heading};
 use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
 use super::navigator::{Navigator, Parts};
 use super::outputs::LiveLog;
@@ -62,16 +65,40 @@ pub fn map_bounds(config: &ScenarioConfig, world: &World) -> (Aabb, BoundsSource
     (Aabb::new(min, b.max_m + m), BoundsSource::WorldBounds)
 }
 
-/// Loads the robot, the controller gains and the world of a scenario.
-pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Hexarotor, ControlConfig, World)> {
+/// The gains of a scenario's tracking law, by the robot's actuation.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LawConfig {
+    /// A fully actuated robot: the paper's IDA-PBC gains (`configs/control.toml`).
+    FullyActuated(ControlConfig),
+    /// An under-actuated robot (the quadrotor): the energy-based law's gains and certificate
+    /// bounds (`configs/control-quadrotor.toml`, `docs/quadrotor.md`).
+    Underactuated(UnderactuatedConfig),
+}
+
+/// Loads the robot, the tracking law's gains (the `control` file read in the format of the
+/// robot's law; the built-in defaults when unset) and the world of a scenario.
+pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Hexarotor, LawConfig, World)> {
     let src = config.source.display();
     let robot_path = config.resolve(&config.robot);
     let robot = Hexarotor::from_urdf_file(&robot_path)
         .with_context(|| format!("{src}: `robot` = {:?}", config.robot.display().to_string()))?;
-    let control = match &config.control {
-        Some(p) => ControlConfig::from_toml_file(&config.resolve(p))
-            .with_context(|| format!("{src}: `control` = {:?}", p.display().to_string()))?,
-        None => ControlConfig::default(),
+    let fully_actuated = robot.is_fully_actuated();
+    let control = match (&config.control, fully_actuated) {
+        (Some(p), true) => LawConfig::FullyActuated(
+            ControlConfig::from_toml_file(&config.resolve(p))
+                .with_context(|| format!("{src}: `control` = {:?}", p.display().to_string()))?,
+        ),
+        (Some(p), false) => LawConfig::Underactuated(
+            UnderactuatedConfig::from_toml_file(&config.resolve(p)).with_context(|| {
+                format!(
+                    "{src}: `control` = {:?} (the robot {} is not fully actuated, so this file holds the gains of the under-actuated law, configs/control-quadrotor.toml)",
+                    p.display().to_string(),
+                    robot_path.display()
+                )
+            })?,
+        ),
+        (None, true) => LawConfig::FullyActuated(ControlConfig::default()),
+        (None, false) => LawConfig::Underactuated(UnderactuatedConfig::default()),
     };
     let world =
         World::from_config(&config.world, &config.base_dir).with_context(|| format!("{src}: [world]"))?;
@@ -82,6 +109,7 @@ pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Hexarotor, Contr
 fn empty_result(
     config: &ScenarioConfig,
     options: &RunOptions,
+    controller_name: &str,
     status: NavigationStatus,
     message: String,
     (robot_radius_m, robot_radius_source): (f64, &str),
@@ -97,6 +125,7 @@ fn empty_result(
             scenario: config.name.clone(),
             method: options.method.name().to_string(),
             model: options.model_label.clone(),
+            controller: controller_name.to_string(),
             time_to_goal_s: None,
             sim_time_s: 0.0,
             path_length_m: 0.0,
@@ -186,6 +215,29 @@ pub fn run_scenario<M: HamiltonianModel>(
         crate::inputs::InputSide::robot(&robot, config.resolve(&config.robot)),
     ])
     .with_context(|| format!("{src}: the model cannot drive this robot"))?;
+    if !robot.is_fully_actuated() {
+        // What is built on the wrench (B = I) of a fully actuated robot.
+        let robot_file = config.resolve(&config.robot);
+        let wrench_only = [
+            (
+                config.actuation.rotor_limits,
+                "[actuation] rotor_limits = true",
+                "the allocation of a wrench to rotor thrusts",
+            ),
+            (config.disturbance.wind.is_some(), "[disturbance.wind]", "the wind, added to the wrench"),
+            (
+                !matches!(config.safety.margin, MarginChoice::Nominal),
+                "[safety] margin = { robust = ... }",
+                "the robust margin, derived for the IDA-PBC law",
+            ),
+        ];
+        if let Some((_, field, what)) = wrench_only.iter().find(|(on, _, _)| *on) {
+            anyhow::bail!(
+                "{src}: `{field}` needs a fully actuated robot ({what}); the robot {} is under-actuated",
+                robot_file.display()
+            );
+        }
+    }
     let r = robot.collision_radius_m();
     let r_source = robot.collision_radius_source().to_string();
     let (bounds, bounds_source) = map_bounds(config, &world);
@@ -220,6 +272,7 @@ pub fn run_scenario<M: HamiltonianModel>(
         let mut res = empty_result(
             config,
             options,
+            law_name(robot.is_fully_actuated()),
             NavigationStatus::UnsafeStart,
             message,
             (r, &r_source),
@@ -246,18 +299,31 @@ pub fn run_scenario<M: HamiltonianModel>(
     let map =
         OccupancyMap::new(config.map_config(r, Some(bounds))).with_context(|| format!("{src}: [map]"))?;
     let planner = Planner::new(config.planner).with_context(|| format!("{src}: [planner]"))?;
-    let margin = match config.safety.margin {
-        MarginChoice::Nominal => MarginRule::Nominal,
-        MarginChoice::Robust { force_bound_n } => {
-            let body = robot.rigid_body();
-            MarginRule::Robust(
-                RobustMargin::new(force_bound_n, body.mass_kg(), body.inertia_kg_m2(), &control.gains)
-                    .with_context(|| format!("{src}: [safety] margin"))?,
-            )
+    let mut controller = match control {
+        LawConfig::FullyActuated(control) => {
+            let margin = match config.safety.margin {
+                MarginChoice::Nominal => MarginRule::Nominal,
+                MarginChoice::Robust { force_bound_n } => {
+                    let body = robot.rigid_body();
+                    MarginRule::Robust(
+                        RobustMargin::new(
+                            force_bound_n,
+                            body.mass_kg(),
+                            body.inertia_kg_m2(),
+                            &control.gains,
+                        )
+                        .with_context(|| format!("{src}: [safety] margin"))?,
+                    )
+                }
+            };
+            TrackingLaw::FullyActuated(Controller::new(model, control)?.with_margin(margin))
         }
+        LawConfig::Underactuated(control) => TrackingLaw::Underactuated {
+            law: UnderactuatedController::new(model, control)
+                .with_context(|| format!("{src}: `control` (the under-actuated law's gains)"))?,
+            heading: level_heading(&r0),
+        },
     };
-    let mut controller = Controller::new(model, control)?.with_margin(margin);
-    let k_p = controller.gains().k_p();
     let method: Box<dyn SafetyMethod<M>> = match options.method {
         MethodChoice::Governor => {
             let governor =
@@ -315,10 +381,11 @@ pub fn run_scenario<M: HamiltonianModel>(
             NavigationStatus::UnsafeStart,
             format!(
                 "refused: Delta E(x0) = {:.4} m^2 <= 0 (sensed dbar(g0) = {dbar0:.3} m, less the robot radius {r:.3} m, \
-                 squared: {:.4} m^2; 2 H_d / k_p = {:.4} m^2): Theorem 1 needs Delta E(x0) > 0",
+                 squared: {:.4} m^2; the {} law's certified radius squared: {:.4} m^2): Theorem 1 needs Delta E(x0) > 0",
                 out0.safety_margin_m2,
                 Sensing::margin_distance(dbar0, r).powi(2),
-                2.0 * out0.desired_hamiltonian_j / k_p
+                controller.name(),
+                out0.energy_m2
             ),
             out0.safety_margin_m2,
         )),
@@ -328,8 +395,16 @@ pub fn run_scenario<M: HamiltonianModel>(
         if let Some(l) = log {
             l.finish(0.0, &sensing.map)?;
         }
-        let mut res =
-            empty_result(config, options, status, message, (r, &r_source), (bounds, bounds_source), d0);
+        let mut res = empty_result(
+            config,
+            options,
+            controller.name(),
+            status,
+            message,
+            (r, &r_source),
+            (bounds, bounds_source),
+            d0,
+        );
         res.summary.min_delta_e = min_delta_e;
         res.summary.scans = 1;
         res.summary.world_shortfalls = world.shortfalls().to_vec();

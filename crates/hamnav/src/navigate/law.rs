@@ -1,0 +1,119 @@
+//! The tracking law of the navigation loop, behind one type so that the loop, the safety
+//! methods and the outputs are the same for every robot:
+//!
+//! - a fully actuated robot (the paper's hexarotor, `B` of full rank) is driven by the paper's
+//!   IDA-PBC law (eq. stab_ctrl_law), its margin `Delta E = dbar^2 - 2 H_d / k_p` (eq. pbf) or
+//!   the robust margin of `[safety] margin`;
+//! - an under-actuated one (the quadrotor: four thrusts along body z) by the energy-based law
+//!   of `hamnav_control::UnderactuatedController`, its margin `Delta E = dbar^2 - rho^2` with
+//!   `rho` the smaller radius its certificates give (`docs/quadrotor.md`: `V / lambda_e`, and the
+//!   cascade bound). The quadrotor holds the heading it starts with: a hovering quadrotor can
+//!   only hold a level attitude at the reference, so it takes only the heading of the
+//!   reference's `R*` (eq. rotRg), and a heading that turns with the path would add yaw error
+//!   to the attitude error the certificate pays for, with nothing gained for a LiDAR that sees
+//!   all around.
+
+use hamnav_control::{ControlError, Controller, Reference, UnderactuatedController};
+use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
+use nalgebra::{Matrix3, Vector3};
+
+use super::method::Input;
+
+/// One evaluation of the tracking law: what the loop reads from it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct LawOutput {
+    /// The input `u` to apply.
+    pub(crate) input: Input,
+    /// The dynamic safety margin `Delta E` (m^2): eq. pbf's for IDA-PBC (or the robust one),
+    /// `dbar^2 - rho^2` for the under-actuated law (`-inf` when no certificate holds).
+    pub(crate) safety_margin_m2: f64,
+    /// The squared radius the law's energy certifies (m^2): `2 H_d / k_p` for IDA-PBC; for the
+    /// under-actuated law the certified radius squared, or `V / lambda_e` when no certificate
+    /// holds.
+    pub(crate) energy_m2: f64,
+}
+
+/// The law of a run.
+pub(crate) enum TrackingLaw<M> {
+    /// The paper's IDA-PBC controller.
+    FullyActuated(Controller<M>),
+    /// The energy-based law of an under-actuated robot, with the heading it holds.
+    Underactuated {
+        /// The law.
+        law: UnderactuatedController<M>,
+        /// The hover attitude at the held heading (`world_from_body`).
+        heading: Matrix3<f64>,
+    },
+}
+
+impl<M: HamiltonianModel> TrackingLaw<M> {
+    /// The name in every output.
+    pub(crate) fn name(&self) -> &'static str {
+        law_name(matches!(self, Self::FullyActuated(_)))
+    }
+
+    /// The model the law runs on.
+    pub(crate) fn model(&self) -> &M {
+        match self {
+            Self::FullyActuated(c) => c.model(),
+            Self::Underactuated { law, .. } => law.model(),
+        }
+    }
+
+    /// The attitude the law holds at a reference whose rotation is `r_star` (what the log
+    /// shows as the reference attitude).
+    pub(crate) fn tracked_rotation(&self, r_star: &Matrix3<f64>) -> Matrix3<f64> {
+        match self {
+            Self::FullyActuated(_) => *r_star,
+            Self::Underactuated { heading, .. } => *heading,
+        }
+    }
+
+    /// The law at the state `x` the navigator sees, for `reference`, with the truncated
+    /// obstacle distance `obstacle_distance_m` of the reference position.
+    pub(crate) fn compute(
+        &mut self,
+        x: &VelocityState,
+        reference: &Reference,
+        obstacle_distance_m: f64,
+    ) -> Result<LawOutput, ControlError> {
+        match self {
+            Self::FullyActuated(c) => {
+                let out = c.compute(x, reference, obstacle_distance_m)?;
+                Ok(LawOutput {
+                    input: Input::from_slice(out.u()),
+                    safety_margin_m2: out.safety_margin_m2,
+                    energy_m2: 2.0 * out.desired_hamiltonian_j / c.gains().k_p(),
+                })
+            }
+            Self::Underactuated { law, heading } => {
+                let held = Reference::new(*reference.position_m(), *heading)?;
+                let out = law.compute(x, &held, obstacle_distance_m)?;
+                let energy_m2 = if out.certified_radius_m.is_finite() {
+                    out.certified_radius_m * out.certified_radius_m
+                } else {
+                    out.energy_radius_m * out.energy_radius_m
+                };
+                Ok(LawOutput {
+                    input: Input::from_slice(out.u()),
+                    safety_margin_m2: out.safety_margin_m2,
+                    energy_m2,
+                })
+            }
+        }
+    }
+}
+
+/// The name of a robot's law in every output.
+pub(crate) fn law_name(fully_actuated: bool) -> &'static str {
+    if fully_actuated { "ida-pbc" } else { "underactuated-energy" }
+}
+
+/// The level attitude at the heading of `rotation` (its `e1` projected on the horizontal;
+/// the world's `x` axis when `e1` is vertical).
+pub(crate) fn level_heading(rotation: &Matrix3<f64>) -> Matrix3<f64> {
+    let e1 = rotation.column(0);
+    let h = Vector3::new(e1.x, e1.y, 0.0);
+    let b1 = if h.norm() > 1e-6 { h.normalize() } else { Vector3::x() };
+    Matrix3::from_columns(&[b1, Vector3::z().cross(&b1), Vector3::z()])
+}
