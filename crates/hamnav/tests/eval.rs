@@ -269,3 +269,26 @@ fn a_tiny_wind_sweep_flies_every_row_at_every_size() {
     assert!(msg.contains("sweep.toml") && msg.contains("wind_n") && msg.contains("-1"), "{msg}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `robot = "quadrotor"` (`eval --robot quadrotor`): every world's scenario flies the quadrotor
+/// with its law's gains, and the quadrotor rows fly through the same loop (true model).
+#[test]
+fn the_quadrotor_flies_the_same_worlds() {
+    let dir = temp_dir("quadrotor");
+    let mut config = eval_config(&dir, "robot = \"quadrotor\"");
+    config.methods = vec!["governor-true".into()];
+    let family = &config.families[0];
+    let s = hamnav::eval::world_scenario(&config, family, 0).unwrap();
+    assert!(s.robot.ends_with("quadrotor.urdf"), "{:?}", s.robot);
+    assert!(s.control.as_ref().is_some_and(|c| c.ends_with("control-quadrotor.toml")), "{:?}", s.control);
+    run(&config, &dir.join("out"), None, 2);
+    let rows = read_rows(&dir.join("out/eval.csv"), false).unwrap();
+    assert_eq!(rows.len(), 3);
+    for r in &rows {
+        assert_ne!(r.status, "collision", "{r:?}");
+        assert!(["reached", "timeout", "no_path"].contains(&r.status.as_str()), "{r:?}");
+    }
+    // The config copy names the robot, so a hexarotor evaluation cannot resume into this folder.
+    let copy = std::fs::read_to_string(dir.join("out/eval.config.toml")).unwrap();
+    assert!(copy.contains("robot = \"quadrotor\""), "{copy}");
+}
