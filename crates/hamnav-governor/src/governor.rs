@@ -2,7 +2,8 @@
 //! (eq. governor, with input `u_g = gbar`), the local safe set
 //! `LS = {q : |q - g|^2 <= Delta E / (1 + eps)}`, the local projected goal `gbar` of
 //! Definition 1 (eq. lpg) on a piecewise-linear path, and the lifting map
-//! `x* = l(g, gbar)` of eq. (lift_funcs) with the orientation `R*(g, gbar)` of eq. (rotRg).
+//! `x* = l(g, gbar)` of eq. (lift_funcs) with the orientation `R*(g, gbar)` of eq. (rotRg)
+//! (or, beyond the paper, `Lifting::Level`: the heading of eq. rotRg without its pitch).
 //!
 //! Integration is exact for a held `gbar`: `g(t + dt) = gbar + (g(t) - gbar) e^{-k_g dt}`, so `g`
 //! moves along the chord from `g` to `gbar`, which lies in the (convex) local safe set.
@@ -27,6 +28,44 @@ pub enum VerticalHeading {
     KeepLast,
 }
 
+/// Which orientation the lifting map `l(g, gbar)` (eq. lift_funcs) gives the reference.
+///
+/// Proposition 1 holds for any fixed `R*`, so the choice does not change the guarantee; it
+/// changes what the controller is asked to hold. The paper's `R*` points body x along
+/// `gbar - g`, so it pitches (and rolls nothing) whenever the path climbs or descends: a
+/// fully-actuated robot holds any attitude with unbounded rotors, but a hexarotor with
+/// bounded, fixed-tilt rotors makes little force across its thrust axis, and a pitched thrust
+/// axis has a horizontal part it must cancel with that force.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Lifting {
+    /// `R*` of eq. (rotRg): body x along `gbar - g`.
+    #[default]
+    Paper,
+    /// `R*` level (body z along `e3`) with the heading of eq. (rotRg): body x along the
+    /// horizontal part of `gbar - g`. The paper's degenerate cases keep their meaning: `g =
+    /// gbar` keeps the last `R*`, and a vertical `gbar - g` gives `I` or the last `R*` as
+    /// [`VerticalHeading`] says.
+    Level,
+}
+
+impl Lifting {
+    /// `R*(g, gbar)` under this lifting: [`lifted_rotation`] or [`level_lifted_rotation`].
+    pub fn rotation(
+        self,
+        g: &Point3<f64>,
+        gbar: &Point3<f64>,
+        previous: &Matrix3<f64>,
+        heading_hold_distance_m: f64,
+        vertical: VerticalHeading,
+    ) -> Matrix3<f64> {
+        match self {
+            Self::Paper => lifted_rotation(g, gbar, previous, heading_hold_distance_m, vertical),
+            Self::Level => level_lifted_rotation(g, gbar, previous, heading_hold_distance_m, vertical),
+        }
+    }
+}
+
 /// Parameters of the governor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -40,6 +79,9 @@ pub struct GovernorConfig {
     pub heading_hold_distance_m: f64,
     /// `R*` when `c1` is parallel to `e3`.
     pub vertical_heading: VerticalHeading,
+    /// The orientation of the lifted reference: `paper` (eq. rotRg) or `level` (its heading,
+    /// no pitch).
+    pub lifting: Lifting,
 }
 
 impl Default for GovernorConfig {
@@ -49,6 +91,7 @@ impl Default for GovernorConfig {
             eps: 0.1,
             heading_hold_distance_m: 1e-6,
             vertical_heading: VerticalHeading::Identity,
+            lifting: Lifting::Paper,
         }
     }
 }
@@ -208,6 +251,36 @@ pub fn lifted_rotation(
     Matrix3::from_columns(&[c1, c2, c3])
 }
 
+/// The level `R*` of [`Lifting::Level`]: columns `c1 = h / |h|` with `h` the horizontal part
+/// of `gbar - g`, `c2 = e3 x c1`, `c3 = e3` (eq. rotRg's heading, without its pitch). When
+/// `|gbar - g| <= heading_hold_distance_m` it returns `previous`; when `gbar - g` is vertical it
+/// returns `I` or `previous` as `vertical` says (the cases of [`lifted_rotation`]).
+pub fn level_lifted_rotation(
+    g: &Point3<f64>,
+    gbar: &Point3<f64>,
+    previous: &Matrix3<f64>,
+    heading_hold_distance_m: f64,
+    vertical: VerticalHeading,
+) -> Matrix3<f64> {
+    let d = gbar - g;
+    let n = d.norm();
+    if n.is_nan() || n <= heading_hold_distance_m || n == 0.0 {
+        return *previous;
+    }
+    let h = Vector3::new(d.x, d.y, 0.0);
+    let m = h.norm();
+    // The same test as eq. rotRg's vertical case: |e3 x c1| = |h| / |d|.
+    if m / n <= 1e-12 {
+        return match vertical {
+            VerticalHeading::Identity => Matrix3::identity(),
+            VerticalHeading::KeepLast => *previous,
+        };
+    }
+    let c1 = h / m;
+    let c2 = Vector3::new(-c1.y, c1.x, 0.0);
+    Matrix3::from_columns(&[c1, c2, Vector3::z()])
+}
+
 /// What the governor did in one step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -340,7 +413,7 @@ impl Governor {
         let gbar = goal.point;
         let decay = (-self.config.k_g * dt_s).exp();
         let new_g = gbar + (g - gbar) * decay;
-        self.rotation = lifted_rotation(
+        self.rotation = self.config.lifting.rotation(
             &new_g,
             &gbar,
             &self.rotation,

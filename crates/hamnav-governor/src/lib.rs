@@ -12,8 +12,8 @@ mod synthetic;
 pub use distance::{ObstacleDistance, ScanDistanceField, SensorResolution};
 pub use error::GovernorError;
 pub use governor::{
-    Governor, GovernorConfig, GovernorStatus, GovernorStep, ProjectedGoal, VerticalHeading, lifted_rotation,
-    local_projected_goal,
+    Governor, GovernorConfig, GovernorStatus, GovernorStep, Lifting, ProjectedGoal, VerticalHeading,
+    level_lifted_rotation, lifted_rotation, local_projected_goal,
 };
 pub use grid::{Aabb, VoxelIndex, segment_voxels, voxel_center};
 pub use map::{InsertStats, MapConfig, OccupancyMap, VoxelState};

@@ -1,10 +1,10 @@
 //! Laws of the reference governor (section 4.2): the local projected goal of Definition 1, the
-//! lifting map of eq. (rotRg), and the exact integration of eq. (governor).
+//! lifting map of eq. (rotRg) (and its level variant), and the exact integration of eq. (governor).
 
 use std::cell::Cell;
 
 use hamnav_governor::{
-    Governor, GovernorConfig, GovernorError, GovernorStatus, VerticalHeading, lifted_rotation,
+    Governor, GovernorConfig, GovernorError, GovernorStatus, Lifting, VerticalHeading, lifted_rotation,
     local_projected_goal,
 };
 use hamnav_lie::is_rotation;
@@ -146,6 +146,58 @@ fn lifted_rotation_degenerate_cases() {
         (lifted_rotation(&g, &ahead, &prev, 1e-6, VerticalHeading::Identity) - Matrix3::identity()).norm()
             < 1e-15
     );
+}
+
+#[test]
+fn level_lifting_keeps_the_heading_and_drops_the_pitch() {
+    let vertical = prop_oneof![Just(VerticalHeading::Identity), Just(VerticalHeading::KeepLast)];
+    let case = (point(), point(), 0..4u8, vertical, point());
+    run(512, case, |(g, gbar, kind, vertical, axis)| {
+        let gbar = match kind {
+            0 => gbar,
+            1 => Point3::new(g.x, g.y, gbar.z),
+            2 => g,
+            _ => g + Vector3::new(1e-13, -1e-13, 1.0),
+        };
+        let previous = hamnav_lie::so3_exp(&(axis.coords * 0.3));
+        let r = Lifting::Level.rotation(&g, &gbar, &previous, 1e-6, vertical);
+        prop_assert!(is_rotation(&r, 1e-9), "not a rotation: {r}");
+        let d = gbar - g;
+        let paper = lifted_rotation(&g, &gbar, &previous, 1e-6, vertical);
+        if d.norm() > 1e-6 && d.x.hypot(d.y) > 1e-9 * d.norm() {
+            // Level (c3 = e3) with the paper's heading: c1 the horizontal direction to gbar,
+            // c2 the paper's c2.
+            prop_assert!((r.column(2) - Vector3::z()).norm() < 1e-12);
+            let h = Vector3::new(d.x, d.y, 0.0);
+            prop_assert!((r.column(0) - h / h.norm()).norm() < 1e-9);
+            prop_assert!((r.column(1) - paper.column(1)).norm() < 1e-9);
+        } else {
+            // The degenerate cases are the paper's.
+            prop_assert_eq!(r, paper);
+        }
+        Ok(())
+    });
+}
+
+#[test]
+fn level_lifting_moves_the_governor_as_the_paper_does() {
+    // The lifting changes only R*: g and gbar are the same for either.
+    let path = [Point3::new(0.0, 0.0, 1.0), Point3::new(1.0, 0.0, 2.0), Point3::new(3.0, 1.0, 2.0)];
+    let paper = GovernorConfig::default();
+    let level = GovernorConfig { lifting: Lifting::Level, ..paper };
+    let mut a = Governor::new(paper, path[0], Matrix3::identity()).unwrap();
+    let mut b = Governor::new(level, path[0], Matrix3::identity()).unwrap();
+    for _ in 0..50 {
+        let sa = a.step(&path, 0.5, 0.05).unwrap();
+        let sb = b.step(&path, 0.5, 0.05).unwrap();
+        assert_eq!(sa.position, sb.position);
+        assert_eq!(sa.projected_goal, sb.projected_goal);
+        assert!((sb.reference.rotation.column(2) - Vector3::z()).norm() < 1e-12);
+    }
+    // The first leg climbs at 45 degrees: the paper pitched R* there, the level one did not.
+    let mut a = Governor::new(paper, path[0], Matrix3::identity()).unwrap();
+    let sa = a.step(&path, 0.1, 0.05).unwrap();
+    assert!(sa.reference.rotation[(2, 0)] > 0.7, "{}", sa.reference.rotation);
 }
 
 #[test]

@@ -682,6 +682,34 @@ fn a_steep_climb_in_open_space_reaches_the_goal() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The same climb with rotor limits (0 to 0.15 N a rotor): the paper's lifted `R*` pitches the
+/// thrust axis, whose horizontal part the fixed-tilt rotors cannot cancel (they make at most
+/// 0.056 N along body x at hover), so the allocation falls short; the level lifting
+/// (`[governor] lifting = "level"`, the same heading without the pitch) asks for an attitude
+/// the rotors can hold.
+#[test]
+fn a_steep_climb_with_rotor_limits_is_within_reach_with_the_level_lifting() {
+    let dir = temp_dir("climb-rotors");
+    let text = |extra: &str| {
+        format!(
+            "{}{SMALL_FOREST}[actuation]\nrotor_limits = true\n{extra}",
+            common([0.0, 0.0, 1.0], [0.4, 0.0, 2.5], "")
+        )
+    };
+    let paper = run(&scenario(&dir, &text("")));
+    let level = run(&scenario(&dir, &text("[governor]\nlifting = \"level\"\n")));
+    let (a, b) = (&paper.summary.actuation, &level.summary.actuation);
+    // Measured: the paper's lifting collides at 0.6 s (61 saturated steps, force deficit
+    // 1.36 N); the level one reaches the goal in 3.9 s without a saturated step.
+    assert!(a.saturated_steps > 0 && a.max_force_deficit_n > 0.1, "paper {a:?}");
+    assert_eq!(level.summary.status, NavigationStatus::Reached, "{}", level.summary.message);
+    assert_safe(&level);
+    // The level reference stays level.
+    assert!(level.samples.iter().all(|s| (s.reference_rotation[(2, 2)] - 1.0).abs() < 1e-9));
+    assert_eq!(b.saturated_steps, 0, "level {b:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The learned model in the loop, and the README's default-training figures: the default
 /// pipeline (`generate-data`: the paper's 18 PID flights; `train`: configs/train.toml, 200 Adam
 /// iterations then 45 Levenberg-Marquardt steps) identifies `J^-1` and `B` (README: within

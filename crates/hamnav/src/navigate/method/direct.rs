@@ -8,7 +8,7 @@ use std::ops::ControlFlow;
 
 use anyhow::Result;
 use hamnav_control::Reference;
-use hamnav_governor::{GovernorConfig, GovernorStatus, lifted_rotation};
+use hamnav_governor::{GovernorConfig, GovernorStatus};
 use hamnav_hamiltonian::HamiltonianModel;
 use nalgebra::{Matrix3, Point3};
 use serde::{Deserialize, Serialize};
@@ -159,7 +159,7 @@ impl Carrot {
         }
         let p = point_at(path, self.s_m);
         let ahead = point_at(path, self.s_m + self.config.lookahead_m);
-        self.rotation = lifted_rotation(
+        self.rotation = self.heading.lifting.rotation(
             &p,
             &ahead,
             &self.rotation,
