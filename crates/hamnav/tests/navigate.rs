@@ -669,6 +669,42 @@ fn a_controller_failure_mid_flight_ends_the_run_with_a_status_and_its_outputs() 
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A failed rotor allocation is an outcome, not an error: wrench weights so large that the
+/// allocation QP's matrix overflows (1e200 passes the validation, but clarabel then reports a
+/// numerical error) end the run with `actuator_error`, the time and the wanted wrench in the
+/// message, and the outputs written as for any other ending.
+#[test]
+fn a_rotor_allocation_failure_ends_the_run_with_a_status_and_its_outputs() {
+    let dir = temp_dir("actuator-error");
+    let config = scenario(
+        &dir,
+        &open_flight(
+            "[actuation]\nrotor_limits = true\nthrust_min_n = 0.03\nthrust_max_n = 0.06\n\
+             wrench_weights = [1e200, 1e200, 1e200, 1e200, 1e200, 1e200]\n",
+        ),
+    );
+    let out = dir.join("run");
+    let res = run_and_write(&config, truth(), options("true"), &out, false).unwrap();
+    let s = &res.summary;
+    assert_eq!(s.status, NavigationStatus::ActuatorError, "{}", s.message);
+    assert!(s.message.contains("rotor allocation failed at t = "), "{}", s.message);
+    assert!(
+        s.message.contains("wanted body wrench [") && s.message.contains("NumericalError"),
+        "{}",
+        s.message
+    );
+    assert!(s.time_to_goal_s.is_none());
+    assert!(s.min_clearance_m > 0.0);
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(json["status"], "actuator_error");
+    assert!(out.join("trajectory.csv").exists());
+    assert!(out.join("top_view.png").exists());
+    let bytes = std::fs::read(out.join("navigation.mcap")).unwrap();
+    assert!(mcap::read::Summary::read(&bytes).unwrap().is_some());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_steep_climb_in_open_space_reaches_the_goal() {
     // The goal 1.5 m above the start and 0.4 m ahead: the path is one steep segment, whose lifted

@@ -4,7 +4,8 @@
 //! `hamnav_sim::RotorAllocator`, and the plant gets the wrench those thrusts make. Every
 //! control step records whether a rotor was at a bound and the wrench deficit; the summary
 //! counts the saturated steps and keeps the worst deficit. Off by default: the plant then
-//! applies `u` exactly, as before.
+//! applies `u` exactly, as before. A failure of the allocation QP is an outcome, not an error:
+//! the run ends with `actuator_error` and its outputs ([`ActuatorFailure`]).
 
 use anyhow::{Result, bail};
 use hamnav_sim::{Allocation, Hexarotor, RotorAllocator, RotorLimits};
@@ -89,6 +90,34 @@ pub struct ActuationSummary {
     pub max_thrust_n: f64,
 }
 
+/// The allocation QP failed for the controller's wrench: the run ends there with the outcome
+/// `actuator_error` (`Actuation::apply` returns it inside its `anyhow::Error`, so the navigator
+/// tells it from a real error with [`failure_message`]).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the rotor allocation failed at t = {t_s:.3} s for the wanted body wrench {wrench} \
+     (force N, torque N m): {source}; stopped there",
+    wrench = wrench_text(.wanted)
+)]
+pub(crate) struct ActuatorFailure {
+    /// When, s.
+    t_s: f64,
+    /// The controller's wrench `[f_x, f_y, f_z, tau_x, tau_y, tau_z]`, body frame.
+    wanted: Vec<f64>,
+    /// What the allocator said.
+    source: hamnav_sim::AllocationError,
+}
+
+fn wrench_text(w: &[f64]) -> String {
+    let parts: Vec<String> = w.iter().map(|x| format!("{x:.6}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+/// The outcome's message when `e` is an [`ActuatorFailure`]; `e` itself otherwise.
+pub(crate) fn failure_message(e: anyhow::Error) -> Result<String> {
+    e.downcast::<ActuatorFailure>().map(|f| f.to_string())
+}
+
 /// The actuators of the plant: the allocator when rotor limits are on, and their record.
 pub(crate) struct Actuation {
     allocator: Option<RotorAllocator>,
@@ -118,11 +147,16 @@ impl Actuation {
     }
 
     /// The wrench the plant gets for the controller's `wanted` wrench at `t_s`: `wanted` itself
-    /// without rotor limits, else the wrench of the allocated thrusts (recorded).
+    /// without rotor limits, else the wrench of the allocated thrusts (recorded). A failed
+    /// allocation is an [`ActuatorFailure`] (see [`failure_message`]).
     pub(crate) fn apply(&mut self, t_s: f64, wanted: &[f64]) -> Result<Vector6<f64>> {
         let w = Vector6::from_column_slice(wanted);
         let Some(allocator) = &self.allocator else { return Ok(w) };
-        let a = allocator.allocate(&w)?;
+        let a = allocator.allocate(&w).map_err(|source| ActuatorFailure {
+            t_s,
+            wanted: wanted.to_vec(),
+            source,
+        })?;
         let s = &mut self.summary;
         if a.is_saturated() {
             s.saturated_steps += 1;

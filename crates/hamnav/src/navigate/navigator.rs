@@ -292,7 +292,13 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             ControlFlow::Continue(s) => s,
             ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
         };
-        let applied = self.actuation.apply(t_s, input.as_slice())?;
+        let applied = match self.actuation.apply(t_s, input.as_slice()) {
+            Ok(w) => w,
+            Err(e) => {
+                let message = super::actuation::failure_message(e)?;
+                return Ok(ControlFlow::Break(End { status: NavigationStatus::ActuatorError, message }));
+            }
+        };
         let allocation = self.actuation.last();
         self.record(ControlSample {
             t_s,

@@ -36,6 +36,9 @@ pub enum NavigationStatus {
     ControllerError,
     /// The `cbf-qp` method's barrier QP had no solution: the run stops there, with its outputs.
     QpInfeasible,
+    /// With rotor limits, the allocation of the controller's wrench to rotor thrusts failed
+    /// (the QP solver gave no solution): the run stops there, with its outputs.
+    ActuatorError,
     /// Ctrl-C: the run stopped there, with its outputs.
     Interrupted,
 }
@@ -51,6 +54,7 @@ impl NavigationStatus {
             Self::NoPath => "no_path",
             Self::ControllerError => "controller_error",
             Self::QpInfeasible => "qp_infeasible",
+            Self::ActuatorError => "actuator_error",
             Self::Interrupted => "interrupted",
         }
     }
@@ -285,7 +289,7 @@ pub const MAX_NEGATIVE_EVENTS: usize = 20;
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
     /// "reached", "timeout", "collision", "unsafe_start", "no_path", "controller_error",
-    /// "qp_infeasible" or "interrupted".
+    /// "qp_infeasible", "actuator_error" or "interrupted".
     pub status: NavigationStatus,
     /// A sentence about how the run ended.
     pub message: String,
