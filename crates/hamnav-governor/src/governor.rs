@@ -82,6 +82,11 @@ pub struct GovernorConfig {
     /// The orientation of the lifted reference: `paper` (eq. rotRg) or `level` (its heading,
     /// no pitch).
     pub lifting: Lifting,
+    /// With `lifting = "paper"`: the largest pitch of `R*`, rad, in `[0, pi/2]`; a steeper
+    /// `gbar - g` gets the paper's heading pitched by this much (`pi/2`, the default: no limit,
+    /// eq. rotRg as it is; 0: the level `R*`). For bounded rotors, which hold only a small pitch
+    /// against gravity (docs/robustness.md).
+    pub max_pitch_rad: f64,
 }
 
 impl Default for GovernorConfig {
@@ -92,6 +97,7 @@ impl Default for GovernorConfig {
             heading_hold_distance_m: 1e-6,
             vertical_heading: VerticalHeading::Identity,
             lifting: Lifting::Paper,
+            max_pitch_rad: std::f64::consts::FRAC_PI_2,
         }
     }
 }
@@ -102,7 +108,27 @@ impl GovernorConfig {
         positive("k_g", self.k_g)?;
         positive("eps", self.eps)?;
         non_negative("heading_hold_distance_m", self.heading_hold_distance_m)?;
+        non_negative("max_pitch_rad", self.max_pitch_rad)?;
+        if self.max_pitch_rad > std::f64::consts::FRAC_PI_2 {
+            return Err(GovernorError::OutOfRange {
+                field: "max_pitch_rad",
+                value: self.max_pitch_rad,
+                reason: "must be at most pi/2 (no limit)",
+            });
+        }
         Ok(())
+    }
+
+    /// `R*(g, gbar)` of this configuration: the lifting, its degenerate cases and the pitch
+    /// limit ([`Lifting::rotation`], [`pitch_limited_rotation`]).
+    pub fn lift(&self, g: &Point3<f64>, gbar: &Point3<f64>, previous: &Matrix3<f64>) -> Matrix3<f64> {
+        let (hold, vertical) = (self.heading_hold_distance_m, self.vertical_heading);
+        match self.lifting {
+            Lifting::Paper if self.max_pitch_rad < std::f64::consts::FRAC_PI_2 => {
+                pitch_limited_rotation(g, gbar, previous, hold, vertical, self.max_pitch_rad)
+            }
+            lifting => lifting.rotation(g, gbar, previous, hold, vertical),
+        }
     }
 }
 
@@ -281,6 +307,38 @@ pub fn level_lifted_rotation(
     Matrix3::from_columns(&[c1, c2, Vector3::z()])
 }
 
+/// `R*` of eq. (rotRg) with its pitch limited to `max_pitch_rad`: when the elevation of
+/// `gbar - g` above the horizontal is within `+-max_pitch_rad` this is [`lifted_rotation`]
+/// exactly; otherwise `c1 = cos(a) h / |h| + sin(a) e3` with `a` the elevation clamped to the
+/// limit, `c2 = e3 x c1 / |e3 x c1|` (eq. rotRg's), `c3 = c1 x c2`. The degenerate cases are
+/// the paper's.
+pub fn pitch_limited_rotation(
+    g: &Point3<f64>,
+    gbar: &Point3<f64>,
+    previous: &Matrix3<f64>,
+    heading_hold_distance_m: f64,
+    vertical: VerticalHeading,
+    max_pitch_rad: f64,
+) -> Matrix3<f64> {
+    let d = gbar - g;
+    let m = d.x.hypot(d.y);
+    let elevation = d.z.atan2(m);
+    if elevation.is_nan() || elevation.abs() <= max_pitch_rad {
+        return lifted_rotation(g, gbar, previous, heading_hold_distance_m, vertical);
+    }
+    let n = d.norm();
+    if n <= heading_hold_distance_m || n == 0.0 || m / n <= 1e-12 {
+        // The paper's degenerate cases (g = gbar, vertical).
+        return lifted_rotation(g, gbar, previous, heading_hold_distance_m, vertical);
+    }
+    let a = elevation.clamp(-max_pitch_rad, max_pitch_rad);
+    let h = Vector3::new(d.x / m, d.y / m, 0.0);
+    let c1 = h * a.cos() + Vector3::z() * a.sin();
+    let c2 = Vector3::new(-h.y, h.x, 0.0);
+    let c3 = c1.cross(&c2);
+    Matrix3::from_columns(&[c1, c2, c3 / c3.norm()])
+}
+
 /// What the governor did in one step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -413,13 +471,7 @@ impl Governor {
         let gbar = goal.point;
         let decay = (-self.config.k_g * dt_s).exp();
         let new_g = gbar + (g - gbar) * decay;
-        self.rotation = self.config.lifting.rotation(
-            &new_g,
-            &gbar,
-            &self.rotation,
-            self.config.heading_hold_distance_m,
-            self.config.vertical_heading,
-        );
+        self.rotation = self.config.lift(&new_g, &gbar, &self.rotation);
         self.position = new_g;
         let at_end = goal.segment + 2 >= path.len() && goal.t >= 1.0;
         Ok(GovernorStep {

@@ -5,7 +5,7 @@ use std::cell::Cell;
 
 use hamnav_governor::{
     Governor, GovernorConfig, GovernorError, GovernorStatus, Lifting, VerticalHeading, lifted_rotation,
-    local_projected_goal,
+    local_projected_goal, pitch_limited_rotation,
 };
 use hamnav_lie::is_rotation;
 use nalgebra::{Matrix3, Point3, Vector3};
@@ -177,6 +177,55 @@ fn level_lifting_keeps_the_heading_and_drops_the_pitch() {
         }
         Ok(())
     });
+}
+
+#[test]
+fn the_pitch_limit_clamps_only_steep_directions() {
+    let vertical = prop_oneof![Just(VerticalHeading::Identity), Just(VerticalHeading::KeepLast)];
+    let case = (point(), point(), 0..4u8, vertical, point(), 0.0..1.6f64);
+    run(512, case, |(g, gbar, kind, vertical, axis, max_pitch)| {
+        let gbar = match kind {
+            0 => gbar,
+            1 => Point3::new(g.x, g.y, gbar.z),
+            2 => g,
+            _ => g + Vector3::new(1e-13, -1e-13, 1.0),
+        };
+        let previous = hamnav_lie::so3_exp(&(axis.coords * 0.3));
+        let r = pitch_limited_rotation(&g, &gbar, &previous, 1e-6, vertical, max_pitch);
+        prop_assert!(is_rotation(&r, 1e-9), "not a rotation: {r}");
+        let paper = lifted_rotation(&g, &gbar, &previous, 1e-6, vertical);
+        let d = gbar - g;
+        let h = d.x.hypot(d.y);
+        if d.norm() > 1e-6 && h > 1e-9 * d.norm() {
+            let elevation = d.z.atan2(h);
+            if elevation.abs() <= max_pitch {
+                prop_assert_eq!(r, paper);
+            } else {
+                // The pitch is the limit, the heading and c2 are the paper's.
+                prop_assert!((r[(2, 0)].asin().abs() - max_pitch).abs() < 1e-9, "{r}");
+                prop_assert!(r[(2, 0)] * d.z >= 0.0);
+                prop_assert!((r.column(1) - paper.column(1)).norm() < 1e-9);
+            }
+        } else {
+            prop_assert_eq!(r, paper);
+        }
+        Ok(())
+    });
+    // Through the config: pi/2 is the paper's, 0 the level one, anything above pi/2 refused.
+    let (g, gbar) = (Point3::new(0.0, 0.0, 1.0), Point3::new(1.0, 0.5, 3.0));
+    let prev = Matrix3::identity();
+    let paper = GovernorConfig::default();
+    assert_eq!(
+        paper.lift(&g, &gbar, &prev),
+        lifted_rotation(&g, &gbar, &prev, 1e-6, VerticalHeading::Identity)
+    );
+    let flat = GovernorConfig { max_pitch_rad: 0.0, ..paper };
+    let level = Lifting::Level.rotation(&g, &gbar, &prev, 1e-6, VerticalHeading::Identity);
+    assert!((flat.lift(&g, &gbar, &prev) - level).norm() < 1e-12);
+    let bad = GovernorConfig { max_pitch_rad: 2.0, ..paper };
+    assert!(bad.validate().unwrap_err().to_string().contains("max_pitch_rad"));
+    let bad = GovernorConfig { max_pitch_rad: -0.1, ..paper };
+    assert!(bad.validate().unwrap_err().to_string().contains("max_pitch_rad"));
 }
 
 #[test]

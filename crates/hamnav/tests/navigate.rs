@@ -722,7 +722,7 @@ fn a_steep_climb_in_open_space_reaches_the_goal() {
 /// thrust axis, whose horizontal part the fixed-tilt rotors cannot cancel (they make at most
 /// 0.056 N along body x at hover), so the allocation falls short; the level lifting
 /// (`[governor] lifting = "level"`, the same heading without the pitch) asks for an attitude
-/// the rotors can hold.
+/// the rotors can hold, and so does a pitch limited to 0.1 rad (`max_pitch_rad`).
 #[test]
 fn a_steep_climb_with_rotor_limits_is_within_reach_with_the_level_lifting() {
     let dir = temp_dir("climb-rotors");
@@ -743,6 +743,12 @@ fn a_steep_climb_with_rotor_limits_is_within_reach_with_the_level_lifting() {
     // The level reference stays level.
     assert!(level.samples.iter().all(|s| (s.reference_rotation[(2, 2)] - 1.0).abs() < 1e-9));
     assert_eq!(b.saturated_steps, 0, "level {b:?}");
+    // The paper's R* with its pitch limited to 0.1 rad (`max_pitch_rad`) also reaches it, safely.
+    let limited = run(&scenario(&dir, &text("[governor]\nmax_pitch_rad = 0.1\n")));
+    assert_eq!(limited.summary.status, NavigationStatus::Reached, "{}", limited.summary.message);
+    assert_safe(&limited);
+    assert!(limited.samples.iter().all(|s| s.reference_rotation[(2, 0)].abs() <= 0.1f64.sin() + 1e-9));
+    assert_eq!(limited.summary.actuation.saturated_steps, 0, "{:?}", limited.summary.actuation);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

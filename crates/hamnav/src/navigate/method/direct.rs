@@ -159,13 +159,7 @@ impl Carrot {
         }
         let p = point_at(path, self.s_m);
         let ahead = point_at(path, self.s_m + self.config.lookahead_m);
-        self.rotation = self.heading.lifting.rotation(
-            &p,
-            &ahead,
-            &self.rotation,
-            self.heading.heading_hold_distance_m,
-            self.heading.vertical_heading,
-        );
+        self.rotation = self.heading.lift(&p, &ahead, &self.rotation);
         self.position = p;
         self.reference = Reference::new(p.coords, self.rotation)?;
         let status =
