@@ -1,11 +1,11 @@
 //! Laws of the reference governor (section 4.2): the local projected goal of Definition 1, the
-//! lifting map of eq. (rotRg), and the exact integration of eq. (governor).
+//! lifting map of eq. (rotRg) (and its level variant), and the exact integration of eq. (governor).
 
 use std::cell::Cell;
 
 use hamnav_governor::{
-    Governor, GovernorConfig, GovernorError, GovernorStatus, VerticalHeading, lifted_rotation,
-    local_projected_goal,
+    Governor, GovernorConfig, GovernorError, GovernorStatus, Lifting, VerticalHeading, lifted_rotation,
+    local_projected_goal, pitch_limited_rotation,
 };
 use hamnav_lie::is_rotation;
 use nalgebra::{Matrix3, Point3, Vector3};
@@ -146,6 +146,107 @@ fn lifted_rotation_degenerate_cases() {
         (lifted_rotation(&g, &ahead, &prev, 1e-6, VerticalHeading::Identity) - Matrix3::identity()).norm()
             < 1e-15
     );
+}
+
+#[test]
+fn level_lifting_keeps_the_heading_and_drops_the_pitch() {
+    let vertical = prop_oneof![Just(VerticalHeading::Identity), Just(VerticalHeading::KeepLast)];
+    let case = (point(), point(), 0..4u8, vertical, point());
+    run(512, case, |(g, gbar, kind, vertical, axis)| {
+        let gbar = match kind {
+            0 => gbar,
+            1 => Point3::new(g.x, g.y, gbar.z),
+            2 => g,
+            _ => g + Vector3::new(1e-13, -1e-13, 1.0),
+        };
+        let previous = hamnav_lie::so3_exp(&(axis.coords * 0.3));
+        let r = Lifting::Level.rotation(&g, &gbar, &previous, 1e-6, vertical);
+        prop_assert!(is_rotation(&r, 1e-9), "not a rotation: {r}");
+        let d = gbar - g;
+        let paper = lifted_rotation(&g, &gbar, &previous, 1e-6, vertical);
+        if d.norm() > 1e-6 && d.x.hypot(d.y) > 1e-9 * d.norm() {
+            // Level (c3 = e3) with the paper's heading: c1 the horizontal direction to gbar,
+            // c2 the paper's c2.
+            prop_assert!((r.column(2) - Vector3::z()).norm() < 1e-12);
+            let h = Vector3::new(d.x, d.y, 0.0);
+            prop_assert!((r.column(0) - h / h.norm()).norm() < 1e-9);
+            prop_assert!((r.column(1) - paper.column(1)).norm() < 1e-9);
+        } else {
+            // The degenerate cases are the paper's.
+            prop_assert_eq!(r, paper);
+        }
+        Ok(())
+    });
+}
+
+#[test]
+fn the_pitch_limit_clamps_only_steep_directions() {
+    let vertical = prop_oneof![Just(VerticalHeading::Identity), Just(VerticalHeading::KeepLast)];
+    let case = (point(), point(), 0..4u8, vertical, point(), 0.0..1.6f64);
+    run(512, case, |(g, gbar, kind, vertical, axis, max_pitch)| {
+        let gbar = match kind {
+            0 => gbar,
+            1 => Point3::new(g.x, g.y, gbar.z),
+            2 => g,
+            _ => g + Vector3::new(1e-13, -1e-13, 1.0),
+        };
+        let previous = hamnav_lie::so3_exp(&(axis.coords * 0.3));
+        let r = pitch_limited_rotation(&g, &gbar, &previous, 1e-6, vertical, max_pitch);
+        prop_assert!(is_rotation(&r, 1e-9), "not a rotation: {r}");
+        let paper = lifted_rotation(&g, &gbar, &previous, 1e-6, vertical);
+        let d = gbar - g;
+        let h = d.x.hypot(d.y);
+        if d.norm() > 1e-6 && h > 1e-9 * d.norm() {
+            let elevation = d.z.atan2(h);
+            if elevation.abs() <= max_pitch {
+                prop_assert_eq!(r, paper);
+            } else {
+                // The pitch is the limit, the heading and c2 are the paper's.
+                prop_assert!((r[(2, 0)].asin().abs() - max_pitch).abs() < 1e-9, "{r}");
+                prop_assert!(r[(2, 0)] * d.z >= 0.0);
+                prop_assert!((r.column(1) - paper.column(1)).norm() < 1e-9);
+            }
+        } else {
+            prop_assert_eq!(r, paper);
+        }
+        Ok(())
+    });
+    // Through the config: pi/2 is the paper's, 0 the level one, anything above pi/2 refused.
+    let (g, gbar) = (Point3::new(0.0, 0.0, 1.0), Point3::new(1.0, 0.5, 3.0));
+    let prev = Matrix3::identity();
+    let paper = GovernorConfig::default();
+    assert_eq!(
+        paper.lift(&g, &gbar, &prev),
+        lifted_rotation(&g, &gbar, &prev, 1e-6, VerticalHeading::Identity)
+    );
+    let flat = GovernorConfig { max_pitch_rad: 0.0, ..paper };
+    let level = Lifting::Level.rotation(&g, &gbar, &prev, 1e-6, VerticalHeading::Identity);
+    assert!((flat.lift(&g, &gbar, &prev) - level).norm() < 1e-12);
+    let bad = GovernorConfig { max_pitch_rad: 2.0, ..paper };
+    assert!(bad.validate().unwrap_err().to_string().contains("max_pitch_rad"));
+    let bad = GovernorConfig { max_pitch_rad: -0.1, ..paper };
+    assert!(bad.validate().unwrap_err().to_string().contains("max_pitch_rad"));
+}
+
+#[test]
+fn level_lifting_moves_the_governor_as_the_paper_does() {
+    // The lifting changes only R*: g and gbar are the same for either.
+    let path = [Point3::new(0.0, 0.0, 1.0), Point3::new(1.0, 0.0, 2.0), Point3::new(3.0, 1.0, 2.0)];
+    let paper = GovernorConfig::default();
+    let level = GovernorConfig { lifting: Lifting::Level, ..paper };
+    let mut a = Governor::new(paper, path[0], Matrix3::identity()).unwrap();
+    let mut b = Governor::new(level, path[0], Matrix3::identity()).unwrap();
+    for _ in 0..50 {
+        let sa = a.step(&path, 0.5, 0.05).unwrap();
+        let sb = b.step(&path, 0.5, 0.05).unwrap();
+        assert_eq!(sa.position, sb.position);
+        assert_eq!(sa.projected_goal, sb.projected_goal);
+        assert!((sb.reference.rotation.column(2) - Vector3::z()).norm() < 1e-12);
+    }
+    // The first leg climbs at 45 degrees: the paper pitched R* there, the level one did not.
+    let mut a = Governor::new(paper, path[0], Matrix3::identity()).unwrap();
+    let sa = a.step(&path, 0.1, 0.05).unwrap();
+    assert!(sa.reference.rotation[(2, 0)] > 0.7, "{}", sa.reference.rotation);
 }
 
 #[test]

@@ -669,6 +669,42 @@ fn a_controller_failure_mid_flight_ends_the_run_with_a_status_and_its_outputs() 
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A failed rotor allocation is an outcome, not an error: wrench weights so large that the
+/// allocation QP's matrix overflows (1e200 passes the validation, but clarabel then reports a
+/// numerical error) end the run with `actuator_error`, the time and the wanted wrench in the
+/// message, and the outputs written as for any other ending.
+#[test]
+fn a_rotor_allocation_failure_ends_the_run_with_a_status_and_its_outputs() {
+    let dir = temp_dir("actuator-error");
+    let config = scenario(
+        &dir,
+        &open_flight(
+            "[actuation]\nrotor_limits = true\nthrust_min_n = 0.03\nthrust_max_n = 0.06\n\
+             wrench_weights = [1e200, 1e200, 1e200, 1e200, 1e200, 1e200]\n",
+        ),
+    );
+    let out = dir.join("run");
+    let res = run_and_write(&config, truth(), options("true"), &out, false).unwrap();
+    let s = &res.summary;
+    assert_eq!(s.status, NavigationStatus::ActuatorError, "{}", s.message);
+    assert!(s.message.contains("rotor allocation failed at t = "), "{}", s.message);
+    assert!(
+        s.message.contains("wanted body wrench [") && s.message.contains("NumericalError"),
+        "{}",
+        s.message
+    );
+    assert!(s.time_to_goal_s.is_none());
+    assert!(s.min_clearance_m > 0.0);
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(json["status"], "actuator_error");
+    assert!(out.join("trajectory.csv").exists());
+    assert!(out.join("top_view.png").exists());
+    let bytes = std::fs::read(out.join("navigation.mcap")).unwrap();
+    assert!(mcap::read::Summary::read(&bytes).unwrap().is_some());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_steep_climb_in_open_space_reaches_the_goal() {
     // The goal 1.5 m above the start and 0.4 m ahead: the path is one steep segment, whose lifted
@@ -679,6 +715,40 @@ fn a_steep_climb_in_open_space_reaches_the_goal() {
     let res = run(&config);
     assert_eq!(res.summary.status, NavigationStatus::Reached, "{}", res.summary.message);
     assert_safe(&res);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The same climb with rotor limits (0 to 0.15 N a rotor): the paper's lifted `R*` pitches the
+/// thrust axis, whose horizontal part the fixed-tilt rotors cannot cancel (they make at most
+/// 0.056 N along body x at hover), so the allocation falls short; the level lifting
+/// (`[governor] lifting = "level"`, the same heading without the pitch) asks for an attitude
+/// the rotors can hold, and so does a pitch limited to 0.1 rad (`max_pitch_rad`).
+#[test]
+fn a_steep_climb_with_rotor_limits_is_within_reach_with_the_level_lifting() {
+    let dir = temp_dir("climb-rotors");
+    let text = |extra: &str| {
+        format!(
+            "{}{SMALL_FOREST}[actuation]\nrotor_limits = true\n{extra}",
+            common([0.0, 0.0, 1.0], [0.4, 0.0, 2.5], "")
+        )
+    };
+    let paper = run(&scenario(&dir, &text("")));
+    let level = run(&scenario(&dir, &text("[governor]\nlifting = \"level\"\n")));
+    let (a, b) = (&paper.summary.actuation, &level.summary.actuation);
+    // Measured: the paper's lifting collides at 0.6 s (61 saturated steps, force deficit
+    // 1.36 N); the level one reaches the goal in 3.9 s without a saturated step.
+    assert!(a.saturated_steps > 0 && a.max_force_deficit_n > 0.1, "paper {a:?}");
+    assert_eq!(level.summary.status, NavigationStatus::Reached, "{}", level.summary.message);
+    assert_safe(&level);
+    // The level reference stays level.
+    assert!(level.samples.iter().all(|s| (s.reference_rotation[(2, 2)] - 1.0).abs() < 1e-9));
+    assert_eq!(b.saturated_steps, 0, "level {b:?}");
+    // The paper's R* with its pitch limited to 0.1 rad (`max_pitch_rad`) also reaches it, safely.
+    let limited = run(&scenario(&dir, &text("[governor]\nmax_pitch_rad = 0.1\n")));
+    assert_eq!(limited.summary.status, NavigationStatus::Reached, "{}", limited.summary.message);
+    assert_safe(&limited);
+    assert!(limited.samples.iter().all(|s| s.reference_rotation[(2, 0)].abs() <= 0.1f64.sin() + 1e-9));
+    assert_eq!(limited.summary.actuation.saturated_steps, 0, "{:?}", limited.summary.actuation);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

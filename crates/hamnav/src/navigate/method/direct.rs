@@ -8,7 +8,7 @@ use std::ops::ControlFlow;
 
 use anyhow::Result;
 use hamnav_control::Reference;
-use hamnav_governor::{GovernorConfig, GovernorStatus, lifted_rotation};
+use hamnav_governor::{GovernorConfig, GovernorStatus};
 use hamnav_hamiltonian::HamiltonianModel;
 use nalgebra::{Matrix3, Point3};
 use serde::{Deserialize, Serialize};
@@ -159,13 +159,7 @@ impl Carrot {
         }
         let p = point_at(path, self.s_m);
         let ahead = point_at(path, self.s_m + self.config.lookahead_m);
-        self.rotation = lifted_rotation(
-            &p,
-            &ahead,
-            &self.rotation,
-            self.heading.heading_hold_distance_m,
-            self.heading.vertical_heading,
-        );
+        self.rotation = self.heading.lift(&p, &ahead, &self.rotation);
         self.position = p;
         self.reference = Reference::new(p.coords, self.rotation)?;
         let status =
