@@ -50,7 +50,9 @@ pub enum Lifting {
 }
 
 impl Lifting {
-    /// `R*(g, gbar)` under this lifting: [`lifted_rotation`] or [`level_lifted_rotation`].
+    /// `R*(g, gbar)` under this lifting: [`lifted_rotation`], or for [`Lifting::Level`] the
+    /// paper's heading with no pitch ([`pitch_limited_rotation`] with a zero limit: `c1 = h /
+    /// |h|`, `h` the horizontal part of `gbar - g`, `c2 = e3 x c1`, `c3 = e3`).
     pub fn rotation(
         self,
         g: &Point3<f64>,
@@ -61,7 +63,7 @@ impl Lifting {
     ) -> Matrix3<f64> {
         match self {
             Self::Paper => lifted_rotation(g, gbar, previous, heading_hold_distance_m, vertical),
-            Self::Level => level_lifted_rotation(g, gbar, previous, heading_hold_distance_m, vertical),
+            Self::Level => pitch_limited_rotation(g, gbar, previous, heading_hold_distance_m, vertical, 0.0),
         }
     }
 }
@@ -275,36 +277,6 @@ pub fn lifted_rotation(
     let c3 = c1.cross(&c2);
     let c3 = c3 / c3.norm();
     Matrix3::from_columns(&[c1, c2, c3])
-}
-
-/// The level `R*` of [`Lifting::Level`]: columns `c1 = h / |h|` with `h` the horizontal part
-/// of `gbar - g`, `c2 = e3 x c1`, `c3 = e3` (eq. rotRg's heading, without its pitch). When
-/// `|gbar - g| <= heading_hold_distance_m` it returns `previous`; when `gbar - g` is vertical it
-/// returns `I` or `previous` as `vertical` says (the cases of [`lifted_rotation`]).
-pub fn level_lifted_rotation(
-    g: &Point3<f64>,
-    gbar: &Point3<f64>,
-    previous: &Matrix3<f64>,
-    heading_hold_distance_m: f64,
-    vertical: VerticalHeading,
-) -> Matrix3<f64> {
-    let d = gbar - g;
-    let n = d.norm();
-    if n.is_nan() || n <= heading_hold_distance_m || n == 0.0 {
-        return *previous;
-    }
-    let h = Vector3::new(d.x, d.y, 0.0);
-    let m = h.norm();
-    // The same test as eq. rotRg's vertical case: |e3 x c1| = |h| / |d|.
-    if m / n <= 1e-12 {
-        return match vertical {
-            VerticalHeading::Identity => Matrix3::identity(),
-            VerticalHeading::KeepLast => *previous,
-        };
-    }
-    let c1 = h / m;
-    let c2 = Vector3::new(-c1.y, c1.x, 0.0);
-    Matrix3::from_columns(&[c1, c2, Vector3::z()])
 }
 
 /// `R*` of eq. (rotRg) with its pitch limited to `max_pitch_rad`: when the elevation of

@@ -13,7 +13,7 @@ pub use distance::{ObstacleDistance, ScanDistanceField, SensorResolution};
 pub use error::GovernorError;
 pub use governor::{
     Governor, GovernorConfig, GovernorStatus, GovernorStep, Lifting, ProjectedGoal, VerticalHeading,
-    level_lifted_rotation, lifted_rotation, local_projected_goal, pitch_limited_rotation,
+    lifted_rotation, local_projected_goal, pitch_limited_rotation,
 };
 pub use grid::{Aabb, VoxelIndex, segment_voxels, voxel_center};
 pub use map::{InsertStats, MapConfig, OccupancyMap, VoxelState};
