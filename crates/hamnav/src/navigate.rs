@@ -185,14 +185,10 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// Generates the default dataset (if missing) and trains the default model into `checkpoint`,
-/// calling the `generate-data` and `train` commands' code.
-pub fn train_default_model(checkpoint: &Path, quiet: bool) -> Result<()> {
-    train_robot_model(RobotChoice::Hexarotor, checkpoint, quiet)
-}
-
-/// [`train_default_model`] for a robot: the quadrotor's data come from `generate-data --robot
-/// quadrotor` (`datasets/quadrotor-train.mcap`) and its model from `configs/train-quadrotor.toml`.
+/// Generates the robot's default dataset (if missing) and trains its default model into
+/// `checkpoint`, calling the `generate-data` and `train` commands' code: for the hexarotor
+/// `datasets/hexarotor-train.mcap` and `configs/train.toml`, for the quadrotor `generate-data
+/// --robot quadrotor` (`datasets/quadrotor-train.mcap`) and `configs/train-quadrotor.toml`.
 pub fn train_robot_model(robot: RobotChoice, checkpoint: &Path, quiet: bool) -> Result<()> {
     let (data, robot_name, train_config) = match robot {
         RobotChoice::Hexarotor => (PathBuf::from(crate::train::DEFAULT_DATA), None, None),
