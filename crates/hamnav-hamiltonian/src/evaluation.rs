@@ -25,6 +25,9 @@
 //! data barely determine them (for the hexarotor, the force rows x torque columns);
 //! `b_rel_err` includes them, `b_rel_err_identified` does not.
 //!
+//! Without a truth (real flight data), [`evaluate_rollouts_until`] gives the open-loop rollout
+//! errors against the logged held-out flights only, beside a constant-velocity baseline.
+//!
 //! The truth is the caller's [`RigidBody`] with its own constant `B` (`B = I` for the paper's
 //! hexarotor, the rotor map for a quadrotor); a model whose input count differs is refused.
 
@@ -631,4 +634,100 @@ mod tests {
         // A set stopped at once gives nothing.
         assert!(rotation_sweep_until(&model, &truth, &scale, 100, 30.0, 1, &AtomicBool::new(true)).is_none());
     }
+}
+
+/// One held-out flight's open-loop rollout against its logged states, with no truth
+/// ([`evaluate_rollouts_until`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FlightRollout {
+    /// The flight.
+    pub flight: u32,
+    /// Rollout length, s.
+    pub rollout_s: f64,
+    /// Max position error of the learned model's rollout against the logged positions, m.
+    pub rollout_pos_err_m: f64,
+    /// Max attitude error of that rollout, degrees.
+    pub rollout_att_err_deg: f64,
+    /// The same for the constant-velocity prediction (the first sample's world-frame
+    /// velocity and body rates held): the baseline a model must beat to have learned
+    /// anything about the forces.
+    pub constant_velocity_pos_err_m: f64,
+    /// Its attitude error, degrees.
+    pub constant_velocity_att_err_deg: f64,
+}
+
+/// Open-loop rollouts of held-out flights against their logged states when no true model
+/// is known (real flight data): per flight and the maxima over flights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RolloutEvaluation {
+    /// Max over the flights of [`FlightRollout::rollout_pos_err_m`].
+    pub rollout_pos_err_m: f64,
+    /// Max over the flights of [`FlightRollout::rollout_att_err_deg`].
+    pub rollout_att_err_deg: f64,
+    /// Max over the flights of the constant-velocity baseline's position error, m.
+    pub constant_velocity_pos_err_m: f64,
+    /// Max over the flights of its attitude error, degrees.
+    pub constant_velocity_att_err_deg: f64,
+    /// Per flight.
+    pub flights: Vec<FlightRollout>,
+}
+
+/// The open-loop rollouts of [`RolloutEvaluation`] (the first `rollout_s` seconds of each
+/// flight of `test` under its logged controls), giving up with `Ok(None)` once `stop` is set.
+pub fn evaluate_rollouts_until<M: HamiltonianModel>(
+    model: &M,
+    test: &Dataset,
+    rollout_s: f64,
+    method: RolloutMethod,
+    stop: &AtomicBool,
+) -> Result<Option<RolloutEvaluation>, TrainError> {
+    let flights = flights_from_windows(test)?;
+    if flights.is_empty() {
+        return Err(TrainError::Dataset {
+            what: "test".into(),
+            reason: "has no flight with two samples".into(),
+        });
+    }
+    let worst = |acc: f64, e: f64| acc.max(if e.is_finite() { e } else { f64::INFINITY });
+    let mut out = Vec::new();
+    for f in &flights {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
+        let pre = f.prefix(rollout_s);
+        let states = rollout(model, &pre.states[0], &pre.t_s, &pre.controls, method)?;
+        let x0 = &pre.states[0];
+        let (p0, r0) = hamnav_lie::pose_from_coords(&x0.q);
+        let v_world = r0 * Vector3::new(x0.zeta[0], x0.zeta[1], x0.zeta[2]);
+        let w0 = Vector3::new(x0.zeta[3], x0.zeta[4], x0.zeta[5]);
+        let (mut pe, mut ae, mut cpe, mut cae): (f64, f64, f64, f64) = (0.0, 0.0, 0.0, 0.0);
+        for ((a, b), t) in states.iter().zip(&pre.states).zip(&pre.t_s) {
+            let (dp, da) = state_errors(a, b);
+            pe = worst(pe, dp);
+            ae = worst(ae, da.to_degrees());
+            let dt = t - pre.t_s[0];
+            let r = r0 * hamnav_lie::so3_exp(&(w0 * dt));
+            let constant =
+                VelocityState { q: hamnav_lie::coords_from_pose(&(p0 + v_world * dt), &r), zeta: x0.zeta };
+            let (dp, da) = state_errors(&constant, b);
+            cpe = worst(cpe, dp);
+            cae = worst(cae, da.to_degrees());
+        }
+        out.push(FlightRollout {
+            flight: f.flight,
+            rollout_s: pre.t_s[pre.t_s.len() - 1] - pre.t_s[0],
+            rollout_pos_err_m: pe,
+            rollout_att_err_deg: ae,
+            constant_velocity_pos_err_m: cpe,
+            constant_velocity_att_err_deg: cae,
+        });
+    }
+    let max = |g: &dyn Fn(&FlightRollout) -> f64| out.iter().map(g).fold(0.0, worst);
+    Ok(Some(RolloutEvaluation {
+        rollout_pos_err_m: max(&|f| f.rollout_pos_err_m),
+        rollout_att_err_deg: max(&|f| f.rollout_att_err_deg),
+        constant_velocity_pos_err_m: max(&|f| f.constant_velocity_pos_err_m),
+        constant_velocity_att_err_deg: max(&|f| f.constant_velocity_att_err_deg),
+        flights: out,
+    }))
 }

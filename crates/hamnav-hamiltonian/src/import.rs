@@ -17,6 +17,13 @@
 //! does. NPZ archives may also hold per-window arrays (the paper's `(windows, N + 1, ...)`
 //! layout, `t` of shape `(W, N + 1)`, controls `(W, m)`): each window is then its own flight.
 //! The layouts and column names are documented in `docs/dataset-format.md`.
+//!
+//! PX4 ULog files ([`ImportFormat::Ulog`], `.ulg`) are converted to these per-sample arrays
+//! first (frames, resampling onto one clock with the input held, segment selection: see the
+//! `ulog` module and `docs/real-data.md`), each kept segment one flight. Their inputs change
+//! at every actuator message, so they are usually cut into fixed windows whose control is
+//! the first or the mean of the held inputs ([`WindowControl`]), with a warning saying how
+//! much of the input's variation that holding loses.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -27,6 +34,7 @@ use hamnav_lie::{Vector12, coords_from_pose, orthonormality_error, project_to_so
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
 
 use crate::dataset::{Dataset, DatasetError, ReadOptions, Window};
+use crate::ulog::{UlogOptions, UlogReport, read_ulog_samples};
 
 /// An input file's layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,6 +46,8 @@ pub enum ImportFormat {
     /// A NumPy `.npz` archive of named arrays (`t`, `p`, `R` and/or `quat_wxyz`/`quat_xyzw`,
     /// `v`, `w`, `u`, optionally `flight`).
     Npz,
+    /// A PX4 ULog flight log (`.ulg`), read with [`ImportOptions::ulog`].
+    Ulog,
 }
 
 impl ImportFormat {
@@ -47,6 +57,7 @@ impl ImportFormat {
             "csv" => Some(Self::Csv),
             "npy" => Some(Self::Npy),
             "npz" => Some(Self::Npz),
+            "ulg" | "ulog" => Some(Self::Ulog),
             _ => None,
         }
     }
@@ -116,9 +127,38 @@ pub enum Windowing {
     #[default]
     Holds,
     /// Consecutive windows of exactly `N` steps from each flight's first sample; the control
-    /// must be constant within each (an error otherwise). A last partial window is dropped.
+    /// must be constant within each unless [`ImportOptions::window_control`] says how to hold
+    /// a varying one. A last partial window is dropped.
     Fixed,
 }
+
+/// The control of a fixed window whose logged control varies within it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum WindowControl {
+    /// The control must be constant within each window (an error otherwise).
+    #[default]
+    Constant,
+    /// The control at the window's first sample (a zero-order hold over the whole window).
+    First,
+    /// The mean of the controls acting on the window's `N` intervals (the constant control
+    /// with the same impulse when the dynamics are affine in `u`).
+    Mean,
+}
+
+impl WindowControl {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Constant => "constant",
+            Self::First => "first",
+            Self::Mean => "mean",
+        }
+    }
+}
+
+/// The within-window control residual ([`ImportReport::held_control_residual`]) above which
+/// an import warns.
+pub const HELD_CONTROL_WARNING: f64 = 0.25;
 
 /// Options of [`import_files`].
 #[derive(Clone, Debug, PartialEq)]
@@ -144,6 +184,10 @@ pub struct ImportOptions {
     pub expected_input_dim: Option<usize>,
     /// Which interval a logged control acted on.
     pub control_timing: ControlTiming,
+    /// The control of a fixed window whose logged control varies within it.
+    pub window_control: WindowControl,
+    /// How PX4 ULog files are read.
+    pub ulog: UlogOptions,
 }
 
 impl Default for ImportOptions {
@@ -158,6 +202,8 @@ impl Default for ImportOptions {
             columns: None,
             expected_input_dim: None,
             control_timing: ControlTiming::AppliesFromSample,
+            window_control: WindowControl::Constant,
+            ulog: UlogOptions::default(),
         }
     }
 }
@@ -187,6 +233,17 @@ pub struct ImportReport {
     pub dropped_intervals: usize,
     /// The one-step fits under both control timings (absent with too few intervals).
     pub timing_check: Option<TimingCheck>,
+    /// Fixed windows whose logged control varied within them (held as
+    /// [`ImportOptions::window_control`] says).
+    pub varying_control_windows: usize,
+    /// How much of the controls' variation the windows' held controls lose: the RMS of
+    /// `u_k - u_window` over every window interval, over the RMS of `u_k - mean(u)` (0 when
+    /// the control is constant within each window, about 1 when the windows keep none of its
+    /// variation). Absent when the controls never vary.
+    pub held_control_residual: Option<f64>,
+    /// What the conversion of each PX4 ULog file did (topics, rates, gaps, dropped samples,
+    /// segments).
+    pub ulog: Vec<UlogReport>,
     /// Warnings: the data imported, but look unlike what the options say.
     pub warnings: Vec<String>,
 }
@@ -313,12 +370,20 @@ impl Columns {
 /// Reads one file into per-sample arrays, checking every value (finite, rotations on SO(3)
 /// within tolerance, whole-number flight labels).
 pub fn read_samples(path: &Path, options: &ImportOptions) -> Result<SampleTable, ImportError> {
+    read_table(path, options).map(|(table, _)| table)
+}
+
+/// [`read_samples`], with the ULog conversion's report for a ULog file.
+fn read_table(
+    path: &Path,
+    options: &ImportOptions,
+) -> Result<(SampleTable, Option<UlogReport>), ImportError> {
     let format = match options.format.or_else(|| ImportFormat::from_path(path)) {
         Some(f) => f,
         None => {
             return Err(ImportError::Format {
                 file: path.to_path_buf(),
-                reason: "unknown format: use a .csv, .npy or .npz file, or name the format".into(),
+                reason: "unknown format: use a .csv, .npy, .npz or .ulg file, or name the format".into(),
             });
         }
     };
@@ -326,8 +391,12 @@ pub fn read_samples(path: &Path, options: &ImportOptions) -> Result<SampleTable,
         ImportFormat::Csv => read_csv(path)?,
         ImportFormat::Npy => read_npy_table(path, options.columns.as_deref())?,
         ImportFormat::Npz => read_npz(path)?,
+        ImportFormat::Ulog => {
+            let (table, report) = read_ulog_samples(path, &options.ulog)?;
+            return Ok((table, Some(report)));
+        }
     };
-    interpret(columns, options)
+    interpret(columns, options).map(|t| (t, None))
 }
 
 fn interpret(c: Columns, options: &ImportOptions) -> Result<SampleTable, ImportError> {
@@ -485,10 +554,15 @@ pub fn import_files(
         });
     }
     let mut tables = Vec::with_capacity(paths.len());
-    for path in paths {
-        tables.push(read_samples(path, options)?);
-    }
     let mut report = ImportReport::default();
+    for path in paths {
+        let (table, ulog) = read_table(path, options)?;
+        tables.push(table);
+        if let Some(u) = ulog {
+            report.warnings.extend(u.warnings.iter().map(|w| format!("{}: {w}", u.file.display())));
+            report.ulog.push(u);
+        }
+    }
     let flights_of = |tables: &[SampleTable]| -> Vec<(usize, Vec<usize>)> {
         let mut flights = Vec::new();
         for (ti, table) in tables.iter().enumerate() {
@@ -610,11 +684,15 @@ pub fn import_files(
     };
 
     let mut windows = Vec::new();
+    // Sums for the held-control residual: squared deviations from the window's control and
+    // from the mean control, over every window interval.
+    let mut held_sq = 0.0;
+    let mut intervals_used: Vec<&[f64]> = Vec::new();
     for (fi, ((ti, idx), flight_runs)) in flights.iter().zip(&runs).enumerate() {
         let tab = &tables[*ti];
         let flight = u32::try_from(fi).unwrap_or(u32::MAX);
         let mut index = 0u32;
-        let mut push = |a: usize, windows: &mut Vec<Window>| {
+        let mut push = |a: usize, control: Vec<f64>, windows: &mut Vec<Window>| {
             let samples = &idx[a..=a + steps];
             let q: Vec<Vector12> = samples.iter().map(|&i| tab.q[i]).collect();
             windows.push(Window::from_world_samples(
@@ -623,7 +701,7 @@ pub fn import_files(
                 samples.iter().map(|&i| tab.t_s[i]).collect(),
                 &q,
                 samples.iter().map(|&i| tab.zeta[i]).collect(),
-                tab.u[samples[0]].clone(),
+                control,
             ));
             index += 1;
         };
@@ -637,7 +715,9 @@ pub fn import_files(
                     }
                     report.dropped_intervals += h - count * steps;
                     for j in 0..count {
-                        push(a + j * steps, &mut windows);
+                        let a = a + j * steps;
+                        intervals_used.extend((a..a + steps).map(|k| tab.u[idx[k]].as_slice()));
+                        push(a, tab.u[idx[a]].clone(), &mut windows);
                     }
                 }
             }
@@ -646,6 +726,24 @@ pub fn import_files(
                 report.dropped_intervals += (idx.len() - 1) - count * steps;
                 for j in 0..count {
                     let a = j * steps;
+                    let acting: Vec<&[f64]> = (a..a + steps).map(|k| tab.u[idx[k]].as_slice()).collect();
+                    intervals_used.extend(acting.iter().copied());
+                    let varies = acting.iter().any(|c| !same(c, acting[0]));
+                    if varies && options.window_control != WindowControl::Constant {
+                        report.varying_control_windows += 1;
+                        let control: Vec<f64> = match options.window_control {
+                            WindowControl::Mean => (0..input_dim)
+                                .map(|m| acting.iter().map(|c| c[m]).sum::<f64>() / steps as f64)
+                                .collect(),
+                            _ => acting[0].to_vec(),
+                        };
+                        held_sq += acting
+                            .iter()
+                            .map(|c| c.iter().zip(&control).map(|(x, y)| (x - y) * (x - y)).sum::<f64>())
+                            .sum::<f64>();
+                        push(a, control, &mut windows);
+                        continue;
+                    }
                     for k in a + 1..a + steps {
                         if !same(&tab.u[idx[k]], &tab.u[idx[a]]) {
                             let col = (0..input_dim)
@@ -660,14 +758,40 @@ pub fn import_files(
                                 column: format!("u{col}"),
                                 reason: format!(
                                     "the control changes inside window {j} of flight {fi} (which starts at {} {}), \
-                                     but a window needs one constant control; use hold windowing or another N",
+                                     but a window needs one constant control; use hold windowing, another N, or \
+                                     hold the window's first or mean control",
                                     tab.row_label, tab.rows[idx[a]]
                                 ),
                             });
                         }
                     }
-                    push(a, &mut windows);
+                    push(a, tab.u[idx[a]].clone(), &mut windows);
                 }
+            }
+        }
+    }
+    // The held-control residual, relative to the controls' spread about their mean.
+    if !intervals_used.is_empty() && input_dim > 0 {
+        let n = intervals_used.len() as f64;
+        let mean: Vec<f64> =
+            (0..input_dim).map(|m| intervals_used.iter().map(|c| c[m]).sum::<f64>() / n).collect();
+        let spread_sq: f64 = intervals_used
+            .iter()
+            .map(|c| c.iter().zip(&mean).map(|(x, y)| (x - y) * (x - y)).sum::<f64>())
+            .sum();
+        if spread_sq > 0.0 {
+            let residual = (held_sq / spread_sq).sqrt();
+            report.held_control_residual = Some(residual);
+            if residual > HELD_CONTROL_WARNING {
+                report.warnings.push(format!(
+                    "the control varies within the windows: holding the {} control of each ({} of {} windows \
+                     varied) loses {:.0}% of its variation (RMS about the held control over RMS about the mean); \
+                     use fewer steps per window",
+                    options.window_control.name(),
+                    report.varying_control_windows,
+                    windows.len(),
+                    100.0 * residual
+                ));
             }
         }
     }

@@ -22,6 +22,8 @@ mod dataset;
 mod import;
 #[cfg(feature = "data")]
 mod rollout;
+#[cfg(feature = "data")]
+mod ulog;
 
 #[cfg(any(feature = "neural", feature = "data"))]
 mod train_error;
@@ -59,11 +61,18 @@ pub use dataset::{
 };
 #[cfg(feature = "data")]
 pub use import::{
-    ControlTiming, DEFAULT_NPY_COLUMNS, ImportError, ImportFormat, ImportOptions, ImportReport, SampleTable,
-    TIMING_WARNING_RATIO, TimingCheck, VelocityFrame, Windowing, import_files, read_samples,
+    ControlTiming, DEFAULT_NPY_COLUMNS, HELD_CONTROL_WARNING, ImportError, ImportFormat, ImportOptions,
+    ImportReport, SampleTable, TIMING_WARNING_RATIO, TimingCheck, VelocityFrame, WindowControl, Windowing,
+    import_files, read_samples,
 };
 #[cfg(feature = "data")]
 pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
+#[cfg(feature = "data")]
+pub use ulog::{
+    TopicStats, ULOG_MAGIC, UlogFile, UlogInput, UlogOptions, UlogPose, UlogReport, UlogSegment, UlogTopic,
+    body_velocity_flu, enu_flu_from_ned_frd, enu_from_ned, flu_from_frd, ned_frd_from_enu_flu, read_ulog,
+    read_ulog_samples,
+};
 
 #[cfg(any(feature = "neural", feature = "data"))]
 pub use train_error::TrainError;
@@ -79,8 +88,9 @@ pub use checkpoint::{
 pub use engine::GradientMethod;
 #[cfg(feature = "training")]
 pub use evaluation::{
-    Evaluation, FlightEvaluation, RotationSweep, ScaleFit, Spread, WEAK_ENTRY_RATIO, evaluate_model,
-    evaluate_model_until, fit_scales, rollout_pair, rotation_sweep, rotation_sweep_until,
+    Evaluation, FlightEvaluation, FlightRollout, RolloutEvaluation, RotationSweep, ScaleFit, Spread,
+    WEAK_ENTRY_RATIO, evaluate_model, evaluate_model_until, evaluate_rollouts_until, fit_scales,
+    rollout_pair, rotation_sweep, rotation_sweep_until,
 };
 #[cfg(feature = "training")]
 pub use lm::{LmConfig, LmState};

@@ -49,15 +49,22 @@ fn default_rotation_samples() -> usize {
     4096
 }
 
-/// The floating-point type of the networks.
+/// The floating-point type of the networks (`[training] precision`, `"f64"` or `"f32"`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Precision {
     /// f64 everywhere (default).
     #[default]
     F64,
-    /// f32 networks (matrix products at twice the rate), f64 rigid-body algebra, optimizer
-    /// and master weights.
+    /// Mixed: the networks in f32 (their weights rounded from the f64 master copy each
+    /// iteration; forward, tangent and cotangent passes, their reverse and the weight-gradient
+    /// products, whose sums over a chunk's samples and RK4 stages accumulate in f32), at twice
+    /// the product rate. In f64: the network inputs before rounding, the rigid-body algebra
+    /// between the networks (momenta, PSD blocks and their adjoints), the RK4 states, the
+    /// loss, the sum of the chunks' gradients, Adam's moments and the master weights, the
+    /// Levenberg-Marquardt phase (always f64) and the evaluation. `tests/precision.rs` holds
+    /// a small model's errors within 2x of f64's; `docs/architecture.md` has the measurements
+    /// of the shipped configurations.
     F32,
 }
 
@@ -251,6 +258,19 @@ pub struct EvaluationConfig {
     /// Seed of those orientations.
     #[serde(default)]
     pub rotation_seed: u64,
+    /// Whether [`Self::truth`] is the vehicle that flew the data. `false` for real flight
+    /// data: `train` then skips every comparison with the truth and scores the model by its
+    /// open-loop rollouts of the held-out flights alone (written only when `false`).
+    #[serde(default = "default_truth_known", skip_serializing_if = "is_true")]
+    pub truth_known: bool,
+}
+
+fn default_truth_known() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 impl Default for EvaluationConfig {
@@ -261,6 +281,7 @@ impl Default for EvaluationConfig {
             truth: TruthConfig::default(),
             rotation_samples: default_rotation_samples(),
             rotation_seed: 0,
+            truth_known: true,
         }
     }
 }

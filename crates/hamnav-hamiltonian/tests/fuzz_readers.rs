@@ -1,5 +1,5 @@
 //! Fuzz targets for the file readers users feed: the MCAP dataset reader and the CSV / NPY /
-//! NPZ importer. Every input, random bytes or a valid file mutated (bit flips, overwrites
+//! NPZ / PX4 ULog importer. Every input, random bytes or a valid file mutated (bit flips, overwrites
 //! with nasty integers, truncations, insertions, splices, numbers replaced by NaN, infinities,
 //! huge or negative values), must give a dataset or an error naming the file: never a
 //! panic, a hang or a giant allocation (see `fuzz/mod.rs`).
@@ -8,6 +8,7 @@
 //! (see the crate README).
 
 mod fuzz;
+mod ulog_writer;
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
@@ -15,8 +16,9 @@ use std::path::{Path, PathBuf};
 
 use fuzz::{Printable, cases, mutated, names_file, random_bytes, run, work_dir};
 use hamnav_hamiltonian::{
-    DATASET_METADATA_NAME, Dataset, DatasetMeta, FORMAT_VERSION, ImportOptions, ReadOptions,
-    WINDOW_SCHEMA_JSON, WINDOW_SCHEMA_NAME, WINDOW_TOPIC, Window, Windowing, import_files,
+    DATASET_METADATA_NAME, Dataset, DatasetMeta, FORMAT_VERSION, ImportOptions, ReadOptions, UlogOptions,
+    WINDOW_SCHEMA_JSON, WINDOW_SCHEMA_NAME, WINDOW_TOPIC, Window, WindowControl, Windowing, import_files,
+    read_ulog, read_ulog_samples,
 };
 use hamnav_lie::{Vector12, coords_from_pose};
 use nalgebra::{Matrix3, Vector3, Vector6};
@@ -430,6 +432,82 @@ fn import_random_bytes() {
         };
         run(target, cases(200), &input, strategy, check_import);
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Import: PX4 ULog
+
+/// Reads a ULog file raw, converted, and imported with hold windows and with fixed windows of
+/// 3 steps holding the mean input; an error must name the file.
+fn check_ulog(path: &Path) -> Result<(), String> {
+    if let Err(e) = read_ulog(path, &["vehicle_attitude", "actuator_motors"]) {
+        names_file(&e.to_string(), path)?;
+    }
+    let uniform = UlogOptions { rate_hz: Some(30.0), airborne_only: false, ..UlogOptions::default() };
+    if let Err(e) = read_ulog_samples(path, &uniform) {
+        names_file(&e.to_string(), path)?;
+    }
+    let paths = [path.to_path_buf()];
+    let fixed = ImportOptions {
+        windowing: Windowing::Fixed,
+        steps: Some(3),
+        window_control: WindowControl::Mean,
+        ..ImportOptions::default()
+    };
+    for options in [ImportOptions::default(), fixed] {
+        match import_files(&paths, &options) {
+            Ok((ds, report)) => {
+                ds.validate(&ReadOptions { rotation_tolerance: 1e-6, ..ReadOptions::default() })
+                    .map_err(|e| format!("imported, but invalid: {e}"))?;
+                if report.windows != ds.len() || report.ulog.len() != 1 {
+                    return Err(format!(
+                        "the report counts {} windows, the dataset has {}",
+                        report.windows,
+                        ds.len()
+                    ));
+                }
+            }
+            Err(e) => names_file(&e.to_string(), path)?,
+        }
+    }
+    Ok(())
+}
+
+/// Seeds: two short synthetic flights (one with a gap and a dropout) and the real PX4 log of
+/// the tests cut to its first 120 kB at a message boundary (its definitions and the first
+/// seconds of data).
+fn ulog_seeds() -> Vec<Vec<u8>> {
+    let short = ulog_writer::Flight { duration_s: 1.0, ..ulog_writer::Flight::default() };
+    let holey = ulog_writer::Flight { duration_s: 1.2, gap: Some((0.6, 0.9)), dropout_ms: Some(40), ..short };
+    let real =
+        std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/px4_events_filtered.ulg"))
+            .expect("the ULog fixture");
+    let mut cut = 16;
+    while cut + 3 <= real.len() && cut < 120_000 {
+        cut += 3 + usize::from(u16::from_le_bytes([real[cut], real[cut + 1]]));
+    }
+    vec![short.write(), holey.write(), real[..cut.min(real.len())].to_vec()]
+}
+
+#[test]
+fn import_ulog_mutated() {
+    let dir = work_dir("ulog");
+    let seeds = ulog_seeds();
+    let path = dir.join("seed.ulg");
+    for s in &seeds[..2] {
+        std::fs::write(&path, s).unwrap();
+        import_files(std::slice::from_ref(&path), &ImportOptions::default())
+            .unwrap_or_else(|e| panic!("a seed does not import: {e}"));
+    }
+    run("ulog", cases(400), &dir.join("input.ulg"), mutated(seeds), check_ulog);
+}
+
+#[test]
+fn import_ulog_random_bytes() {
+    let dir = work_dir("random-ulog");
+    let header = &[0x55u8, 0x4c, 0x6f, 0x67, 0x01, 0x12, 0x35, 0x01, 0, 0, 0, 0, 0, 0, 0, 0][..];
+    let strategy = prop_oneof![random_bytes(b"", 256), random_bytes(header, 2048)];
+    run("random-ulog", cases(400), &dir.join("input.ulg"), strategy, check_ulog);
 }
 
 // ---------------------------------------------------------------------------------------

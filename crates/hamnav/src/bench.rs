@@ -5,8 +5,10 @@
 //! paper-sized configuration on the paper's dataset (432 windows, N = 5), the achieved
 //! matrix-product GFLOP/s (FLOPs counted by [`hamnav_hamiltonian::matmul_flops`] for the
 //! products the engine really runs) and the measured peak of a large matrix product on the
-//! same machine in the same run. `hamnav bench navigate` measures the navigation loop
-//! (`navigate::bench`).
+//! same machine in the same run; then the authors'-sized iteration (their quadrotor model,
+//! 993k parameters, on 1728 windows of their data's shape) in both precisions, with the ratio
+//! to their PyTorch code's time printed with where that time was measured (never as if
+//! measured now). `hamnav bench navigate` measures the navigation loop (`navigate::bench`).
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,8 +16,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use hamnav_hamiltonian::{
-    Dataset, GradientMethod, LossEvaluator, NeuralHamiltonian, Precision, TrainConfig, matmul_flops,
-    matmul_peak_gflops,
+    Dataset, Dynamics, GradientMethod, InputMatrixConfig, Integrator, LossEvaluator, MassBlockConfig,
+    ModelConfig, NeuralHamiltonian, PotentialConfig, Precision, RigidBody, TrainConfig, VelocityState,
+    Window, matmul_flops, matmul_peak_gflops,
 };
 
 use crate::train::{DEFAULT_DATA, find_upwards, read_config};
@@ -48,6 +51,10 @@ pub struct Args {
     /// Minimum measuring time per configuration, s.
     #[arg(long, default_value_t = 5.0)]
     pub min_time_s: f64,
+    /// Skip the authors'-sized rows (993k parameters on 1728 windows: about 5 GB of tapes in
+    /// f64 and a minute or more per precision on 2 cores).
+    #[arg(long)]
+    pub no_authors: bool,
 }
 
 /// CPU time of this process so far, in seconds (the navigation loop's process clock, also
@@ -143,74 +150,35 @@ pub fn bench_train(args: &Args, stop: &AtomicBool) -> Result<()> {
         "GFLOP/CPU-s",
         "of 1-core pk"
     );
+    let peaks = Peaks { peak, peak1, peak32, peak32_1, concurrent, concurrent32, threads };
     for path in &configs {
         let config = read_config(path)?;
         let t = &config.training;
         let mut precisions = vec![t.precision];
         let other = if t.precision == Precision::F64 { Precision::F32 } else { Precision::F64 };
         precisions.push(other);
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("?");
         for precision in precisions {
-            check(stop)?;
-            let model = NeuralHamiltonian::new(&config.model, config.seed)?;
-            let mut ev = LossEvaluator::new(
-                &config.model,
-                &data,
-                t.substeps,
-                Some(t.gradient),
-                precision,
-                t.threads,
-                t.chunk_windows,
-            )?;
-            let mut g = vec![0.0; model.num_params()];
-            ev.evaluate(&model, Some(&mut g));
-            let cpu0 = process_cpu_s();
-            let start = Instant::now();
-            let mut n = 0;
-            while n < args.iterations || start.elapsed().as_secs_f64() < args.min_time_s {
-                check(stop)?;
-                ev.evaluate(&model, Some(&mut g));
-                n += 1;
-            }
-            let s = start.elapsed().as_secs_f64() / n as f64;
-            let cpu_s = match (cpu0, process_cpu_s()) {
-                (Some(a), Some(b)) if b > a => Some((b - a) / n as f64),
-                _ => None,
-            };
-            let cpu = cpu_s.map_or("-".to_string(), |c| format!("{c:.3}"));
-            let flops = matmul_flops(&config.model, data.len(), data.steps(), t.substeps, Some(t.gradient))?;
-            let achieved = flops / s / 1e9;
-            let p = if precision == Precision::F32 { peak32 } else { peak };
-            let p1 = if precision == Precision::F32 { peak32_1 } else { peak1 };
-            let per_cpu = cpu_s.map(|c| flops / c / 1e9);
-            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("?");
             let tag = if precision == t.precision { "" } else { " (alt)" };
-            println!(
-                "{:<34} {:>9} {:>8} {:>11.4} {:>12} {:>10.2} {:>9.1} {:>7.0}% {:>12} {:>13}",
-                format!("{name}{tag}"),
-                format!("{precision:?}").to_lowercase(),
-                model.num_params(),
-                s,
-                cpu,
-                flops / 1e9,
-                achieved,
-                100.0 * achieved / p,
-                per_cpu.map_or("-".to_string(), |g| format!("{g:.1}")),
-                per_cpu.map_or("-".to_string(), |g| format!("{:.0}%", 100.0 * g / p1)),
-            );
-            let busy = if precision == Precision::F32 { concurrent32 } else { concurrent };
-            if busy > 0.0 && t.threads == threads {
-                println!(
-                    "{:<34} the products alone need {:.3} s/iteration at the all-cores-busy peak ({:.0}% of it achieved)",
-                    "",
-                    flops / busy / 1e9,
-                    100.0 * achieved / busy
-                );
-            }
+            let row = Row {
+                label: format!("{name}{tag}"),
+                model: &config.model,
+                seed: config.seed,
+                data: &data,
+                substeps: t.substeps,
+                gradient: t.gradient,
+                threads: t.threads,
+                chunk_windows: t.chunk_windows,
+            };
+            measure(args, &row, precision, &peaks, stop)?;
         }
         if t.lm.is_some() {
             check(stop)?;
             lm_products(args, path, &config, &data, stop)?;
         }
+    }
+    if !args.no_authors {
+        authors_size(args, &peaks, stop)?;
     }
     println!(
         "CPU s/iter is the process CPU time per iteration ({} threads): on an otherwise idle machine s/iteration \
@@ -218,6 +186,221 @@ pub fn bench_train(args: &Args, stop: &AtomicBool) -> Result<()> {
          GFLOP/CPU-s is the engine's product rate per busy core, against the one-core product peak",
         threads, threads
     );
+    Ok(())
+}
+
+/// The measured matrix-product peaks of this run (GFLOP/s).
+struct Peaks {
+    peak: f64,
+    peak1: f64,
+    peak32: f64,
+    peak32_1: f64,
+    concurrent: f64,
+    concurrent32: f64,
+    threads: usize,
+}
+
+/// One measured configuration: a model structure on a dataset with the engine's settings.
+struct Row<'a> {
+    label: String,
+    model: &'a ModelConfig,
+    seed: u64,
+    data: &'a Dataset,
+    substeps: usize,
+    gradient: GradientMethod,
+    threads: usize,
+    chunk_windows: usize,
+}
+
+/// Times full-batch iterations (loss and gradient, the training path) of `row` in
+/// `precision`, prints its line of the table, and returns the seconds per iteration.
+fn measure(
+    args: &Args,
+    row: &Row<'_>,
+    precision: Precision,
+    peaks: &Peaks,
+    stop: &AtomicBool,
+) -> Result<f64> {
+    check(stop)?;
+    let model = NeuralHamiltonian::new(row.model, row.seed)?;
+    let mut ev = LossEvaluator::new(
+        row.model,
+        row.data,
+        row.substeps,
+        Some(row.gradient),
+        precision,
+        row.threads,
+        row.chunk_windows,
+    )?;
+    let mut g = vec![0.0; model.num_params()];
+    ev.evaluate(&model, Some(&mut g));
+    let cpu0 = process_cpu_s();
+    let start = Instant::now();
+    let mut n = 0;
+    while n < args.iterations || start.elapsed().as_secs_f64() < args.min_time_s {
+        check(stop)?;
+        ev.evaluate(&model, Some(&mut g));
+        n += 1;
+    }
+    let s = start.elapsed().as_secs_f64() / n as f64;
+    let cpu_s = match (cpu0, process_cpu_s()) {
+        (Some(a), Some(b)) if b > a => Some((b - a) / n as f64),
+        _ => None,
+    };
+    let cpu = cpu_s.map_or("-".to_string(), |c| format!("{c:.3}"));
+    let flops = matmul_flops(row.model, row.data.len(), row.data.steps(), row.substeps, Some(row.gradient))?;
+    let achieved = flops / s / 1e9;
+    let f32_ = precision == Precision::F32;
+    let p = if f32_ { peaks.peak32 } else { peaks.peak };
+    let p1 = if f32_ { peaks.peak32_1 } else { peaks.peak1 };
+    let per_cpu = cpu_s.map(|c| flops / c / 1e9);
+    println!(
+        "{:<34} {:>9} {:>8} {:>11.4} {:>12} {:>10.2} {:>9.1} {:>7.0}% {:>12} {:>13}",
+        row.label,
+        format!("{precision:?}").to_lowercase(),
+        model.num_params(),
+        s,
+        cpu,
+        flops / 1e9,
+        achieved,
+        100.0 * achieved / p,
+        per_cpu.map_or("-".to_string(), |g| format!("{g:.1}")),
+        per_cpu.map_or("-".to_string(), |g| format!("{:.0}%", 100.0 * g / p1)),
+    );
+    let busy = if f32_ { peaks.concurrent32 } else { peaks.concurrent };
+    if busy > 0.0 && row.threads == peaks.threads {
+        println!(
+            "{:<34} the products alone need {:.3} s/iteration at the all-cores-busy peak ({:.0}% of it achieved)",
+            "",
+            flops / busy / 1e9,
+            100.0 * achieved / busy
+        );
+    }
+    Ok(s)
+}
+
+/// The authors' PyTorch code (SE3HamDL) on their quadrotor data at their size, per iteration:
+/// a reference measured once, not by this command (see [`AUTHORS_PROVENANCE`]).
+const AUTHORS_S_PER_ITERATION: (f64, f64) = (42.9, 50.1);
+
+/// Where and when [`AUTHORS_S_PER_ITERATION`] was measured.
+const AUTHORS_PROVENANCE: &str = "their code (SE3HamDL's PyTorch training script, which runs in f32 with torchdiffeq's \
+     adjoint and a test-set forward pass in every step) on their quadrotor data (1728 windows, 993k parameters), \
+     2-core AMD EPYC, measured side by side with hamnav by an earlier session and quoted in issue 22 (before this run); \
+     not measured by this run";
+
+/// The authors' quadrotor model structure (SE3HamDL's `SE3HamNODE` for 4 inputs): both blocks
+/// of `M^-1` learned by width-400 networks with 4 linear layers, `V` and the 6 x 4 `B` by
+/// width-400 networks with 3 (993,240 parameters here: their networks' 993,237 and the
+/// potential's linear term `w`).
+fn authors_model() -> ModelConfig {
+    ModelConfig {
+        inputs: 4,
+        linear_mass: MassBlockConfig::Learned {
+            hidden: vec![400, 400, 400],
+            scale: 1.0 / 0.027,
+            epsilon: 0.01,
+            init_output_gain: 0.01,
+        },
+        angular_mass: MassBlockConfig::Learned {
+            hidden: vec![400, 400, 400],
+            scale: 1e4,
+            epsilon: 0.01,
+            init_output_gain: 0.01,
+        },
+        potential: PotentialConfig::Learned { hidden: vec![400, 400], scale: 0.27, init_output_gain: 0.01 },
+        input_matrix: InputMatrixConfig::Learned {
+            hidden: vec![400, 400],
+            scale: 1.0,
+            init_output_gain: 0.01,
+            normalized: true,
+            control_rms: None,
+        },
+    }
+}
+
+/// Windows of the authors' dataset's shape (SE3HamDL's quadrotor data arranged with 5 points:
+/// 18 flights x 96 windows, N = 4 steps at 240 Hz, 4 rotor thrusts held per window),
+/// simulated with the true quadrotor of `configs/quadrotor.urdf` from seeded random states
+/// near hover (their data are not shipped; an iteration's cost depends on the shapes only).
+fn authors_shaped_data(body: &RigidBody) -> Result<Dataset> {
+    use hamnav_lie::nalgebra::{Vector3, Vector6};
+    use rand::{Rng, SeedableRng};
+    let mut dynamics = Dynamics::new(body);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2021);
+    let hover = body.mass_kg() * body.gravity_m_s2() / 4.0;
+    let dt = 1.0 / 240.0;
+    let mut windows = Vec::with_capacity(18 * 96);
+    for i in 0..18 * 96 {
+        let mut r = || 2.0 * rng.random::<f64>() - 1.0;
+        let rot = hamnav_lie::so3_exp(&Vector3::new(0.5 * r(), 0.5 * r(), 3.0 * r()));
+        let mut x = VelocityState {
+            q: hamnav_lie::coords_from_pose(&Vector3::zeros(), &rot),
+            zeta: Vector6::new(0.5 * r(), 0.5 * r(), 0.5 * r(), r(), r(), r()),
+        };
+        let u: Vec<f64> = (0..4).map(|_| hover * (1.0 + 0.1 * r())).collect();
+        let (mut t, mut q, mut zeta) = (vec![0.0], vec![x.q], vec![x.zeta]);
+        for k in 1..=4 {
+            x = dynamics.step_velocity(&x, &u, dt, Integrator::LieRk4)?;
+            t.push(k as f64 * dt);
+            q.push(x.q);
+            zeta.push(x.zeta);
+        }
+        windows.push(Window {
+            flight: (i / 96) as u32,
+            index: (i % 96) as u32,
+            t_s: t,
+            q,
+            zeta,
+            u,
+            position_offset_m: Vector3::zeros(),
+        });
+    }
+    Ok(Dataset { windows })
+}
+
+/// The authors'-sized iteration in both precisions, with the ratio to their figure (printed
+/// with its provenance).
+fn authors_size(args: &Args, peaks: &Peaks, stop: &AtomicBool) -> Result<()> {
+    check(stop)?;
+    let quad = find_upwards("configs/train-quadrotor.toml")
+        .context("configs/train-quadrotor.toml not found (the quadrotor truth of the authors'-sized rows)")?;
+    let body = read_config(&quad)?.evaluation.truth.rigid_body()?;
+    let data = authors_shaped_data(&body)?;
+    let model = authors_model()
+        .with_control_rms_from(&data.windows.iter().map(|w| w.u.as_slice()).collect::<Vec<_>>());
+    let threads = peaks.threads;
+    println!(
+        "authors' size: their quadrotor model structure ({} parameters) on {} windows of their data's shape (N = {}, \
+         240 Hz, simulated), back-propagation, {threads} threads, one chunk per thread",
+        NeuralHamiltonian::new(&model, 1)?.num_params(),
+        data.len(),
+        data.steps()
+    );
+    let mut times = Vec::new();
+    for precision in [Precision::F64, Precision::F32] {
+        let row = Row {
+            label: "authors' size (quadrotor, 1728 w)".to_string(),
+            model: &model,
+            seed: 1,
+            data: &data,
+            substeps: 1,
+            gradient: GradientMethod::Backprop,
+            threads,
+            chunk_windows: data.len().div_ceil(threads),
+        };
+        times.push((precision, measure(args, &row, precision, peaks, stop)?));
+    }
+    let (lo, hi) = AUTHORS_S_PER_ITERATION;
+    println!("reference: {lo}-{hi} s per iteration, {AUTHORS_PROVENANCE}");
+    for (precision, s) in times {
+        println!(
+            "  hamnav {} {s:.3} s per iteration (measured now): {:.1}-{:.1}x faster than that reference",
+            format!("{precision:?}").to_lowercase(),
+            lo / s,
+            hi / s
+        );
+    }
     Ok(())
 }
 

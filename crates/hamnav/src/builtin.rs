@@ -28,6 +28,7 @@ pub const FILES: &[(&str, &[u8])] = &[
     ("quadrotor.urdf", include_bytes!("../../../configs/quadrotor.urdf")),
     ("sweep.toml", include_bytes!("../../../configs/sweep.toml")),
     ("train-paper.toml", include_bytes!("../../../configs/train-paper.toml")),
+    ("train-px4.toml", include_bytes!("../../../configs/train-px4.toml")),
     ("train-quadrotor.toml", include_bytes!("../../../configs/train-quadrotor.toml")),
     ("train.toml", include_bytes!("../../../configs/train.toml")),
     ("worlds/cluttered.toml", include_bytes!("../../../configs/worlds/cluttered.toml")),

@@ -1,16 +1,19 @@
-//! `hamnav import-data`: flight logs from CSV or NPY/NPZ arrays into the MCAP dataset format,
+//! `hamnav import-data`: flight logs from CSV, NPY/NPZ arrays or PX4 ULog into the MCAP dataset format,
 //! so that users can train on their own flights. The windows are formed from holds of
 //! constant control (or fixed-length windows), shifted to start at position 0 (paper
 //! section 3.1) and checked like every dataset (see `docs/dataset-format.md`). The control
 //! timing is explicit (`--control-timing`, with a warning when the data fit the other one
 //! better); NPZ archives may hold per-window arrays; the test split may come from its own
-//! files (`--test-input`).
+//! files (`--test-input`). PX4 ULog files are converted to hamnav's frames and resampled onto
+//! one clock first (`--ulog-*`, `--rate-hz`, `--time-range`, ...; see `docs/real-data.md`),
+//! and the conversion's report (topics, rates, gaps, dropped samples, segments) is printed.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{
-    ControlTiming, Dataset, DatasetMeta, ImportFormat, ImportOptions, VelocityFrame, Windowing, import_files,
+    ControlTiming, Dataset, DatasetMeta, ImportFormat, ImportOptions, ImportReport, UlogInput, UlogOptions,
+    UlogPose, VelocityFrame, WindowControl, Windowing, import_files,
 };
 
 /// The input layout.
@@ -22,6 +25,41 @@ pub enum FormatArg {
     Npy,
     /// A NumPy archive of named arrays.
     Npz,
+    /// A PX4 ULog flight log (.ulg).
+    Ulog,
+}
+
+/// The control of a fixed window whose logged control varies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum WindowControlArg {
+    /// The control must be constant within each window.
+    Constant,
+    /// The window's first control.
+    First,
+    /// The mean of the controls over the window's intervals.
+    Mean,
+}
+
+/// The PX4 actuator topic giving the input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum UlogInputArg {
+    /// `actuator_motors.control[12]`: normalised motor commands.
+    Motors,
+    /// `actuator_controls_0.control[8]`: normalised torque and thrust setpoints.
+    Controls,
+    /// `actuator_outputs.output[16]`: the mixer's outputs.
+    Outputs,
+}
+
+/// The PX4 pose topics.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum UlogPoseArg {
+    /// vehicle_attitude + vehicle_local_position when logged, else vehicle_odometry.
+    Auto,
+    /// vehicle_attitude + vehicle_local_position.
+    Attitude,
+    /// vehicle_odometry.
+    Odometry,
 }
 
 /// How windows are formed.
@@ -105,6 +143,109 @@ pub struct Args {
     /// printed when the data fit the other timing markedly better (one-step fits of both).
     #[arg(long, value_enum, default_value = "applies-from-sample")]
     pub control_timing: TimingArg,
+    /// With fixed windows, the control of a window whose logged control varies within it
+    /// [default: mean for ULog files, constant otherwise].
+    #[arg(long, value_enum)]
+    pub window_control: Option<WindowControlArg>,
+    /// ULog: the actuator topic giving the input.
+    #[arg(long, value_enum, default_value = "motors")]
+    pub ulog_input: UlogInputArg,
+    /// ULog: use input channels 0..N [default: every channel finite and non-zero somewhere].
+    #[arg(long, value_name = "N")]
+    pub ulog_input_channels: Option<usize>,
+    /// ULog: the pose topics.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub ulog_pose: UlogPoseArg,
+    /// ULog: resample onto a uniform clock at this rate [default: the attitude's times].
+    #[arg(long, value_name = "HZ")]
+    pub rate_hz: Option<f64>,
+    /// ULog: keep samples on the ground too (by default only those where
+    /// vehicle_land_detected.landed is false are kept).
+    #[arg(long)]
+    pub include_ground: bool,
+    /// ULog: keep only samples in START:END seconds since the log's start.
+    #[arg(long, value_name = "START:END", value_parser = parse_time_range)]
+    pub time_range: Option<(f64, f64)>,
+    /// ULog: keep only samples at least this fast (m/s).
+    #[arg(long, value_name = "M_S", default_value_t = 0.0)]
+    pub min_speed: f64,
+    /// ULog: a topic silent longer than this (s) drops the samples around the gap [default:
+    /// 5 times each topic's median interval].
+    #[arg(long, value_name = "S")]
+    pub max_gap: Option<f64>,
+    /// ULog: the test split from the same files (or --test-input) cut to START:END seconds,
+    /// e.g. the last seconds of a single flight.
+    #[arg(long, value_name = "START:END", value_parser = parse_time_range, conflicts_with = "test_flights")]
+    pub test_time_range: Option<(f64, f64)>,
+    /// ULog: keep vehicle_local_position messages that PX4 marks invalid (xy/z/v_xy/v_z_valid
+    /// false, e.g. no GPS fix yet).
+    #[arg(long)]
+    pub ignore_position_validity: bool,
+}
+
+fn parse_time_range(s: &str) -> std::result::Result<(f64, f64), String> {
+    let (a, b) = s.split_once(':').ok_or_else(|| format!("`{s}`: expected START:END in seconds"))?;
+    let a: f64 = a.trim().parse().map_err(|_| format!("`{a}`: START is not a number"))?;
+    let b: f64 = b.trim().parse().map_err(|_| format!("`{b}`: END is not a number"))?;
+    if !(a.is_finite() && b.is_finite() && a < b) {
+        return Err(format!("`{s}`: START must be less than END"));
+    }
+    Ok((a, b))
+}
+
+/// Prints what the ULog conversions did.
+fn print_ulog_report(report: &ImportReport) {
+    for u in &report.ulog {
+        println!(
+            "{}: PX4 ULog, {:.1} s; clock: {} ({} samples); body rates: {}",
+            u.file.display(),
+            u.duration_s,
+            u.clock,
+            u.clock_samples,
+            u.body_rates
+        );
+        println!(
+            "  {:<26} {:>8} {:>8} {:>8} {:>11} {:>9} {:>9} {:>5}",
+            "topic", "messages", "dropped", "rate_hz", "median_dt_s", "max_dt_s", "gap_s", "gaps"
+        );
+        for t in &u.topics {
+            println!(
+                "  {:<26} {:>8} {:>8} {:>8.1} {:>11.4} {:>9.4} {:>9.4} {:>5}",
+                t.topic,
+                t.messages,
+                t.dropped_messages,
+                t.rate_hz,
+                t.median_interval_s,
+                t.max_interval_s,
+                t.gap_threshold_s,
+                t.gaps
+            );
+        }
+        println!("  input: {} channels {:?}: {}", u.input_topic, u.input_channels, u.input_meaning);
+        let segments: Vec<String> =
+            u.segments.iter().map(|s| format!("{:.2}-{:.2} s ({})", s.start_s, s.end_s, s.samples)).collect();
+        println!(
+            "  kept {} of {} samples in {} segment(s): {}",
+            u.kept_samples,
+            u.clock_samples,
+            u.segments.len(),
+            segments.join(", ")
+        );
+        if !u.dropped.is_empty() {
+            let dropped: Vec<String> = u.dropped.iter().map(|(k, v)| format!("{v} {k}")).collect();
+            println!("  dropped: {}", dropped.join(", "));
+        }
+        println!("  logger dropouts: {} ({} ms)", u.dropouts, u.dropout_total_ms);
+    }
+    if !report.ulog.is_empty() {
+        match report.held_control_residual {
+            Some(r) => println!(
+                "  held input: {} of {} windows had a varying input; residual {:.3} (0: constant within windows)",
+                report.varying_control_windows, report.windows, r
+            ),
+            None => println!("  held input: constant"),
+        }
+    }
 }
 
 /// Runs the command.
@@ -113,11 +254,25 @@ pub fn run(args: Args) -> Result<()> {
     // a hold would count as one constant control: such data is not what it claims to be.
     crate::cli::check_range("--rotation-tolerance", args.rotation_tolerance, 0.0, 1e-2)?;
     crate::cli::check_range("--control-tolerance", args.control_tolerance, 0.0, 0.1)?;
+    if let Some((a, b)) = args.test_time_range {
+        match args.time_range {
+            Some((c, d)) if d <= a || b <= c => {}
+            _ => bail!(
+                "--test-time-range {a}:{b}: the training split must not hold the test samples; give it a \
+                 --time-range that does not overlap"
+            ),
+        }
+    }
+    let is_ulog = match args.format {
+        Some(f) => f == FormatArg::Ulog,
+        None => args.input.iter().any(|p| ImportFormat::from_path(p) == Some(ImportFormat::Ulog)),
+    };
     let options = ImportOptions {
         format: args.format.map(|f| match f {
             FormatArg::Csv => ImportFormat::Csv,
             FormatArg::Npy => ImportFormat::Npy,
             FormatArg::Npz => ImportFormat::Npz,
+            FormatArg::Ulog => ImportFormat::Ulog,
         }),
         windowing: match args.windowing {
             WindowingArg::Holds => Windowing::Holds,
@@ -136,24 +291,56 @@ pub fn run(args: Args) -> Result<()> {
             TimingArg::AppliesFromSample => ControlTiming::AppliesFromSample,
             TimingArg::ProducedSample => ControlTiming::ProducedSample,
         },
+        window_control: match args.window_control {
+            Some(WindowControlArg::Constant) => WindowControl::Constant,
+            Some(WindowControlArg::First) => WindowControl::First,
+            Some(WindowControlArg::Mean) => WindowControl::Mean,
+            None if is_ulog => WindowControl::Mean,
+            None => WindowControl::Constant,
+        },
+        ulog: UlogOptions {
+            input: match args.ulog_input {
+                UlogInputArg::Motors => UlogInput::Motors,
+                UlogInputArg::Controls => UlogInput::Controls,
+                UlogInputArg::Outputs => UlogInput::Outputs,
+            },
+            input_channels: args.ulog_input_channels,
+            pose: match args.ulog_pose {
+                UlogPoseArg::Auto => UlogPose::Auto,
+                UlogPoseArg::Attitude => UlogPose::AttitudeLocalPosition,
+                UlogPoseArg::Odometry => UlogPose::Odometry,
+            },
+            rate_hz: args.rate_hz,
+            airborne_only: !args.include_ground,
+            time_range_s: args.time_range,
+            min_speed_m_s: args.min_speed,
+            max_gap_s: args.max_gap,
+            require_valid_position: !args.ignore_position_validity,
+        },
     };
     let (dataset, report) = import_files(&args.input, &options)?;
+    print_ulog_report(&report);
     for w in &report.warnings {
         eprintln!("import-data: warning: {}: {w}", args.input[0].display());
     }
     // A separate test split: the same options, the training split's N and inputs.
-    let separate_test = if args.test_input.is_empty() {
+    let separate_test = if args.test_input.is_empty() && args.test_time_range.is_none() {
         None
     } else {
-        let test_options = ImportOptions {
+        let mut test_options = ImportOptions {
             steps: Some(report.steps),
             expected_input_dim: Some(report.input_dim),
             ..options.clone()
         };
-        let (test, test_report) = import_files(&args.test_input, &test_options)
-            .with_context(|| "--test-input: importing the test split".to_string())?;
+        if let Some(range) = args.test_time_range {
+            test_options.ulog.time_range_s = Some(range);
+        }
+        let test_files = if args.test_input.is_empty() { &args.input } else { &args.test_input };
+        let (test, test_report) = import_files(test_files, &test_options)
+            .with_context(|| "--test-input / --test-time-range: importing the test split".to_string())?;
+        print_ulog_report(&test_report);
         for w in &test_report.warnings {
-            eprintln!("import-data: warning: {}: {w}", args.test_input[0].display());
+            eprintln!("import-data: warning: {}: {w}", test_files[0].display());
         }
         Some(test)
     };
@@ -181,8 +368,8 @@ pub fn run(args: Args) -> Result<()> {
         Some(t) => t.windows,
         None => test,
     };
-    let config = format!(
-        "inputs = {:?}\ntest_inputs = {:?}\ncontrol_timing = {:?}\nwindowing = {:?}\nsteps = {}\nvelocity_frame = {:?}\nrotation_tolerance = {:e}\ncontrol_tolerance = {:e}\ntest_flights = {}\n",
+    let mut config = format!(
+        "inputs = {:?}\ntest_inputs = {:?}\ncontrol_timing = {:?}\nwindowing = {:?}\nsteps = {}\nvelocity_frame = {:?}\nrotation_tolerance = {:e}\ncontrol_tolerance = {:e}\ntest_flights = {}\nwindow_control = {:?}\n",
         args.input.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         args.test_input.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         options.control_timing.name(),
@@ -191,8 +378,42 @@ pub fn run(args: Args) -> Result<()> {
         format!("{:?}", args.velocity_frame).to_lowercase(),
         args.rotation_tolerance,
         args.control_tolerance,
-        args.test_flights
+        args.test_flights,
+        options.window_control.name()
     );
+    // What a ULog import read, for the metadata: the options, the input and the frames.
+    let mut extra = std::collections::BTreeMap::new();
+    if let Some(u) = report.ulog.first() {
+        let o = &options.ulog;
+        config.push_str(&format!(
+            "ulog_input = {:?}\nulog_input_channels = {:?}\nulog_pose = {:?}\nrate_hz = {}\nairborne_only = {}\n\
+             time_range_s = {}\ntest_time_range_s = {}\nmin_speed_m_s = {:e}\nmax_gap_s = {}\nrequire_valid_position = {}\n",
+            o.input.name(),
+            u.input_channels,
+            format!("{:?}", args.ulog_pose).to_lowercase(),
+            o.rate_hz.map_or("\"attitude\"".to_string(), |r| format!("{r:e}")),
+            o.airborne_only,
+            o.time_range_s.map_or("\"all\"".to_string(), |(a, b)| format!("[{a:e}, {b:e}]")),
+            args.test_time_range.map_or("\"none\"".to_string(), |(a, b)| format!("[{a:e}, {b:e}]")),
+            o.min_speed_m_s,
+            o.max_gap_s.map_or("\"5 median intervals\"".to_string(), |g| format!("{g:e}")),
+            o.require_valid_position,
+        ));
+        extra.insert("source_format".to_string(), "px4-ulog".to_string());
+        extra.insert(
+            "input".to_string(),
+            format!("{} {:?}: {}", u.input_topic, u.input_channels, u.input_meaning),
+        );
+        extra.insert("input_topic".to_string(), u.input_topic.clone());
+        extra.insert(
+            "input_channels".to_string(),
+            u.input_channels.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(","),
+        );
+        extra.insert(
+            "frames".to_string(),
+            "world ENU, body FLU, R = world_from_body (converted from PX4's NED / FRD)".to_string(),
+        );
+    }
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     println!(
         "read {} samples in {} flights: {} windows of N = {} steps, {} inputs ({} holds and {} sample intervals left out)",
@@ -221,7 +442,7 @@ pub fn run(args: Args) -> Result<()> {
             source: format!("hamnav import-data {}", env!("CARGO_PKG_VERSION")),
             seed: None,
             config: config.clone(),
-            extra: Default::default(),
+            extra: extra.clone(),
         };
         ds.write(partial(split), &meta)?;
         written.push((split, ds.len(), ds.flight_ids().len()));

@@ -33,9 +33,12 @@ use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::plot::{Figure, Panel, Series};
+
+mod no_truth;
 use crate::provenance::{
     InputFile, Provenance, RESOLVED_CONFIG_FILE, checkpoint_files, write_resolved_config,
 };
+pub use no_truth::{NO_TRUTH, RolloutMetrics};
 
 /// The default configuration file, looked up in the working directory and its parents.
 pub const DEFAULT_CONFIG: &str = "configs/train.toml";
@@ -79,6 +82,9 @@ pub struct Args {
 pub enum RunOutcome {
     /// All iterations done; metrics and plots written.
     Finished(Box<Metrics>),
+    /// All iterations done with no truth (`[evaluation] truth_known = false`): the rollout
+    /// metrics and plots written.
+    FinishedWithoutTruth(Box<RolloutMetrics>),
     /// Stopped early (Ctrl-C or --stop-after) after saving a checkpoint (or, stopped during
     /// the final evaluation, with the final checkpoint saved and no metrics).
     Stopped {
@@ -304,13 +310,16 @@ pub fn check_training_inputs(
     test: &Dataset,
     test_file: &Path,
 ) -> Result<()> {
-    use crate::inputs::{InputSide, check_inputs};
-    check_inputs(&[
+    use crate::inputs::{InputSide, TrainingSides, check_inputs};
+    let mut sides = vec![
         InputSide::model_config(config.model.inputs, source),
         InputSide::dataset(train, train_file),
         InputSide::dataset(test, test_file),
-        InputSide::truth(&config.evaluation.truth, source),
-    ])
+    ];
+    if config.evaluation.truth_known {
+        sides.push(InputSide::truth(&config.evaluation.truth, source));
+    }
+    check_inputs(&sides)
 }
 
 fn test_path(args: &Args) -> PathBuf {
@@ -533,6 +542,19 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         );
         Ok(RunOutcome::Stopped { iteration: trainer.iteration() })
     };
+    if !trainer.config().evaluation.truth_known {
+        return no_truth::finish(
+            &args.out,
+            &trainer,
+            &train,
+            &test,
+            final_rec,
+            started,
+            train_s,
+            iterations_run,
+            stop,
+        );
+    }
     let config = trainer.config().clone();
     let truth = config.evaluation.truth.rigid_body()?;
     let Some(evaluation) = evaluate_model_until(
@@ -548,7 +570,7 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         return stopped();
     };
     let flights = flights_from_windows(&test)?;
-    let data_max_tilt_deg = crate::reduce::max_or_nan(
+    let data_max_tilt_deg = hamnav_navigation::max_or_nan(
         train
             .windows
             .iter()
@@ -746,13 +768,8 @@ fn write_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<bool>
     done
 }
 
-/// Draws every plot into `dir`; the names (without extension) drawn, or `None` when `stop`
-/// was set before one of them.
-fn draw_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<Option<Vec<&'static str>>> {
-    let &Plots { history, model, truth, flights, evaluation, config } = plots;
-    let stopped = || stop.load(Ordering::SeqCst);
-    let mut drawn = Vec::new();
-    // Loss curve (paper Fig. 2c).
+/// The loss curve (paper Fig. 2c): train and test loss per iteration, log scale.
+fn loss_figure(history: &[LossRecord]) -> Figure {
     let train: Vec<(f64, f64)> = history.iter().map(|r| (r.iteration as f64, r.train_loss)).collect();
     let test: Vec<(f64, f64)> =
         history.iter().filter_map(|r| r.test_loss.map(|t| (r.iteration as f64, t))).collect();
@@ -767,7 +784,16 @@ fn draw_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<Option
         }],
         1,
     )
-    .save(&dir.join("loss"))?;
+}
+
+/// Draws every plot into `dir`; the names (without extension) drawn, or `None` when `stop`
+/// was set before one of them.
+fn draw_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<Option<Vec<&'static str>>> {
+    let &Plots { history, model, truth, flights, evaluation, config } = plots;
+    let stopped = || stop.load(Ordering::SeqCst);
+    let mut drawn = Vec::new();
+    // Loss curve (paper Fig. 2c).
+    loss_figure(history).save(&dir.join("loss"))?;
     drawn.push("loss");
     let Some(flight) = flights.first() else { return Ok(Some(drawn)) };
     if stopped() {
@@ -964,6 +990,29 @@ pub fn run(args: Args) -> Result<()> {
                 pct(m.so3_b_rel_err_max),
                 m.so3_b_cond_p99,
                 m.so3_b_cond_max,
+                args.out.display()
+            );
+            Ok(())
+        }
+        RunOutcome::FinishedWithoutTruth(m) => {
+            println!(
+                "trained {} iterations ({} params) in {:.1} s ({:.4} s/iteration), no truth given\n\
+                 final loss: train {:.4e}, test {:.4e}\n\
+                 {:.1}-s open-loop rollouts of the {} test flights against the logged ones: position {:.3} m, \
+                 attitude {:.2} deg (max); constant-velocity baseline {:.3} m, {:.2} deg\n\
+                 results in {}",
+                m.iterations,
+                m.params,
+                m.wall_s,
+                m.s_per_iter,
+                m.final_train_loss,
+                m.final_test_loss,
+                m.rollout_s,
+                m.evaluation.flights.len(),
+                m.rollout_pos_err_m,
+                m.rollout_att_err_deg,
+                m.constant_velocity_pos_err_m,
+                m.constant_velocity_att_err_deg,
                 args.out.display()
             );
             Ok(())

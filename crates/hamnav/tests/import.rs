@@ -134,3 +134,58 @@ fn bad_inputs_and_options_fail_with_the_file_named() {
     let e = run(&["--input", dir.join("none.csv").to_str().unwrap()]);
     assert!(e.contains("none.csv: cannot read"), "{e}");
 }
+
+/// A real PX4 SITL log (the hamnav-hamiltonian fixture) through `import-data` and a short
+/// `train` with no truth: the report is printed, the metadata names the input, and
+/// metrics.json holds the rollout errors and says that no truth was given.
+#[test]
+fn px4_ulog_imports_and_trains_without_a_truth() {
+    let dir = temp_dir("ulog");
+    let log = root().join("crates/hamnav-hamiltonian/tests/data/px4_events_filtered.ulg");
+    let output = Command::new(env!("CARGO_BIN_EXE_hamnav"))
+        .args(["import-data", "--input"])
+        .arg(&log)
+        .args(["--name", "px4", "--out"])
+        .arg(&dir)
+        .args(["--rate-hz", "50", "--windowing", "fixed", "--steps", "5"])
+        .args(["--time-range", "16:25", "--test-time-range", "25:28.2"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("actuator_motors channels [0, 1, 2, 3]"), "{stdout}");
+    assert!(stdout.contains("vehicle_local_position") && stdout.contains("dropped: "), "{stdout}");
+    let (train, meta) = Dataset::read_with(dir.join("px4-train.mcap"), &Default::default()).unwrap();
+    assert_eq!(train.input_dim(), 4);
+    assert_eq!(meta.extra.get("source_format").map(String::as_str), Some("px4-ulog"));
+    assert!(
+        meta.extra.get("input").is_some_and(|s| s.contains("normalised motor thrust")),
+        "{:?}",
+        meta.extra
+    );
+    assert!(train.windows.iter().all(|w| w.t_s[0] >= 16.0 && w.t_s[w.t_s.len() - 1] <= 25.0));
+    let test = Dataset::read(dir.join("px4-test.mcap")).unwrap();
+    assert!(test.windows.iter().all(|w| w.t_s[0] >= 25.0));
+    let run = dir.join("run");
+    let output = Command::new(env!("CARGO_BIN_EXE_hamnav"))
+        .args(["train", "--quiet", "--config"])
+        .arg(root().join("configs/train-px4.toml"))
+        .arg("--data")
+        .arg(dir.join("px4-train.mcap"))
+        .arg("--out")
+        .arg(&run)
+        .args(["--set", "training.iterations=20"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("no truth given"), "{stdout}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(m["truth_given"], serde_json::Value::Bool(false));
+    assert_eq!(m["iterations"], 20);
+    for key in ["rollout_pos_err_m", "rollout_att_err_deg", "constant_velocity_pos_err_m"] {
+        assert!(m[key].as_f64().is_some_and(|x| x.is_finite() && x >= 0.0), "{key}: {}", m[key]);
+    }
+    assert!(run.join("rollouts.png").exists() && run.join("loss.png").exists());
+}
