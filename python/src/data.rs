@@ -277,6 +277,7 @@ impl PyDataset {
             columns,
             expected_input_dim,
             control_timing,
+            ..ImportOptions::default()
         };
         let (inner, r) = import_files(&paths, &options).map_err(err)?;
         let d = PyDict::new(py);

@@ -7,11 +7,11 @@
 //! `Delta E` (eq. pbf) would be negative is halved or held (the sampled-time guard), with
 //! `dbar` the current scan's conservative distance (and the scenario's map bounds as walls).
 
-use hamnav::navigate::{ScenarioConfig, load_scenario_assets, map_bounds};
 use hamnav_control::{Controller, Reference};
 use hamnav_governor::{Aabb, ScanDistanceField, SensorResolution};
 use hamnav_hamiltonian::{HamiltonianModel, RigidBody, VelocityState};
 use hamnav_lie::Pose;
+use hamnav_navigation::{ScenarioConfig, load_scenario_assets, map_bounds};
 use hamnav_sim::{Lidar, Scan, Simulator, SimulatorConfig, World};
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 use numpy::PyArrayDyn;
@@ -192,7 +192,7 @@ impl EnvCore {
         };
         // The environment drives the robot by its wrench or its reference through IDA-PBC: a
         // fully actuated robot.
-        let hamnav::navigate::LawConfig::FullyActuated(control) = control else {
+        let hamnav_navigation::LawConfig::FullyActuated(control) = control else {
             return Err(PyValueError::new_err(format!(
                 "the environment needs a fully actuated robot (IDA-PBC); {} is under-actuated",
                 config.resolve(&config.robot).display()

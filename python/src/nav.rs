@@ -1,10 +1,11 @@
 //! Navigation from Python (paper sections 4 and 5, Theorem 1): runs a scenario with the app
-//! crate's loop (`hamnav::navigate::run_scenario`; LiDAR, occupancy map, A*, the safety method,
+//! crate's loop (`hamnav_navigation::run_scenario`; LiDAR, occupancy map, A*, the safety method,
 //! the IDA-PBC controller, the true hexarotor) and returns its summary and trajectory.
 
 use std::path::{Path, PathBuf};
 
-use hamnav::navigate::{MethodChoice, RunOptions, ScenarioConfig, run_and_write, run_scenario};
+use hamnav::navigate::run_and_write;
+use hamnav_navigation::{MethodChoice, RunOptions, ScenarioConfig, run_scenario};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -49,16 +50,8 @@ pub fn scenario_config<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, 
 }
 
 pub fn method(name: &str) -> PyResult<MethodChoice> {
-    Ok(match name {
-        "governor" => MethodChoice::Governor,
-        "direct" => MethodChoice::Direct,
-        "cbf-qp" => MethodChoice::CbfQp,
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "`method` = {other:?}: expected \"governor\", \"direct\" or \"cbf-qp\""
-            )));
-        }
-    })
+    name.parse()
+        .map_err(|e: hamnav_navigation::UnknownMethod| PyValueError::new_err(format!("`method`: {e}")))
 }
 
 /// The model a run's controller uses: "true" (the scenario's rigid body), a Model, or a path
@@ -74,7 +67,7 @@ pub fn controller_model(obj: &Bound<'_, PyAny>, config: &ScenarioConfig) -> PyRe
     if let Ok(s) = obj.extract::<String>()
         && s == "true"
     {
-        let (robot, _, _) = hamnav::navigate::load_scenario_assets(config).map_err(|e| anyhow_err(&e))?;
+        let (robot, _, _) = hamnav_navigation::load_scenario_assets(config).map_err(|e| anyhow_err(&e))?;
         return Ok((AnyModel::Rigid(robot.rigid_body().clone()), "true".into()));
     }
     let path: PathBuf = obj.extract().map_err(|_| {
@@ -117,22 +110,20 @@ pub fn navigate<'py>(
         Some(m) => controller_model(m, &config)?,
     };
     let options = RunOptions {
-        mcap_path: None,
-        progress: false,
         model_label: label,
         method: self::method(method)?,
         stop: Some(&crate::STOP),
         checkpoint: None,
     };
     let result = crate::run_interruptibly(py, move || match out {
-        Some(dir) => run_and_write(&config, model, options, Path::new(&dir), no_log),
+        Some(dir) => run_and_write(&config, model, options, Path::new(&dir), no_log, false),
         None => run_scenario(&config, model, &options),
     })?
     .map_err(|e| anyhow_err(&e))?;
     let summary = json_to_py(py, &serde_json::to_value(&result.summary).map_err(err)?)?;
     let s = &result.samples;
     let k = s.len();
-    let v3 = |f: &dyn Fn(&hamnav::navigate::ControlSample) -> [f64; 3]| -> Vec<f64> {
+    let v3 = |f: &dyn Fn(&hamnav_navigation::ControlSample) -> [f64; 3]| -> Vec<f64> {
         s.iter().flat_map(f).collect()
     };
     let t = PyDict::new(py);

@@ -1,7 +1,8 @@
 //! The dependency invariants of `docs/architecture.md`, checked on the manifests:
-//! lie <- hamiltonian <- {control, sim}; lie <- governor; app <- all; xtask -> app;
-//! no library depends on the app; control and governor never depend on sim
-//! (normal, dev and build dependencies alike). Also checks the documentation conventions:
+//! lie <- hamiltonian <- {control, sim}; lie <- governor; {control, governor, sim} <-
+//! navigation; app <- all; xtask -> app; no library depends on the app; control and governor
+//! never depend on sim (normal, dev and build dependencies alike); the navigation crate builds
+//! none of the CLI's crates (clap, indicatif, plotters, ctrlc). Also checks the documentation conventions:
 //! every library crate has a README used as its crate docs, and every module starts with `//!`.
 
 use std::collections::BTreeSet;
@@ -30,8 +31,14 @@ fn internal_deps(manifest: &Path) -> BTreeSet<String> {
     deps
 }
 
-const LIBRARIES: [&str; 5] =
-    ["hamnav-lie", "hamnav-hamiltonian", "hamnav-control", "hamnav-governor", "hamnav-sim"];
+const LIBRARIES: [&str; 6] = [
+    "hamnav-lie",
+    "hamnav-hamiltonian",
+    "hamnav-control",
+    "hamnav-governor",
+    "hamnav-sim",
+    "hamnav-navigation",
+];
 
 fn allowed(krate: &str) -> &'static [&'static str] {
     match krate {
@@ -40,7 +47,17 @@ fn allowed(krate: &str) -> &'static [&'static str] {
         "hamnav-control" => &["hamnav-lie", "hamnav-hamiltonian"],
         "hamnav-sim" => &["hamnav-lie", "hamnav-hamiltonian"],
         "hamnav-governor" => &["hamnav-lie"],
-        "hamnav" => &["hamnav-lie", "hamnav-hamiltonian", "hamnav-control", "hamnav-governor", "hamnav-sim"],
+        "hamnav-navigation" => {
+            &["hamnav-lie", "hamnav-hamiltonian", "hamnav-control", "hamnav-governor", "hamnav-sim"]
+        }
+        "hamnav" => &[
+            "hamnav-lie",
+            "hamnav-hamiltonian",
+            "hamnav-control",
+            "hamnav-governor",
+            "hamnav-sim",
+            "hamnav-navigation",
+        ],
         _ => &[],
     }
 }
@@ -55,7 +72,7 @@ fn dependencies_point_one_way() {
         }
         checked += 1;
     }
-    assert_eq!(checked, 6);
+    assert_eq!(checked, 7);
     // The app depends on every library; xtask only on nothing internal but runs the app.
     let app = internal_deps(&root().join("crates/hamnav/Cargo.toml"));
     for lib in LIBRARIES {
@@ -63,6 +80,55 @@ fn dependencies_point_one_way() {
     }
     let xtask = internal_deps(&root().join("xtask/Cargo.toml"));
     assert!(xtask.iter().all(|d| d == "hamnav"), "xtask depends on {xtask:?}");
+}
+
+/// The packages `krate` builds as a dependency of another project: the normal dependencies of
+/// workspace crates (their manifests' `[dependencies]`; the lock file also lists their
+/// dev-dependencies) and, below them, what `Cargo.lock` resolved for each registry package
+/// (over the features some workspace member enables, so an over-estimate).
+fn locked_closure(krate: &str) -> BTreeSet<String> {
+    let text = std::fs::read_to_string(root().join("Cargo.lock")).expect("Cargo.lock");
+    let lock: toml::Table = text.parse().expect("Cargo.lock parses");
+    let packages = lock.get("package").and_then(|p| p.as_array()).expect("[[package]]");
+    let deps_of = |name: &str| -> Vec<String> {
+        if name.starts_with("hamnav") {
+            let manifest = root().join("crates").join(name).join("Cargo.toml");
+            let text =
+                std::fs::read_to_string(&manifest).unwrap_or_else(|e| panic!("{}: {e}", manifest.display()));
+            let doc: toml::Table = text.parse().unwrap_or_else(|e| panic!("{}: {e}", manifest.display()));
+            return doc
+                .get("dependencies")
+                .and_then(|t| t.as_table())
+                .map(|t| t.keys().cloned().collect())
+                .unwrap_or_default();
+        }
+        packages
+            .iter()
+            .filter(|p| p.get("name").and_then(|n| n.as_str()) == Some(name))
+            .flat_map(|p| p.get("dependencies").and_then(|d| d.as_array()).cloned().unwrap_or_default())
+            // "name" or "name version" when the lock holds several versions.
+            .filter_map(|d| d.as_str().and_then(|s| s.split(' ').next()).map(str::to_string))
+            .collect()
+    };
+    let mut seen = BTreeSet::new();
+    let mut todo = vec![krate.to_string()];
+    while let Some(name) = todo.pop() {
+        for dep in deps_of(&name) {
+            if seen.insert(dep.clone()) {
+                todo.push(dep);
+            }
+        }
+    }
+    seen
+}
+
+#[test]
+fn the_navigation_crate_builds_no_cli_crate() {
+    let closure = locked_closure("hamnav-navigation");
+    assert!(closure.contains("hamnav-governor") && closure.contains("nalgebra"), "{closure:?}");
+    for cli in ["clap", "indicatif", "plotters", "ctrlc", "hamnav"] {
+        assert!(!closure.contains(cli), "hamnav-navigation pulls in {cli}");
+    }
 }
 
 #[test]

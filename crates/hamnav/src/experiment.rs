@@ -237,7 +237,7 @@ pub fn learned_control_until(
         results.iter().filter(|(_, o)| matches!(o.status, RegulationStatus::ControlFailed { .. })).count()
             as u64;
     let max_of = |f: &dyn Fn(&hamnav_control::RegulationOutcome) -> f64| {
-        crate::reduce::max_or_nan(results.iter().map(|(_, o)| f(o)))
+        hamnav_navigation::max_or_nan(results.iter().map(|(_, o)| f(o)))
     };
     let out_of_domain_trials = results.iter().filter(|(_, o)| o.out_of_domain_steps > 0).count() as u64;
     Ok(Some(LearnedControlReport {

@@ -123,7 +123,7 @@ pub fn score_run(
     let threads = threads.unwrap_or(config.training.threads).max(1);
     // Every pairing is checked before any is scored.
     {
-        use crate::inputs::{InputSide, check_inputs};
+        use crate::inputs::{InputSide, TrainingSides, check_inputs};
         use hamnav_hamiltonian::HamiltonianModel;
         let source = run.join(hamnav_hamiltonian::CHECKPOINT_JSON);
         for (label, data) in datasets {

@@ -21,36 +21,21 @@
 //! writes one CSV line per control step (robot, governor, `gbar`, `dbar`, true distance,
 //! `Delta E`, governor status), for debugging a run.
 
-mod actuation;
-mod config;
-mod disturbance;
-mod law;
-mod method;
-mod navigator;
 mod outputs;
-mod record;
-mod runner;
-mod sensing;
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{CHECKPOINT_JSON, NeuralHamiltonian};
-
-pub use actuation::{ActuationConfig, ActuationSummary};
-pub use config::{
-    DistanceSource, GoalConfig, LoggingConfig, MapSection, MarginChoice, RatesConfig, RunConfig,
-    SafetyConfig, ScenarioConfig, StartConfig,
+pub use hamnav_navigation::{
+    ActuationConfig, ActuationSummary, BoundsSource, CarrotConfig, CbfConfig, ControlSample, DistanceSource,
+    DisturbanceConfig, DisturbanceSummary, FoxgloveRecorder, GoalConfig, LawConfig, LoggingConfig,
+    MAX_NEGATIVE_EVENTS, MapSection, MarginChoice, MethodChoice, NavigationResult, NavigationStatus,
+    NegativeDeltaE, NoRecorder, PayloadConfig, Progress, RatesConfig, Recorder, RunConfig, RunOptions,
+    SafetyConfig, ScenarioConfig, Stage, StageTimes, StartConfig, StateNoiseConfig, StepStatus, Summary,
+    WindConfig, load_scenario_assets, map_bounds, process_cpu_s, run_scenario, run_scenario_with,
 };
-pub use disturbance::{DisturbanceConfig, DisturbanceSummary, PayloadConfig, StateNoiseConfig, WindConfig};
-pub use method::{CarrotConfig, CbfConfig, MethodChoice};
-pub use outputs::{LiveLog, write_plots, write_summary};
-pub(crate) use record::process_cpu_s;
-pub use record::{
-    BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
-    Stage, StageTimes, StepStatus, Summary,
-};
-pub use runner::{LawConfig, RunOptions, load_scenario_assets, map_bounds, run_scenario};
+pub use outputs::{write_plots, write_summary};
 
 /// The default checkpoint folder (the default `hamnav train` run).
 pub const DEFAULT_CHECKPOINT: &str = "runs/train";
@@ -146,6 +131,54 @@ pub enum ModelChoice {
     True,
 }
 
+/// `--method`: the names of [`MethodChoice::ALL`] (listed with their meaning in `--help`),
+/// parsed by `MethodChoice`'s `FromStr`.
+pub fn method_parser() -> impl clap::builder::TypedValueParser<Value = MethodChoice> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(MethodChoice::ALL.map(|m| PossibleValue::new(m.name()).help(m.help())))
+        // Only the possible values get here, and each parses.
+        .map(|name| name.parse::<MethodChoice>().unwrap_or_default())
+}
+
+/// The progress bar of a run in simulated time (shown only on a terminal), as a [`Recorder`].
+pub struct ProgressBar {
+    bar: indicatif::ProgressBar,
+}
+
+impl ProgressBar {
+    /// A bar over `timeout_s` of simulated time, hidden unless `show` and stderr is a terminal.
+    pub fn new(show: bool, timeout_s: f64) -> Self {
+        let visible = show && std::io::IsTerminal::is_terminal(&std::io::stderr());
+        let bar = if visible {
+            indicatif::ProgressBar::new((timeout_s * 10.0).ceil() as u64)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "navigate {bar:30} sim {pos:>5}/{len} ds  {msg}  [{elapsed_precise}]",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Self { bar }
+    }
+}
+
+impl Recorder for ProgressBar {
+    fn progress(&mut self, p: &Progress) {
+        self.bar.set_position((p.t_s * 10.0) as u64);
+        self.bar.set_message(format!(
+            "{:6.1} m to goal  dE {:8.4} m^2  {:4.2} m/s",
+            p.to_goal_m, p.delta_e_m2, p.speed_m_s
+        ));
+    }
+
+    fn finish(&mut self, _t_end_s: f64, _map: &hamnav_governor::OccupancyMap) -> Result<()> {
+        self.bar.finish_and_clear();
+        Ok(())
+    }
+}
+
 /// Options of this command.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -167,7 +200,7 @@ pub struct Args {
     pub robot: RobotChoice,
     /// The safety method: the paper's reference governor, the controller tracking a carrot
     /// along the path with no safety layer, or the carrot with a control-barrier QP filter.
-    #[arg(long, value_enum, default_value = "governor")]
+    #[arg(long, default_value = "governor", value_parser = method_parser())]
     pub method: MethodChoice,
     /// The training run (folder or its checkpoint.json) of the learned model [default:
     /// runs/train, or runs/train-quadrotor with --robot quadrotor; trained first if missing].
@@ -269,14 +302,15 @@ pub const RUN_OUTPUTS: [&str; 13] = [
 ];
 
 /// Runs a scenario and writes every output into `out` (the MCAP log unless `no_log`, the plots
-/// unless `no_log`, and `summary.json`); `options.mcap_path` is set here. Returns the result
-/// with `outputs_s` filled in.
+/// unless `no_log`, and `summary.json`), with a progress bar when `progress`. Returns the
+/// result with `outputs_s` filled in.
 pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
     config: &ScenarioConfig,
     model: M,
     options: RunOptions,
     out: &Path,
     no_log: bool,
+    progress: bool,
 ) -> Result<NavigationResult> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     // A run replaces every output of an earlier run in the folder: nothing of it (a log or a
@@ -287,9 +321,14 @@ pub fn run_and_write<M: hamnav_hamiltonian::HamiltonianModel>(
             std::fs::remove_file(&p).with_context(|| format!("cannot replace {}", p.display()))?;
         }
     }
-    let options = RunOptions { mcap_path: (!no_log).then(|| out.join("navigation.mcap")), ..options };
     write_provenance(config, &options, out)?;
-    let mut result = run_scenario(config, model, &options)?;
+    let bar = ProgressBar::new(progress, config.run.timeout_s);
+    let mut result = if no_log {
+        run_scenario_with(config, model, &options, &mut (bar, NoRecorder))?
+    } else {
+        let log = FoxgloveRecorder::create(&out.join("navigation.mcap"))?;
+        run_scenario_with(config, model, &options, &mut (log, bar))?
+    };
     write_trajectory(&out.join("trajectory.csv"), &result)?;
     let t = std::time::Instant::now();
     // The plots and the trace are optional: one that cannot be written is named in the summary
@@ -356,11 +395,16 @@ fn write_provenance(config: &ScenarioConfig, options: &RunOptions, out: &Path) -
 
 /// Writes `trajectory.csv`: one line per control step, the time, the robot's position (m) and
 /// attitude (unit quaternion `world_from_body`, x y z w), its speed, the governor `g` (m),
-/// `Delta E` and `2 H_d / k_p` (m^2), the sensed `dbar(g, O)` and the true `d(p, O)` (m).
+/// `Delta E` and `2 H_d / k_p` (m^2), the sensed `dbar(g, O)` and the true `d(p, O)` (m), and
+/// the premise monitors: the sensed bound and the true distance at the distance premise's
+/// point (`g` for the governor, the robot for the baselines; m), the certified quantity's
+/// rise over the held period (m^2, NaN after a new scan) and the rotor allocation's force
+/// deficit (N).
 pub fn write_trajectory(path: &Path, result: &NavigationResult) -> Result<()> {
     use std::fmt::Write as _;
     let mut text = String::from(
-        "t_s,x_m,y_m,z_m,qx,qy,qz,qw,speed_m_s,gx_m,gy_m,gz_m,delta_e_m2,energy_m2,sensed_distance_m,true_distance_m\n",
+        "t_s,x_m,y_m,z_m,qx,qy,qz,qw,speed_m_s,gx_m,gy_m,gz_m,delta_e_m2,energy_m2,sensed_distance_m,true_distance_m,\
+         premise_sensed_m,premise_true_m,hold_rise_m2,force_deficit_n\n",
     );
     for s in &result.samples {
         let q = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
@@ -369,7 +413,7 @@ pub fn write_trajectory(path: &Path, result: &NavigationResult) -> Result<()> {
         let (p, g) = (s.position_m, s.governor_m);
         let _ = writeln!(
             text,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.t_s,
             p.x,
             p.y,
@@ -385,7 +429,11 @@ pub fn write_trajectory(path: &Path, result: &NavigationResult) -> Result<()> {
             s.delta_e_m2,
             s.energy_m2,
             s.sensed_distance_m,
-            s.true_distance_m
+            s.true_distance_m,
+            s.premise_sensed_m,
+            s.premise_true_m,
+            s.hold_rise_m2.unwrap_or(f64::NAN),
+            s.force_deficit_n
         );
     }
     let tmp = path.with_extension("csv.tmp");
@@ -430,6 +478,31 @@ fn write_trace(path: &Path, result: &NavigationResult) -> Result<()> {
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// The premise monitors in a sentence.
+fn premises_text(p: &hamnav_navigation::PremiseSummary) -> String {
+    let one = |name: &str, m: &hamnav_navigation::PremiseMonitor, unit: &str| {
+        if m.held() {
+            format!("{name} held")
+        } else {
+            format!(
+                "{name} violated on {} steps (worst {:.3e} {unit} at t = {:.2} s)",
+                m.violations,
+                m.worst,
+                m.worst_time_s.unwrap_or(f64::NAN)
+            )
+        }
+    };
+    format!(
+        "{} (dbar <= d at the {}; dbar/d median {:.2}, 5th percentile {:.2}), {}, {}",
+        one("distance", &p.distance, "m"),
+        p.point,
+        p.tightness.median,
+        p.tightness.p5,
+        one("hold", &p.hold, "m^2"),
+        one("actuation", &p.actuation, "N")
+    )
+}
+
 fn describe(result: &NavigationResult, out: &Path) -> String {
     let s = &result.summary;
     let st = &s.stage_seconds;
@@ -449,7 +522,7 @@ fn describe(result: &NavigationResult, out: &Path) -> String {
     format!(
         "{} ({}) with the {} model: {} ({}). Flew {:.1} m (straight line {:.1} m) in {:.1} s of simulated time; \
          least clearance {:.3} m beyond the robot radius {:.3} m; least Delta E {:.4} m^2 at t = {:.1} s \
-         ({} control steps with Delta E < 0); {} scans, {} plans ({} without a path). Loop wall time {:.2} s: \
+         ({} control steps with Delta E < 0); premises: {}; {} scans, {} plans ({} without a path). Loop wall time {:.2} s: \
          {:.1}x real time ({:.1}x without logging; {:.1}x in the loop's CPU time, {:.2} s). Compute per stage: {budget}. Results in {}",
         s.scenario,
         s.method,
@@ -464,6 +537,7 @@ fn describe(result: &NavigationResult, out: &Path) -> String {
         s.min_delta_e,
         s.min_delta_e_time_s,
         s.negative_delta_e_steps,
+        premises_text(&s.premises),
         s.scans,
         s.plans,
         s.plan_failures,
@@ -499,8 +573,6 @@ pub fn run(args: Args) -> Result<()> {
         m => PathBuf::from(format!("runs/navigate/{}{robot_part}-{}-{model_name}", config.name, m.name())),
     });
     let options = RunOptions {
-        mcap_path: None,
-        progress: !args.quiet,
         model_label: model_name.to_string(),
         method: args.method,
         stop: Some(crate::cli::stop_flag()),
@@ -509,7 +581,7 @@ pub fn run(args: Args) -> Result<()> {
     let result = match args.model {
         ModelChoice::True => {
             let (robot, _, _) = load_scenario_assets(&config)?;
-            run_and_write(&config, robot.rigid_body().clone(), options, &out, args.no_log)?
+            run_and_write(&config, robot.rigid_body().clone(), options, &out, args.no_log, !args.quiet)?
         }
         ModelChoice::Learned => {
             let checkpoint =
@@ -530,7 +602,7 @@ pub fn run(args: Args) -> Result<()> {
                 crate::inputs::InputSide::robot(&robot, &robot_file),
             ])?;
             let options = RunOptions { checkpoint: Some(checkpoint), ..options };
-            run_and_write(&config, model, options, &out, args.no_log)?
+            run_and_write(&config, model, options, &out, args.no_log, !args.quiet)?
         }
     };
     println!("{}", describe(&result, &out));

@@ -2,7 +2,7 @@
 //! `navigation.mcap` has the true world (`/world/ground_truth`), the robot model from the URDF
 //! (`/robot/model`, moved by `/tf`), occupied voxels as cubes (the final map stamped at the end
 //! of the flight), the path, the scans and the safety time series; every Foxglove channel
-//! carries Foxglove's published JSON schema (vendored in `crates/hamnav/schemas/foxglove/`)
+//! carries Foxglove's published JSON schema (vendored in `crates/hamnav-navigation/schemas/foxglove/`)
 //! and every message of every channel validates against its channel's schema. The shipped
 //! layout (`docs/foxglove/hamnav-layout.json`) names only topics and fields the log has.
 //!
@@ -150,7 +150,8 @@ fn errors_of(schema: &Value, v: &Value) -> Vec<String> {
 
 fn vendored(name: &str) -> String {
     let file = name.strip_prefix("foxglove.").unwrap_or(name);
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("schemas/foxglove/{file}.json"));
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("../hamnav-navigation/schemas/foxglove/{file}.json"));
     std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
@@ -285,7 +286,7 @@ fn a_navigation_log_shows_world_robot_voxels_path_scans_and_safety_under_the_pub
     let robot = hamnav_sim::Hexarotor::from_urdf_file(urdf()).unwrap();
     let options = RunOptions { model_label: "true".into(), ..Default::default() };
     let out = dir.join("run");
-    let res = run_and_write(&config, robot.rigid_body().clone(), options, &out, false).unwrap();
+    let res = run_and_write(&config, robot.rigid_body().clone(), options, &out, false, false).unwrap();
     let s = &res.summary;
     assert_eq!(s.status, NavigationStatus::Reached, "{}", s.message);
 

@@ -172,6 +172,57 @@ fn assert_safe(res: &NavigationResult) {
         assert_eq!(smp.move_accepted, smp.status != StepStatus::HoldingStepGuard, "t = {}", smp.t_s);
     }
     assert_eq!(res.samples.last().map(|x| x.status), Some(StepStatus::Ended));
+    assert_premises_counted(res);
+}
+
+/// The premise monitors of `summary.json` count exactly the samples that violated each
+/// premise, with the worst of them.
+fn assert_premises_counted(res: &NavigationResult) {
+    let p = &res.summary.premises;
+    // One observation per control step, each with its sample (the ending step's too).
+    let excess: Vec<f64> =
+        res.samples.iter().map(|s| s.premise_sensed_m - s.premise_true_m).filter(|e| *e > 0.0).collect();
+    assert_eq!(p.distance.violations, excess.len() as u64, "{p:?}");
+    assert_eq!(p.distance.worst, excess.iter().copied().fold(0.0, f64::max));
+    let rises = res.samples.iter().filter(|s| s.hold_rise_m2.is_some_and(|r| r > 0.0)).count() as u64;
+    assert_eq!(p.hold.violations, rises);
+    assert_eq!(p.held, p.distance.violations == 0 && p.hold.violations == 0 && p.actuation.violations == 0);
+    // The governor's premise is checked at g, the baselines' at the robot.
+    assert_eq!(p.point, if res.summary.method == "governor" { "governor" } else { "robot" });
+}
+
+/// A slab over the start that the +-20 degree LiDAR cannot see (its edge lies closer than where
+/// the top beam reaches its height): the sensed `dbar(g, O)` counts only the ground, far beyond
+/// the true distance to the slab, so Proposition 1's premise `dbar <= d` fails from the first
+/// step, and the monitor says so, apart from the outcome.
+#[test]
+fn an_unseen_slab_breaks_the_distance_premise_and_the_monitor_reports_it() {
+    let dir = temp_dir("unseen-slab");
+    let world = r#"
+[world]
+kind = "custom"
+ground_z_m = 0.0
+bounds = { min_m = [-2.0, -3.0, -0.5], max_m = [6.0, 3.0, 3.0] }
+[[world.primitive]]
+shape = "box"
+position_m = [0.0, 0.0, 2.2]
+size_m = [1.0, 1.0, 0.1]
+"#;
+    let config = scenario(&dir, &format!("{}{world}", common([0.0, 0.0, 1.5], [3.0, 0.0, 1.5], "")));
+    let res = run(&config);
+    let s = &res.summary;
+    assert_ne!(s.status, NavigationStatus::Collision, "{}", s.message);
+    let p = &s.premises;
+    assert!(!p.held);
+    assert!(p.distance.violations > 0);
+    assert_eq!(p.distance.first_time_s, Some(0.0));
+    // The true distance from the start to the slab is 0.65 m; the sensed bound is set by the
+    // ground, seen from about 4 m away.
+    let first = &res.samples[0];
+    assert!((first.premise_true_m - 0.65).abs() < 1e-9, "{}", first.premise_true_m);
+    assert!(first.premise_sensed_m > 1.0, "{}", first.premise_sensed_m);
+    assert!(p.distance.worst > 0.35, "{:?}", p.distance);
+    assert_premises_counted(&res);
 }
 
 #[test]
@@ -179,7 +230,7 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
     let dir = temp_dir("forest");
     let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
     let out = dir.join("run");
-    let res = run_and_write(&config, truth(), options("true"), &out, false).unwrap();
+    let res = run_and_write(&config, truth(), options("true"), &out, false, false).unwrap();
     let s = &res.summary;
     assert_eq!(s.status, NavigationStatus::Reached, "{}", s.message);
     assert_safe(&res);
@@ -243,7 +294,7 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
     }
     // A second run into the same folder without the log replaces every output of the first:
     // no log or plot of the first run is left beside the new summary.
-    let again = run_and_write(&config, truth(), options("true"), &out, true).unwrap();
+    let again = run_and_write(&config, truth(), options("true"), &out, true, false).unwrap();
     assert_eq!(again.summary.status, NavigationStatus::Reached);
     let mut left: Vec<String> = std::fs::read_dir(&out)
         .unwrap()
@@ -358,6 +409,7 @@ fn check_mcap(path: &Path, s: &hamnav::navigate::Summary) {
         ("/world/ground_truth", "foxglove.SceneUpdate"),
         ("/robot/model", "foxglove.SceneUpdate"),
         ("/safety", "hamnav.Safety"),
+        ("/premises", "hamnav.Premises"),
     ] {
         let (sn, n) = topics.get(topic).unwrap_or_else(|| panic!("no {topic} in {topics:?}"));
         assert_eq!(sn, schema, "{topic}");
@@ -365,7 +417,7 @@ fn check_mcap(path: &Path, s: &hamnav::navigate::Summary) {
     }
     // One control log every 1/30 s of the 120 Hz loop, one scan in five, the final map once.
     let control_logs = s.control_steps.div_ceil(4);
-    for topic in ["/tf", "/robot/pose", "/governor/reference", "/governor/scene", "/safety"] {
+    for topic in ["/tf", "/robot/pose", "/governor/reference", "/governor/scene", "/safety", "/premises"] {
         let n = topics[topic].1;
         assert!(
             n + 1 >= control_logs && n <= control_logs + 1,
@@ -648,7 +700,7 @@ fn a_controller_failure_mid_flight_ends_the_run_with_a_status_and_its_outputs() 
     let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
     let out = dir.join("run");
     let model = FailsBeyond { inner: truth(), fail_beyond_x_m: 1.0 };
-    let res = run_and_write(&config, model, options("failing"), &out, false).unwrap();
+    let res = run_and_write(&config, model, options("failing"), &out, false, false).unwrap();
     let s = &res.summary;
     assert_eq!(s.status, NavigationStatus::ControllerError, "{}", s.message);
     assert!(s.message.contains("controller failed"), "{}", s.message);
@@ -684,7 +736,7 @@ fn a_rotor_allocation_failure_ends_the_run_with_a_status_and_its_outputs() {
         ),
     );
     let out = dir.join("run");
-    let res = run_and_write(&config, truth(), options("true"), &out, false).unwrap();
+    let res = run_and_write(&config, truth(), options("true"), &out, false, false).unwrap();
     let s = &res.summary;
     assert_eq!(s.status, NavigationStatus::ActuatorError, "{}", s.message);
     assert!(s.message.contains("rotor allocation failed at t = "), "{}", s.message);

@@ -165,6 +165,11 @@ pub fn fly(config: &EvalConfig, flight: &Flight, models: &Models, timing: Timing
         path_length_m: s.path_length_m,
         min_clearance_m: s.min_clearance_m,
         min_delta_e: s.min_delta_e,
+        distance_premise_steps: s.premises.distance.violations,
+        max_distance_excess_m: s.premises.distance.worst,
+        hold_premise_steps: s.premises.hold.violations,
+        max_hold_rise_m2: s.premises.hold.worst,
+        actuation_premise_steps: s.premises.actuation.violations,
         control_us_per_step: on.then(|| 1e6 * control_s / (s.control_steps.max(1) as f64)),
         wall_s: on.then_some(s.wall_s),
     })

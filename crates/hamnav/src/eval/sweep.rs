@@ -227,14 +227,21 @@ pub struct SweepRecord {
     pub min_clearance_m: f64,
     /// Least `Delta E` (of the margin the row uses), m^2.
     pub min_delta_e: f64,
+    /// Control steps that violated the distance premise (`summary.json`'s `premises`).
+    pub distance_premise_steps: u64,
+    /// Control periods that violated the hold premise.
+    pub hold_premise_steps: u64,
+    /// Control steps that violated the actuation premise.
+    pub actuation_premise_steps: u64,
 }
 
-const HEADER: &str = "kind,size,family,seed,method,model,status,time_to_goal_s,min_clearance_m,min_delta_e";
+const HEADER: &str = "kind,size,family,seed,method,model,status,time_to_goal_s,min_clearance_m,min_delta_e,\
+                      distance_premise_steps,hold_premise_steps,actuation_premise_steps";
 
 impl SweepRecord {
     fn to_csv(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.kind,
             self.size,
             self.family,
@@ -244,15 +251,21 @@ impl SweepRecord {
             self.status,
             self.time_to_goal_s.map_or(String::new(), |t| format!("{t}")),
             self.min_clearance_m,
-            self.min_delta_e
+            self.min_delta_e,
+            self.distance_premise_steps,
+            self.hold_premise_steps,
+            self.actuation_premise_steps
         )
     }
 
     fn from_csv(line: &str, file: &Path, number: usize) -> Result<Self> {
         let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 10 {
-            bail!("{} line {number}: {} fields, expected 10 ({HEADER})", file.display(), f.len());
+        if f.len() != 13 {
+            bail!("{} line {number}: {} fields, expected 13 ({HEADER})", file.display(), f.len());
         }
+        let int = |i: usize, name: &str| -> Result<u64> {
+            f[i].parse().with_context(|| format!("{} line {number}: `{name}` = {:?}", file.display(), f[i]))
+        };
         let num = |i: usize, name: &str| -> Result<f64> {
             f[i].parse().with_context(|| format!("{} line {number}: `{name}` = {:?}", file.display(), f[i]))
         };
@@ -269,6 +282,9 @@ impl SweepRecord {
             time_to_goal_s: if f[7].is_empty() { None } else { Some(num(7, "time_to_goal_s")?) },
             min_clearance_m: num(8, "min_clearance_m")?,
             min_delta_e: num(9, "min_delta_e")?,
+            distance_premise_steps: int(10, "distance_premise_steps")?,
+            hold_premise_steps: int(11, "hold_premise_steps")?,
+            actuation_premise_steps: int(12, "actuation_premise_steps")?,
         })
     }
 }
@@ -465,6 +481,9 @@ pub fn run_sweep(
                     time_to_goal_s: s.time_to_goal_s,
                     min_clearance_m: s.min_clearance_m,
                     min_delta_e: s.min_delta_e,
+                    distance_premise_steps: s.premises.distance.violations,
+                    hold_premise_steps: s.premises.hold.violations,
+                    actuation_premise_steps: s.premises.actuation.violations,
                 })
             })
             .collect()
@@ -556,7 +575,7 @@ pub fn sweep_markdown(kind: SweepKind, records: &[SweepRecord], design_bound_n: 
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| {} | method | success | collision | timeout | other | median time to goal | least clearance |\n|---|---|---|---|---|---|---|---|",
+        "| {} | method | success | collision | timeout | other | median time to goal | least clearance | premise violated: distance / hold / actuation (flights) |\n|---|---|---|---|---|---|---|---|---|",
         kind.size_label()
     );
     for size in sizes_of(records) {
@@ -570,9 +589,18 @@ pub fn sweep_markdown(kind: SweepKind, records: &[SweepRecord], design_bound_n: 
             } else {
                 c.others.iter().map(|(k, v)| format!("{v} {k}")).collect::<Vec<_>>().join(", ")
             };
+            let sel: Vec<&SweepRecord> =
+                records.iter().filter(|r| r.size == size && r.method == row.name).collect();
+            let with = |f: &dyn Fn(&SweepRecord) -> u64| sel.iter().filter(|r| f(r) > 0).count();
+            let premises = format!(
+                "{} / {} / {}",
+                with(&|r| r.distance_premise_steps),
+                with(&|r| r.hold_premise_steps),
+                with(&|r| r.actuation_premise_steps)
+            );
             let _ = writeln!(
                 s,
-                "| {size} | {} | {} | {} | {} | {others} | {} | {:.3} m |",
+                "| {size} | {} | {} | {} | {} | {others} | {} | {:.3} m | {premises} |",
                 row.name,
                 rate(c.reached, c.n),
                 rate(c.collisions, c.n),

@@ -1,6 +1,8 @@
 //! The evaluation's outputs: one [`Row`] per flight in `eval.csv`, and `eval.md`, per family and
 //! method the success, collision, timeout and other rates with 95% Wilson score intervals, the
-//! time to goal (mean and 95th percentile over the successful flights) and the least clearance.
+//! time to goal (mean and 95th percentile over the successful flights), the least clearance,
+//! and how many flights violated each premise of the safety certificate (`summary.json`'s
+//! `premises`: the distance bound, the held input, the actuation), apart from the outcome.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -8,7 +10,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 
 /// The columns of `eval.csv`, in order.
-pub const COLUMNS: [&str; 11] = [
+pub const COLUMNS: [&str; 16] = [
     "family",
     "seed",
     "method",
@@ -18,6 +20,11 @@ pub const COLUMNS: [&str; 11] = [
     "path_length_m",
     "min_clearance_m",
     "min_delta_e",
+    "distance_premise_steps",
+    "max_distance_excess_m",
+    "hold_premise_steps",
+    "max_hold_rise_m2",
+    "actuation_premise_steps",
     "control_us_per_step",
     "wall_s",
 ];
@@ -43,6 +50,17 @@ pub struct Row {
     pub min_clearance_m: f64,
     /// Least `Delta E`, m^2.
     pub min_delta_e: f64,
+    /// Control steps whose sensed bound exceeded the true distance at the premise's point
+    /// (`summary.json`'s `premises.distance`).
+    pub distance_premise_steps: u64,
+    /// The largest excess `dbar - d` there (0 when none), m.
+    pub max_distance_excess_m: f64,
+    /// Control periods over which the certified quantity rose at a held reference.
+    pub hold_premise_steps: u64,
+    /// The largest rise (0 when none), m^2.
+    pub max_hold_rise_m2: f64,
+    /// Control steps whose applied wrench fell short of the law's (rotor limits).
+    pub actuation_premise_steps: u64,
     /// Controller and safety-method compute per control step, microseconds (measured; empty
     /// when timing is off).
     pub control_us_per_step: Option<f64>,
@@ -64,7 +82,7 @@ impl Row {
     /// so the same flight gives the same bytes.
     pub fn to_csv(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.family,
             self.seed,
             self.method,
@@ -74,6 +92,11 @@ impl Row {
             self.path_length_m,
             self.min_clearance_m,
             self.min_delta_e,
+            self.distance_premise_steps,
+            self.max_distance_excess_m,
+            self.hold_premise_steps,
+            self.max_hold_rise_m2,
+            self.actuation_premise_steps,
             opt(self.control_us_per_step),
             opt(self.wall_s)
         )
@@ -89,6 +112,9 @@ impl Row {
             f[i].parse::<f64>()
                 .with_context(|| format!("{at}: `{}` = {:?} is not a number", COLUMNS[i], f[i]))
         };
+        let int = |i: usize| -> Result<u64> {
+            f[i].parse::<u64>().with_context(|| format!("{at}: `{}` = {:?} is not a count", COLUMNS[i], f[i]))
+        };
         let opt_num =
             |i: usize| -> Result<Option<f64>> { if f[i].is_empty() { Ok(None) } else { num(i).map(Some) } };
         Ok(Self {
@@ -101,8 +127,13 @@ impl Row {
             path_length_m: num(6)?,
             min_clearance_m: num(7)?,
             min_delta_e: num(8)?,
-            control_us_per_step: opt_num(9)?,
-            wall_s: opt_num(10)?,
+            distance_premise_steps: int(9)?,
+            max_distance_excess_m: num(10)?,
+            hold_premise_steps: int(11)?,
+            max_hold_rise_m2: num(12)?,
+            actuation_premise_steps: int(13)?,
+            control_us_per_step: opt_num(14)?,
+            wall_s: opt_num(15)?,
         })
     }
 }
@@ -194,9 +225,9 @@ pub fn summary_markdown(
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| family | method | flights | success | collision | timeout | other | time to goal mean / p95 (s) | least clearance (m) | control (us/step) |"
+        "| family | method | flights | success | collision | timeout | other | time to goal mean / p95 (s) | least clearance (m) | premise violated: distance / hold / actuation (flights) | worst dbar - d (m) | control (us/step) |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for family in families {
         for (label, method, model) in methods {
             let sel: Vec<&Row> = rows
@@ -219,6 +250,14 @@ pub fn summary_markdown(
                 bail!("{family} {label}: a NaN least clearance");
             }
             let least = clearances.iter().copied().fold(f64::INFINITY, f64::min);
+            let flights_with = |f: &dyn Fn(&Row) -> u64| sel.iter().filter(|r| f(r) > 0).count();
+            let premises = format!(
+                "{} / {} / {}",
+                flights_with(&|r| r.distance_premise_steps),
+                flights_with(&|r| r.hold_premise_steps),
+                flights_with(&|r| r.actuation_premise_steps)
+            );
+            let worst_excess = sel.iter().map(|r| r.max_distance_excess_m).fold(0.0, f64::max);
             let control: Vec<f64> = sel.iter().filter_map(|r| r.control_us_per_step).collect();
             let control = if control.is_empty() {
                 "-".to_string()
@@ -227,7 +266,7 @@ pub fn summary_markdown(
             };
             let _ = writeln!(
                 s,
-                "| {family} | {label} | {n} | {} | {} | {} | {} | {mean:.1} / {p95:.1} | {least:.3} | {control} |",
+                "| {family} | {label} | {n} | {} | {} | {} | {} | {mean:.1} / {p95:.1} | {least:.3} | {premises} | {worst_excess:.3} | {control} |",
                 rate(ok, n),
                 rate(col, n),
                 rate(to, n),

@@ -14,6 +14,7 @@ use serde::Serializer;
 
 pub use super::actuation::ActuationSummary;
 pub use super::disturbance::DisturbanceSummary;
+use super::premises::PremiseSummary;
 
 /// How a run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -256,6 +257,15 @@ pub struct ControlSample {
     pub force_deficit_n: f64,
     /// `|tau(A t) - tau|`: the torque the rotors could not make this step, N m.
     pub torque_deficit_n_m: f64,
+    /// The sensed bound `dbar` (before the robot radius) at the distance premise's point (the
+    /// governor `g` for the reference governor, the robot for the baselines), m.
+    pub premise_sensed_m: f64,
+    /// The true distance at that point (a measurement, never seen by the navigator), m.
+    pub premise_true_m: f64,
+    /// The certified quantity's rise over the control period before this step at the same
+    /// reference and `dbar` (the hold premise; none at the first step and when a new scan
+    /// changed `dbar`), m^2.
+    pub hold_rise_m2: Option<f64>,
 }
 
 /// A control step whose `Delta E` came out negative: where it happened and what the navigator
@@ -406,6 +416,9 @@ pub struct Summary {
     pub actuation: ActuationSummary,
     /// The disturbances and what they did.
     pub disturbance: DisturbanceSummary,
+    /// The premises of the safety certificate, monitored on every control step with the true
+    /// world: the distance bound, the held input, the actuation (see [`PremiseSummary`]).
+    pub premises: PremiseSummary,
 }
 
 /// Everything a run produced.
@@ -435,7 +448,7 @@ pub(crate) fn thread_cpu_s() -> f64 {
 
 /// CPU time of the whole process (every thread), seconds
 /// (`clock_gettime(CLOCK_PROCESS_CPUTIME_ID)`; NaN where that clock is not available).
-pub(crate) fn process_cpu_s() -> f64 {
+pub fn process_cpu_s() -> f64 {
     cpu_clock_s(2)
 }
 

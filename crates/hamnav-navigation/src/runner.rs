@@ -20,27 +20,25 @@ use super::disturbance::{DisturbanceSummary, Disturbances};
 use super::law::{TrackingLaw, law_name, level_heading};
 use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
 use super::navigator::{Navigator, Parts};
-use super::outputs::LiveLog;
+use super::premises::PremiseSummary;
 use super::record::{
     BoundsSource, NavigationResult, NavigationStatus, Stage, StageTimes, Summary, thread_cpu_s,
 };
+use super::recorder::{NoRecorder, Recorder};
 use super::sensing::Sensing;
 
 /// Options of a run that are not part of the scenario.
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {
-    /// Write the MCAP log here during the loop (none: no log).
-    pub mcap_path: Option<std::path::PathBuf>,
-    /// Show a progress bar in simulated time (only when stderr is a terminal).
-    pub progress: bool,
     /// The model's name in the summary.
     pub model_label: String,
     /// The safety method.
     pub method: MethodChoice,
     /// A stop flag (Ctrl-C): when set, the run ends with `interrupted` and its outputs.
     pub stop: Option<&'static AtomicBool>,
-    /// The training run (folder or `checkpoint.json`) of a learned model, hashed into the run
-    /// folder's `provenance.json` by [`super::run_and_write`] (none for the true model).
+    /// The training run (folder or `checkpoint.json`) of a learned model, for the caller's
+    /// records (the app hashes it into the run folder's `provenance.json`; none for the true
+    /// model).
     pub checkpoint: Option<std::path::PathBuf>,
 }
 
@@ -183,6 +181,10 @@ fn empty_result(
                 config: config.disturbance.clone(),
                 ..DisturbanceSummary::default()
             },
+            premises: PremiseSummary {
+                point: if options.method == MethodChoice::Governor { "governor" } else { "robot" },
+                ..PremiseSummary::default()
+            },
         },
         samples: Vec::new(),
         plans: Vec::new(),
@@ -194,13 +196,24 @@ fn empty_result(
 }
 
 /// Runs a scenario with the controller on `model` (the learned or the true model; the plant is
-/// always the true hexarotor of the scenario's URDF). Errors are for bad input (files, values,
-/// start or goal outside the map bounds) or a failure to write the log; every outcome,
-/// including an unsafe start and a controller failure, is a [`NavigationStatus`].
+/// always the true hexarotor of the scenario's URDF), recording nothing. Errors are for bad
+/// input (files, values, start or goal outside the map bounds); every outcome, including an
+/// unsafe start and a controller failure, is a [`NavigationStatus`].
 pub fn run_scenario<M: HamiltonianModel>(
     config: &ScenarioConfig,
     model: M,
     options: &RunOptions,
+) -> Result<NavigationResult> {
+    run_scenario_with(config, model, options, &mut NoRecorder)
+}
+
+/// [`run_scenario`], reporting to `recorder` while it runs (a log, a progress display). A
+/// recorder's error (e.g. a log that cannot be written) ends the run with that error.
+pub fn run_scenario_with<M: HamiltonianModel>(
+    config: &ScenarioConfig,
+    model: M,
+    options: &RunOptions,
+    recorder: &mut dyn Recorder,
 ) -> Result<NavigationResult> {
     config.validate().with_context(|| format!("{}: invalid scenario", config.source.display()))?;
     let src = config.source.display().to_string();
@@ -347,22 +360,17 @@ pub fn run_scenario<M: HamiltonianModel>(
     let mut times = StageTimes::default();
     let loop_start = Instant::now();
     let cpu_start_s = thread_cpu_s();
-    let mut log = match &options.mcap_path {
-        Some(p) => Some(times.measure(Stage::Logging, || -> Result<LiveLog> {
-            let mut l = LiveLog::create(p)?;
-            l.world(0.0, &world)?;
-            l.robot(0.0, &robot)?;
-            Ok(l)
-        })?),
-        None => None,
-    };
+    let logging = recorder.logs();
+    if logging {
+        times.measure(Stage::Logging, || recorder.start(&world, &robot))?;
+    }
 
     // The first scan and map.
     let mut scan = Scan::with_capacity(config.lidar.rays_per_scan());
     times.measure(Stage::Lidar, || lidar.scan_into(&world, &sim.pose(), 0.0, &mut scan));
     let sensing = times.measure(Stage::Mapping, || Sensing::new(config, map, &scan))?;
-    if let Some(l) = log.as_mut() {
-        times.measure(Stage::Logging, || l.scan(0.0, &scan.points))?;
+    if logging {
+        times.measure(Stage::Logging, || recorder.scan(0.0, &scan.points))?;
     }
 
     // Theorem 1 needs Delta E(x0) > 0.
@@ -392,9 +400,7 @@ pub fn run_scenario<M: HamiltonianModel>(
         Ok(_) => None,
     };
     if let Some((status, message, min_delta_e)) = refused {
-        if let Some(l) = log {
-            l.finish(0.0, &sensing.map)?;
-        }
+        recorder.finish(0.0, &sensing.map)?;
         let mut res = empty_result(
             config,
             options,
@@ -430,11 +436,10 @@ pub fn run_scenario<M: HamiltonianModel>(
         method,
         method_name: options.method.name(),
         stop: options.stop,
-        log,
+        recorder,
         times,
         loop_start,
         cpu_start_s,
-        progress: options.progress,
         d0_m: d0,
         dbar0_m: dbar0,
     })?

@@ -18,8 +18,8 @@ use hamnav_hamiltonian::HamiltonianModel;
 use nalgebra::{Matrix3, Point3};
 
 use super::{Flow, ReferenceStep, SafetyMethod, StepContext};
-use crate::navigate::config::SafetyConfig;
-use crate::navigate::record::StepStatus;
+use crate::config::SafetyConfig;
+use crate::record::StepStatus;
 
 /// The reference governor with the sampled-time guard.
 pub(crate) struct GovernorMethod {
@@ -58,6 +58,10 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
 
     fn rotation(&self) -> Matrix3<f64> {
         self.governor.rotation()
+    }
+
+    fn bound_at_reference(&self) -> bool {
+        true
     }
 
     fn update_reference(&mut self, ctx: &mut StepContext<'_, M>) -> Result<Flow<ReferenceStep>> {

@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use super::direct::Carrot;
 use super::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
-use crate::navigate::record::NavigationStatus;
+use crate::record::NavigationStatus;
 
 /// `[cbf]`: the barrier and its gains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

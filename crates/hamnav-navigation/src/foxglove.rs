@@ -1,6 +1,6 @@
 //! MCAP logs that Foxglove opens with no setup: messages are JSON under Foxglove's published
 //! JSON schemas (`foxglove.FrameTransform`, `foxglove.PoseInFrame`, `foxglove.PointCloud`,
-//! `foxglove.SceneUpdate`, vendored in `crates/hamnav/schemas/foxglove/` and embedded as each
+//! `foxglove.SceneUpdate`, vendored in `crates/hamnav-navigation/schemas/foxglove/` and embedded as each
 //! channel's schema), plus plain JSON time series with a schema of their own, so Foxglove's 3D
 //! panel shows the true world, the robot model, the governor, the path, the scans and the map,
 //! and its Plot panel plots the safety margins of eq. pbf. Log times are simulated time in

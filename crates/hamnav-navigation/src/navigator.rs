@@ -41,11 +41,12 @@ use super::config::ScenarioConfig;
 use super::disturbance::Disturbances;
 use super::law::{LawOutput, TrackingLaw};
 use super::method::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
-use super::outputs::LiveLog;
+use super::premises::Premises;
 use super::record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
     Stage, StageTimes, StepStatus, Summary, thread_cpu_s,
 };
+use super::recorder::{Progress, Recorder};
 use super::sensing::Sensing;
 
 /// Steps per period of each rate of the loop.
@@ -121,6 +122,10 @@ pub(crate) struct RunStats {
     time_to_goal_s: Option<f64>,
     events: Vec<NegativeDeltaE>,
     prev_dbar_m: f64,
+    /// The certified quantity (`energy_m2`) of the output applied at the previous control
+    /// step, for the hold premise (none before the first).
+    prev_applied_energy_m2: Option<f64>,
+    premises: Premises,
 }
 
 /// The margin of the reference in force at a control step.
@@ -132,6 +137,12 @@ struct Margin {
     speed_m_s: f64,
     dbar_m: f64,
     out: LawOutput,
+    /// The distance premise's point: the sensed bound and the true distance there, m.
+    premise_sensed_m: f64,
+    premise_true_m: f64,
+    /// The certified quantity's rise over the period that just ended (none when a new scan
+    /// changed `dbar`, or at the first step), m^2.
+    hold_rise_m2: Option<f64>,
 }
 
 /// The navigation loop's state: the plant (simulator, LiDAR), the navigator (sensing, planning,
@@ -162,14 +173,13 @@ pub(crate) struct Navigator<'a, M: HamiltonianModel> {
     // The sinks.
     samples: Vec<ControlSample>,
     scan_points: Vec<Point3<f64>>,
-    log: Option<LiveLog>,
+    recorder: &'a mut dyn Recorder,
     logging: bool,
     stats: RunStats,
     times: StageTimes,
     k: u64,
     loop_start: Instant,
     cpu_start_s: f64,
-    bar: indicatif::ProgressBar,
 }
 
 /// The parts a navigator is built from (see `runner.rs`).
@@ -192,11 +202,10 @@ pub(crate) struct Parts<'a, M: HamiltonianModel> {
     pub(crate) planner: Planner,
     pub(crate) controller: TrackingLaw<M>,
     pub(crate) method: Box<dyn SafetyMethod<M> + 'a>,
-    pub(crate) log: Option<LiveLog>,
+    pub(crate) recorder: &'a mut dyn Recorder,
     pub(crate) times: StageTimes,
     pub(crate) loop_start: Instant,
     pub(crate) cpu_start_s: f64,
-    pub(crate) progress: bool,
     /// The true distance at the start, m.
     pub(crate) d0_m: f64,
     /// `dbar` at the start, m.
@@ -210,6 +219,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         let cadence = Cadence::new(config)?;
         let scan_points = parts.scan.points.iter().step_by(4).copied().collect();
         let start = config.start_m();
+        let premise_point = if parts.method.bound_at_reference() { "governor" } else { "robot" };
         Ok(Self {
             config,
             world: parts.world,
@@ -232,8 +242,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             method: parts.method,
             samples: Vec::with_capacity(cadence.max_steps.min(1 << 20) as usize),
             scan_points,
-            logging: parts.log.is_some(),
-            log: parts.log,
+            logging: parts.recorder.logs(),
+            recorder: parts.recorder,
             stats: RunStats {
                 scans: 1,
                 min_true_m: parts.d0_m,
@@ -246,12 +256,13 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                 time_to_goal_s: None,
                 events: Vec::new(),
                 prev_dbar_m: parts.dbar0_m,
+                prev_applied_energy_m2: None,
+                premises: Premises::new(premise_point, config.beta_m()),
             },
             times: parts.times,
             k: 0,
             loop_start: parts.loop_start,
             cpu_start_s: parts.cpu_start_s,
-            bar: progress_bar(parts.progress, config.run.timeout_s),
             cadence,
         })
     }
@@ -301,6 +312,10 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             }
         };
         let allocation = self.actuation.last();
+        if let Some(a) = allocation {
+            self.stats.premises.actuation(t_s, a.force_deficit_n, a.torque_deficit_n_m);
+        }
+        self.stats.prev_applied_energy_m2 = Some(step.applied.energy_m2);
         self.record(ControlSample {
             t_s,
             position_m: margin.p,
@@ -321,19 +336,22 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             saturated_rotors: allocation.map_or(0, |a| a.saturated_rotors as u32),
             force_deficit_n: allocation.map_or(0.0, |a| a.force_deficit_n),
             torque_deficit_n_m: allocation.map_or(0.0, |a| a.torque_deficit_n_m),
+            premise_sensed_m: margin.premise_sensed_m,
+            premise_true_m: margin.premise_true_m,
+            hold_rise_m2: margin.hold_rise_m2,
         })?;
         if let ControlFlow::Break(end) = self.physics(&applied)? {
             return Ok(ControlFlow::Break(end));
         }
         self.k += 1;
         if self.k.is_multiple_of(12) {
-            self.bar.set_position((self.sim.time_s() * 10.0) as u64);
-            self.bar.set_message(format!(
-                "{:6.1} m to goal  dE {:8.4} m^2  {:4.2} m/s",
-                (margin.p - self.goal).norm(),
-                margin.out.safety_margin_m2,
-                margin.speed_m_s
-            ));
+            self.recorder.progress(&Progress {
+                t_s: self.sim.time_s(),
+                timeout_s: self.config.run.timeout_s,
+                to_goal_m: (margin.p - self.goal).norm(),
+                delta_e_m2: margin.out.safety_margin_m2,
+                speed_m_s: margin.speed_m_s,
+            });
         }
         Ok(ControlFlow::Continue(()))
     }
@@ -353,10 +371,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         if self.stats.scans.is_multiple_of(10) && self.scan_points.len() < 400_000 {
             self.scan_points.extend(self.scan.points.iter().step_by(4).copied());
         }
-        if let Some(l) = self.log.as_mut()
-            && self.stats.scans.is_multiple_of(u64::from(self.config.logging.lidar_every))
-        {
-            let points = &self.scan.points;
+        if self.logging && self.stats.scans.is_multiple_of(u64::from(self.config.logging.lidar_every)) {
+            let (l, points) = (&mut self.recorder, &self.scan.points);
             self.times.measure(Stage::Logging, || l.scan(t_s, points))?;
         }
         let (planning, map, unknown) = (&mut self.planning, &self.sensing.map, self.config.planner.unknown);
@@ -383,8 +399,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         if plan.status == PlanStatus::Found {
             planning.path = plan.path;
             planning.no_path_since = None;
-            if let Some(l) = self.log.as_mut() {
-                let path = &planning.path;
+            if self.logging {
+                let (l, path) = (&mut self.recorder, &planning.path);
                 self.times.measure(Stage::Logging, || l.path(t_s, path))?;
             }
             planning.plans.push((t_s, planning.path.clone()));
@@ -433,12 +449,33 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             });
         }
         self.stats.prev_dbar_m = dbar;
+        // The premises, measured with the true world (never seen by the navigator).
+        let p = Point3::from(truth.position());
+        let (premise_sensed_m, premise_point) = if self.method.bound_at_reference() {
+            (dbar, g)
+        } else {
+            let sensing = &self.sensing;
+            (self.times.measure(Stage::Distance, || sensing.sensed(&p))?, p)
+        };
+        let world = self.world;
+        let premise_true_m = self.times.measure(Stage::TruthCheck, || world.distance(&premise_point));
+        self.stats.premises.distance(t_s, premise_sensed_m, premise_true_m);
+        // The reference in force is the one applied at the previous step; without a new scan
+        // its dbar is unchanged too.
+        let hold_rise_m2 =
+            self.stats.prev_applied_energy_m2.filter(|_| !new_scan).map(|before| out.energy_m2 - before);
+        if let Some(rise) = hold_rise_m2 {
+            self.stats.premises.hold(t_s, rise);
+        }
         Ok(ControlFlow::Continue(Margin {
-            p: Point3::from(truth.position()),
+            p,
             speed_m_s: truth.zeta.fixed_rows::<3>(0).norm(),
             x,
             dbar_m: dbar,
             out,
+            premise_sensed_m,
+            premise_true_m,
+            hold_rise_m2,
         }))
     }
 
@@ -491,6 +528,9 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             saturated_rotors: 0,
             force_deficit_n: 0.0,
             torque_deficit_n_m: 0.0,
+            premise_sensed_m: m.premise_sensed_m,
+            premise_true_m: m.premise_true_m,
+            hold_rise_m2: m.hold_rise_m2,
         });
         Some(End { status, message })
     }
@@ -535,7 +575,10 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
     /// `record`: the control sample, and the MCAP log at its rate.
     fn record(&mut self, sample: ControlSample) -> Result<()> {
         self.samples.push(sample);
-        let Some(l) = self.log.as_mut() else { return Ok(()) };
+        if !self.logging {
+            return Ok(());
+        }
+        let l = &mut self.recorder;
         if !self.k.is_multiple_of(self.cadence.control_per_log) {
             // Every saturated step is logged, so the log shows where the thrust saturated.
             if let Some(a) = self.actuation.last().filter(|a| a.is_saturated()) {
@@ -627,7 +670,6 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
 
     /// Closes the log and assembles the result.
     fn finish(self, end: End) -> Result<NavigationResult> {
-        self.bar.finish_and_clear();
         let mut times = self.times;
         let wall = self.loop_start.elapsed().as_secs_f64();
         let occupied_voxels: Vec<Point3<f64>> = self
@@ -637,10 +679,12 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             .into_iter()
             .map(|v| self.sensing.map.voxel_center(v))
             .collect();
-        if let Some(l) = self.log {
-            // The final map is stamped at the end of the flight, when it was complete.
-            let (map, t_end_s) = (&self.sensing.map, self.sim.time_s());
-            times.measure(Stage::Logging, || l.finish(t_end_s, map))?;
+        // The final map is stamped at the end of the flight, when it was complete.
+        let (map, t_end_s) = (&self.sensing.map, self.sim.time_s());
+        if self.logging {
+            times.measure(Stage::Logging, || self.recorder.finish(t_end_s, map))?;
+        } else {
+            self.recorder.finish(t_end_s, map)?;
         }
         let wall_total = self.loop_start.elapsed().as_secs_f64().max(wall);
         let cpu_s = thread_cpu_s() - self.cpu_start_s;
@@ -718,6 +762,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             output_errors: Vec::new(),
             actuation: self.actuation.summary(),
             disturbance: self.disturbances.summary(),
+            premises: stats.premises.summary(),
         };
         Ok(NavigationResult {
             summary,
@@ -729,20 +774,4 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             bounds: self.bounds,
         })
     }
-}
-
-fn progress_bar(show: bool, timeout_s: f64) -> indicatif::ProgressBar {
-    let visible = show && std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let bar = if visible {
-        indicatif::ProgressBar::new((timeout_s * 10.0).ceil() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "navigate {bar:30} sim {pos:>5}/{len} ds  {msg}  [{elapsed_precise}]",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar
 }

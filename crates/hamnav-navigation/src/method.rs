@@ -31,8 +31,9 @@ pub use direct::CarrotConfig;
 pub(crate) use direct::{Carrot, DirectMethod};
 pub(crate) use governor::GovernorMethod;
 
-/// The safety method of a run (`--method`), named the same in every output.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, clap::ValueEnum)]
+/// The safety method of a run (`--method`), named the same in every output and parsed from
+/// that name ([`str::parse`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum MethodChoice {
     /// The paper's reference governor on the dynamic safety margin (Theorem 1).
     #[default]
@@ -40,11 +41,13 @@ pub enum MethodChoice {
     /// The controller tracking a carrot along the path at a fixed speed: no safety layer.
     Direct,
     /// The carrot with the wrench filtered by a high-order CBF QP.
-    #[value(name = "cbf-qp")]
     CbfQp,
 }
 
 impl MethodChoice {
+    /// Every method, in the order of the outputs.
+    pub const ALL: [Self; 3] = [Self::Governor, Self::Direct, Self::CbfQp];
+
     /// The name in every output.
     pub fn name(self) -> &'static str {
         match self {
@@ -52,6 +55,39 @@ impl MethodChoice {
             Self::Direct => "direct",
             Self::CbfQp => "cbf-qp",
         }
+    }
+
+    /// What the method does, in a sentence (for help texts).
+    pub fn help(self) -> &'static str {
+        match self {
+            Self::Governor => "the paper's reference governor on the dynamic safety margin (Theorem 1)",
+            Self::Direct => {
+                "the controller tracking a carrot along the path at a fixed speed: no safety layer"
+            }
+            Self::CbfQp => "the carrot with the wrench filtered by a high-order CBF QP",
+        }
+    }
+}
+
+/// A method name that is none of [`MethodChoice::ALL`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown method {name:?}: expected one of governor, direct, cbf-qp")]
+pub struct UnknownMethod {
+    /// The name given.
+    pub name: String,
+}
+
+impl std::str::FromStr for MethodChoice {
+    type Err = UnknownMethod;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| UnknownMethod { name: s.to_string() })
+    }
+}
+
+impl std::fmt::Display for MethodChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -169,6 +205,13 @@ pub(crate) trait SafetyMethod<M: HamiltonianModel> {
 
     /// The reference rotation in force `R*`.
     fn rotation(&self) -> Matrix3<f64>;
+
+    /// Whether the method's safety rests on the sensed distance at its reference position (the
+    /// reference governor's `g`, Proposition 1) rather than at the robot (the baselines): where
+    /// the distance premise `dbar <= d` is monitored.
+    fn bound_at_reference(&self) -> bool {
+        false
+    }
 
     /// Moves the reference for this control step and returns the output to apply.
     fn update_reference(&mut self, ctx: &mut StepContext<'_, M>) -> Result<Flow<ReferenceStep>>;
