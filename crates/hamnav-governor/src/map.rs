@@ -22,6 +22,11 @@
 //!   the list of its occupied voxels and, per voxel, the smallest range at which it received a
 //!   return (one byte, rounded up; allocated with the chunk's first return), whose
 //!   sample-spacing error `k' rho_v / (1 - k')` the distance subtracts for that voxel alone.
+//! * Unknown-space distance: each chunk keeps a bitmap of its voxels observed at least once and
+//!   a count of those still unknown, so [`OccupancyMap::unknown_distance`] (the distance to the
+//!   nearest voxel no ray has observed, where a surface no scan sensed can only be) skips known
+//!   chunks and 16 x 4 x 1 blocks whole; [`OccupancyMap::assume_free_ball`] is the caller's
+//!   prior of a free ball (the start).
 //!
 //! # Insertion speed
 //!
@@ -326,6 +331,10 @@ struct Chunk {
     range_bound_q: u8,
     /// Voxels at the lower clamp: a miss changes none of them (the scan mask starts from these).
     at_min: Bits,
+    /// Voxels observed at least once (no longer unknown): what the unknown-space distance reads.
+    known: Bits,
+    /// Voxels of the chunk still unknown (`CHUNK_VOXELS` minus the set bits of `known`).
+    unknown_count: u16,
     /// Voxels updated in the current scan by a hit (or by a miss, on the path without a scan
     /// mask); cleared after the scan.
     seen: Bits,
@@ -345,6 +354,8 @@ impl Chunk {
             range_q: None,
             range_bound_q: 0,
             at_min: Bits([0; WORDS]),
+            known: Bits([0; WORDS]),
+            unknown_count: CHUNK_VOXELS as u16,
             seen: Bits([0; WORDS]),
             touched: false,
             indexed: false,
@@ -354,6 +365,12 @@ impl Chunk {
     /// Writes log-odds `new` at local index `l`, keeping the lower-clamp bitmap in step.
     #[inline]
     fn write(&mut self, l: usize, new: i8, min_q: i8) {
+        // (Every written value lies within the clamps, above UNKNOWN: a voxel once observed
+        // stays known.)
+        if self.log_odds[l] == UNKNOWN {
+            self.known.set(l);
+            self.unknown_count -= 1;
+        }
         self.log_odds[l] = new;
         if new == min_q {
             self.at_min.set(l);
@@ -1505,6 +1522,152 @@ impl OccupancyMap {
         })
     }
 
+    /// The distance from `p` to the nearest voxel box that is *unknown* (never observed: no ray
+    /// crossed it and no return fell in it, including space outside the map bounds and chunks
+    /// never allocated), capped at `limit_m` (> 0), with that voxel; 0 when `p`'s own voxel is
+    /// unknown.
+    ///
+    /// Every surface point lies in a voxel that is occupied or unknown (a ray that crosses a
+    /// voxel before its endpoint marks it free only if it passes through free space), so this
+    /// distance, together with the occupied voxels' [`Self::obstacle_distance`], bounds the
+    /// distance to surfaces that no scan has sensed, which the sensed-surface bounds of the
+    /// `distance` module do not cover. It rests on the map's premise that a voxel a ray has
+    /// crossed holds no surface (thin structures inside a crossed voxel are the
+    /// sensed-surface bound's to cover, voxel-sized obstacles the voxel size's).
+    ///
+    /// The search visits chunks ring by ring around `p` and stops once no unvisited chunk can
+    /// be nearer than the best so far; within a chunk it skips every 16 x 4 x 1 block with no
+    /// unknown voxel through the chunk's bitmap of observed voxels.
+    pub fn unknown_distance(&self, p: &Point3<f64>, limit_m: f64) -> Result<UnknownDistance, GovernorError> {
+        finite_point("p", p)?;
+        positive("limit_m", limit_m)?;
+        let Some(pv) = voxel_of(p, self.inv_voxel) else {
+            return Ok(UnknownDistance { distance_m: 0.0, nearest_voxel: None });
+        };
+        let cs = self.config.voxel_size_m * CHUNK_SIDE as f64;
+        let pc = chunk_of(pv);
+        let mut best = UnknownDistance { distance_m: limit_m, nearest_voxel: None };
+        let mut k: i32 = 0;
+        while ((k - 1).max(0) as f64) * cs < best.distance_m {
+            for dz in -k..=k {
+                for dy in -k..=k {
+                    let on_face = dz.abs() == k || dy.abs() == k;
+                    let mut dx = -k;
+                    while dx <= k {
+                        self.unknown_in_chunk(p, pv, [pc[0] + dx, pc[1] + dy, pc[2] + dz], &mut best);
+                        if best.distance_m <= 0.0 {
+                            return Ok(best);
+                        }
+                        // Inside the shell's faces only its two x ends belong to the ring.
+                        dx += if on_face || k == 0 { 1 } else { 2 * k };
+                    }
+                }
+            }
+            k += 1;
+        }
+        Ok(best)
+    }
+
+    /// Lowers `best` to the distance from `p` (in voxel `pv`) to the nearest unknown voxel of
+    /// chunk `key` (the whole chunk when it was never allocated).
+    fn unknown_in_chunk(&self, p: &Point3<f64>, pv: VoxelIndex, key: [i32; 3], best: &mut UnknownDistance) {
+        let s = self.config.voxel_size_m;
+        let cs = s * CHUNK_SIDE as f64;
+        let lo = Point3::new(key[0] as f64 * cs, key[1] as f64 * cs, key[2] as f64 * cs);
+        let hi = lo + nalgebra::Vector3::repeat(cs);
+        let d_chunk = point_box_distance(p, &lo, &hi);
+        if d_chunk >= best.distance_m {
+            return;
+        }
+        let Some(ci) = self.store.find(key) else {
+            // Never allocated: every voxel unknown; the nearest is `pv` clamped into the chunk.
+            let v = std::array::from_fn(|k| pv[k].clamp(key[k] << CHUNK_BITS, (key[k] << CHUNK_BITS) + CHUNK_MASK));
+            *best = UnknownDistance { distance_m: d_chunk, nearest_voxel: Some(v) };
+            return;
+        };
+        let c = &self.store.chunks[ci as usize];
+        if c.unknown_count == 0 {
+            return;
+        }
+        // The query relative to the chunk's corner, in voxels.
+        let rel = (p - lo) / s;
+        let box_distance = |lo: [f64; 3], hi: [f64; 3]| {
+            let mut d2 = 0.0;
+            for k in 0..3 {
+                let t = (lo[k] - rel[k]).max(rel[k] - hi[k]).max(0.0);
+                d2 += t * t;
+            }
+            d2.sqrt() * s
+        };
+        for (w, &known) in c.known.0.iter().enumerate() {
+            let mut unknown = !known;
+            if unknown == 0 {
+                continue;
+            }
+            // Word `w` holds x in 0..16, y in 4 (w % 4) .. +4, z = w / 4.
+            let (y0, z0) = ((4 * (w % 4)) as f64, (w / 4) as f64);
+            if box_distance([0.0, y0, z0], [16.0, y0 + 4.0, z0 + 1.0]) >= best.distance_m {
+                continue;
+            }
+            while unknown != 0 {
+                let l = w * 64 + unknown.trailing_zeros() as usize;
+                unknown &= unknown - 1;
+                let m = CHUNK_MASK as usize;
+                let b = CHUNK_BITS as usize;
+                let cell = [(l & m) as f64, ((l >> b) & m) as f64, (l >> (2 * b)) as f64];
+                let d = box_distance(cell, [cell[0] + 1.0, cell[1] + 1.0, cell[2] + 1.0]);
+                if d < best.distance_m {
+                    *best = UnknownDistance { distance_m: d, nearest_voxel: Some(voxel_from(key, l)) };
+                }
+            }
+        }
+    }
+
+    /// Marks as free (one miss) every unknown voxel inside the map bounds whose box lies within
+    /// `radius_m` of `center`: the caller's assumption that this ball is free of obstacles
+    /// (a navigator's start ball, before its first scan). Observed voxels are left as they are.
+    /// Returns how many voxels it marked.
+    pub fn assume_free_ball(&mut self, center: &Point3<f64>, radius_m: f64) -> Result<usize, GovernorError> {
+        finite_point("center", center)?;
+        non_negative("radius_m", radius_m)?;
+        let s = self.config.voxel_size_m;
+        let (Some(lo), Some(hi)) = (
+            voxel_of(&(center - nalgebra::Vector3::repeat(radius_m)), self.inv_voxel),
+            voxel_of(&(center + nalgebra::Vector3::repeat(radius_m)), self.inv_voxel),
+        ) else {
+            return Err(GovernorError::OutOfRange {
+                field: "radius_m",
+                value: radius_m,
+                reason: "the ball must lie within the map's voxel index range",
+            });
+        };
+        let r2 = radius_m * radius_m;
+        let mut marked = 0;
+        for z in lo[2]..=hi[2] {
+            for y in lo[1]..=hi[1] {
+                for x in lo[0]..=hi[0] {
+                    let v = [x, y, z];
+                    // The box's corner farthest from the centre.
+                    let far2: f64 = (0..3)
+                        .map(|k| {
+                            let a = v[k] as f64 * s - center[k];
+                            let t = a.abs().max((a + s).abs());
+                            t * t
+                        })
+                        .sum();
+                    if far2 > r2 || !self.in_bounds(v) || self.state_at(v) != VoxelState::Unknown {
+                        continue;
+                    }
+                    let ci = self.store.get_or_create(chunk_of(v));
+                    let new = self.miss_q.max(self.min_q);
+                    self.store.chunks[ci as usize].write(local_of(v), new as i8, self.min_q as i8);
+                    marked += 1;
+                }
+            }
+        }
+        Ok(marked)
+    }
+
     /// The sample-spacing error `e_v` that [`Self::obstacle_distance`] subtracts for voxel `v`
     /// (metres; `None` unless `v` is occupied): from the smallest range at which `v` received a
     /// return (rounded up to the map's range quantum), 0 for a prior set by [`Self::set_voxel`].
@@ -1550,6 +1713,16 @@ impl OccupancyMap {
             }
         }
     }
+}
+
+/// The distance from a point to the nearest unknown voxel ([`OccupancyMap::unknown_distance`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct UnknownDistance {
+    /// The distance to the nearest unknown voxel's box, at most the query's limit, metres.
+    pub distance_m: f64,
+    /// That voxel (`None` when none lies within the limit, or for a point outside the index
+    /// range, whose distance is 0).
+    pub nearest_voxel: Option<VoxelIndex>,
 }
 
 /// The best voxel of a distance query so far.

@@ -585,3 +585,84 @@ fn clearing_stops_at_the_clearing_range_and_farther_returns_still_mark() {
     assert_eq!((stats.voxels_updated, stats.voxel_visits), (2, 2));
     assert_eq!(none.state(&Point3::new(4.9, 0.1, 0.1)), VoxelState::Unknown);
 }
+
+/// The distance from `p` to the nearest unknown voxel box by brute force over every voxel
+/// within `limit_m` (capped at `limit_m`).
+fn brute_unknown_distance(map: &OccupancyMap, p: &Point3<f64>, limit_m: f64) -> f64 {
+    let s = map.voxel_size_m();
+    let n = (limit_m / s).ceil() as i32 + 1;
+    let c = map.voxel_index(p).unwrap();
+    let mut best = limit_m;
+    for dz in -n..=n {
+        for dy in -n..=n {
+            for dx in -n..=n {
+                let v = [c[0] + dx, c[1] + dy, c[2] + dz];
+                if map.state_at(v) != VoxelState::Unknown {
+                    continue;
+                }
+                let lo = Point3::new(v[0] as f64 * s, v[1] as f64 * s, v[2] as f64 * s);
+                let d2: f64 = (0..3)
+                    .map(|k| {
+                        let t = (lo[k] - p[k]).max(p[k] - lo[k] - s).max(0.0);
+                        t * t
+                    })
+                    .sum();
+                best = best.min(d2.sqrt());
+            }
+        }
+    }
+    best
+}
+
+#[test]
+fn the_unknown_distance_is_the_distance_to_the_nearest_unobserved_voxel() {
+    let world = SyntheticForest::random(11, (-12.0, 12.0), (-12.0, 12.0), 0.05, &[Point3::origin()], 2.0);
+    let mut map = OccupancyMap::new(MapConfig {
+        bounds: Some(Aabb::new(Point3::new(-15.0, -15.0, 0.0), Point3::new(15.0, 15.0, 3.3))),
+        ..MapConfig::default()
+    })
+    .unwrap();
+    // An empty map: everything is unknown.
+    assert_eq!(map.unknown_distance(&Point3::new(0.3, 0.2, 1.0), 5.0).unwrap().distance_m, 0.0);
+    for o in [Point3::new(0.0, 0.0, 1.5), Point3::new(2.0, 1.0, 1.5), Point3::new(4.0, 0.5, 1.4)] {
+        let (hits, misses) = LidarPattern::vlp16().scan(&world, &o);
+        map.insert_scan(&o, &hits, &misses).unwrap();
+    }
+    run(200, (point(6.0), prop_oneof![Just(0.5), Just(1.5), Just(4.0)]), |(q, limit)| {
+        let q = Point3::new(q.x, q.y, 1.5 + q.z / 6.0);
+        let got = map.unknown_distance(&q, limit).unwrap();
+        let want = brute_unknown_distance(&map, &q, limit);
+        prop_assert!((got.distance_m - want).abs() < 1e-9, "{q}: {} against {want}", got.distance_m);
+        prop_assert!(got.distance_m <= limit);
+        if let Some(v) = got.nearest_voxel {
+            prop_assert_eq!(map.state_at(v), VoxelState::Unknown);
+        }
+        Ok(())
+    });
+    // Outside the bounds nothing is mapped: just above the top the distance is 0.
+    assert_eq!(map.unknown_distance(&Point3::new(0.0, 0.0, 3.5), 2.0).unwrap().distance_m, 0.0);
+    assert!(map.unknown_distance(&Point3::new(0.0, 0.0, f64::NAN), 1.0).is_err());
+    assert!(map.unknown_distance(&Point3::origin(), 0.0).is_err());
+}
+
+#[test]
+fn a_free_ball_marks_only_unknown_voxels_inside_it_free() {
+    let mut map = OccupancyMap::new(small_config(0.2)).unwrap();
+    let c = Point3::new(0.05, -0.1, 1.5);
+    let occupied = map.voxel_index(&Point3::new(0.45, -0.1, 1.5)).unwrap();
+    map.set_voxel(occupied, true);
+    let marked = map.assume_free_ball(&c, 1.0).unwrap();
+    assert!(marked > 300, "{marked}");
+    // The occupied voxel stays occupied; every voxel whose box lies inside the ball is known;
+    // the nearest unknown voxel is at most a voxel diagonal inside the radius.
+    assert_eq!(map.state_at(occupied), VoxelState::Occupied);
+    let d = map.unknown_distance(&c, 5.0).unwrap().distance_m;
+    assert!(d <= 1.0 && d > 1.0 - 0.2 * 3f64.sqrt(), "{d}");
+    // (The same distance, computed in voxel units and in metres: rounding apart.)
+    assert!((d - brute_unknown_distance(&map, &c, 5.0)).abs() < 1e-12);
+    // Free voxels are one miss, so a single return marks them occupied again.
+    let v = map.voxel_index(&c).unwrap();
+    assert_eq!(map.state_at(v), VoxelState::Free);
+    assert!((map.log_odds_at(v).unwrap() - (-0.375)).abs() < 1e-6);
+    assert!(map.assume_free_ball(&c, -1.0).is_err());
+}

@@ -29,6 +29,17 @@ pub struct StartConfig {
     /// Initial world-frame linear velocity, m/s.
     #[serde(default)]
     pub velocity_m_s: [f64; 3],
+    /// Radius of the ball around the start assumed free of obstacles, metres [default 1.0]: the
+    /// start premise of the `known_free` distance (`[safety] distance`), under which the map
+    /// counts the ball as observed free before the first scan (the space right above and below
+    /// a LiDAR is never in its field of view). The premise monitors check it with the true
+    /// world; 0 assumes nothing.
+    #[serde(default = "default_free_radius_m")]
+    pub free_radius_m: f64,
+}
+
+fn default_free_radius_m() -> f64 {
+    1.0
 }
 
 /// The goal `r(1)` and when it counts as reached.
@@ -76,8 +87,14 @@ impl Default for RatesConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DistanceSource {
-    /// The minimum of the current scan's and the accumulated map's conservative distances.
+    /// `scan_and_map`, and at most the distance to the nearest voxel not observed free
+    /// (unknown, or occupied): sound for surfaces that no scan has sensed, under the start
+    /// ball of `[start] free_radius_m` (docs/premises.md).
     #[default]
+    KnownFree,
+    /// The minimum of the current scan's and the accumulated map's conservative distances:
+    /// lower bounds of the distance to the *sensed* surfaces only (an unseen surface is not in
+    /// it).
     ScanAndMap,
     /// The current scan only (the paper's `dbar(g) ~ min_y |g - y|`, made conservative).
     Scan,
@@ -142,7 +159,7 @@ impl Default for SafetyConfig {
     fn default() -> Self {
         Self {
             beta_m: None,
-            distance: DistanceSource::ScanAndMap,
+            distance: DistanceSource::KnownFree,
             max_incidence_rad: 60f64.to_radians(),
             range_noise_margin_m: None,
             accept_margin_m2: 1e-6,
@@ -379,6 +396,9 @@ impl ScenarioConfig {
         finite3("start.velocity_m_s", &self.start.velocity_m_s)?;
         if !self.start.yaw_rad.is_finite() {
             bail!("`start.yaw_rad` = {}: must be finite", self.start.yaw_rad);
+        }
+        if !(self.start.free_radius_m.is_finite() && (0.0..=100.0).contains(&self.start.free_radius_m)) {
+            bail!("`start.free_radius_m` = {}: must be in [0, 100]", self.start.free_radius_m);
         }
         finite3("goal.position_m", &self.goal.position_m)?;
         positive("goal.position_tolerance_m", self.goal.position_tolerance_m)?;

@@ -31,7 +31,7 @@ pub use inputs::{InputSide, check_inputs};
 #[cfg(feature = "foxglove")]
 pub use log::FoxgloveRecorder;
 pub use method::{CarrotConfig, CbfConfig, MethodChoice, UnknownMethod};
-pub use premises::{ACTUATION_TOLERANCE_N, PremiseMonitor, PremiseSummary, Tightness};
+pub use premises::{ACTUATION_TOLERANCE_N, PremiseMonitor, PremiseSummary, StartBall, Tightness};
 pub use record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
     Stage, StageTimes, StepStatus, Summary, process_cpu_s,

@@ -37,7 +37,7 @@ use hamnav_sim::{Lidar, Scan, Simulator, World};
 use nalgebra::Point3;
 
 use super::actuation::Actuation;
-use super::config::ScenarioConfig;
+use super::config::{DistanceSource, ScenarioConfig};
 use super::disturbance::Disturbances;
 use super::law::{LawOutput, TrackingLaw};
 use super::method::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
@@ -257,7 +257,12 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                 events: Vec::new(),
                 prev_dbar_m: parts.dbar0_m,
                 prev_applied_energy_m2: None,
-                premises: Premises::new(premise_point, config.beta_m()),
+                premises: Premises::new(
+                    premise_point,
+                    config.beta_m(),
+                    if config.safety.distance == DistanceSource::KnownFree { config.start.free_radius_m } else { 0.0 },
+                    parts.d0_m,
+                ),
             },
             times: parts.times,
             k: 0,

@@ -16,6 +16,10 @@
 //!   rotor allocation left a deficit beyond [`ACTUATION_TOLERANCE_N`] (force in N or torque in
 //!   N m) is a violation.
 //!
+//! - **Start ball**: the `known_free` distance counts the ball of `[start] free_radius_m`
+//!   around the start as observed free; it holds when the true distance from the start to the
+//!   obstacles is at least that radius.
+//!
 //! A premise violation is reported apart from the outcome: a flight can collide with every
 //! premise held (the certificate is wrong), violate one and not collide (luck), both, or
 //! neither. [`PremiseSummary`] is `summary.json`'s `premises`.
@@ -92,6 +96,17 @@ impl Tightness {
     }
 }
 
+/// The start-ball premise: the ball the map assumed free against the true clearance.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct StartBall {
+    /// The ball's radius, m (0: nothing assumed).
+    pub radius_m: f64,
+    /// The true distance from the start to the obstacles, m.
+    pub clearance_m: f64,
+    /// Whether `clearance_m >= radius_m`.
+    pub held: bool,
+}
+
 /// `summary.json`'s `premises`: every premise's monitor over the run.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct PremiseSummary {
@@ -106,6 +121,8 @@ pub struct PremiseSummary {
     pub actuation: PremiseMonitor,
     /// [`ACTUATION_TOLERANCE_N`].
     pub actuation_tolerance_n: f64,
+    /// The start ball assumed free.
+    pub start_ball: StartBall,
     /// `dbar / d` at the point.
     pub tightness: Tightness,
     /// Whether every premise held on every step.
@@ -120,6 +137,7 @@ impl Default for PremiseSummary {
             hold: PremiseMonitor::default(),
             actuation: PremiseMonitor::default(),
             actuation_tolerance_n: ACTUATION_TOLERANCE_N,
+            start_ball: StartBall { radius_m: 0.0, clearance_m: f64::INFINITY, held: true },
             tightness: Tightness::of(&mut []),
             held: true,
         }
@@ -135,13 +153,20 @@ pub(crate) struct Premises {
     actuation: PremiseMonitor,
     ratios: Vec<f64>,
     beta_m: f64,
+    start_ball: StartBall,
 }
 
 impl Premises {
     /// Monitors for a run whose distance premise is checked at `point` ("governor" or "robot"),
-    /// with sensing range `beta_m`.
-    pub(crate) fn new(point: &'static str, beta_m: f64) -> Self {
+    /// with sensing range `beta_m`, that assumed a free ball of `start_radius_m` around a start
+    /// whose true clearance is `start_clearance_m`.
+    pub(crate) fn new(point: &'static str, beta_m: f64, start_radius_m: f64, start_clearance_m: f64) -> Self {
         Self {
+            start_ball: StartBall {
+                radius_m: start_radius_m,
+                clearance_m: start_clearance_m,
+                held: start_clearance_m >= start_radius_m,
+            },
             point,
             distance: PremiseMonitor::default(),
             hold: PremiseMonitor::default(),
@@ -174,13 +199,14 @@ impl Premises {
 
     /// The summary.
     pub(crate) fn summary(mut self) -> PremiseSummary {
-        let held = self.distance.held() && self.hold.held() && self.actuation.held();
+        let held = self.distance.held() && self.hold.held() && self.actuation.held() && self.start_ball.held;
         PremiseSummary {
             point: self.point,
             distance: self.distance,
             hold: self.hold,
             actuation: self.actuation,
             actuation_tolerance_n: ACTUATION_TOLERANCE_N,
+            start_ball: self.start_ball,
             tightness: Tightness::of(&mut self.ratios),
             held,
         }
@@ -205,7 +231,7 @@ mod tests {
 
     #[test]
     fn tightness_is_the_median_and_fifth_percentile_within_range() {
-        let mut p = Premises::new("governor", 10.0);
+        let mut p = Premises::new("governor", 10.0, 0.0, 1.0);
         for (i, d) in (1..=21).map(|i| (i, f64::from(i) * 0.4)) {
             // dbar = d * i / 21 for d < beta; the last steps are beyond the range.
             p.distance(f64::from(i), d * f64::from(i) / 21.0, d);
@@ -220,7 +246,7 @@ mod tests {
 
     #[test]
     fn a_sensed_distance_beyond_the_truth_and_a_deficit_are_violations() {
-        let mut p = Premises::new("robot", 30.0);
+        let mut p = Premises::new("robot", 30.0, 0.0, 1.0);
         p.distance(1.0, 0.5, 0.6);
         p.distance(2.0, 0.7, 0.6);
         p.hold(2.0, -1e-6);
@@ -233,5 +259,13 @@ mod tests {
         assert!((s.distance.worst - 0.1).abs() < 1e-12);
         assert_eq!((s.hold.violations, s.hold.worst), (1, 2e-7));
         assert_eq!((s.actuation.violations, s.actuation.worst), (1, 0.2));
+    }
+
+    #[test]
+    fn a_start_ball_larger_than_the_clearance_is_a_violation() {
+        assert!(Premises::new("governor", 30.0, 1.0, 1.0).summary().held);
+        let s = Premises::new("governor", 30.0, 1.0, 0.8).summary();
+        assert!(!s.held && !s.start_ball.held);
+        assert!(s.distance.held() && s.hold.held() && s.actuation.held());
     }
 }

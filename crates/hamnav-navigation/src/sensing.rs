@@ -1,7 +1,9 @@
 //! The navigator's obstacle distance `dbar(g, O)` of eq. (dyO): the minimum of the current
-//! scan's and the accumulated occupancy map's conservative lower bounds (or either alone),
-//! truncated at `beta` and less a range-noise margin. The navigator knows the world only
-//! through these: LiDAR points go in, distances come out.
+//! scan's and the accumulated occupancy map's conservative lower bounds (or either alone) and,
+//! for the default `known_free` source, of the distance to the nearest voxel not observed free
+//! (unknown space may hold a surface no scan has sensed), truncated at `beta` and less a
+//! range-noise margin. The navigator knows the world only through these: LiDAR points go in,
+//! distances come out; the start ball (`[start] free_radius_m`) is its one prior.
 
 use anyhow::Result;
 use hamnav_governor::{ObstacleDistance, OccupancyMap, ScanDistanceField, SensorResolution};
@@ -23,8 +25,12 @@ pub(crate) struct Sensing {
 }
 
 impl Sensing {
-    /// Sensing that starts from `map` and the first scan (inserted into the map).
-    pub(crate) fn new(config: &ScenarioConfig, map: OccupancyMap, first: &Scan) -> Result<Self> {
+    /// Sensing that starts from `map` and the first scan (inserted into the map after the start
+    /// ball, which the `known_free` source assumes free).
+    pub(crate) fn new(config: &ScenarioConfig, mut map: OccupancyMap, first: &Scan) -> Result<Self> {
+        if config.safety.distance == DistanceSource::KnownFree && config.start.free_radius_m > 0.0 {
+            map.assume_free_ball(&Point3::from(config.start.position_m), config.start.free_radius_m)?;
+        }
         let resolution = config.sensor_resolution();
         let field =
             ScanDistanceField::new(&first.origin(), &first.points, &resolution, config.lidar.range_m)?;
@@ -50,6 +56,9 @@ impl Sensing {
         }
         if self.source != DistanceSource::Scan {
             d = d.min(self.map.obstacle_distance(g, self.beta_m)?.distance_m);
+        }
+        if self.source == DistanceSource::KnownFree && d > 0.0 {
+            d = d.min(self.map.unknown_distance(g, d)?.distance_m);
         }
         Ok((d - self.noise_margin_m).max(0.0))
     }

@@ -492,8 +492,16 @@ fn premises_text(p: &hamnav_navigation::PremiseSummary) -> String {
             )
         }
     };
+    let ball = &p.start_ball;
+    let start = if ball.radius_m == 0.0 {
+        String::new()
+    } else if ball.held {
+        format!(", start ball ({} m) held", ball.radius_m)
+    } else {
+        format!(", start ball violated ({} m assumed free, true clearance {:.3} m)", ball.radius_m, ball.clearance_m)
+    };
     format!(
-        "{} (dbar <= d at the {}; dbar/d median {:.2}, 5th percentile {:.2}), {}, {}",
+        "{} (dbar <= d at the {}; dbar/d median {:.2}, 5th percentile {:.2}), {}, {}{start}",
         one("distance", &p.distance, "m"),
         p.point,
         p.tightness.median,

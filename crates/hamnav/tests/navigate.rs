@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use hamnav::navigate::{
-    BoundsSource, MethodChoice, NavigationResult, NavigationStatus, RunOptions, ScenarioConfig, StepStatus,
+    BoundsSource, DistanceSource, MethodChoice, NavigationResult, NavigationStatus, RunOptions, ScenarioConfig, StepStatus,
     run_and_write, run_scenario,
 };
 use hamnav_hamiltonian::RigidBody;
@@ -186,7 +186,10 @@ fn assert_premises_counted(res: &NavigationResult) {
     assert_eq!(p.distance.worst, excess.iter().copied().fold(0.0, f64::max));
     let rises = res.samples.iter().filter(|s| s.hold_rise_m2.is_some_and(|r| r > 0.0)).count() as u64;
     assert_eq!(p.hold.violations, rises);
-    assert_eq!(p.held, p.distance.violations == 0 && p.hold.violations == 0 && p.actuation.violations == 0);
+    assert_eq!(
+        p.held,
+        p.distance.violations == 0 && p.hold.violations == 0 && p.actuation.violations == 0 && p.start_ball.held
+    );
     // The governor's premise is checked at g, the baselines' at the robot.
     assert_eq!(p.point, if res.summary.method == "governor" { "governor" } else { "robot" });
 }
@@ -222,6 +225,49 @@ size_m = [1.0, 1.0, 0.1]
     assert!((first.premise_true_m - 0.65).abs() < 1e-9, "{}", first.premise_true_m);
     assert!(first.premise_sensed_m > 1.0, "{}", first.premise_sensed_m);
     assert!(p.distance.worst > 0.35, "{:?}", p.distance);
+    assert_premises_counted(&res);
+}
+
+/// The same slab with the `known_free` bound: the space above the start that the LiDAR never
+/// sees stays unknown, so `dbar(g, O)` is at most the distance to it, and the distance premise
+/// holds on every step; the start ball (0.5 m, inside the slab's 0.65 m) is a premise the
+/// monitor checks too, and a ball reaching into the slab is reported as violated.
+#[test]
+fn the_known_free_bound_counts_the_unseen_slab() {
+    let dir = temp_dir("unseen-slab-known-free");
+    let world = r#"
+[world]
+kind = "custom"
+ground_z_m = 0.0
+bounds = { min_m = [-2.0, -3.0, -0.5], max_m = [6.0, 3.0, 3.0] }
+[[world.primitive]]
+shape = "box"
+position_m = [0.0, 0.0, 2.2]
+size_m = [1.0, 1.0, 0.1]
+"#;
+    let text = format!("{}{world}", common([0.0, 0.0, 1.5], [3.0, 0.0, 1.5], ""))
+        .replace("distance = \"scan_and_map\"", "distance = \"known_free\"")
+        .replace("[start]\n", "[start]\nfree_radius_m = 0.5\n");
+    let config = scenario(&dir, &text);
+    assert_eq!(config.safety.distance, DistanceSource::KnownFree);
+    let res = run(&config);
+    let s = &res.summary;
+    assert_eq!(s.status, NavigationStatus::Reached, "{}", s.message);
+    assert_safe(&res);
+    let p = &s.premises;
+    assert!(p.distance.held(), "{:?}", p.distance);
+    assert_eq!((p.start_ball.radius_m, p.start_ball.held), (0.5, true));
+    assert!((p.start_ball.clearance_m - 0.65).abs() < 1e-9, "{:?}", p.start_ball);
+    // At the start the bound is the ball's unknown rim, below the slab's 0.65 m.
+    let first = &res.samples[0];
+    assert!(first.premise_sensed_m <= 0.5 && first.premise_sensed_m > 0.1, "{}", first.premise_sensed_m);
+    assert_premises_counted(&res);
+
+    // A start ball reaching into the slab: the flight is what it is, the premise is reported.
+    let text = text.replace("free_radius_m = 0.5", "free_radius_m = 1.0").replace("timeout_s = 60.0", "timeout_s = 0.5");
+    let res = run(&scenario(&dir, &text));
+    let p = &res.summary.premises;
+    assert!(!p.start_ball.held && !p.held, "{p:?}");
     assert_premises_counted(&res);
 }
 
@@ -636,9 +682,13 @@ fn the_shipped_scenarios_parse_and_their_start_and_goal_are_free() {
             assert!(bounds.contains(&p), "{name}: {p:?}");
             assert!(world.distance(&p) > robot.collision_radius_m() + 0.5, "{name}: {p:?}");
         }
-        // The default sensor of the speed target: 16 x 360 over +-15 degrees, 10 Hz, 30 m.
-        assert_eq!((config.lidar.beams, config.lidar.azimuths), (16, 360));
-        assert!((config.lidar.elevation_max_rad - 15f64.to_radians()).abs() < 1e-12);
+        // The default sensor: 32 x 360 over +-45 degrees, 10 Hz, 30 m (docs/premises.md), with
+        // the known_free bound and a start ball clear of the true world.
+        assert_eq!((config.lidar.beams, config.lidar.azimuths), (32, 360));
+        assert!((config.lidar.elevation_max_rad - 45f64.to_radians()).abs() < 1e-12);
+        assert!((config.lidar.elevation_min_rad + 45f64.to_radians()).abs() < 1e-12);
+        assert_eq!(config.safety.distance, DistanceSource::KnownFree);
+        assert!(world.distance(&config.start_m()) > config.start.free_radius_m, "{name}");
         assert_eq!((config.lidar.rate_hz, config.lidar.range_m), (10.0, 30.0));
         if name == "cluttered" {
             // Planning stays inside the room: above the ceiling (z = 5 m) nothing is ever seen,

@@ -170,6 +170,8 @@ pub fn fly(config: &EvalConfig, flight: &Flight, models: &Models, timing: Timing
         hold_premise_steps: s.premises.hold.violations,
         max_hold_rise_m2: s.premises.hold.worst,
         actuation_premise_steps: s.premises.actuation.violations,
+        tightness_median: s.premises.tightness.median,
+        tightness_p5: s.premises.tightness.p5,
         control_us_per_step: on.then(|| 1e6 * control_s / (s.control_steps.max(1) as f64)),
         wall_s: on.then_some(s.wall_s),
     })

@@ -2,7 +2,9 @@
 //! method the success, collision, timeout and other rates with 95% Wilson score intervals, the
 //! time to goal (mean and 95th percentile over the successful flights), the least clearance,
 //! and how many flights violated each premise of the safety certificate (`summary.json`'s
-//! `premises`: the distance bound, the held input, the actuation), apart from the outcome.
+//! `premises`: the distance bound, the held input, the actuation), apart from the outcome, and
+//! how tight the distance bound was (`dbar / d` at the premise's point: the medians over the
+//! flights of each flight's median and 5th percentile).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -10,7 +12,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 
 /// The columns of `eval.csv`, in order.
-pub const COLUMNS: [&str; 16] = [
+pub const COLUMNS: [&str; 18] = [
     "family",
     "seed",
     "method",
@@ -25,6 +27,8 @@ pub const COLUMNS: [&str; 16] = [
     "hold_premise_steps",
     "max_hold_rise_m2",
     "actuation_premise_steps",
+    "tightness_median",
+    "tightness_p5",
     "control_us_per_step",
     "wall_s",
 ];
@@ -61,6 +65,11 @@ pub struct Row {
     pub max_hold_rise_m2: f64,
     /// Control steps whose applied wrench fell short of the law's (rotor limits).
     pub actuation_premise_steps: u64,
+    /// The median over the flight's control steps of `dbar / d` at the premise's point, within
+    /// the sensing range (`summary.json`'s `premises.tightness`; NaN without such a step).
+    pub tightness_median: f64,
+    /// Its 5th percentile.
+    pub tightness_p5: f64,
     /// Controller and safety-method compute per control step, microseconds (measured; empty
     /// when timing is off).
     pub control_us_per_step: Option<f64>,
@@ -82,7 +91,7 @@ impl Row {
     /// so the same flight gives the same bytes.
     pub fn to_csv(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.family,
             self.seed,
             self.method,
@@ -97,6 +106,8 @@ impl Row {
             self.hold_premise_steps,
             self.max_hold_rise_m2,
             self.actuation_premise_steps,
+            self.tightness_median,
+            self.tightness_p5,
             opt(self.control_us_per_step),
             opt(self.wall_s)
         )
@@ -132,8 +143,10 @@ impl Row {
             hold_premise_steps: int(11)?,
             max_hold_rise_m2: num(12)?,
             actuation_premise_steps: int(13)?,
-            control_us_per_step: opt_num(14)?,
-            wall_s: opt_num(15)?,
+            tightness_median: num(14)?,
+            tightness_p5: num(15)?,
+            control_us_per_step: opt_num(16)?,
+            wall_s: opt_num(17)?,
         })
     }
 }
@@ -225,9 +238,9 @@ pub fn summary_markdown(
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| family | method | flights | success | collision | timeout | other | time to goal mean / p95 (s) | least clearance (m) | premise violated: distance / hold / actuation (flights) | worst dbar - d (m) | control (us/step) |"
+        "| family | method | flights | success | collision | timeout | other | time to goal mean / p95 (s) | least clearance (m) | premise violated: distance / hold / actuation (flights) | worst dbar - d (m) | dbar / d median / p5 | control (us/step) |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for family in families {
         for (label, method, model) in methods {
             let sel: Vec<&Row> = rows
@@ -258,6 +271,11 @@ pub fn summary_markdown(
                 flights_with(&|r| r.actuation_premise_steps)
             );
             let worst_excess = sel.iter().map(|r| r.max_distance_excess_m).fold(0.0, f64::max);
+            // The medians over the flights of each flight's median and 5th percentile (flights
+            // with no step within the sensing range have none).
+            let of = |f: &dyn Fn(&Row) -> f64| -> Vec<f64> { sel.iter().map(|r| f(r)).filter(|v| !v.is_nan()).collect() };
+            let tight_median = quantile(&of(&|r| r.tightness_median), 0.5)?;
+            let tight_p5 = quantile(&of(&|r| r.tightness_p5), 0.5)?;
             let control: Vec<f64> = sel.iter().filter_map(|r| r.control_us_per_step).collect();
             let control = if control.is_empty() {
                 "-".to_string()
@@ -266,7 +284,7 @@ pub fn summary_markdown(
             };
             let _ = writeln!(
                 s,
-                "| {family} | {label} | {n} | {} | {} | {} | {} | {mean:.1} / {p95:.1} | {least:.3} | {premises} | {worst_excess:.3} | {control} |",
+                "| {family} | {label} | {n} | {} | {} | {} | {} | {mean:.1} / {p95:.1} | {least:.3} | {premises} | {worst_excess:.3} | {tight_median:.2} / {tight_p5:.2} | {control} |",
                 rate(ok, n),
                 rate(col, n),
                 rate(to, n),
