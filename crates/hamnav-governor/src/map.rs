@@ -1523,9 +1523,10 @@ impl OccupancyMap {
     }
 
     /// The distance from `p` to the nearest voxel box that is *unknown* (never observed: no ray
-    /// crossed it and no return fell in it, including space outside the map bounds and chunks
-    /// never allocated), capped at `limit_m` (> 0), with that voxel; 0 when `p`'s own voxel is
-    /// unknown.
+    /// crossed it and no return fell in it, including chunks never allocated) or to the outside
+    /// of the map bounds (never mapped), capped at `limit_m` (> 0), with that voxel (none when
+    /// the bounds are nearer); 0 when `p`'s own voxel is unknown or `p` lies outside the
+    /// bounds.
     ///
     /// Every surface point lies in a voxel that is occupied or unknown (a ray that crosses a
     /// voxel before its endpoint marks it free only if it passes through free space), so this
@@ -1547,6 +1548,18 @@ impl OccupancyMap {
         let cs = self.config.voxel_size_m * CHUNK_SIDE as f64;
         let pc = chunk_of(pv);
         let mut best = UnknownDistance { distance_m: limit_m, nearest_voxel: None };
+        // Nothing outside the bounds is mapped: it is unknown from the bounds' faces on (voxels
+        // that a walk clipped at a face touched do not count as observed beyond it).
+        if let Some(b) = &self.config.bounds {
+            let inside =
+                (0..3).map(|k| (p[k] - b.min_m[k]).min(b.max_m[k] - p[k])).fold(f64::INFINITY, f64::min);
+            if inside < best.distance_m {
+                best = UnknownDistance { distance_m: inside.max(0.0), nearest_voxel: None };
+                if best.distance_m <= 0.0 {
+                    return Ok(best);
+                }
+            }
+        }
         let mut k: i32 = 0;
         while ((k - 1).max(0) as f64) * cs < best.distance_m {
             for dz in -k..=k {
@@ -1581,7 +1594,9 @@ impl OccupancyMap {
         }
         let Some(ci) = self.store.find(key) else {
             // Never allocated: every voxel unknown; the nearest is `pv` clamped into the chunk.
-            let v = std::array::from_fn(|k| pv[k].clamp(key[k] << CHUNK_BITS, (key[k] << CHUNK_BITS) + CHUNK_MASK));
+            let v = std::array::from_fn(|k| {
+                pv[k].clamp(key[k] << CHUNK_BITS, (key[k] << CHUNK_BITS) + CHUNK_MASK)
+            });
             *best = UnknownDistance { distance_m: d_chunk, nearest_voxel: Some(v) };
             return;
         };

@@ -586,13 +586,18 @@ fn clearing_stops_at_the_clearing_range_and_farther_returns_still_mark() {
     assert_eq!(none.state(&Point3::new(4.9, 0.1, 0.1)), VoxelState::Unknown);
 }
 
-/// The distance from `p` to the nearest unknown voxel box by brute force over every voxel
-/// within `limit_m` (capped at `limit_m`).
+/// The distance from `p` to the nearest unknown voxel box, or to the outside of the map bounds,
+/// by brute force over every voxel within `limit_m` (capped at `limit_m`).
 fn brute_unknown_distance(map: &OccupancyMap, p: &Point3<f64>, limit_m: f64) -> f64 {
     let s = map.voxel_size_m();
     let n = (limit_m / s).ceil() as i32 + 1;
     let c = map.voxel_index(p).unwrap();
     let mut best = limit_m;
+    if let Some(b) = &map.config().bounds {
+        for k in 0..3 {
+            best = best.min((p[k] - b.min_m[k]).max(0.0)).min((b.max_m[k] - p[k]).max(0.0));
+        }
+    }
     for dz in -n..=n {
         for dy in -n..=n {
             for dx in -n..=n {
@@ -637,6 +642,8 @@ fn the_unknown_distance_is_the_distance_to_the_nearest_unobserved_voxel() {
         if let Some(v) = got.nearest_voxel {
             prop_assert_eq!(map.state_at(v), VoxelState::Unknown);
         }
+        // Never beyond the bounds' faces (the bottom is the ground's plane here).
+        prop_assert!(got.distance_m <= q.z && got.distance_m <= 3.3 - q.z + 1e-12);
         Ok(())
     });
     // Outside the bounds nothing is mapped: just above the top the distance is 0.

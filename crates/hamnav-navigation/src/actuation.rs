@@ -182,6 +182,22 @@ impl Actuation {
         Ok(made)
     }
 
+    /// Whether the plant would get less than `wanted` (a force or torque deficit of the
+    /// allocation beyond [`crate::ACTUATION_TOLERANCE_N`]), without recording anything: the
+    /// governor's check of a move's input. Always false without rotor limits; a failed
+    /// allocation counts as a deficit.
+    pub(crate) fn falls_short(&self, wanted: &Input) -> bool {
+        let Some(allocator) = &self.allocator else { return false };
+        if wanted.len != 6 {
+            return true;
+        }
+        let w = Vector6::from_column_slice(wanted.as_slice());
+        allocator.allocate(&w).map_or(true, |a| {
+            a.force_deficit_n > crate::ACTUATION_TOLERANCE_N
+                || a.torque_deficit_n_m > crate::ACTUATION_TOLERANCE_N
+        })
+    }
+
     /// The allocation of the last step (none without rotor limits).
     pub(crate) fn last(&self) -> Option<&Allocation> {
         self.last.as_ref()

@@ -152,6 +152,8 @@ pub(crate) struct StepContext<'a, M> {
     pub(crate) robot_radius_m: f64,
     /// Where distance queries are accounted.
     pub(crate) times: &'a mut StageTimes,
+    /// The plant's actuators, to check that a move's input can be delivered.
+    pub(crate) actuation: &'a super::actuation::Actuation,
 }
 
 impl<M: HamiltonianModel> StepContext<'_, M> {

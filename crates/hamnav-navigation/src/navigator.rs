@@ -260,7 +260,11 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                 premises: Premises::new(
                     premise_point,
                     config.beta_m(),
-                    if config.safety.distance == DistanceSource::KnownFree { config.start.free_radius_m } else { 0.0 },
+                    if config.safety.distance == DistanceSource::KnownFree {
+                        config.start.free_radius_m
+                    } else {
+                        0.0
+                    },
                     parts.d0_m,
                 ),
             },
@@ -557,6 +561,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             sensing: &self.sensing,
             robot_radius_m: self.robot_radius_m,
             times: &mut self.times,
+            actuation: &self.actuation,
         };
         let flow = match self.method.update_reference(&mut ctx)? {
             ControlFlow::Continue(step) => {

@@ -161,6 +161,10 @@ pub enum StepStatus {
     /// The governor moved, but the sampled-time guard found the margin at every shortened move
     /// below `safety.accept_margin_m2`: the reference held.
     HoldingStepGuard,
+    /// The move passed the margin guard, but with rotor limits its input (at every shortened
+    /// move) asks for more than the rotors give: the allocation's deficit beyond the actuation
+    /// tolerance breaks Lemma 1's matching, voiding that margin, so the reference held.
+    HoldingSaturated,
     /// The run ended at this step (goal reached, timeout or no path): the last sample, the
     /// reference held.
     Ended,
@@ -176,6 +180,7 @@ impl StepStatus {
             Self::HoldingPathOutOfReach => "holding_path_out_of_reach",
             Self::HoldingNoPath => "holding_no_path",
             Self::HoldingStepGuard => "holding_step_guard",
+            Self::HoldingSaturated => "holding_saturated",
             Self::Ended => "ended",
         }
     }

@@ -28,12 +28,13 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{CHECKPOINT_JSON, NeuralHamiltonian};
 pub use hamnav_navigation::{
-    ActuationConfig, ActuationSummary, BoundsSource, CarrotConfig, CbfConfig, ControlSample, DistanceSource,
-    DisturbanceConfig, DisturbanceSummary, FoxgloveRecorder, GoalConfig, LawConfig, LoggingConfig,
-    MAX_NEGATIVE_EVENTS, MapSection, MarginChoice, MethodChoice, NavigationResult, NavigationStatus,
-    NegativeDeltaE, NoRecorder, PayloadConfig, Progress, RatesConfig, Recorder, RunConfig, RunOptions,
-    SafetyConfig, ScenarioConfig, Stage, StageTimes, StartConfig, StateNoiseConfig, StepStatus, Summary,
-    WindConfig, load_scenario_assets, map_bounds, process_cpu_s, run_scenario, run_scenario_with,
+    ACTUATION_TOLERANCE_N, ActuationConfig, ActuationSummary, BoundsSource, CarrotConfig, CbfConfig,
+    ControlSample, DistanceSource, DisturbanceConfig, DisturbanceSummary, FoxgloveRecorder, GoalConfig,
+    LawConfig, LoggingConfig, MAX_NEGATIVE_EVENTS, MapSection, MarginChoice, MethodChoice, NavigationResult,
+    NavigationStatus, NegativeDeltaE, NoRecorder, PayloadConfig, PremiseSummary, Progress, RatesConfig,
+    Recorder, RunConfig, RunOptions, SafetyConfig, ScenarioConfig, Stage, StageTimes, StartBall, StartConfig,
+    StateNoiseConfig, StepStatus, Summary, WindConfig, load_scenario_assets, map_bounds, process_cpu_s,
+    run_scenario, run_scenario_with,
 };
 pub use outputs::{write_plots, write_summary};
 
@@ -498,7 +499,10 @@ fn premises_text(p: &hamnav_navigation::PremiseSummary) -> String {
     } else if ball.held {
         format!(", start ball ({} m) held", ball.radius_m)
     } else {
-        format!(", start ball violated ({} m assumed free, true clearance {:.3} m)", ball.radius_m, ball.clearance_m)
+        format!(
+            ", start ball violated ({} m assumed free, true clearance {:.3} m)",
+            ball.radius_m, ball.clearance_m
+        )
     };
     format!(
         "{} (dbar <= d at the {}; dbar/d median {:.2}, 5th percentile {:.2}), {}, {}{start}",

@@ -9,8 +9,8 @@
 use std::path::{Path, PathBuf};
 
 use hamnav::navigate::{
-    BoundsSource, DistanceSource, MethodChoice, NavigationResult, NavigationStatus, RunOptions, ScenarioConfig, StepStatus,
-    run_and_write, run_scenario,
+    ACTUATION_TOLERANCE_N, BoundsSource, ControlSample, DistanceSource, MethodChoice, NavigationResult,
+    NavigationStatus, RunOptions, ScenarioConfig, StepStatus, run_and_write, run_scenario,
 };
 use hamnav_hamiltonian::RigidBody;
 
@@ -169,7 +169,12 @@ fn assert_safe(res: &NavigationResult) {
     let guard = s.reference_status_steps.get("holding_step_guard").copied().unwrap_or(0);
     assert_eq!(guard, s.governor_moves_rejected);
     for smp in &res.samples[..res.samples.len() - 1] {
-        assert_eq!(smp.move_accepted, smp.status != StepStatus::HoldingStepGuard, "t = {}", smp.t_s);
+        assert_eq!(
+            smp.move_accepted,
+            !matches!(smp.status, StepStatus::HoldingStepGuard | StepStatus::HoldingSaturated),
+            "t = {}",
+            smp.t_s
+        );
     }
     assert_eq!(res.samples.last().map(|x| x.status), Some(StepStatus::Ended));
     assert_premises_counted(res);
@@ -188,7 +193,10 @@ fn assert_premises_counted(res: &NavigationResult) {
     assert_eq!(p.hold.violations, rises);
     assert_eq!(
         p.held,
-        p.distance.violations == 0 && p.hold.violations == 0 && p.actuation.violations == 0 && p.start_ball.held
+        p.distance.violations == 0
+            && p.hold.violations == 0
+            && p.actuation.violations == 0
+            && p.start_ball.held
     );
     // The governor's premise is checked at g, the baselines' at the robot.
     assert_eq!(p.point, if res.summary.method == "governor" { "governor" } else { "robot" });
@@ -264,7 +272,9 @@ size_m = [1.0, 1.0, 0.1]
     assert_premises_counted(&res);
 
     // A start ball reaching into the slab: the flight is what it is, the premise is reported.
-    let text = text.replace("free_radius_m = 0.5", "free_radius_m = 1.0").replace("timeout_s = 60.0", "timeout_s = 0.5");
+    let text = text
+        .replace("free_radius_m = 0.5", "free_radius_m = 1.0")
+        .replace("timeout_s = 60.0", "timeout_s = 0.5");
     let res = run(&scenario(&dir, &text));
     let p = &res.summary.premises;
     assert!(!p.start_ball.held && !p.held, "{p:?}");
@@ -1023,6 +1033,18 @@ fn rotor_limits_keep_the_small_forest_safe_and_record_saturation() {
         let worst = res.samples.iter().map(|s| s.torque_deficit_n_m).fold(0.0, f64::max);
         assert_eq!(a.max_torque_deficit_n_m, worst);
         assert_eq!(a.first_saturated_s, res.samples.iter().find(|s| s.saturated_rotors > 0).map(|s| s.t_s));
+        // The governor never moves on a margin that a deficit voids: every step whose input
+        // fell short of the law's held the reference (the input is the held reference's).
+        let short = |s: &&ControlSample| {
+            s.force_deficit_n > ACTUATION_TOLERANCE_N || s.torque_deficit_n_m > ACTUATION_TOLERANCE_N
+        };
+        for s in res.samples.iter().filter(short) {
+            assert!(s.status.is_holding(), "t = {}: moved ({:?}) with a deficit", s.t_s, s.status);
+        }
+        assert_eq!(
+            res.summary.premises.actuation.violations,
+            res.samples.iter().filter(short).count() as u64
+        );
     };
     check(&res);
     // Tight limits (0.03 to 0.06 N; hovering takes 0.048 N a rotor): saturation is recorded

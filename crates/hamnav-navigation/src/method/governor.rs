@@ -7,7 +7,9 @@
 //! least `safety.accept_margin_m2`; otherwise shorter steps are tried (each half the last, up
 //! to `safety.step_halvings`), and then the governor holds, as the theorem's governor does at
 //! `Delta E = 0`. The reference in force therefore always had a non-negative margin when it was
-//! applied.
+//! applied. With rotor limits a move is also refused when its input asks for more than the
+//! rotors give (the allocation's deficit breaks Lemma 1's matching, so the margin it passed is
+//! void): the governor holds then (`holding_saturated`).
 
 use std::ops::ControlFlow;
 
@@ -81,6 +83,7 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
         }
         let mut dt_try = ctx.dt_s;
         let mut tries = 0;
+        let mut saturated = false;
         loop {
             let candidate = reference_of(&self.governor)?;
             let dbar_c = ctx.sensed_m(&self.governor.position())?;
@@ -88,7 +91,9 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
                 ControlFlow::Continue(o) => o,
                 ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
             };
-            if out_c.safety_margin_m2 >= self.accept_margin_m2 {
+            let margin_ok = out_c.safety_margin_m2 >= self.accept_margin_m2;
+            saturated = margin_ok && ctx.actuation.falls_short(&out_c.input);
+            if margin_ok && !saturated {
                 step.applied = out_c;
                 self.reference = candidate;
                 step.shortened = tries > 0;
@@ -115,7 +120,11 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
         }
         step.projected_goal_m = gstep.projected_goal;
         step.local_safe_radius_m = gstep.local_safe_radius_m;
-        step.status = if step.accepted { gstep.status.into() } else { StepStatus::HoldingStepGuard };
+        step.status = match (step.accepted, saturated) {
+            (true, _) => gstep.status.into(),
+            (false, true) => StepStatus::HoldingSaturated,
+            (false, false) => StepStatus::HoldingStepGuard,
+        };
         Ok(ControlFlow::Continue(step))
     }
 }

@@ -273,7 +273,9 @@ pub fn summary_markdown(
             let worst_excess = sel.iter().map(|r| r.max_distance_excess_m).fold(0.0, f64::max);
             // The medians over the flights of each flight's median and 5th percentile (flights
             // with no step within the sensing range have none).
-            let of = |f: &dyn Fn(&Row) -> f64| -> Vec<f64> { sel.iter().map(|r| f(r)).filter(|v| !v.is_nan()).collect() };
+            let of = |f: &dyn Fn(&Row) -> f64| -> Vec<f64> {
+                sel.iter().map(|r| f(r)).filter(|v| !v.is_nan()).collect()
+            };
             let tight_median = quantile(&of(&|r| r.tightness_median), 0.5)?;
             let tight_p5 = quantile(&of(&|r| r.tightness_p5), 0.5)?;
             let control: Vec<f64> = sel.iter().filter_map(|r| r.control_us_per_step).collect();
