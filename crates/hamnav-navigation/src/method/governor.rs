@@ -83,7 +83,8 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
         }
         let mut dt_try = ctx.dt_s;
         let mut tries = 0;
-        let mut saturated = false;
+        // Whether the last move tried failed for its input's deficit (not its margin).
+        let mut saturated;
         loop {
             let candidate = reference_of(&self.governor)?;
             let dbar_c = ctx.sensed_m(&self.governor.position())?;
