@@ -81,11 +81,13 @@ fn main() -> Result<ExitCode> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
     // The user's working directory is kept, so relative paths in arguments mean what they say.
     let manifest = workspace_root().join("Cargo.toml");
+    // Not `--quiet`: a fresh clone's first command builds the app for several minutes, and
+    // cargo's progress (a bar on a terminal) says so; once built it prints two lines.
     let status = Command::new(cargo)
         .arg("run")
         .arg("--manifest-path")
         .arg(&manifest)
-        .args(["--quiet", "--release", "--package", "hamnav", "--bin", "hamnav", "--"])
+        .args(["--release", "--package", "hamnav", "--bin", "hamnav", "--"])
         .args(&args)
         .status()
         .context("failed to run cargo")?;
