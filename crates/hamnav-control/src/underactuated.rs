@@ -261,7 +261,35 @@ impl LyapunovConstants {
         attitude_error: &Vector3<f64>,
         angular_velocity_error: &Vector3<f64>,
     ) -> Option<f64> {
-        let (k_r, k_p) = (gains.k_r, gains.k_p);
+        let (sigma, integral) = self.cascade_parts(
+            gains,
+            max_attitude_psi,
+            position_energy_j,
+            psi,
+            attitude_error,
+            angular_velocity_error,
+        )?;
+        let a = self.force_gain;
+        let b_over_a = self.weight_n / a;
+        let kappa = a / (2.0 * self.mass_kg).sqrt();
+        let s = sigma * (kappa * integral).exp() - b_over_a;
+        let radius = (2.0 / gains.k_p).sqrt() * s;
+        (a * s < self.weight_n && radius.is_finite()).then_some(radius)
+    }
+
+    /// The two factors of [`Self::cascade_radius_m`] at a state: `sigma = sqrt(E_p) + B / a`
+    /// and the bound `I` of `int_0^inf |e_R| dt`, so that `S = sigma e^{kappa I} - B / a`
+    /// (`kappa = a / sqrt(2 m)`). `None` when `E_R >= k_r psi_1` or `E_p < 0`.
+    pub(crate) fn cascade_parts(
+        &self,
+        gains: &UnderactuatedGains,
+        max_attitude_psi: f64,
+        position_energy_j: f64,
+        psi: f64,
+        attitude_error: &Vector3<f64>,
+        angular_velocity_error: &Vector3<f64>,
+    ) -> Option<(f64, f64)> {
+        let k_r = gains.k_r;
         let attitude_energy = k_r * psi + 0.5 * angular_velocity_error.norm_squared();
         if !(attitude_energy < k_r * max_attitude_psi && position_energy_j >= 0.0) {
             return None;
@@ -272,17 +300,15 @@ impl LyapunovConstants {
         let psi_0 = (attitude_energy / k_r).max(0.0);
         let a_bound = (psi_0 * (2.0 - psi_0)).sqrt();
         let c_bound = (2.0 * v_a / (k_r - c_a * c_a)).sqrt();
-        let integral = if c_bound <= a_bound {
+        // `2 C / beta` always holds; with `C > A` the bound that uses `A` first is smaller. At
+        // `A = 0` (an attitude energy rounded to zero or below, with `V_a` still positive by
+        // rounding) the second form is `0 * inf`: the first is taken.
+        let integral = if c_bound <= a_bound || a_bound <= 0.0 {
             2.0 * c_bound / beta
         } else {
             2.0 * a_bound / beta * (1.0 + (c_bound / a_bound).ln())
         };
-        let a = self.force_gain;
-        let b_over_a = self.weight_n / a;
-        let kappa = a / (2.0 * self.mass_kg).sqrt();
-        let s = (position_energy_j.sqrt() + b_over_a) * (kappa * integral).exp() - b_over_a;
-        let radius = (2.0 / k_p).sqrt() * s;
-        (a * s < self.weight_n && radius.is_finite()).then_some(radius)
+        Some((position_energy_j.sqrt() + self.weight_n / self.force_gain, integral))
     }
 
     /// The constants for mass `mass_kg` and weight `weight_n`. Errors (naming the fields) when
@@ -627,8 +653,8 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
 
         // Attitude errors and the desired angular acceleration.
         let r_e = r_d.transpose() * r;
-        let psi = 0.5 * (3.0 - r_e.trace());
         let e_r = vee(&r_e);
+        let psi = attitude_psi(&r_e, &e_r);
         let w_d_body = r.transpose() * r_d * omega_d;
         let e_w = w - w_d_body;
         let alpha_d = -e_r * g.k_r - e_w * g.k_w - (w.cross(&w_d_body) - r.transpose() * r_d * omega_d_dot);
@@ -769,6 +795,16 @@ fn cascade_attitude_rate(k_r: f64, k_w: f64, max_attitude_psi: f64) -> (f64, f64
         }
     }
     best
+}
+
+/// `Psi = tr(I - R_e) / 2 = 1 - cos(theta)` of the attitude error `R_e = R_d^T R`, with
+/// `e_R = vee(R_e) = sin(theta) n`. Below 90 degrees it is evaluated as
+/// `|e_R|^2 / (1 + cos theta)`, accurate to rounding relative to `Psi` itself: the direct
+/// `(3 - tr R_e) / 2` has an absolute error of a few `eps`, which the square roots of the
+/// cascade certificate (`A = sqrt(psi_0 (2 - psi_0))`) turn into `1e-8` near the equilibrium.
+fn attitude_psi(r_e: &Matrix3<f64>, e_r: &Vector3<f64>) -> f64 {
+    let cos = 0.5 * (r_e.trace() - 1.0);
+    if cos > 0.0 { e_r.norm_squared() / (1.0 + cos) } else { 1.0 - cos }
 }
 
 /// The unit vector `u = x / |x|` and its first two time derivatives from those of `x`:
