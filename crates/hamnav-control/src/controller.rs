@@ -59,6 +59,7 @@ use crate::energy::{
 };
 use crate::error::ControlError;
 use crate::gains::{ControlConfig, Gains};
+use crate::held::HeldInput;
 use crate::robust::MarginRule;
 use crate::svd::SmallSvd;
 
@@ -164,6 +165,28 @@ impl<M: HamiltonianModel> Controller<M> {
     /// The gains.
     pub fn gains(&self) -> &Gains {
         &self.config.gains
+    }
+
+    /// An upper bound (m^2) of how much the margin's certified quantity (`2 H_d / k_p`, or
+    /// under [`MarginRule::Robust`] the robust radius squared) can rise over one control period
+    /// of `period_s` during which `out`'s input, computed at `x`, is held on `plant` (the
+    /// model's rigid body): [`HeldInput::energy_rise_m2`] or [`HeldInput::robust_rise_m2`]
+    /// (`docs/held-input.md`). `Delta E - bound >= 0` at `x` keeps `|p(t) - p*| <= dbar` over
+    /// the whole period. Errors when the period is not positive and finite or the state is not
+    /// finite.
+    pub fn held_rise_m2(
+        &self,
+        plant: &HeldInput,
+        x: &VelocityState,
+        out: &ControllerOutput,
+        period_s: f64,
+    ) -> Result<f64, ControlError> {
+        match &self.margin {
+            MarginRule::Robust(robust) if robust.force_bound_n() > 0.0 => {
+                plant.robust_rise_m2(&self.config.gains, robust, x, out, period_s)
+            }
+            _ => plant.energy_rise_m2(&self.config.gains, x, out, period_s),
+        }
     }
 
     /// The control for a measured state `(q, zeta)`, regulating to `reference`, with the

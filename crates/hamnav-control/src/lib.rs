@@ -5,6 +5,8 @@ mod controller;
 mod energy;
 mod error;
 mod gains;
+mod held;
+mod interval;
 mod regulation;
 mod robust;
 mod svd;
@@ -17,6 +19,7 @@ pub use energy::{
 };
 pub use error::ControlError;
 pub use gains::{ControlConfig, DEFAULT_MAX_CONDITION_NUMBER, Gains, paper_hexarotor_inertia_kg_m2};
+pub use held::HeldInput;
 pub use regulation::{
     ControlHold, RegulationLaw, RegulationOutcome, RegulationSample, RegulationSettings, RegulationStatus,
     Trial, TrialDistribution, regulate, run_law_trials, run_trials, run_trials_reporting, run_trials_until,

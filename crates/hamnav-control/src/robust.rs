@@ -48,6 +48,25 @@ const OMEGA_RATIO: f64 = 1.1;
 const PHI_INTERVALS: usize = 256;
 /// Sub-intervals of an interval whose coarse bound exceeds the sampled maximum.
 const REFINE: usize = 64;
+/// The parts `theta` of `V_eps`'s decrease tried against the held input's error
+/// ([`RobustMargin::certify_raised`]).
+const THETAS: [f64; 9] = [0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001];
+
+/// How much the held input can add to `V_eps` over one control period (`docs/held-input.md`,
+/// section 2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct HeldGrowth {
+    /// The period `h` (s).
+    pub(crate) period_s: f64,
+    /// `V >= |v(t)|` over the period (m/s).
+    pub(crate) speed_max_m_s: f64,
+    /// `E >= |e(t)|` over the period (m).
+    pub(crate) error_max_m: f64,
+    /// `L_f h^2 / 2 >= int_0^h |Delta_f(t)| dt` (N s).
+    pub(crate) first_order_n_s: f64,
+    /// `L_f^2 h^3 / 3 >= int_0^h |Delta_f(t)|^2 dt` (N^2 s).
+    pub(crate) second_order_n2_s: f64,
+}
 
 /// How the dynamic safety margin is evaluated (`[safety] margin` of a scenario).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -207,6 +226,68 @@ impl RobustMargin {
         }
         out.radius_m2 += 2.0 * h_r / self.k_p;
         out
+    }
+
+    /// An upper bound of the certified `rho^2 + 2 H_R / k_p` (m^2) at every state of one held
+    /// control period (`docs/held-input.md`, section 2): the radius of [`Self::certify`] with
+    /// `H_R` raised to `attitude_energy_max_j` (whose `Omega+` picks the `V_inf` column) and,
+    /// for each `eps`, `max(V_eps, V_inf)` raised to `max(V_inf, min(A, B, C))`, three upper
+    /// bounds of `V_eps` over the period (`Q` the quadratic form of `V_eps'`, `l = (eps, 1)`,
+    /// `G1 >= int_0^h |Delta_f| dt`, `G2 >= int_0^h |Delta_f|^2 dt`):
+    ///
+    /// - `A = max(V_eps, V_inf) + (V + eps E) G1` (the decrease outside `D`);
+    /// - `B = max(V_eps, V_inf / (1 - theta)^2) + l^T Q^-1 l G2 / (4 theta)` for a few `theta`
+    ///   in `(0, 1)` (Young's inequality against a part `theta` of the decrease);
+    /// - `C = V_eps + l^T Q^-1 l (h delta^2 + 2 delta G1 + G2) / 4` (the largest growth the
+    ///   force and the held input's error can give in `h`).
+    ///
+    /// `k_v` is the damping of the gains the margin was built for. Infinite when `Omega+` is
+    /// beyond the grid.
+    pub(crate) fn certify_raised(
+        &self,
+        position_error_m: &Vector3<f64>,
+        velocity_m_s: &Vector3<f64>,
+        attitude_energy_max_j: f64,
+        growth: &HeldGrowth,
+        k_v: f64,
+    ) -> f64 {
+        let h_r = attitude_energy_max_j.max(0.0);
+        let omega = (2.0 * h_r / self.inertia_min_kg_m2).sqrt();
+        let j = self.omega_rad_s.partition_point(|&w| w < omega);
+        if j >= OMEGA_STEPS || !(growth.first_order_n_s.is_finite() && growth.second_order_n2_s.is_finite()) {
+            return f64::INFINITY;
+        }
+        let omega = self.omega_rad_s[j];
+        let (m, k_p) = (self.mass_kg, self.k_p);
+        let h_t = 0.5 * (k_p * position_error_m.norm_squared() + m * velocity_m_s.norm_squared());
+        let cross = m * position_error_m.dot(velocity_m_s);
+        let mut radius_m2 = f64::INFINITY;
+        for (i, (&e, &den)) in self.eps.iter().zip(&self.denominator).enumerate() {
+            let v_eps = h_t + e * cross;
+            let v_inf = self.ultimate_j[i * OMEGA_STEPS + j];
+            let mut raised =
+                v_eps.max(v_inf) + (growth.speed_max_m_s + e * growth.error_max_m) * growth.first_order_n_s;
+            let (q11, q22, q12) = (e * k_p, k_v - e * m, -0.5 * e * (k_v + m * omega));
+            let det = q11 * q22 - q12 * q12;
+            if q11 > 0.0 && det > 0.0 && v_inf.is_finite() {
+                let lql = (q22 * e * e - 2.0 * q12 * e + q11) / det;
+                let delta = self.force_bound_n;
+                let pushed = growth.period_s * delta * delta
+                    + 2.0 * delta * growth.first_order_n_s
+                    + growth.second_order_n2_s;
+                raised = raised.min(v_eps + 0.25 * lql * pushed);
+                let balanced = if v_eps > v_inf { 1.0 - (v_inf / v_eps).sqrt() } else { 0.0 };
+                for theta in std::iter::once(balanced).chain(THETAS) {
+                    if theta > 0.0 && theta < 1.0 {
+                        let young = v_eps.max(v_inf / (1.0 - theta).powi(2))
+                            + lql / (4.0 * theta) * growth.second_order_n2_s;
+                        raised = raised.min(young);
+                    }
+                }
+            }
+            radius_m2 = radius_m2.min(2.0 * raised.max(v_inf) / den);
+        }
+        radius_m2 + 2.0 * h_r / self.k_p
     }
 
     /// The radius (m) the margin certifies at rest at the reference (`e = 0`, `v = 0`,

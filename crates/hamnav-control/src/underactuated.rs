@@ -48,6 +48,7 @@ use serde::{Deserialize, Serialize};
 use crate::energy::Reference;
 use crate::error::ControlError;
 use crate::gains::DEFAULT_MAX_CONDITION_NUMBER;
+use crate::held::HeldInput;
 use crate::regulation::{RegulationLaw, RegulationSample};
 use crate::svd::SmallSvd;
 
@@ -553,6 +554,29 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
     /// The Lyapunov function's constants.
     pub fn constants(&self) -> &LyapunovConstants {
         &self.constants
+    }
+
+    /// An upper bound (m^2) of how much the certified radius squared
+    /// (`out.certified_radius_m`, the smaller of the cascade and `V` radii) can rise over one
+    /// control period of `period_s` during which `out`'s input, computed at `x` for
+    /// `reference`, is held on `plant` (the model's rigid body): every later certified radius
+    /// is at most the cascade radius, so the bound is [`HeldInput::cascade_rise_m2`] plus
+    /// `rho_c^2 - out.certified_radius_m^2` (`docs/held-input.md`, section 3); infinite when
+    /// the cascade certificate does not hold. Errors when the period is not positive and
+    /// finite or the state is not finite.
+    pub fn held_rise_m2(
+        &self,
+        plant: &HeldInput,
+        x: &VelocityState,
+        reference: &Reference,
+        out: &UnderactuatedOutput,
+        period_s: f64,
+    ) -> Result<f64, ControlError> {
+        let cascade = plant.cascade_rise_m2(&self.config, &self.constants, x, reference, out, period_s)?;
+        let gap = out
+            .cascade_radius_m
+            .map_or(f64::INFINITY, |c| c * c - out.certified_radius_m * out.certified_radius_m);
+        Ok(cascade + gap.max(0.0))
     }
 
     /// The control at a measured state `(q, zeta)` for `reference` (its position and its
