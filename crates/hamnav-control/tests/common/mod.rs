@@ -126,3 +126,31 @@ impl HamiltonianModel for ConstantInput {
         Matrix6::zeros()
     }
 }
+
+/// The navigation loop's control period (`[rates] control_hz = 120` of
+/// configs/navigate-*.toml), s.
+pub const CONTROL_PERIOD_S: f64 = 1.0 / 120.0;
+
+/// Physics steps per control period (`physics_hz = 480`).
+pub const SUBSTEPS: usize = 4;
+
+/// One control period as the navigation loop flies it (hamnav-navigation's `physics`: the
+/// simulator's input set once, then `substeps` Lie-group RK4 steps of `period_s / substeps`):
+/// the input `u` held while the plant moves. `each` sees the state after every physics step;
+/// returns the last.
+pub fn hold_period<P: hamnav_hamiltonian::HamiltonianModel>(
+    plant: &mut hamnav_hamiltonian::Dynamics<P>,
+    x: &hamnav_hamiltonian::MomentumState,
+    u: &[f64],
+    period_s: f64,
+    substeps: usize,
+    mut each: impl FnMut(&hamnav_hamiltonian::MomentumState),
+) -> hamnav_hamiltonian::MomentumState {
+    let dt = period_s / substeps as f64;
+    let mut x = *x;
+    for _ in 0..substeps {
+        x = plant.step_momentum(&x, u, dt, hamnav_hamiltonian::Integrator::LieRk4);
+        each(&x);
+    }
+    x
+}
