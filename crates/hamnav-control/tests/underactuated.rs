@@ -5,13 +5,17 @@
 //! control step of any run (beyond rounding); the attitude energy `E_R` follows its
 //! closed-loop rate `-k_w |e_W|^2` (which checks the feed-forward `Omega_d`, `Omega_d'`).
 
+mod common;
+
+use common::{CONTROL_PERIOD_S, SUBSTEPS};
 use hamnav_control::{
-    ControlError, Reference, RegulationSettings, RegulationStatus, TrialDistribution, UnderactuatedConfig,
-    UnderactuatedController, run_law_trials,
+    ControlError, HeldInput, Reference, RegulationSettings, RegulationStatus, TrialDistribution,
+    UnderactuatedConfig, UnderactuatedController, run_law_trials,
 };
 use hamnav_hamiltonian::{Dynamics, MomentumState, RigidBody, STANDARD_GRAVITY_M_S2, VelocityState, rkmk4};
 use hamnav_lie::nalgebra::{Dyn, Matrix3, OMatrix, U6, Vector3, Vector6};
 use hamnav_lie::{Vector12, so3_exp};
+use rayon::prelude::*;
 use std::sync::atomic::AtomicBool;
 
 const SEED: u64 = 20_261_218;
@@ -183,21 +187,36 @@ fn refuses_states_and_settings_without_a_desired_attitude() {
     assert!(UnderactuatedConfig::from_toml_str("[gains]\nk_q = 1.0\n", "quad.toml").is_err());
 }
 
-/// The cascade certificate (docs/quadrotor.md, *A sharper margin*) as a property: from 60
-/// seeded states near the reference (the certified ones among them), with the reference held, the closed loop (input recomputed at every RKMK4
-/// stage, so the loop is the certificate's continuous one) never takes the robot further from
-/// the reference than the radius certified at the start. With a perfect attitude it is
-/// Proposition 1's radius `sqrt(2 E_p / k_p)`; near hover it certifies attitude errors the
-/// Lyapunov function `V` cannot.
-#[test]
-fn cascade_radius_bounds_every_future_position() {
+/// One run of the cascade property with a held input (m^2 throughout).
+#[derive(Debug, Default)]
+struct CascadeRun {
+    /// The radius certified at the start (m), and `max_t |e_p(t)|` (m).
+    radius_m: f64,
+    worst_m: f64,
+    periods: usize,
+    /// Periods over which the cascade radius squared rose at some physics step.
+    rising_periods: usize,
+    /// The largest rise over a period divided by that period's bound.
+    worst_rise_ratio: f64,
+    /// The largest `rise - bound` of the cascade radius squared (must not be positive beyond
+    /// rounding).
+    worst_excess_m2: f64,
+    /// The same for the certified radius squared against `held_rise_m2`.
+    worst_certified_excess_m2: f64,
+    /// The sum of the cascade bounds, and the largest.
+    allowance_m2: f64,
+    max_bound_m2: f64,
+    /// The largest `|e_p(t)|^2 - rho_c(t0)^2 - sum of the bounds so far` (must not be
+    /// positive beyond rounding).
+    worst_sampled_m2: f64,
+    /// `|e_p|` at the end (m).
+    final_m: f64,
+}
+
+/// The seeded starts near the reference of the cascade property: tilts up to 5 degrees, rates
+/// up to 0.2 rad/s, speeds up to 0.1 m/s, positions in 0.1 m balls, heading within 0.05 rad.
+fn cascade_starts(count: usize) -> Vec<(VelocityState, Reference)> {
     use rand::{Rng, SeedableRng};
-    let body = quadrotor();
-    let config = UnderactuatedConfig::crazyflie();
-    let mut controller = UnderactuatedController::new(&body, config.clone()).unwrap();
-    let mut checker = UnderactuatedController::new(&body, config.clone()).unwrap();
-    let mut plant = Dynamics::new(&body);
-    let k = *controller.constants();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(SEED);
     let ball = |rng: &mut rand_chacha::ChaCha8Rng, r: f64| loop {
         let v = Vector3::new(
@@ -209,59 +228,158 @@ fn cascade_radius_bounds_every_future_position() {
             break v * r;
         }
     };
-    let dt = 2e-3;
+    (0..count)
+        .map(|_| {
+            let yaw = rng.random_range(-3.0..3.0);
+            let tilt_axis =
+                Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0).normalize();
+            let tilt = rng.random_range(0.0..5f64.to_radians());
+            let r0 = so3_exp(&Vector3::new(0.0, 0.0, yaw)) * so3_exp(&(tilt_axis * tilt));
+            let start = VelocityState::from_pose(
+                &ball(&mut rng, 0.1),
+                &r0,
+                &ball(&mut rng, 0.1),
+                &ball(&mut rng, 0.2),
+            );
+            let reference = Reference::new(
+                ball(&mut rng, 0.1),
+                so3_exp(&Vector3::new(0.0, 0.0, yaw + rng.random_range(-0.05..0.05))),
+            )
+            .unwrap();
+            (start, reference)
+        })
+        .collect()
+}
+
+/// Flies a start for `duration_s` with the input computed every `substeps / 480` s and held
+/// over `substeps` RKMK4 steps of 1/480 s (4: the shipped hold), the held-input bound taken
+/// for one control period scaled by `bound_scale`; `None` when the start is not certified.
+fn fly_cascade(
+    start: &VelocityState,
+    reference: &Reference,
+    duration_s: f64,
+    substeps: usize,
+    bound_scale: f64,
+) -> Option<CascadeRun> {
+    let body = quadrotor();
+    let config = UnderactuatedConfig::crazyflie();
+    let mut controller = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let mut checker = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let k = *controller.constants();
+    let held = HeldInput::for_body(&body).unwrap();
+    let mut plant = Dynamics::new(&body);
+    let first = controller.compute(start, reference, f64::INFINITY).unwrap();
+    let radius = first.cascade_radius_m?;
+    let mut run = CascadeRun {
+        radius_m: radius,
+        worst_m: first.position_error_m.norm(),
+        worst_excess_m2: f64::NEG_INFINITY,
+        worst_certified_excess_m2: f64::NEG_INFINITY,
+        worst_sampled_m2: f64::NEG_INFINITY,
+        ..CascadeRun::default()
+    };
+    let radius0_m2 = radius * radius;
+    let round = 64.0 * f64::EPSILON * radius0_m2;
+    let dt = CONTROL_PERIOD_S / SUBSTEPS as f64;
+    let mut x = plant.to_momentum(start).unwrap();
+    let mut states = Vec::with_capacity(substeps);
+    for _ in 0..(duration_s / (dt * substeps as f64)).round() as usize {
+        let seen = plant.to_velocity(&x);
+        let out = controller.compute(&seen, reference, f64::INFINITY).unwrap();
+        let cascade_m2 = out.cascade_radius_m.map_or(f64::INFINITY, |c| c * c);
+        let certified_m2 = out.certified_radius_m * out.certified_radius_m;
+        let bound = bound_scale
+            * held.cascade_rise_m2(&config, &k, &seen, reference, &out, CONTROL_PERIOD_S).unwrap();
+        let certified_bound =
+            bound_scale * controller.held_rise_m2(&held, &seen, reference, &out, CONTROL_PERIOD_S).unwrap();
+        assert!(bound.is_finite(), "no held-input bound at {seen:?}: {out:?}");
+        run.allowance_m2 += bound;
+        run.max_bound_m2 = run.max_bound_m2.max(bound);
+        states.clear();
+        x = common::hold_period(&mut plant, &x, out.u(), dt * substeps as f64, substeps, |s| states.push(*s));
+        let mut rise = f64::NEG_INFINITY;
+        for s in &states {
+            let now = checker.compute(&plant.to_velocity(s), reference, f64::INFINITY).unwrap();
+            let cascade = now.cascade_radius_m.unwrap_or(f64::INFINITY);
+            rise = rise.max(cascade * cascade - cascade_m2);
+            let certified_rise = now.certified_radius_m.powi(2) - certified_m2;
+            run.worst_certified_excess_m2 =
+                run.worst_certified_excess_m2.max(certified_rise - certified_bound - round);
+            let e2 = now.position_error_m.norm_squared();
+            run.worst_m = run.worst_m.max(e2.sqrt());
+            run.worst_sampled_m2 = run.worst_sampled_m2.max(e2 - radius0_m2 - run.allowance_m2 - round);
+            run.final_m = e2.sqrt();
+        }
+        run.periods += 1;
+        run.worst_excess_m2 = run.worst_excess_m2.max(rise - bound - round);
+        if rise > round {
+            run.rising_periods += 1;
+            run.worst_rise_ratio = run.worst_rise_ratio.max(rise / bound);
+        }
+    }
+    Some(run)
+}
+
+/// The cascade certificate (docs/quadrotor.md, *A sharper margin*) as a property, with the
+/// navigation loop's hold: from 60 seeded states near the reference (the certified ones among
+/// them), with the reference held and the input computed at 120 Hz and held over four 480 Hz
+/// RKMK4 steps, the cascade radius squared rises over no period by more than
+/// `HeldInput::cascade_rise_m2` (docs/held-input.md), so the robot never leaves the radius
+/// certified at the start plus the bounds summed so far. With a perfect attitude the radius is
+/// Proposition 1's `sqrt(2 E_p / k_p)`; near hover it certifies attitude errors the Lyapunov
+/// function `V` cannot.
+#[test]
+fn cascade_radius_bounds_every_future_position() {
+    let body = quadrotor();
+    let config = UnderactuatedConfig::crazyflie();
+    let mut controller = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let k = *controller.constants();
+    let started = std::time::Instant::now();
+    let starts = cascade_starts(60);
+    let runs: Vec<Option<CascadeRun>> = starts
+        .par_iter()
+        .map(|(start, reference)| fly_cascade(start, reference, 8.0, SUBSTEPS, 1.0))
+        .collect();
     let (mut worst_ratio, mut tightest, mut uncertified) = (0.0f64, f64::INFINITY, 0);
-    for trial in 0..60 {
-        let yaw = rng.random_range(-3.0..3.0);
-        let tilt_axis =
-            Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.0).normalize();
-        let tilt = rng.random_range(0.0..5f64.to_radians());
-        let r0 = so3_exp(&Vector3::new(0.0, 0.0, yaw)) * so3_exp(&(tilt_axis * tilt));
-        let start =
-            VelocityState::from_pose(&ball(&mut rng, 0.1), &r0, &ball(&mut rng, 0.1), &ball(&mut rng, 0.2));
-        let reference = Reference::new(
-            ball(&mut rng, 0.1),
-            so3_exp(&Vector3::new(0.0, 0.0, yaw + rng.random_range(-0.05..0.05))),
-        )
-        .unwrap();
-        let first = controller.compute(&start, &reference, f64::INFINITY).unwrap();
-        // States outside the premises (an attitude error that lets the bound reach the
-        // horizontal thrust) certify nothing; most of these do.
-        let Some(radius) = first.cascade_radius_m else {
+    let (mut periods, mut rising, mut worst_rise_ratio, mut worst_allowance, mut max_bound) =
+        (0, 0, 0.0f64, 0.0f64, 0.0f64);
+    let mut left = 0;
+    for (trial, run) in runs.iter().enumerate() {
+        let Some(run) = run else {
+            // States outside the premises (an attitude error that lets the bound reach the
+            // horizontal thrust) certify nothing; most of these do.
             uncertified += 1;
             continue;
         };
-        let mut x = plant.to_momentum(&start).unwrap();
-        let mut worst = first.position_error_m.norm();
-        for _ in 0..(8.0 / dt) as usize {
-            let mut rate = |q: &Vector12, p: &Vector6<f64>| {
-                let xs = MomentumState { q: *q, p: *p };
-                let vel = plant.to_velocity(&xs);
-                let out = controller.compute(&vel, &reference, f64::INFINITY).unwrap();
-                plant.momentum_rate(&xs, out.u())
-            };
-            let (q, p) = rkmk4(&x.q, &x.p, dt, &mut rate);
-            x = MomentumState { q, p };
-            let e = Vector3::new(x.q[0], x.q[1], x.q[2]) - reference.position_m();
-            worst = worst.max(e.norm());
-            assert!(
-                e.norm() <= radius * (1.0 + 1e-9),
-                "trial {trial}: |e_p| = {} > certified {radius}",
-                e.norm()
-            );
-        }
-        let end = checker.compute(&plant.to_velocity(&x), &reference, f64::INFINITY).unwrap();
         assert!(
-            end.position_error_m.norm() < 1e-2,
-            "trial {trial} did not settle: {:?}",
-            end.position_error_m
+            run.worst_excess_m2 <= 0.0,
+            "trial {trial}: the cascade radius squared rose {:e} m^2 above the held-input bound",
+            run.worst_excess_m2
         );
-        worst_ratio = worst_ratio.max(worst / radius);
-        tightest = tightest.min(radius / worst);
+        assert!(
+            run.worst_certified_excess_m2 <= 0.0,
+            "trial {trial}: the certified radius squared rose {:e} m^2 above the held-input bound",
+            run.worst_certified_excess_m2
+        );
+        assert!(
+            run.worst_sampled_m2 <= 0.0,
+            "trial {trial}: |e_p|^2 exceeded the certified radius squared plus the bounds by {:e} m^2",
+            run.worst_sampled_m2
+        );
+        assert!(run.final_m < 1e-2, "trial {trial} did not settle: |e_p| = {} m", run.final_m);
+        periods += run.periods;
+        rising += run.rising_periods;
+        worst_rise_ratio = worst_rise_ratio.max(run.worst_rise_ratio);
+        worst_allowance = worst_allowance.max(run.allowance_m2 / (run.radius_m * run.radius_m));
+        max_bound = max_bound.max(run.max_bound_m2 / (run.radius_m * run.radius_m));
+        left += usize::from(run.worst_m > run.radius_m);
+        worst_ratio = worst_ratio.max(run.worst_m / run.radius_m);
+        tightest = tightest.min(run.radius_m / run.worst_m);
     }
     println!(
-        "{} certified runs of 60: max_t |e_p| / certified radius at most {worst_ratio:.3} (the bound is at least {tightest:.2}x the excursion)",
-        60 - uncertified
+        "{} certified runs of 60 ({periods} periods, shipped hold) in {:.2?}: max_t |e_p| / certified radius at most {worst_ratio:.3} (the bound is at least {tightest:.2}x the excursion; {left} runs beyond it); the cascade radius squared rose over {rising} periods, by at most {worst_rise_ratio:.3e} of its bound; largest cascade bound {max_bound:.3e} and largest sum of cascade bounds over a run {worst_allowance:.3e} of the radius squared at the start",
+        60 - uncertified,
+        started.elapsed()
     );
     assert!(uncertified <= 10, "{uncertified} of 60 starts not certified");
 
@@ -295,4 +413,68 @@ fn cascade_radius_bounds_every_future_position() {
     assert!(r > 0.0 && r < 0.5, "{r}");
     assert_eq!(hover.certified_radius_m, r);
     assert!((hover.safety_margin_m2 - (1.0 - r * r)).abs() <= 1e-15);
+}
+
+/// The cascade radius under the hold at the state where it rises most among those tried: at
+/// rest (velocity `-h a / 4`, `a` the acceleration at rest) with a position error and a
+/// perfect attitude (`R = R_d`, `w = Omega_d`), where the continuous loop's `Phi' = 0` and
+/// the held input's torque and thrust errors start an attitude error. The radius squared rises
+/// over the shipped period (so the continuous-time premise, a bound of 0, is broken there)
+/// and stays within `HeldInput::cascade_rise_m2`; the same input held four times longer rises
+/// above that bound.
+#[test]
+fn cascade_held_bound_breaks_are_caught() {
+    let body = quadrotor();
+    let config = UnderactuatedConfig::crazyflie();
+    let mut c = UnderactuatedController::new(&body, config.clone()).unwrap();
+    let k = *c.constants();
+    let held = HeldInput::for_body(&body).unwrap();
+    let mut plant = Dynamics::new(&body);
+    let h = CONTROL_PERIOD_S;
+    let reference = Reference::new(Vector3::zeros(), so3_exp(&Vector3::new(0.0, 0.0, 0.3))).unwrap();
+    let e_p = Vector3::new(0.3, -0.2, 0.1);
+    let weight = Vector3::new(0.0, 0.0, 0.027 * STANDARD_GRAVITY_M_S2);
+    let (mut x, mut e_v) = (
+        VelocityState::from_pose(&e_p, &Matrix3::identity(), &Vector3::zeros(), &Vector3::zeros()),
+        Vector3::zeros(),
+    );
+    // R_d depends on the position and velocity errors, Omega_d also on R: a few passes settle
+    // the perfect attitude at the worst-case velocity.
+    for _ in 0..4 {
+        let o = c.compute(&x, &reference, f64::INFINITY).unwrap();
+        let r_d = o.desired_rotation;
+        let y = VelocityState::from_pose(&e_p, &r_d, &(r_d.transpose() * e_v), &Vector3::zeros());
+        let o = c.compute(&y, &reference, f64::INFINITY).unwrap();
+        x = VelocityState::from_pose(&e_p, &r_d, &(r_d.transpose() * e_v), &o.desired_angular_velocity);
+        e_v = -(o.desired_force_n - weight) / 0.027 * (h / 4.0);
+    }
+    let out = c.compute(&x, &reference, f64::INFINITY).unwrap();
+    assert!(out.attitude_psi < 1e-12 && out.angular_velocity_error.norm() < 1e-9, "{out:?}");
+    let start_m2 = out.cascade_radius_m.unwrap().powi(2);
+    let bound = held.cascade_rise_m2(&config, &k, &x, &reference, &out, h).unwrap();
+    let xm = plant.to_momentum(&x).unwrap();
+    let mut rise_over = |substeps: usize| {
+        let mut states = Vec::new();
+        common::hold_period(&mut plant, &xm, out.u(), h * substeps as f64 / SUBSTEPS as f64, substeps, |s| {
+            states.push(*s)
+        });
+        let mut checker = UnderactuatedController::new(&body, config.clone()).unwrap();
+        states
+            .iter()
+            .map(|s| {
+                let o =
+                    checker.compute(&Dynamics::new(&body).to_velocity(s), &reference, f64::INFINITY).unwrap();
+                o.cascade_radius_m.unwrap().powi(2) - start_m2
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let rise = rise_over(SUBSTEPS);
+    let long = rise_over(4 * SUBSTEPS);
+    println!(
+        "cascade at a perfect attitude, at rest, h = 1/120 s: rho_c^2 = {start_m2:.4e} m^2 rose {rise:.4e} m^2, bound {bound:.4e} m^2 ({:.3} of it); held 4x longer it rose {long:.4e} m^2",
+        rise / bound
+    );
+    assert!(rise > 0.0, "the hold did not raise the radius here");
+    assert!(rise <= bound, "{rise:e} > {bound:e}");
+    assert!(long > bound, "a hold 4x longer went unnoticed: {long:e} <= {bound:e}");
 }
