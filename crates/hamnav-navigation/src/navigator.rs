@@ -36,12 +36,12 @@ use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
 use hamnav_sim::{Lidar, Scan, Simulator, World};
 use nalgebra::Point3;
 
-use super::actuation::Actuation;
+use super::actuation::{Actuation, ActuationSummary};
 use super::config::ScenarioConfig;
-use super::disturbance::Disturbances;
+use super::disturbance::{DisturbanceSummary, Disturbances};
 use super::law::{LawOutput, TrackingLaw};
 use super::method::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
-use super::premises::Premises;
+use super::premises::{PremiseSummary, Premises};
 use super::record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
     Stage, StageTimes, StepStatus, Summary, thread_cpu_s,
@@ -686,92 +686,210 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         } else {
             self.recorder.finish(t_end_s, map)?;
         }
-        let wall_total = self.loop_start.elapsed().as_secs_f64().max(wall);
-        let cpu_s = thread_cpu_s() - self.cpu_start_s;
-        let config = self.config;
-        let samples = self.samples;
-        let sim_time = self.sim.time_s();
-        let (min_de, min_de_t) = samples.iter().fold((f64::INFINITY, 0.0), |acc, s| {
-            if s.delta_e_m2 < acc.0 { (s.delta_e_m2, s.t_s) } else { acc }
-        });
-        let mean_speed = if samples.is_empty() {
+        let facts = RunFacts {
+            config: self.config,
+            world: self.world,
+            method: self.method_name,
+            model: &self.model_label,
+            controller: self.controller.name(),
+            robot_radius_m: self.robot_radius_m,
+            robot_radius_source: &self.robot_radius_source,
+            bounds: self.bounds,
+            bounds_source: self.bounds_source,
+        };
+        let flown = Flown {
+            stats: self.stats,
+            planning: self.planning,
+            samples: self.samples,
+            scan_points: self.scan_points,
+            occupied_voxels,
+            sim: &self.sim,
+            map_memory_bytes: self.sensing.map.memory_bytes(),
+            governor_m: self.method.position(),
+            wall_s: self.loop_start.elapsed().as_secs_f64().max(wall),
+            cpu_s: thread_cpu_s() - self.cpu_start_s,
+            logging: self.logging,
+            times,
+            actuation: self.actuation.summary(),
+            disturbance: self.disturbances.summary(),
+        };
+        Ok(result(&facts, end, Measured::Flown(Box::new(flown))))
+    }
+}
+
+/// What a run's summary says whether or not the loop ran: the scenario and the setup.
+pub(crate) struct RunFacts<'a> {
+    pub(crate) config: &'a ScenarioConfig,
+    pub(crate) world: &'a World,
+    pub(crate) method: &'a str,
+    pub(crate) model: &'a str,
+    pub(crate) controller: &'a str,
+    pub(crate) robot_radius_m: f64,
+    pub(crate) robot_radius_source: &'a str,
+    pub(crate) bounds: Aabb,
+    pub(crate) bounds_source: BoundsSource,
+}
+
+/// What the loop measured, as it ends.
+pub(crate) struct Flown<'a> {
+    stats: RunStats,
+    planning: Planning,
+    samples: Vec<ControlSample>,
+    scan_points: Vec<Point3<f64>>,
+    occupied_voxels: Vec<Point3<f64>>,
+    sim: &'a Simulator,
+    map_memory_bytes: usize,
+    governor_m: Point3<f64>,
+    wall_s: f64,
+    cpu_s: f64,
+    logging: bool,
+    times: StageTimes,
+    actuation: ActuationSummary,
+    disturbance: DisturbanceSummary,
+}
+
+/// A run refused before the loop: what it measured at the start.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Before {
+    /// The true distance at the start, m.
+    pub(crate) d0_m: f64,
+    /// Where the distance premise would have been monitored ("governor" or "robot").
+    pub(crate) premise_point: &'static str,
+    /// `Delta E(x0)`, m^2, when the controller computed it (NaN otherwise).
+    pub(crate) min_delta_e: f64,
+    /// Scans taken (the first, when the start was refused only after it).
+    pub(crate) scans: u64,
+}
+
+/// What a result is made of beyond its [`RunFacts`].
+pub(crate) enum Measured<'a> {
+    /// A run refused before the loop.
+    Before(Before),
+    /// The loop ran.
+    Flown(Box<Flown<'a>>),
+}
+
+/// A run's result: the one place its [`Summary`] is written, each field for a run that flew
+/// and for one that did not (a new field is one line here).
+pub(crate) fn result(facts: &RunFacts<'_>, end: End, measured: Measured<'_>) -> NavigationResult {
+    let config = facts.config;
+    let (start, goal) = (config.start_m(), config.goal_m());
+    // (`b` says nothing of a run that flew: its own measurements are in `f`.)
+    let (f, b) = match measured {
+        Measured::Flown(f) => {
+            (Some(*f), Before { d0_m: f64::NAN, premise_point: "", min_delta_e: f64::NAN, scans: 0 })
+        }
+        Measured::Before(b) => (None, b),
+    };
+    let samples: &[ControlSample] = f.as_ref().map_or(&[], |f| &f.samples);
+    let min_true_m = f.as_ref().map_or(b.d0_m, |f| f.stats.min_true_m);
+    let sim_time = f.as_ref().map_or(0.0, |f| f.sim.time_s());
+    let (min_de, min_de_t) = samples
+        .iter()
+        .fold((f64::INFINITY, 0.0), |acc, s| if s.delta_e_m2 < acc.0 { (s.delta_e_m2, s.t_s) } else { acc });
+    let mut reference_status_steps = std::collections::BTreeMap::new();
+    for s in samples {
+        *reference_status_steps.entry(s.status.as_str().to_string()).or_insert(0) += 1;
+    }
+    let summary = Summary {
+        status: end.status,
+        message: end.message,
+        scenario: config.name.clone(),
+        method: facts.method.to_string(),
+        model: facts.model.to_string(),
+        controller: facts.controller.to_string(),
+        time_to_goal_s: f.as_ref().and_then(|f| f.stats.time_to_goal_s),
+        sim_time_s: sim_time,
+        path_length_m: f.as_ref().map_or(0.0, |f| f.stats.flown_m),
+        first_plan_length_m: f
+            .as_ref()
+            .map_or(0.0, |f| f.planning.plans.first().map_or(0.0, |(_, p)| path_length_m(p))),
+        straight_line_m: (goal - start).norm(),
+        min_clearance_m: min_true_m - facts.robot_radius_m,
+        min_true_distance_m: min_true_m,
+        robot_radius_m: facts.robot_radius_m,
+        robot_radius_source: facts.robot_radius_source.to_string(),
+        min_delta_e: f.as_ref().map_or(b.min_delta_e, |_| min_de),
+        min_delta_e_time_s: min_de_t,
+        negative_delta_e_steps: samples.iter().filter(|s| s.delta_e_m2 < 0.0).count() as u64,
+        negative_delta_e_events: f.as_ref().map_or(Vec::new(), |f| f.stats.events.clone()),
+        mean_speed_m_s: if samples.is_empty() {
             0.0
         } else {
             samples.iter().map(|s| s.speed_m_s).sum::<f64>() / samples.len() as f64
-        };
-        let mut reference_status_steps = std::collections::BTreeMap::new();
-        for s in &samples {
-            *reference_status_steps.entry(s.status.as_str().to_string()).or_insert(0) += 1;
-        }
-        let g = self.method.position();
-        let start = config.start_m();
-        let stats = self.stats;
-        let planning = self.planning;
-        let summary = Summary {
-            status: end.status,
-            message: end.message,
-            scenario: config.name.clone(),
-            method: self.method_name.to_string(),
-            model: self.model_label,
-            controller: self.controller.name().to_string(),
-            time_to_goal_s: stats.time_to_goal_s,
-            sim_time_s: sim_time,
-            path_length_m: stats.flown_m,
-            first_plan_length_m: planning.plans.first().map_or(0.0, |(_, p)| path_length_m(p)),
-            straight_line_m: (self.goal - start).norm(),
-            min_clearance_m: stats.min_true_m - self.robot_radius_m,
-            min_true_distance_m: stats.min_true_m,
-            robot_radius_m: self.robot_radius_m,
-            robot_radius_source: self.robot_radius_source,
-            min_delta_e: min_de,
-            min_delta_e_time_s: min_de_t,
-            negative_delta_e_steps: samples.iter().filter(|s| s.delta_e_m2 < 0.0).count() as u64,
-            negative_delta_e_events: stats.events,
-            mean_speed_m_s: mean_speed,
-            max_speed_m_s: crate::reduce::max_or_nan(samples.iter().map(|s| s.speed_m_s)),
-            final_goal_distance_m: (Point3::from(self.sim.position_m()) - self.goal).norm(),
-            physics_steps: self.sim.step_count(),
-            control_steps: samples.len() as u64,
-            scans: stats.scans,
-            plans: planning.runs,
-            plan_failures: planning.failures,
-            reference_status_steps,
-            world_shortfalls: self.world.shortfalls().to_vec(),
-            map_bounds_source: self.bounds_source,
-            map_bounds_m: [self.bounds.min_m.into(), self.bounds.max_m.into()],
-            final_governor_m: [g.x, g.y, g.z],
-            governor_moves_rejected: stats.rejected,
-            governor_moves_shortened: stats.shortened,
-            filtered_steps: stats.filtered,
-            max_input_correction: crate::reduce::max_or_nan(samples.iter().map(|s| s.input_correction)),
-            occupied_voxels: occupied_voxels.len(),
-            map_memory_bytes: self.sensing.map.memory_bytes(),
-            physics_hz: config.rates.physics_hz,
-            control_hz: config.rates.control_hz,
-            lidar_hz: config.lidar.rate_hz,
-            planning_hz: config.rates.planning_hz,
-            lidar_rays: config.lidar.rays_per_scan(),
-            wall_s: wall_total,
-            real_time_factor: sim_time / wall_total.max(1e-12),
-            real_time_factor_without_logging: sim_time / (wall_total - times.logging_s).max(1e-12),
-            cpu_s,
-            real_time_factor_cpu: sim_time / cpu_s.max(1e-12),
-            logging: self.logging,
-            stage_seconds: times,
-            outputs_s: 0.0,
-            output_errors: Vec::new(),
-            actuation: self.actuation.summary(),
-            disturbance: self.disturbances.summary(),
-            premises: stats.premises.summary(),
-        };
-        Ok(NavigationResult {
-            summary,
-            samples,
-            plans: planning.plans,
-            scan_points: self.scan_points,
-            occupied_voxels,
-            voxel_size_m: config.map.voxel_size_m,
-            bounds: self.bounds,
-        })
+        },
+        max_speed_m_s: crate::reduce::max_or_nan(samples.iter().map(|s| s.speed_m_s)),
+        final_goal_distance_m: f
+            .as_ref()
+            .map_or((goal - start).norm(), |f| (Point3::from(f.sim.position_m()) - goal).norm()),
+        physics_steps: f.as_ref().map_or(0, |f| f.sim.step_count()),
+        control_steps: samples.len() as u64,
+        scans: f.as_ref().map_or(b.scans, |f| f.stats.scans),
+        plans: f.as_ref().map_or(0, |f| f.planning.runs),
+        plan_failures: f.as_ref().map_or(0, |f| f.planning.failures),
+        reference_status_steps,
+        world_shortfalls: facts.world.shortfalls().to_vec(),
+        map_bounds_source: facts.bounds_source,
+        map_bounds_m: [facts.bounds.min_m.into(), facts.bounds.max_m.into()],
+        final_governor_m: f
+            .as_ref()
+            .map_or([start.x, start.y, start.z], |f| [f.governor_m.x, f.governor_m.y, f.governor_m.z]),
+        governor_moves_rejected: f.as_ref().map_or(0, |f| f.stats.rejected),
+        governor_moves_shortened: f.as_ref().map_or(0, |f| f.stats.shortened),
+        filtered_steps: f.as_ref().map_or(0, |f| f.stats.filtered),
+        max_input_correction: crate::reduce::max_or_nan(samples.iter().map(|s| s.input_correction)),
+        occupied_voxels: f.as_ref().map_or(0, |f| f.occupied_voxels.len()),
+        map_memory_bytes: f.as_ref().map_or(0, |f| f.map_memory_bytes),
+        physics_hz: config.rates.physics_hz,
+        control_hz: config.rates.control_hz,
+        lidar_hz: config.lidar.rate_hz,
+        planning_hz: config.rates.planning_hz,
+        lidar_rays: config.lidar.rays_per_scan(),
+        wall_s: f.as_ref().map_or(0.0, |f| f.wall_s),
+        real_time_factor: f.as_ref().map_or(0.0, |f| sim_time / f.wall_s.max(1e-12)),
+        real_time_factor_without_logging: f
+            .as_ref()
+            .map_or(0.0, |f| sim_time / (f.wall_s - f.times.logging_s).max(1e-12)),
+        cpu_s: f.as_ref().map_or(0.0, |f| f.cpu_s),
+        real_time_factor_cpu: f.as_ref().map_or(0.0, |f| sim_time / f.cpu_s.max(1e-12)),
+        logging: f.as_ref().is_some_and(|f| f.logging),
+        stage_seconds: f.as_ref().map_or_else(StageTimes::default, |f| f.times),
+        outputs_s: 0.0,
+        output_errors: Vec::new(),
+        actuation: f.as_ref().map_or_else(
+            || ActuationSummary {
+                rotor_limits: config.actuation.rotor_limits,
+                thrust_min_n: config.actuation.thrust_min_n,
+                thrust_max_n: config.actuation.thrust_max_n,
+                ..ActuationSummary::default()
+            },
+            |f| f.actuation.clone(),
+        ),
+        disturbance: f.as_ref().map_or_else(
+            || DisturbanceSummary {
+                any: config.disturbance.any(),
+                config: config.disturbance.clone(),
+                ..DisturbanceSummary::default()
+            },
+            |f| f.disturbance.clone(),
+        ),
+        // (The monitors' summary consumes them: a copy's, once per run.)
+        premises: f.as_ref().map_or_else(
+            || PremiseSummary { point: b.premise_point, ..PremiseSummary::default() },
+            |f| f.stats.premises.clone().summary(),
+        ),
+    };
+    let (plans, scan_points, occupied_voxels, samples) = match f {
+        Some(f) => (f.planning.plans, f.scan_points, f.occupied_voxels, f.samples),
+        None => (Vec::new(), Vec::new(), Vec::new(), Vec::new()),
+    };
+    NavigationResult {
+        summary,
+        samples,
+        plans,
+        scan_points,
+        occupied_voxels,
+        voxel_size_m: config.map.voxel_size_m,
+        bounds: facts.bounds,
     }
 }

@@ -14,16 +14,13 @@ use hamnav_hamiltonian::{HamiltonianModel, Integrator, VelocityState};
 use hamnav_sim::{Hexarotor, Lidar, Scan, Simulator, SimulatorConfig, World};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use super::actuation::{Actuation, ActuationSummary};
+use super::actuation::Actuation;
 use super::config::{MarginChoice, ScenarioConfig};
-use super::disturbance::{DisturbanceSummary, Disturbances};
+use super::disturbance::Disturbances;
 use super::law::{TrackingLaw, law_name, level_heading};
-use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
-use super::navigator::{Navigator, Parts};
-use super::premises::PremiseSummary;
-use super::record::{
-    BoundsSource, NavigationResult, NavigationStatus, Stage, StageTimes, Summary, thread_cpu_s,
-};
+use super::method::{Carrot, CbfMethod, DirectMethod, End, GovernorMethod, MethodChoice, SafetyMethod};
+use super::navigator::{Before, Measured, Navigator, Parts, RunFacts, result};
+use super::record::{BoundsSource, NavigationResult, NavigationStatus, Stage, StageTimes, thread_cpu_s};
 use super::recorder::{NoRecorder, Recorder};
 use super::sensing::Sensing;
 
@@ -103,9 +100,11 @@ pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Hexarotor, LawCo
     Ok((robot, control, world))
 }
 
-/// The result of a run refused or stopped before the loop.
+/// The result of a run refused before the loop.
+#[allow(clippy::too_many_arguments)]
 fn empty_result(
     config: &ScenarioConfig,
+    world: &World,
     options: &RunOptions,
     controller_name: &str,
     status: NavigationStatus,
@@ -114,85 +113,20 @@ fn empty_result(
     (bounds, bounds_source): (Aabb, BoundsSource),
     true_distance_m: f64,
 ) -> NavigationResult {
-    let start = config.start_m();
-    let goal = config.goal_m();
-    NavigationResult {
-        summary: Summary {
-            status,
-            message,
-            scenario: config.name.clone(),
-            method: options.method.name().to_string(),
-            model: options.model_label.clone(),
-            controller: controller_name.to_string(),
-            time_to_goal_s: None,
-            sim_time_s: 0.0,
-            path_length_m: 0.0,
-            first_plan_length_m: 0.0,
-            straight_line_m: (goal - start).norm(),
-            min_clearance_m: true_distance_m - robot_radius_m,
-            min_true_distance_m: true_distance_m,
-            robot_radius_m,
-            robot_radius_source: robot_radius_source.to_string(),
-            min_delta_e: f64::NAN,
-            min_delta_e_time_s: 0.0,
-            negative_delta_e_steps: 0,
-            negative_delta_e_events: Vec::new(),
-            mean_speed_m_s: 0.0,
-            max_speed_m_s: 0.0,
-            final_goal_distance_m: (goal - start).norm(),
-            physics_steps: 0,
-            control_steps: 0,
-            scans: 0,
-            plans: 0,
-            plan_failures: 0,
-            reference_status_steps: Default::default(),
-            world_shortfalls: Vec::new(),
-            map_bounds_source: bounds_source,
-            map_bounds_m: [bounds.min_m.into(), bounds.max_m.into()],
-            final_governor_m: [config.start_m().x, config.start_m().y, config.start_m().z],
-            governor_moves_rejected: 0,
-            governor_moves_shortened: 0,
-            filtered_steps: 0,
-            max_input_correction: 0.0,
-            occupied_voxels: 0,
-            map_memory_bytes: 0,
-            physics_hz: config.rates.physics_hz,
-            control_hz: config.rates.control_hz,
-            lidar_hz: config.lidar.rate_hz,
-            planning_hz: config.rates.planning_hz,
-            lidar_rays: config.lidar.rays_per_scan(),
-            wall_s: 0.0,
-            real_time_factor: 0.0,
-            real_time_factor_without_logging: 0.0,
-            cpu_s: 0.0,
-            real_time_factor_cpu: 0.0,
-            logging: false,
-            stage_seconds: StageTimes::default(),
-            outputs_s: 0.0,
-            output_errors: Vec::new(),
-            actuation: ActuationSummary {
-                rotor_limits: config.actuation.rotor_limits,
-                thrust_min_n: config.actuation.thrust_min_n,
-                thrust_max_n: config.actuation.thrust_max_n,
-                ..ActuationSummary::default()
-            },
-            disturbance: DisturbanceSummary {
-                any: config.disturbance.any(),
-                config: config.disturbance.clone(),
-                ..DisturbanceSummary::default()
-            },
-            premises: PremiseSummary {
-                point: if options.method == MethodChoice::Governor { "governor" } else { "robot" },
-                ..PremiseSummary::default()
-            },
-        },
-        samples: Vec::new(),
-        plans: Vec::new(),
-        scan_points: Vec::new(),
-        occupied_voxels: Vec::new(),
-        voxel_size_m: config.map.voxel_size_m,
+    let facts = RunFacts {
+        config,
+        world,
+        method: options.method.name(),
+        model: &options.model_label,
+        controller: controller_name,
+        robot_radius_m,
+        robot_radius_source,
         bounds,
-    }
+        bounds_source,
+    };
+    let premise_point = if options.method == MethodChoice::Governor { "governor" } else { "robot" };
+    let before = Before { d0_m: true_distance_m, premise_point, min_delta_e: f64::NAN, scans: 0 };
+    result(&facts, End { status, message }, Measured::Before(before))
 }
 
 /// Runs a scenario with the controller on `model` (the learned or the true model; the plant is
@@ -282,8 +216,9 @@ pub fn run_scenario_with<M: HamiltonianModel>(
                 start.x, start.y, start.z
             )
         };
-        let mut res = empty_result(
+        return Ok(empty_result(
             config,
+            &world,
             options,
             law_name(robot.is_fully_actuated()),
             NavigationStatus::UnsafeStart,
@@ -291,9 +226,7 @@ pub fn run_scenario_with<M: HamiltonianModel>(
             (r, &r_source),
             (bounds, bounds_source),
             d0,
-        );
-        res.summary.world_shortfalls = world.shortfalls().to_vec();
-        return Ok(res);
+        ));
     }
 
     // The plant.
@@ -403,6 +336,7 @@ pub fn run_scenario_with<M: HamiltonianModel>(
         recorder.finish(0.0, &sensing.map)?;
         let mut res = empty_result(
             config,
+            &world,
             options,
             controller.name(),
             status,
@@ -413,7 +347,6 @@ pub fn run_scenario_with<M: HamiltonianModel>(
         );
         res.summary.min_delta_e = min_delta_e;
         res.summary.scans = 1;
-        res.summary.world_shortfalls = world.shortfalls().to_vec();
         return Ok(res);
     }
 
