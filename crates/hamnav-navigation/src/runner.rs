@@ -7,12 +7,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use hamnav_control::{
-    ControlConfig, Controller, MarginRule, RobustMargin, UnderactuatedConfig, UnderactuatedController,
+    ControlConfig, Controller, MarginRule, Reference, RobustMargin, UnderactuatedConfig,
+    UnderactuatedController,
 };
 use hamnav_governor::{Aabb, Governor, OccupancyMap, Planner};
 use hamnav_hamiltonian::{HamiltonianModel, Integrator, VelocityState};
 use hamnav_sim::{Hexarotor, Lidar, Scan, Simulator, SimulatorConfig, World};
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 
 use super::actuation::Actuation;
 use super::config::{MarginChoice, ScenarioConfig};
@@ -100,35 +101,6 @@ pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Hexarotor, LawCo
     Ok((robot, control, world))
 }
 
-/// The result of a run refused before the loop.
-#[allow(clippy::too_many_arguments)]
-fn empty_result(
-    config: &ScenarioConfig,
-    world: &World,
-    options: &RunOptions,
-    controller_name: &str,
-    status: NavigationStatus,
-    message: String,
-    (robot_radius_m, robot_radius_source): (f64, &str),
-    (bounds, bounds_source): (Aabb, BoundsSource),
-    true_distance_m: f64,
-) -> NavigationResult {
-    let facts = RunFacts {
-        config,
-        world,
-        method: options.method.name(),
-        model: &options.model_label,
-        controller: controller_name,
-        robot_radius_m,
-        robot_radius_source,
-        bounds,
-        bounds_source,
-    };
-    let premise_point = if options.method == MethodChoice::Governor { "governor" } else { "robot" };
-    let before = Before { d0_m: true_distance_m, premise_point, min_delta_e: f64::NAN, scans: 0 };
-    result(&facts, End { status, message }, Measured::Before(before))
-}
-
 /// Runs a scenario with the controller on `model` (the learned or the true model; the plant is
 /// always the true hexarotor of the scenario's URDF), recording nothing. Errors are for bad
 /// input (files, values, start or goal outside the map bounds); every outcome, including an
@@ -143,16 +115,81 @@ pub fn run_scenario<M: HamiltonianModel>(
 
 /// [`run_scenario`], reporting to `recorder` while it runs (a log, a progress display). A
 /// recorder's error (e.g. a log that cannot be written) ends the run with that error.
+///
+/// The steps: check the scenario against the model and the robot, lay out the run (robot
+/// radius, map bounds), refuse a start inside the robot radius, build the plant, the tracking
+/// law and the safety method, take the first scan, refuse a start with `Delta E(x0) <= 0`, and
+/// run the [`Navigator`].
 pub fn run_scenario_with<M: HamiltonianModel>(
     config: &ScenarioConfig,
     model: M,
     options: &RunOptions,
     recorder: &mut dyn Recorder,
 ) -> Result<NavigationResult> {
+    let (robot, control, world) = checked_assets(config, &model, options)?;
+    let layout = Layout::new(config, &robot, &world)?;
+    let facts = layout.facts(config, &world, options, law_name(robot.is_fully_actuated()));
+    let premise_point = if options.method == MethodChoice::Governor { "governor" } else { "robot" };
+    let before = Before { d0_m: layout.d0, premise_point, min_delta_e: f64::NAN, scans: 0 };
+    if let Some(message) = unsafe_start_message(&layout) {
+        let end = End { status: NavigationStatus::UnsafeStart, message };
+        return Ok(result(&facts, end, Measured::Before(before)));
+    }
+    let mut plant = Plant::new(config, &robot)?;
+    let (map, planner) = map_and_planner(config, &layout)?;
+    let mut controller = tracking_law(config, control, model, &robot, &plant.r0)?;
+    let method = safety_method(config, options.method, layout.start, plant.r0)?;
+    let mut times = StageTimes::default();
+    let (loop_start, cpu_start_s) = (Instant::now(), thread_cpu_s());
+    let (scan, sensing) = first_scan(config, (&world, &robot), &mut plant, map, recorder, &mut times)?;
+    let dbar0 = times.measure(Stage::Distance, || sensing.sensed(&layout.start))?;
+    if let Some((status, message, min_delta_e)) =
+        refused_margin(&mut controller, &plant.sim, method.reference(), dbar0, layout.r)
+    {
+        recorder.finish(0.0, &sensing.map)?;
+        let before = Before { min_delta_e, scans: 1, ..before };
+        return Ok(result(&facts, End { status, message }, Measured::Before(before)));
+    }
+    Navigator::new(Parts {
+        config,
+        world: &world,
+        robot_radius_m: layout.r,
+        robot_radius_source: layout.r_source.clone(),
+        bounds: layout.bounds,
+        bounds_source: layout.bounds_source,
+        model_label: options.model_label.clone(),
+        sim: plant.sim,
+        actuation: plant.actuation,
+        disturbances: plant.disturbances,
+        lidar: plant.lidar,
+        scan,
+        sensing,
+        planner,
+        controller,
+        method,
+        method_name: options.method.name(),
+        stop: options.stop,
+        recorder,
+        times,
+        loop_start,
+        cpu_start_s,
+        d0_m: layout.d0,
+        dbar0_m: dbar0,
+    })?
+    .run()
+}
+
+/// The scenario checked, then its robot, gains and world: before anything is set up or written,
+/// the controller's model must have the plant's inputs, and what is built on the wrench (`B =
+/// I`) of a fully actuated robot needs one.
+fn checked_assets<M: HamiltonianModel>(
+    config: &ScenarioConfig,
+    model: &M,
+    options: &RunOptions,
+) -> Result<(Hexarotor, LawConfig, World)> {
     config.validate().with_context(|| format!("{}: invalid scenario", config.source.display()))?;
     let src = config.source.display().to_string();
     let (robot, control, world) = load_scenario_assets(config)?;
-    // Before anything is set up or written: the controller's model must have the plant's inputs.
     crate::inputs::check_inputs(&[
         crate::inputs::InputSide {
             what: format!("the {} model", options.model_label),
@@ -163,7 +200,6 @@ pub fn run_scenario_with<M: HamiltonianModel>(
     ])
     .with_context(|| format!("{src}: the model cannot drive this robot"))?;
     if !robot.is_fully_actuated() {
-        // What is built on the wrench (B = I) of a fully actuated robot.
         let robot_file = config.resolve(&config.robot);
         let wrench_only = [
             (
@@ -185,67 +221,139 @@ pub fn run_scenario_with<M: HamiltonianModel>(
             );
         }
     }
-    let r = robot.collision_radius_m();
-    let r_source = robot.collision_radius_source().to_string();
-    let (bounds, bounds_source) = map_bounds(config, &world);
-    let start = config.start_m();
-    let goal = config.goal_m();
-    for (field, p) in [("start.position_m", &start), ("goal.position_m", &goal)] {
-        if !bounds.contains(p) {
-            anyhow::bail!(
-                "{src}: `{field}` = [{}, {}, {}] lies outside the map bounds [{:?} .. {:?}]",
-                p.x,
-                p.y,
-                p.z,
-                bounds.min_m.coords.as_slice(),
-                bounds.max_m.coords.as_slice()
-            );
+    Ok((robot, control, world))
+}
+
+/// Where a run happens: the robot's radius, the map bounds, the start and goal (checked inside
+/// the bounds) and the true distance at the start.
+struct Layout {
+    r: f64,
+    r_source: String,
+    bounds: Aabb,
+    bounds_source: BoundsSource,
+    start: Point3<f64>,
+    /// The true distance at the start, m (the simulator's knowledge, checked up front).
+    d0: f64,
+}
+
+impl Layout {
+    fn new(config: &ScenarioConfig, robot: &Hexarotor, world: &World) -> Result<Self> {
+        let (bounds, bounds_source) = map_bounds(config, world);
+        let (start, goal) = (config.start_m(), config.goal_m());
+        for (field, p) in [("start.position_m", &start), ("goal.position_m", &goal)] {
+            if !bounds.contains(p) {
+                anyhow::bail!(
+                    "{}: `{field}` = [{}, {}, {}] lies outside the map bounds [{:?} .. {:?}]",
+                    config.source.display(),
+                    p.x,
+                    p.y,
+                    p.z,
+                    bounds.min_m.coords.as_slice(),
+                    bounds.max_m.coords.as_slice()
+                );
+            }
         }
-    }
-    // The start must be safe in the true world (the simulator's knowledge, checked up front).
-    let d0 = world.distance(&start);
-    if d0 <= r {
-        let message = if d0 <= 0.0 {
-            format!(
-                "refused: the start [{}, {}, {}] is inside an obstacle (signed distance {d0:.3} m)",
-                start.x, start.y, start.z
-            )
-        } else {
-            format!(
-                "refused: the start [{}, {}, {}] is {d0:.3} m from an obstacle, within the robot radius {r:.3} m",
-                start.x, start.y, start.z
-            )
-        };
-        return Ok(empty_result(
-            config,
-            &world,
-            options,
-            law_name(robot.is_fully_actuated()),
-            NavigationStatus::UnsafeStart,
-            message,
-            (r, &r_source),
-            (bounds, bounds_source),
-            d0,
-        ));
+        Ok(Self {
+            r: robot.collision_radius_m(),
+            r_source: robot.collision_radius_source().to_string(),
+            bounds,
+            bounds_source,
+            start,
+            d0: world.distance(&start),
+        })
     }
 
-    // The plant.
-    let r0 = yaw_rotation(config.start.yaw_rad);
-    let v_body = r0.transpose() * config.start_velocity_m_s();
-    let x0 = VelocityState::from_pose(&start.coords, &r0, &v_body, &Vector3::zeros());
-    let sim_config =
-        SimulatorConfig { physics_rate_hz: config.rates.physics_hz, integrator: Integrator::LieRk4 };
-    let sim = Simulator::new(robot.rigid_body().clone(), &sim_config, &x0)?;
-    let actuation =
-        Actuation::new(&config.actuation, &robot).with_context(|| format!("{src}: [actuation]"))?;
-    let disturbances = Disturbances::new(&config.disturbance, robot.rigid_body(), sim.dt_s())
-        .with_context(|| format!("{src}: [disturbance]"))?;
-    let mut lidar = Lidar::new(config.lidar.clone())?;
-    // The navigator.
-    let map =
-        OccupancyMap::new(config.map_config(r, Some(bounds))).with_context(|| format!("{src}: [map]"))?;
+    /// What the summary of a run in this layout says whether or not the loop runs.
+    fn facts<'a>(
+        &'a self,
+        config: &'a ScenarioConfig,
+        world: &'a World,
+        options: &'a RunOptions,
+        controller: &'a str,
+    ) -> RunFacts<'a> {
+        RunFacts {
+            config,
+            world,
+            method: options.method.name(),
+            model: &options.model_label,
+            controller,
+            robot_radius_m: self.r,
+            robot_radius_source: &self.r_source,
+            bounds: self.bounds,
+            bounds_source: self.bounds_source,
+        }
+    }
+}
+
+/// Why a start within the robot radius of an obstacle (or inside one) is refused, if it is.
+fn unsafe_start_message(layout: &Layout) -> Option<String> {
+    let (d0, r, start) = (layout.d0, layout.r, layout.start);
+    if d0 > r {
+        return None;
+    }
+    Some(if d0 <= 0.0 {
+        format!(
+            "refused: the start [{}, {}, {}] is inside an obstacle (signed distance {d0:.3} m)",
+            start.x, start.y, start.z
+        )
+    } else {
+        format!(
+            "refused: the start [{}, {}, {}] is {d0:.3} m from an obstacle, within the robot radius {r:.3} m",
+            start.x, start.y, start.z
+        )
+    })
+}
+
+/// The plant: the true robot in the simulator at the start (at rest or with the start's
+/// velocity, level, facing the start's heading `r0`), its actuators, the disturbances and the
+/// LiDAR.
+struct Plant {
+    r0: Matrix3<f64>,
+    sim: Simulator,
+    actuation: Actuation,
+    disturbances: Disturbances,
+    lidar: Lidar,
+}
+
+impl Plant {
+    fn new(config: &ScenarioConfig, robot: &Hexarotor) -> Result<Self> {
+        let src = config.source.display();
+        let r0 = yaw_rotation(config.start.yaw_rad);
+        let v_body = r0.transpose() * config.start_velocity_m_s();
+        let x0 = VelocityState::from_pose(&config.start_m().coords, &r0, &v_body, &Vector3::zeros());
+        let sim_config =
+            SimulatorConfig { physics_rate_hz: config.rates.physics_hz, integrator: Integrator::LieRk4 };
+        let sim = Simulator::new(robot.rigid_body().clone(), &sim_config, &x0)?;
+        let actuation =
+            Actuation::new(&config.actuation, robot).with_context(|| format!("{src}: [actuation]"))?;
+        let disturbances = Disturbances::new(&config.disturbance, robot.rigid_body(), sim.dt_s())
+            .with_context(|| format!("{src}: [disturbance]"))?;
+        let lidar = Lidar::new(config.lidar.clone())?;
+        Ok(Self { r0, sim, actuation, disturbances, lidar })
+    }
+}
+
+/// The navigator's occupancy map (within the layout's bounds, inflated by the robot radius)
+/// and its planner.
+fn map_and_planner(config: &ScenarioConfig, layout: &Layout) -> Result<(OccupancyMap, Planner)> {
+    let src = config.source.display();
+    let map = OccupancyMap::new(config.map_config(layout.r, Some(layout.bounds)))
+        .with_context(|| format!("{src}: [map]"))?;
     let planner = Planner::new(config.planner).with_context(|| format!("{src}: [planner]"))?;
-    let mut controller = match control {
+    Ok((map, planner))
+}
+
+/// The tracking law on `model`: IDA-PBC with the scenario's margin rule for a fully actuated
+/// robot, the energy-based law (holding the start's heading `r0`) for an under-actuated one.
+fn tracking_law<M: HamiltonianModel>(
+    config: &ScenarioConfig,
+    control: LawConfig,
+    model: M,
+    robot: &Hexarotor,
+    r0: &Matrix3<f64>,
+) -> Result<TrackingLaw<M>> {
+    let src = config.source.display();
+    Ok(match control {
         LawConfig::FullyActuated(control) => {
             let margin = match config.safety.margin {
                 MarginChoice::Nominal => MarginRule::Nominal,
@@ -267,13 +375,22 @@ pub fn run_scenario_with<M: HamiltonianModel>(
         LawConfig::Underactuated(control) => TrackingLaw::Underactuated {
             law: UnderactuatedController::new(model, control)
                 .with_context(|| format!("{src}: `control` (the under-actuated law's gains)"))?,
-            heading: level_heading(&r0),
+            heading: level_heading(r0),
         },
-    };
-    let method: Box<dyn SafetyMethod<M>> = match options.method {
+    })
+}
+
+/// The safety method `choice`, with its reference at the start (`start`, `r0`).
+fn safety_method<M: HamiltonianModel>(
+    config: &ScenarioConfig,
+    choice: MethodChoice,
+    start: Point3<f64>,
+    r0: Matrix3<f64>,
+) -> Result<Box<dyn SafetyMethod<M>>> {
+    Ok(match choice {
         MethodChoice::Governor => {
-            let governor =
-                Governor::new(config.governor, start, r0).with_context(|| format!("{src}: [governor]"))?;
+            let governor = Governor::new(config.governor, start, r0)
+                .with_context(|| format!("{}: [governor]", config.source.display()))?;
             Box::new(GovernorMethod::new(governor, &config.safety)?)
         }
         MethodChoice::Direct => Box::new(DirectMethod::new(Carrot::new(
@@ -288,31 +405,43 @@ pub fn run_scenario_with<M: HamiltonianModel>(
             config.cbf.clone(),
             config.map.voxel_size_m,
         )),
-    };
+    })
+}
 
-    let mut times = StageTimes::default();
-    let loop_start = Instant::now();
-    let cpu_start_s = thread_cpu_s();
+/// The start of the recording (the world and the robot, when the recorder logs) and the first
+/// scan, from the start, with the sensing it starts (the scan inserted into `map`).
+fn first_scan(
+    config: &ScenarioConfig,
+    (world, robot): (&World, &Hexarotor),
+    plant: &mut Plant,
+    map: OccupancyMap,
+    recorder: &mut dyn Recorder,
+    times: &mut StageTimes,
+) -> Result<(Scan, Sensing)> {
     let logging = recorder.logs();
     if logging {
-        times.measure(Stage::Logging, || recorder.start(&world, &robot))?;
+        times.measure(Stage::Logging, || recorder.start(world, robot))?;
     }
-
-    // The first scan and map.
     let mut scan = Scan::with_capacity(config.lidar.rays_per_scan());
-    times.measure(Stage::Lidar, || lidar.scan_into(&world, &sim.pose(), 0.0, &mut scan));
+    times.measure(Stage::Lidar, || plant.lidar.scan_into(world, &plant.sim.pose(), 0.0, &mut scan));
     let sensing = times.measure(Stage::Mapping, || Sensing::new(config, map, &scan))?;
     if logging {
         times.measure(Stage::Logging, || recorder.scan(0.0, &scan.points))?;
     }
+    Ok((scan, sensing))
+}
 
-    // Theorem 1 needs Delta E(x0) > 0.
-    let dbar0 = times.measure(Stage::Distance, || sensing.sensed(&start))?;
-    let refused = match controller.compute(
-        sim.state(),
-        method.reference(),
-        Sensing::margin_distance(dbar0, r),
-    ) {
+/// Theorem 1 needs `Delta E(x0) > 0`: the status, message and `Delta E` of a start that does
+/// not have it (or where the controller fails), given `dbar0` at the start and the robot
+/// radius `r`.
+fn refused_margin<M: HamiltonianModel>(
+    controller: &mut TrackingLaw<M>,
+    sim: &Simulator,
+    reference: &Reference,
+    dbar0: f64,
+    r: f64,
+) -> Option<(NavigationStatus, String, f64)> {
+    match controller.compute(sim.state(), reference, Sensing::margin_distance(dbar0, r)) {
         Err(e) => Some((
             NavigationStatus::ControllerError,
             format!("the controller failed at the start (t = 0 s): {e}"),
@@ -331,50 +460,5 @@ pub fn run_scenario_with<M: HamiltonianModel>(
             out0.safety_margin_m2,
         )),
         Ok(_) => None,
-    };
-    if let Some((status, message, min_delta_e)) = refused {
-        recorder.finish(0.0, &sensing.map)?;
-        let mut res = empty_result(
-            config,
-            &world,
-            options,
-            controller.name(),
-            status,
-            message,
-            (r, &r_source),
-            (bounds, bounds_source),
-            d0,
-        );
-        res.summary.min_delta_e = min_delta_e;
-        res.summary.scans = 1;
-        return Ok(res);
     }
-
-    Navigator::new(Parts {
-        config,
-        world: &world,
-        robot_radius_m: r,
-        robot_radius_source: r_source,
-        bounds,
-        bounds_source,
-        model_label: options.model_label.clone(),
-        sim,
-        actuation,
-        disturbances,
-        lidar,
-        scan,
-        sensing,
-        planner,
-        controller,
-        method,
-        method_name: options.method.name(),
-        stop: options.stop,
-        recorder,
-        times,
-        loop_start,
-        cpu_start_s,
-        d0_m: d0,
-        dbar0_m: dbar0,
-    })?
-    .run()
 }
