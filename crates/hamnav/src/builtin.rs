@@ -4,10 +4,11 @@
 //! runs from any folder.
 //!
 //! A command that is not given `--config` looks for `configs/<file>` in the working directory
-//! and its parents first (a checkout, or copies a user edits); when there is none it uses the
-//! built-in file, written once into a folder of the temporary directory named after the
-//! content, so that the files' relative paths (`robot = "hexarotor.urdf"`) resolve as in the
-//! repository. `hamnav configs --out DIR` writes copies to edit.
+//! and its parents first (a checkout, or copies a user edits; `crate::shared::default_config`);
+//! when there is none it uses the built-in file, written once into a folder of the temporary
+//! directory named after the content, so that the files' relative paths (`robot =
+//! "hexarotor.urdf"`) resolve as in the repository. `hamnav configs --out DIR` writes copies to
+//! edit. This module imports nothing of the app.
 
 use std::path::{Path, PathBuf};
 
@@ -104,72 +105,4 @@ pub fn dir() -> Result<PathBuf> {
     write_all(&dir, true)
         .with_context(|| format!("writing the built-in configurations into {}", dir.display()))?;
     Ok(dir)
-}
-
-/// The default file `rel` (e.g. "configs/train.toml"): `rel` in the working directory or its
-/// nearest parent that has it, else the built-in copy (with a note on stderr saying so).
-pub fn default_config(rel: &str) -> Result<PathBuf> {
-    if let Some(p) = crate::train::find_upwards(rel) {
-        return Ok(p);
-    }
-    let name = rel.strip_prefix("configs/").unwrap_or(rel);
-    if file(name).is_none() {
-        bail!(
-            "{rel} not found in the working directory or its parents, and it is not a built-in configuration"
-        );
-    }
-    let path = dir()?.join(name);
-    eprintln!(
-        "hamnav: no {rel} in the working directory or its parents: using the built-in {name} \
-         (`hamnav configs --out configs` writes copies to edit)"
-    );
-    Ok(path)
-}
-
-/// Options of `hamnav configs`.
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    /// Write the built-in configurations into this folder (e.g. `configs`, then edit them: the
-    /// commands find `configs/` in the working directory or its parents).
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
-    /// Replace files in --out that differ from the built-in ones.
-    #[arg(long)]
-    pub force: bool,
-    /// Print one built-in file (e.g. `--show train.toml`) instead.
-    #[arg(long, value_name = "NAME", conflicts_with = "out")]
-    pub show: Option<String>,
-}
-
-/// Runs `hamnav configs`: lists the built-in files, writes them out, or prints one.
-pub fn run(args: Args) -> Result<()> {
-    if let Some(name) = &args.show {
-        let Some(text) = file(name) else {
-            let names: Vec<&str> = FILES.iter().map(|(n, _)| *n).collect();
-            bail!("--show {name}: no such built-in configuration (there are: {})", names.join(", "));
-        };
-        use std::io::Write;
-        std::io::stdout().write_all(text).context("writing to stdout")?;
-        return Ok(());
-    }
-    match &args.out {
-        Some(out) => {
-            let written = write_all(out, args.force)?;
-            println!(
-                "configs: {} of {} built-in files written into {} (the others were already there)",
-                written.len(),
-                FILES.len(),
-                out.display()
-            );
-        }
-        None => {
-            println!(
-                "built-in configurations (`hamnav configs --out DIR` writes them, `--show NAME` prints one):"
-            );
-            for (name, text) in FILES {
-                println!("  {name:<34} {:>7} bytes", text.len());
-            }
-        }
-    }
-    Ok(())
 }

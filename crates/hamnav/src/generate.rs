@@ -1,4 +1,4 @@
-//! `hamnav generate-data`: simulated PID flights written as the train/test MCAP datasets
+//! The data generation of `hamnav generate-data`: simulated PID flights written as the train/test MCAP datasets
 //! (paper section 3.2: "we mimic manual flights ... using a PID controller and drive the
 //! hexarotor from a random initial pose near the origin to a desired pose, generating 18
 //! one-second trajectories ... N = 5 and D = 432").
@@ -25,34 +25,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha12Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::overrides::Override;
+use crate::shared::Exit;
+
 /// The default configuration file, looked up in the working directory and its parents.
 pub const DEFAULT_CONFIG: &str = "configs/generate-data.toml";
 
 /// The most windows one generation may hold (both splits).
 const MAX_WINDOWS: f64 = 1e7;
-
-/// Options of this command.
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    /// `--set SECTION.KEY=VALUE` overrides of the configuration.
-    #[command(flatten)]
-    pub overrides: crate::overrides::SetArgs,
-    /// The configuration (TOML) [default: configs/generate-data.toml, looked up in the
-    /// working directory and its parents].
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// The built-in configuration of a robot: `hexarotor` (configs/generate-data.toml, the
-    /// default: PID flights, body-wrench inputs) or `quadrotor`
-    /// (configs/generate-data-quadrotor.toml: geometric-controller flights, rotor-thrust inputs).
-    #[arg(long, value_name = "NAME", conflicts_with = "config")]
-    pub robot: Option<String>,
-    /// The folder the datasets are written to.
-    #[arg(long, value_name = "DIR", default_value = "datasets")]
-    pub out: PathBuf,
-    /// Overrides the configuration's seed.
-    #[arg(long)]
-    pub seed: Option<u64>,
-}
 
 /// Ranges of the initial states.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -406,24 +386,40 @@ pub fn metadata(config: &GenerateConfig, robot: &Hexarotor, split: &str) -> Resu
     })
 }
 
-/// Runs the command. Ctrl-C (see [`crate::cli::stop_flag`]) stops it before the next flight
-/// with status 130 and nothing written; each split is written to a temporary file and both
-/// are renamed into place only when both are complete.
-pub fn run(args: Args) -> Result<()> {
-    let config_path = match (&args.config, args.robot.as_deref()) {
-        (Some(p), _) => p.clone(),
-        (None, None | Some("hexarotor")) => crate::builtin::default_config(DEFAULT_CONFIG)?,
+/// The configuration file of a generation: `config` if given, else the default of `robot`
+/// (`configs/generate-data.toml` for the hexarotor or none, `configs/generate-data-<robot>.toml`
+/// otherwise), looked up as [`crate::shared::default_config`] does.
+pub fn config_path(config: Option<&Path>, robot: Option<&str>) -> Result<PathBuf> {
+    Ok(match (config, robot) {
+        (Some(p), _) => p.to_path_buf(),
+        (None, None | Some("hexarotor")) => crate::shared::default_config(DEFAULT_CONFIG)?,
         (None, Some(name)) => {
             if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
                 bail!("--robot {name:?}: expected a robot name such as hexarotor or quadrotor");
             }
             let rel = format!("configs/generate-data-{name}.toml");
-            crate::builtin::default_config(&rel)
+            crate::shared::default_config(&rel)
                 .with_context(|| format!("--robot {name}: no configuration for this robot (pass --config)"))?
         }
-    };
-    let mut config = GenerateConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
-    if let Some(seed) = args.seed {
+    })
+}
+
+/// Generates the train/test datasets of the configuration file `config_path` (with
+/// `overrides` applied, and `seed` instead of its own when given) into `out`, with their
+/// resolved configuration and provenance, and prints what it wrote: what `generate-data`
+/// does. `stop` (Ctrl-C) stops it before the next flight with [`Exit::interrupted`] and
+/// nothing written; each split is written to a temporary file and both are renamed into
+/// place only when both are complete.
+pub fn generate_datasets(
+    config_path: &Path,
+    overrides: &[Override],
+    seed: Option<u64>,
+    out: &Path,
+    stop: &AtomicBool,
+) -> Result<()> {
+    let mut config =
+        GenerateConfig::from_toml_str(&crate::overrides::read(config_path, overrides)?, config_path)?;
+    if let Some(seed) = seed {
         config.seed = seed;
     }
     let robot_path = config_path.parent().unwrap_or(Path::new(".")).join(&config.robot);
@@ -444,20 +440,20 @@ pub fn run(args: Args) -> Result<()> {
             .progress_chars("=> "),
     );
     bar.set_prefix("generate-data");
-    let stop = crate::cli::stop_flag();
     let Some(generated) = generate_until(&config, &robot, stop, |_| bar.inc(1))? else {
         bar.abandon();
-        crate::cli::exit_interrupted(format!(
+        return Err(Exit::interrupted(format!(
             "generate-data: interrupted (Ctrl-C) before all {} flights were flown; nothing written",
             config.flights
-        ));
+        ))
+        .into());
     };
     bar.finish_and_clear();
 
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let splits = [("train", &generated.train), ("test", &generated.test)];
-    let path = |split: &str| args.out.join(format!("{}-{split}.mcap", config.name));
-    let partial = |split: &str| args.out.join(format!(".{}-{split}.mcap.partial", config.name));
+    let path = |split: &str| out.join(format!("{}-{split}.mcap", config.name));
+    let partial = |split: &str| out.join(format!(".{}-{split}.mcap.partial", config.name));
     // Both splits complete under temporary names first (Ctrl-C is not checked from here on:
     // the writes are short), then renamed one right after the other.
     for (split, ds) in splits {
@@ -470,16 +466,16 @@ pub fn run(args: Args) -> Result<()> {
     // What made the datasets: `<name>.config.toml` (the resolved configuration, the seed
     // applied) and `<name>.provenance.json`, with the datasets' hashes.
     let config_name = format!("{}.config.toml", config.name);
-    crate::provenance::write_resolved_config(&args.out, &config_name, "generate-data", &config)?;
+    crate::provenance::write_resolved_config(out, &config_name, "generate-data", &config)?;
     let mut record = crate::provenance::Provenance::new("generate-data", &config, &config_name)?
-        .source(&config_path)
+        .source(config_path)
         .input_file("robot", &robot_path)?;
     for (split, ds) in splits {
         let hash = hamnav_hamiltonian::dataset_hash(&[ds]);
         record =
             record.output(crate::provenance::InputFile::hash(split, &path(split))?.with_dataset_hash(hash));
     }
-    record.write_as(&args.out.join(format!("{}.provenance.json", config.name)))?;
+    record.write_as(&out.join(format!("{}.provenance.json", config.name)))?;
     for (split, ds) in splits {
         let path = path(split);
         let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);

@@ -1,4 +1,4 @@
-//! `hamnav evaluate-model`: a trained model (a `train` run folder) scored on any datasets, for
+//! The scores of `hamnav evaluate-model`: a trained model (a `train` run folder) scored on any datasets, for
 //! example flights generated with another seed (new initial states and targets, not the tails
 //! of the training flights: a truly held-out test). For each dataset: the paper's loss (section
 //! 3.1: position, `|log(R_pred R^T)^vee|^2` and velocity errors summed over the windows' N
@@ -6,32 +6,14 @@
 //! training evaluation's, [`hamnav_hamiltonian::evaluate_model`]), and the open-loop rollout
 //! errors of its flights.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use hamnav_hamiltonian::{
     Dataset, LossEvaluator, NeuralHamiltonian, TrainConfig, evaluate_model_until, load_checkpoint,
-    write_atomic,
 };
 use serde::{Deserialize, Serialize};
-
-/// Options of this command.
-#[derive(Debug, Clone, clap::Args)]
-pub struct Args {
-    /// The training run folder (its checkpoint and configuration).
-    #[arg(long, value_name = "DIR", default_value = "runs/train")]
-    pub run: PathBuf,
-    /// A dataset to score the model on (repeatable).
-    #[arg(long, value_name = "FILE", required = true)]
-    pub data: Vec<PathBuf>,
-    /// Where the scores go (JSON) [default: print only].
-    #[arg(long, value_name = "FILE")]
-    pub out: Option<PathBuf>,
-    /// Threads of the loss evaluation [default: the run's `training.threads`].
-    #[arg(long)]
-    pub threads: Option<usize>,
-}
 
 /// A model's scores on one dataset.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -119,7 +101,7 @@ pub fn score_run(
     let ckpt =
         load_checkpoint(run).with_context(|| format!("loading the training run in {}", run.display()))?;
     let config = ckpt.meta.config.clone();
-    let finished = crate::navigate::is_finished_run(run);
+    let finished = crate::train::is_finished_run(run);
     let threads = threads.unwrap_or(config.training.threads).max(1);
     // Every pairing is checked before any is scored.
     {
@@ -150,49 +132,4 @@ pub fn score_run(
 /// Reads a dataset file.
 pub fn read_dataset(path: &Path) -> Result<Dataset> {
     Dataset::read(path).with_context(|| format!("reading the dataset {}", path.display()))
-}
-
-/// Runs the command.
-pub fn run(args: Args) -> Result<()> {
-    if args.threads == Some(0) || args.threads.is_some_and(|t| t > 1024) {
-        bail!("--threads {}: must be in 1..=1024", args.threads.unwrap_or(0));
-    }
-    if let Some(out) = &args.out
-        && out.is_dir()
-    {
-        bail!("--out {}: is a folder; give a file name", out.display());
-    }
-    let datasets: Vec<(String, Dataset)> =
-        args.data.iter().map(|p| Ok((p.display().to_string(), read_dataset(p)?))).collect::<Result<_>>()?;
-    let Some(scores) = score_run(&args.run, &datasets, args.threads, crate::cli::stop_flag())? else {
-        crate::cli::exit_interrupted("evaluate-model: interrupted (Ctrl-C); nothing written");
-    };
-    println!(
-        "{} at iteration {}{}:",
-        scores.run,
-        scores.iteration,
-        if scores.finished { "" } else { " (unfinished run)" }
-    );
-    let pct = |x: Option<f64>| x.map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b));
-    for d in &scores.datasets {
-        println!(
-            "  {}: {} windows, {} flights: loss {:.4e} per window, J^-1 error {:.3}%, B error {} \
-             (control-weighted {}), {:.1}-s rollouts: position {:.3} mm, attitude {:.4} deg (max)",
-            d.dataset,
-            d.windows,
-            d.flights,
-            d.loss_per_window,
-            100.0 * d.j_inv_rel_err,
-            pct(d.b_rel_err),
-            pct(d.b_rel_err_control_weighted),
-            d.rollout_s,
-            1e3 * d.rollout_pos_err_m,
-            d.rollout_att_err_deg
-        );
-    }
-    if let Some(out) = &args.out {
-        write_atomic(out, &serde_json::to_vec_pretty(&scores)?)?;
-        println!("wrote {}", out.display());
-    }
-    Ok(())
 }

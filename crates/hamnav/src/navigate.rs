@@ -1,5 +1,5 @@
-//! `hamnav navigate`: safe navigation of the hexarotor through an unknown world (paper sections 4
-//! and 5, Theorem 1; the experiments of Figs. 3 and 4).
+//! Safe navigation of the hexarotor through an unknown world (paper sections 4 and 5, Theorem
+//! 1; the experiments of Figs. 3 and 4), as the app flies it.
 //!
 //! The closed loop ([`run_scenario`]) flies the true hexarotor with the IDA-PBC controller of
 //! eq. (stab_ctrl_law) built on the learned (or the true) Hamiltonian model, tracking the
@@ -9,24 +9,21 @@
 //! subtracted so that Proposition 1 keeps the robot's sphere clear) allows. See the `runner`
 //! module for the loop, the margin with a robot radius and the sampled-time guard.
 //!
-//! `hamnav navigate --scenario forest|cluttered [--model learned|true] [--checkpoint DIR]
-//! [--config FILE] [--out DIR] [--no-log]` reads `configs/navigate-<scenario>.toml` (looked up in
-//! the working directory and its parents), trains the default model first when the learned model
-//! is asked for and no checkpoint exists (generating the data when it is missing), runs the loop
-//! with a progress bar in simulated time, and writes into the run folder (default
-//! `runs/navigate/<scenario>-<model>/`): `navigation.mcap` (Foxglove), `top_view`, `side_view`,
-//! `safety` and `heading` plots (PNG and SVG), and `summary.json`. A run that ends because the
+//! A navigation run folder (what `hamnav navigate` writes, [`run_and_write`]): it runs the loop
+//! with a progress bar in simulated time and writes `navigation.mcap` (Foxglove), `top_view`,
+//! `side_view`, `safety` and `heading` plots (PNG and SVG; `outputs.rs`), `trajectory.csv`,
+//! `summary.json`, `provenance.json` and `config.resolved.toml`. A run that ends because the
 //! controller failed (e.g. a learned `B(q)` badly conditioned) has the status
 //! `controller_error` and writes its outputs like any other. `HAMNAV_NAVIGATE_TRACE=FILE` also
 //! writes one CSV line per control step (robot, governor, `gbar`, `dbar`, true distance,
-//! `Delta E`, governor status), for debugging a run.
+//! `Delta E`, governor status), for debugging a run. Also the choices every flight of the app
+//! is made of: the scenario, the robot, the model (re-exporting the navigation crate's types).
 
 mod outputs;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use anyhow::{Context, Result, bail};
-use hamnav_hamiltonian::{CHECKPOINT_JSON, NeuralHamiltonian};
+use anyhow::{Context, Result};
 pub use hamnav_navigation::{
     ActuationConfig, ActuationSummary, BoundsSource, CarrotConfig, CbfConfig, ControlSample, DistanceSource,
     DisturbanceConfig, DisturbanceSummary, FoxgloveRecorder, GoalConfig, LawConfig, LoggingConfig,
@@ -114,9 +111,9 @@ impl RobotChoice {
     /// built-in (or the checkout's) `configs/quadrotor.urdf` and `configs/control-quadrotor.toml`.
     pub fn apply(self, config: &mut ScenarioConfig) -> Result<()> {
         if self == Self::Quadrotor {
-            config.robot = std::path::absolute(crate::builtin::default_config("configs/quadrotor.urdf")?)?;
+            config.robot = std::path::absolute(crate::shared::default_config("configs/quadrotor.urdf")?)?;
             config.control =
-                Some(std::path::absolute(crate::builtin::default_config("configs/control-quadrotor.toml")?)?);
+                Some(std::path::absolute(crate::shared::default_config("configs/control-quadrotor.toml")?)?);
         }
         Ok(())
     }
@@ -129,15 +126,6 @@ pub enum ModelChoice {
     Learned,
     /// The true rigid body of the scenario's URDF.
     True,
-}
-
-/// `--method`: the names of [`MethodChoice::ALL`] (listed with their meaning in `--help`),
-/// parsed by `MethodChoice`'s `FromStr`.
-pub fn method_parser() -> impl clap::builder::TypedValueParser<Value = MethodChoice> {
-    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
-    PossibleValuesParser::new(MethodChoice::ALL.map(|m| PossibleValue::new(m.name()).help(m.help())))
-        // Only the possible values get here, and each parses.
-        .map(|name| name.parse::<MethodChoice>().unwrap_or_default())
 }
 
 /// The progress bar of a run in simulated time (shown only on a terminal), as a [`Recorder`].
@@ -177,111 +165,6 @@ impl Recorder for ProgressBar {
         self.bar.finish_and_clear();
         Ok(())
     }
-}
-
-/// Options of this command.
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    /// `--set SECTION.KEY=VALUE` overrides of the configuration.
-    #[command(flatten)]
-    pub overrides: crate::overrides::SetArgs,
-    /// The experiment (`configs/navigate-<scenario>.toml`).
-    #[arg(long, value_enum, default_value = "forest")]
-    pub scenario: Scenario,
-    /// A scenario file instead of the experiment's default.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// The model the controller is built on.
-    #[arg(long, value_enum, default_value = "learned")]
-    pub model: ModelChoice,
-    /// The robot: the scenario's (the hexarotor), or the quadrotor with its energy-based law
-    /// (docs/quadrotor.md) in the same world.
-    #[arg(long, value_enum, default_value = "hexarotor")]
-    pub robot: RobotChoice,
-    /// The safety method: the paper's reference governor, the controller tracking a carrot
-    /// along the path with no safety layer, or the carrot with a control-barrier QP filter.
-    #[arg(long, default_value = "governor", value_parser = method_parser())]
-    pub method: MethodChoice,
-    /// The training run (folder or its checkpoint.json) of the learned model [default:
-    /// runs/train, or runs/train-quadrotor with --robot quadrotor; trained first if missing].
-    #[arg(long, value_name = "PATH")]
-    pub checkpoint: Option<PathBuf>,
-    /// The run folder (default: `runs/navigate/<scenario>-<model>` for the governor,
-    /// `runs/navigate/<scenario>-<method>-<model>` otherwise).
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
-    /// No MCAP log and no plots (summary.json only): to measure the loop without logging.
-    #[arg(long)]
-    pub no_log: bool,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
-}
-
-/// Generates the robot's default dataset (if missing) and trains its default model into
-/// `checkpoint`, calling the `generate-data` and `train` commands' code: for the hexarotor
-/// `datasets/hexarotor-train.mcap` and `configs/train.toml`, for the quadrotor `generate-data
-/// --robot quadrotor` (`datasets/quadrotor-train.mcap`) and `configs/train-quadrotor.toml`.
-pub fn train_robot_model(robot: RobotChoice, checkpoint: &Path, quiet: bool) -> Result<()> {
-    let (data, robot_name, train_config) = match robot {
-        RobotChoice::Hexarotor => (PathBuf::from(crate::train::DEFAULT_DATA), None, None),
-        RobotChoice::Quadrotor => (
-            PathBuf::from("datasets/quadrotor-train.mcap"),
-            Some("quadrotor".to_string()),
-            Some(crate::builtin::default_config("configs/train-quadrotor.toml")?),
-        ),
-    };
-    if !data.exists() {
-        eprintln!(
-            "navigate: no trained model in {} and no dataset {}: generating the data first",
-            checkpoint.display(),
-            data.display()
-        );
-        let out = data.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("datasets"));
-        crate::generate::run(crate::generate::Args {
-            config: None,
-            robot: robot_name,
-            out,
-            seed: None,
-            overrides: Default::default(),
-        })
-        .context("generating the default dataset")?;
-    }
-    eprintln!(
-        "navigate: no trained model in {}: training the default model ({})",
-        checkpoint.display(),
-        train_config.as_deref().map_or("configs/train.toml".to_string(), |p| p.display().to_string())
-    );
-    let args = crate::train::Args {
-        overrides: Default::default(),
-        config: train_config,
-        data,
-        test_data: None,
-        out: checkpoint.to_path_buf(),
-        resume: checkpoint.join(CHECKPOINT_JSON).exists(),
-        stop_after: None,
-        quiet,
-    };
-    // Ctrl-C (once the command line installed its handler) stops the training with a
-    // checkpoint; the next `navigate` resumes it.
-    match crate::train::run_training(&args, crate::cli::stop_flag())? {
-        crate::train::RunOutcome::Finished(m) => {
-            eprintln!(
-                "navigate: trained {} iterations in {:.1} s into {}",
-                m.iterations,
-                m.wall_s,
-                checkpoint.display()
-            );
-            Ok(())
-        }
-        other => bail!("training the default model did not finish: {other:?}"),
-    }
-}
-
-/// Whether `dir` holds a finished training run.
-pub fn is_finished_run(dir: &Path) -> bool {
-    // A finished run has its metrics; a checkpoint alone may be a stopped run.
-    dir.join(CHECKPOINT_JSON).exists() && dir.join("metrics.json").exists()
 }
 
 /// The files a navigation run writes into its folder.
@@ -476,194 +359,4 @@ fn write_trace(path: &Path, result: &NavigationResult) -> Result<()> {
         result.plans.last().map(|(t, p)| (t, p.iter().take(8).map(|q| [q.x, q.y, q.z]).collect::<Vec<_>>()))
     );
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// The premise monitors in a sentence.
-fn premises_text(p: &hamnav_navigation::PremiseSummary) -> String {
-    let one = |name: &str, m: &hamnav_navigation::PremiseMonitor, unit: &str| {
-        if m.held() {
-            format!("{name} held")
-        } else {
-            format!(
-                "{name} violated on {} steps (worst {:.3e} {unit} at t = {:.2} s)",
-                m.violations,
-                m.worst,
-                m.worst_time_s.unwrap_or(f64::NAN)
-            )
-        }
-    };
-    format!(
-        "{} (dbar <= d at the {}; dbar/d median {:.2}, 5th percentile {:.2}), {}, {}",
-        one("distance", &p.distance, "m"),
-        p.point,
-        p.tightness.median,
-        p.tightness.p5,
-        one("hold", &p.hold, "m^2"),
-        one("actuation", &p.actuation, "N")
-    )
-}
-
-fn describe(result: &NavigationResult, out: &Path) -> String {
-    let s = &result.summary;
-    let st = &s.stage_seconds;
-    let budget = format!(
-        "lidar {:.2} s, mapping {:.2} s, distance {:.2} s, planning {:.2} s, governor {:.2} s, control {:.2} s, \
-         physics {:.2} s, truth check {:.2} s, logging {:.2} s",
-        st.lidar_s,
-        st.mapping_s,
-        st.distance_s,
-        st.planning_s,
-        st.governor_s,
-        st.control_s,
-        st.physics_s,
-        st.truth_check_s,
-        st.logging_s
-    );
-    format!(
-        "{} ({}) with the {} model: {} ({}). Flew {:.1} m (straight line {:.1} m) in {:.1} s of simulated time; \
-         least clearance {:.3} m beyond the robot radius {:.3} m; least Delta E {:.4} m^2 at t = {:.1} s \
-         ({} control steps with Delta E < 0); premises: {}; {} scans, {} plans ({} without a path). Loop wall time {:.2} s: \
-         {:.1}x real time ({:.1}x without logging; {:.1}x in the loop's CPU time, {:.2} s). Compute per stage: {budget}. Results in {}",
-        s.scenario,
-        s.method,
-        s.model,
-        s.status.as_str(),
-        s.message,
-        s.path_length_m,
-        s.straight_line_m,
-        s.sim_time_s,
-        s.min_clearance_m,
-        s.robot_radius_m,
-        s.min_delta_e,
-        s.min_delta_e_time_s,
-        s.negative_delta_e_steps,
-        premises_text(&s.premises),
-        s.scans,
-        s.plans,
-        s.plan_failures,
-        s.wall_s,
-        s.real_time_factor,
-        s.real_time_factor_without_logging,
-        s.real_time_factor_cpu,
-        s.cpu_s,
-        out.display()
-    )
-}
-
-/// Runs the command.
-pub fn run(args: Args) -> Result<()> {
-    let config_path = match &args.config {
-        Some(p) => p.clone(),
-        None => {
-            let rel = format!("configs/navigate-{}.toml", args.scenario.name());
-            crate::builtin::default_config(&rel)?
-        }
-    };
-    let mut config = ScenarioConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
-    args.robot.apply(&mut config)?;
-    let model_name = args.model.name();
-    let robot_part = match args.robot {
-        RobotChoice::Hexarotor => String::new(),
-        RobotChoice::Quadrotor => "-quadrotor".to_string(),
-    };
-    let out = args.out.clone().unwrap_or_else(|| match args.method {
-        MethodChoice::Governor => {
-            PathBuf::from(format!("runs/navigate/{}{robot_part}-{model_name}", config.name))
-        }
-        m => PathBuf::from(format!("runs/navigate/{}{robot_part}-{}-{model_name}", config.name, m.name())),
-    });
-    let options = RunOptions {
-        model_label: model_name.to_string(),
-        method: args.method,
-        stop: Some(crate::cli::stop_flag()),
-        checkpoint: None,
-    };
-    let result = match args.model {
-        ModelChoice::True => {
-            let (robot, _, _) = load_scenario_assets(&config)?;
-            run_and_write(&config, robot.rigid_body().clone(), options, &out, args.no_log, !args.quiet)?
-        }
-        ModelChoice::Learned => {
-            let checkpoint =
-                args.checkpoint.clone().unwrap_or_else(|| PathBuf::from(args.robot.default_checkpoint()));
-            if args.checkpoint.is_none() && !is_finished_run(&checkpoint) {
-                train_robot_model(args.robot, &checkpoint, args.quiet)?;
-            }
-            let model = NeuralHamiltonian::load(&checkpoint)
-                .with_context(|| format!("loading the learned model from {}", checkpoint.display()))?;
-            // Before the run folder is touched: the model must drive the scenario's robot.
-            let robot_file = config.resolve(&config.robot);
-            let (robot, _, _) = load_scenario_assets(&config)?;
-            crate::inputs::check_inputs(&[
-                crate::inputs::InputSide::model(
-                    hamnav_hamiltonian::HamiltonianModel::input_dim(&model),
-                    &checkpoint,
-                ),
-                crate::inputs::InputSide::robot(&robot, &robot_file),
-            ])?;
-            let options = RunOptions { checkpoint: Some(checkpoint), ..options };
-            run_and_write(&config, model, options, &out, args.no_log, !args.quiet)?
-        }
-    };
-    println!("{}", describe(&result, &out));
-    for short in &result.summary.world_shortfalls {
-        eprintln!(
-            "navigate: warning: the world generator placed {short} (recorded in summary.json's world_shortfalls)"
-        );
-    }
-    if result.summary.status == NavigationStatus::Interrupted {
-        eprintln!("navigate: {}", result.summary.message);
-        std::process::exit(130);
-    }
-    if result.summary.status != NavigationStatus::Reached {
-        eprintln!("navigate: {}", result.summary.message);
-        std::process::exit(3);
-    }
-    Ok(())
-}
-
-/// `hamnav bench navigate`: the shipped forest and cluttered flights with the true model and
-/// the governor, no log, on this thread; prints the real-time factor (simulated over wall and
-/// over the thread's CPU time) and the seconds of each stage.
-pub fn bench() -> Result<()> {
-    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    println!("bench navigate: one thread, true model, governor, no log (load average {})", load.trim());
-    for scenario in [Scenario::Forest, Scenario::Cluttered] {
-        let rel = format!("configs/navigate-{}.toml", scenario.name());
-        let path = crate::train::find_upwards(&rel).with_context(|| format!("{rel} not found"))?;
-        let config = ScenarioConfig::from_file(&path)?;
-        let (robot, _, _) = load_scenario_assets(&config)?;
-        let options = RunOptions {
-            model_label: "true".into(),
-            stop: Some(crate::cli::stop_flag()),
-            ..Default::default()
-        };
-        let r = run_scenario(&config, robot.rigid_body().clone(), &options)?;
-        let s = &r.summary;
-        let st = &s.stage_seconds;
-        println!(
-            "{:<9} {}: {:.1} s simulated in {:.2} s wall ({:.1}x real time), {:.2} s CPU ({:.1}x); per stage (s): \
-             lidar {:.2}, mapping {:.2}, distance {:.2}, planning {:.2}, governor {:.2}, control {:.2}, physics {:.2}, \
-             truth check {:.2}",
-            scenario.name(),
-            s.status.as_str(),
-            s.sim_time_s,
-            s.wall_s,
-            s.real_time_factor,
-            s.cpu_s,
-            s.real_time_factor_cpu,
-            st.lidar_s,
-            st.mapping_s,
-            st.distance_s,
-            st.planning_s,
-            st.governor_s,
-            st.control_s,
-            st.physics_s,
-            st.truth_check_s
-        );
-        if s.status == NavigationStatus::Interrupted {
-            break;
-        }
-    }
-    Ok(())
 }

@@ -99,10 +99,14 @@ fn parse_arg(text: &str) -> Result<Override, String> {
 impl SetArgs {
     /// Reads the configuration `file` with these overrides applied.
     pub fn read(&self, file: &Path) -> Result<String> {
-        let text =
-            std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
-        apply(&text, file, &self.set)
+        read(file, &self.set)
     }
+}
+
+/// Reads the configuration `file` with `overrides` applied.
+pub fn read(file: &Path, overrides: &[Override]) -> Result<String> {
+    let text = std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
+    apply(&text, file, overrides)
 }
 
 #[cfg(test)]

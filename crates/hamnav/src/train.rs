@@ -1,4 +1,4 @@
-//! `hamnav train`: training the SE(3) Hamiltonian neural ODE of paper section 3 on a dataset.
+//! The training of `hamnav train`: the SE(3) Hamiltonian neural ODE of paper section 3 on a dataset.
 //!
 //! Reads `configs/train.toml` (or `--config`), the train/test MCAP datasets, trains with
 //! full-batch Adam showing a progress bar, and writes into the run folder (`--out`):
@@ -32,12 +32,13 @@ use hamnav_hamiltonian::{
 use nalgebra::Matrix3;
 use serde::Serialize;
 
+use crate::overrides::Override;
 use crate::plot::{Figure, Panel, Series};
-
-mod no_truth;
 use crate::provenance::{
     InputFile, Provenance, RESOLVED_CONFIG_FILE, checkpoint_files, write_resolved_config,
 };
+
+mod no_truth;
 pub use no_truth::{NO_TRUTH, RolloutMetrics};
 
 /// The default configuration file, looked up in the working directory and its parents.
@@ -45,35 +46,28 @@ pub const DEFAULT_CONFIG: &str = "configs/train.toml";
 /// The default training data (the `generate-data` output); the test file is its `-test` twin.
 pub const DEFAULT_DATA: &str = "datasets/hexarotor-train.mcap";
 
-/// Options of this command.
-#[derive(Debug, Clone, clap::Args)]
-pub struct Args {
+/// One training invocation: what `hamnav train` runs (its options), and what the commands that
+/// train a model of their own ask for (the default model made when missing,
+/// [`crate::ensure`]; the data sweep's models).
+#[derive(Debug, Clone, Default)]
+pub struct TrainRun {
     /// `--set SECTION.KEY=VALUE` overrides of the configuration.
-    #[command(flatten)]
-    pub overrides: crate::overrides::SetArgs,
+    pub overrides: Vec<Override>,
     /// The configuration (TOML) [default: configs/train.toml, looked up in the working
-    /// directory and its parents; with --resume, the checkpoint's own].
-    #[arg(long, value_name = "FILE")]
+    /// directory and its parents; with `resume`, the checkpoint's own].
     pub config: Option<PathBuf>,
-    /// The training dataset; the test dataset is the same path with `-train` replaced by
-    /// `-test` (or --test-data).
-    #[arg(long, value_name = "FILE", default_value = DEFAULT_DATA)]
+    /// The training dataset.
     pub data: PathBuf,
-    /// The test dataset [default: --data with `-train` replaced by `-test`].
-    #[arg(long, value_name = "FILE")]
+    /// The test dataset [default: `data` with `-train` replaced by `-test`].
     pub test_data: Option<PathBuf>,
     /// The run folder.
-    #[arg(long, value_name = "DIR", default_value = "runs/train")]
     pub out: PathBuf,
-    /// Continue the run in --out from its checkpoint.
-    #[arg(long)]
+    /// Continue the run in `out` from its checkpoint.
     pub resume: bool,
     /// Stop (with a checkpoint, as Ctrl-C does) after this many iterations of this
     /// invocation.
-    #[arg(long, value_name = "N")]
     pub stop_after: Option<u64>,
     /// No progress bar (also when stderr is not a terminal).
-    #[arg(long)]
     pub quiet: bool,
 }
 
@@ -269,20 +263,6 @@ pub fn gauge_notes(config: &TrainConfig, evaluation: &Evaluation) -> Vec<String>
     out
 }
 
-/// Looks `rel` up in the working directory and its parents.
-pub fn find_upwards(rel: &str) -> Option<PathBuf> {
-    let mut dir = std::env::current_dir().ok()?;
-    loop {
-        let p = dir.join(rel);
-        if p.exists() {
-            return Some(p);
-        }
-        if !dir.pop() {
-            return None;
-        }
-    }
-}
-
 /// Reads a training configuration file (with `[evaluation.truth] robot` resolved into the
 /// robot's mass, inertia and input matrix, [`crate::inputs::resolve_truth`]).
 pub fn read_config(path: &Path) -> Result<TrainConfig> {
@@ -322,7 +302,7 @@ pub fn check_training_inputs(
     check_inputs(&sides)
 }
 
-fn test_path(args: &Args) -> PathBuf {
+fn test_path(args: &TrainRun) -> PathBuf {
     match &args.test_data {
         Some(p) => p.clone(),
         None => test_path_for(&args.data),
@@ -336,6 +316,12 @@ pub fn test_path_for(data: &Path) -> PathBuf {
     let test =
         if name.contains("-train") { name.replacen("-train", "-test", 1) } else { format!("test-{name}") };
     data.with_file_name(test)
+}
+
+/// Whether `dir` holds a finished training run.
+pub fn is_finished_run(dir: &Path) -> bool {
+    // A finished run has its metrics; a checkpoint alone may be a stopped run.
+    dir.join(CHECKPOINT_JSON).exists() && dir.join("metrics.json").exists()
 }
 
 fn read_dataset(path: &Path) -> Result<Dataset> {
@@ -381,7 +367,7 @@ fn remove_if_exists(path: &Path) -> Result<()> {
 
 /// Runs a training invocation; `stop` is polled between iterations and during the final
 /// evaluation (Ctrl-C).
-pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
+pub fn run_training(args: &TrainRun, stop: &AtomicBool) -> Result<RunOutcome> {
     let started = Instant::now();
     let train = read_dataset(&args.data)?;
     let test_file = test_path(args);
@@ -393,8 +379,8 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
             load_checkpoint(&args.out).with_context(|| format!("resuming from {}", args.out.display()))?;
         config_source.clone_from(&args.config);
         let (config, source) = match &args.config {
-            Some(p) => (parse_config(&args.overrides.read(p)?, p)?, p.clone()),
-            None if !args.overrides.set.is_empty() => bail!(
+            Some(p) => (parse_config(&crate::overrides::read(p, &args.overrides)?, p)?, p.clone()),
+            None if !args.overrides.is_empty() => bail!(
                 "--set changes a configuration file, and this --resume has none: it continues with the \
                  configuration saved in {} (pass --config FILE with --set to change it)",
                 args.out.join(CHECKPOINT_JSON).display()
@@ -414,9 +400,9 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         }
         let path = match &args.config {
             Some(p) => p.clone(),
-            None => crate::builtin::default_config(DEFAULT_CONFIG)?,
+            None => crate::shared::default_config(DEFAULT_CONFIG)?,
         };
-        let config = parse_config(&args.overrides.read(&path)?, &path)?;
+        let config = parse_config(&crate::overrides::read(&path, &args.overrides)?, &path)?;
         check_training_inputs(&config, &path, &train, &args.data, &test, &test_file)?;
         config_source = Some(path);
         Trainer::new(config, &train, &test).with_context(|| {
@@ -543,17 +529,19 @@ pub fn run_training(args: &Args, stop: &AtomicBool) -> Result<RunOutcome> {
         Ok(RunOutcome::Stopped { iteration: trainer.iteration() })
     };
     if !trainer.config().evaluation.truth_known {
-        return no_truth::finish(
+        let finished = no_truth::finish(
             &args.out,
             &trainer,
-            &train,
-            &test,
+            (&train, &test),
             final_rec,
-            started,
-            train_s,
-            iterations_run,
+            (started, train_s, iterations_run),
+            loss_figure(trainer.history()),
             stop,
-        );
+        )?;
+        return Ok(match finished {
+            Some(metrics) => RunOutcome::FinishedWithoutTruth(metrics),
+            None => RunOutcome::Stopped { iteration: trainer.iteration() },
+        });
     }
     let config = trainer.config().clone();
     let truth = config.evaluation.truth.rigid_body()?;
@@ -947,79 +935,4 @@ fn draw_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<Option
     Figure::new(panels, 2).save(&dir.join("rollouts"))?;
     drawn.push("rollouts");
     Ok(Some(drawn))
-}
-
-/// Runs the command; Ctrl-C (see [`crate::cli::stop_flag`]) finishes the current iteration,
-/// saves a checkpoint and exits with status 130.
-pub fn run(args: Args) -> Result<()> {
-    match run_training(&args, crate::cli::stop_flag())? {
-        RunOutcome::Finished(m) => {
-            let pct = |x: Option<f64>| x.map_or("n/a".to_string(), |b| format!("{:.2}%", 100.0 * b));
-            println!(
-                "trained {} iterations ({} params) in {:.1} s ({:.4} s/iteration)\n\
-                 final loss: train {:.4e}, test {:.4e}\n\
-                 scaled J^-1 error {:.3}%, B error {} (control-weighted {}), gamma {:.4e}\n\
-                 {:.1}-s open-loop rollouts of the {} test flights (held-out tails of the training flights): position {:.2} mm, attitude {:.3} deg (max)\n\
-                 away from the data (tilts up to {:.0} deg, every heading): over random orientations tilted <= 90 deg, \
-                 J^-1 error {:.2}% and B error {} at most, cond(B) <= {:.3}; over all of SO(3), \
-                 J^-1 error {:.2}% (p99) / {:.2}% (max), B error {} (p99) / {} (max), cond(B) {:.3} (p99) / {:.3} (max)\n\
-                 results in {}",
-                m.iterations,
-                m.params,
-                m.wall_s,
-                m.s_per_iter,
-                m.final_train_loss,
-                m.final_test_loss,
-                100.0 * m.j_inv_rel_err,
-                m.b_rel_err.map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b)),
-                m.evaluation
-                    .b_rel_err_control_weighted
-                    .map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b)),
-                m.gamma_angular,
-                m.rollout_s,
-                m.evaluation.flights.len(),
-                1e3 * m.rollout_pos_err_m,
-                m.rollout_att_err_deg,
-                m.data_max_tilt_deg,
-                100.0 * m.tilt90_j_inv_rel_err_max,
-                pct(m.tilt90_b_rel_err_max),
-                m.tilt90_b_cond_max,
-                100.0 * m.so3_j_inv_rel_err_p99,
-                100.0 * m.so3_j_inv_rel_err_max,
-                pct(m.so3_b_rel_err_p99),
-                pct(m.so3_b_rel_err_max),
-                m.so3_b_cond_p99,
-                m.so3_b_cond_max,
-                args.out.display()
-            );
-            Ok(())
-        }
-        RunOutcome::FinishedWithoutTruth(m) => {
-            println!(
-                "trained {} iterations ({} params) in {:.1} s ({:.4} s/iteration), no truth given\n\
-                 final loss: train {:.4e}, test {:.4e}\n\
-                 {:.1}-s open-loop rollouts of the {} test flights against the logged ones: position {:.3} m, \
-                 attitude {:.2} deg (max); constant-velocity baseline {:.3} m, {:.2} deg\n\
-                 results in {}",
-                m.iterations,
-                m.params,
-                m.wall_s,
-                m.s_per_iter,
-                m.final_train_loss,
-                m.final_test_loss,
-                m.rollout_s,
-                m.evaluation.flights.len(),
-                m.rollout_pos_err_m,
-                m.rollout_att_err_deg,
-                m.constant_velocity_pos_err_m,
-                m.constant_velocity_att_err_deg,
-                args.out.display()
-            );
-            Ok(())
-        }
-        RunOutcome::Stopped { .. } => std::process::exit(crate::cli::INTERRUPTED_EXIT_CODE),
-        RunOutcome::NonFinite { iteration, .. } => {
-            bail!("training diverged at iteration {iteration} (non-finite loss or gradient)")
-        }
-    }
 }

@@ -149,14 +149,9 @@ fn bad_configurations_are_named() {
     // A missing robot names the config and the robot file.
     let path = dir.join("robot.toml");
     std::fs::write(&path, good.replace("robot = \"hexarotor.urdf\"", "robot = \"nope.urdf\"")).unwrap();
-    let args = hamnav::generate::Args {
-        config: Some(path),
-        robot: None,
-        out: dir.join("out"),
-        seed: None,
-        overrides: Default::default(),
-    };
-    let e = format!("{:#}", hamnav::generate::run(args).unwrap_err());
+    let no_stop = std::sync::atomic::AtomicBool::new(false);
+    let e = hamnav::generate::generate_datasets(&path, &[], None, &dir.join("out"), &no_stop).unwrap_err();
+    let e = format!("{e:#}");
     assert!(e.contains("robot.toml") && e.contains("nope.urdf"), "{e}");
 }
 

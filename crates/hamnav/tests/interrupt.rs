@@ -9,7 +9,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use hamnav::train::{Args, RunOutcome, run_training};
+use hamnav::train::{RunOutcome, TrainRun, run_training};
 
 const BIN: &str = env!("CARGO_BIN_EXE_hamnav");
 
@@ -108,7 +108,7 @@ fn train_stops_on_ctrl_c_during_the_final_evaluation_and_resumes() {
     let names = files_in(&run);
     assert!(names.iter().all(|n| !n.contains("tmp") && !n.ends_with(".png")), "{names:?}");
     // Resuming redoes the evaluation (here with fewer orientations).
-    let args = Args {
+    let args = TrainRun {
         config: Some(dir.join("fast.toml")),
         data,
         test_data: None,
@@ -153,7 +153,7 @@ fn experiment_learned_control_stops_on_ctrl_c_and_writes_no_report() {
     let dir = common::temp_dir("int-experiment");
     common::write_datasets(&dir, &common::flights(2, 4, 6, 1), &common::flights(2, 3, 6, 2));
     std::fs::write(dir.join("train.toml"), common::config(4, 1e-2) + "rotation_samples = 64\n").unwrap();
-    let args = Args {
+    let args = TrainRun {
         config: Some(dir.join("train.toml")),
         data: dir.join("sim-train.mcap"),
         test_data: None,

@@ -821,15 +821,10 @@ fn a_model_trained_in_the_test_flies_the_small_forest_safely() {
     );
     assert!(generate.contains(&urdf()));
     std::fs::write(dir.join("generate.toml"), generate).unwrap();
-    hamnav::generate::run(hamnav::generate::Args {
-        overrides: Default::default(),
-        config: Some(dir.join("generate.toml")),
-        robot: None,
-        out: dir.join("data"),
-        seed: None,
-    })
-    .unwrap();
-    let args = hamnav::train::Args {
+    let no_stop = std::sync::atomic::AtomicBool::new(false);
+    hamnav::generate::generate_datasets(&dir.join("generate.toml"), &[], None, &dir.join("data"), &no_stop)
+        .unwrap();
+    let args = hamnav::train::TrainRun {
         overrides: Default::default(),
         config: Some(configs.join("train.toml")),
         data: dir.join("data/hexarotor-train.mcap"),

@@ -10,9 +10,9 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use common::{flights, temp_dir};
+use hamnav::commands::report::{Args, build};
 use hamnav::eval::{EvalConfig, Timing, evaluate};
 use hamnav::model_eval::{read_dataset, score_run};
-use hamnav::report::{Args, build};
 use hamnav::train::{RunOutcome, run_training};
 use hamnav_hamiltonian::DatasetMeta;
 
@@ -62,7 +62,7 @@ fn the_report_shows_what_the_commands_wrote() {
     flights(2, 4, 6, 11).write(dir.join("held-out/sim-train.mcap"), &meta).unwrap();
     flights(2, 3, 6, 12).write(dir.join("held-out/sim-test.mcap"), &meta).unwrap();
     std::fs::write(dir.join("train.toml"), common::config(4, 1e-2)).unwrap();
-    let train_args = hamnav::train::Args {
+    let train_args = hamnav::train::TrainRun {
         overrides: Default::default(),
         config: Some(dir.join("train.toml")),
         data: dir.join("sim-train.mcap"),

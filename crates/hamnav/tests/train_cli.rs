@@ -11,16 +11,16 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use common::{flights, temp_dir};
-use hamnav::train::{Args, RunOutcome, run_training};
+use hamnav::train::{RunOutcome, TrainRun, run_training};
 use hamnav_hamiltonian::{DatasetMeta, NeuralHamiltonian, checkpoint_files, load_checkpoint};
 
 /// Writes datasets and a config into `dir`; returns the args of a run into `dir/run`.
-fn setup(dir: &Path, iterations: u64, lr: f64, inputs: usize) -> Args {
+fn setup(dir: &Path, iterations: u64, lr: f64, inputs: usize) -> TrainRun {
     let meta = DatasetMeta::default();
     flights(2, 4, inputs, 1).write(dir.join("sim-train.mcap"), &meta).unwrap();
     flights(2, 3, inputs, 2).write(dir.join("sim-test.mcap"), &meta).unwrap();
     std::fs::write(dir.join("train.toml"), common::config(iterations, lr)).unwrap();
-    Args {
+    TrainRun {
         config: Some(dir.join("train.toml")),
         data: dir.join("sim-train.mcap"),
         test_data: None,
@@ -40,22 +40,22 @@ fn no_stop() -> AtomicBool {
 fn stopped_and_resumed_run_equals_an_uninterrupted_one_bit_for_bit() {
     let dir = temp_dir("resume");
     let args = setup(&dir, 7, 1e-2, 6);
-    let full = Args { out: dir.join("full"), ..args.clone() };
+    let full = TrainRun { out: dir.join("full"), ..args.clone() };
     let RunOutcome::Finished(m) = run_training(&full, &no_stop()).unwrap() else { panic!("not finished") };
     assert_eq!(m.iterations, 7);
     // Stop after 3 iterations (as Ctrl-C does), then resume twice (2 more, then the rest).
-    let part = Args { stop_after: Some(3), ..args.clone() };
+    let part = TrainRun { stop_after: Some(3), ..args.clone() };
     assert_eq!(run_training(&part, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 3 });
     // An override with nothing to override (the checkpoint's own configuration) is refused,
     // not dropped, and the run stays resumable.
     let set = hamnav::overrides::parse("training.iterations=9").unwrap();
-    let overrides = hamnav::overrides::SetArgs { set: vec![set] };
-    let ignored = Args { resume: true, config: None, overrides, ..args.clone() };
+    let overrides = vec![set];
+    let ignored = TrainRun { resume: true, config: None, overrides, ..args.clone() };
     let err = format!("{:#}", run_training(&ignored, &no_stop()).unwrap_err());
     assert!(err.contains("--set") && err.contains("--config") && err.contains("checkpoint.json"), "{err}");
-    let again = Args { stop_after: Some(2), resume: true, config: None, ..args.clone() };
+    let again = TrainRun { stop_after: Some(2), resume: true, config: None, ..args.clone() };
     assert_eq!(run_training(&again, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 5 });
-    let rest = Args { resume: true, config: None, ..args.clone() };
+    let rest = TrainRun { resume: true, config: None, ..args.clone() };
     assert!(matches!(run_training(&rest, &no_stop()).unwrap(), RunOutcome::Finished(_)));
     let (fa, fb) = (checkpoint_files(dir.join("full")).unwrap(), checkpoint_files(dir.join("run")).unwrap());
     for (a, b) in [
@@ -119,7 +119,7 @@ fn a_run_resumed_inside_the_levenberg_marquardt_phase_equals_an_uninterrupted_on
         "iterations = 3\noptimizer = \"adam-then-lm\"\nlm = { iterations = 4, l2 = 1e-6 }\n",
     );
     std::fs::write(dir.join("train.toml"), config).unwrap();
-    let full = Args { out: dir.join("full"), ..args.clone() };
+    let full = TrainRun { out: dir.join("full"), ..args.clone() };
     let RunOutcome::Finished(m) = run_training(&full, &no_stop()).unwrap() else { panic!("not finished") };
     assert!(m.iterations > 3 && m.iterations <= 7, "{}", m.iterations);
     let full_ckpt = load_checkpoint(dir.join("full")).unwrap();
@@ -131,12 +131,12 @@ fn a_run_resumed_inside_the_levenberg_marquardt_phase_equals_an_uninterrupted_on
         let (a, b) = (pair[0].objective.unwrap(), pair[1].objective.unwrap());
         assert!(b < a && a >= pair[0].train_loss, "{pair:?}");
     }
-    let part = Args { stop_after: Some(2), ..args.clone() };
+    let part = TrainRun { stop_after: Some(2), ..args.clone() };
     assert_eq!(run_training(&part, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 2 });
-    let again = Args { stop_after: Some(3), resume: true, config: None, ..args.clone() };
+    let again = TrainRun { stop_after: Some(3), resume: true, config: None, ..args.clone() };
     assert_eq!(run_training(&again, &no_stop()).unwrap(), RunOutcome::Stopped { iteration: 5 });
     assert!(load_checkpoint(dir.join("run")).unwrap().meta.lm.is_some());
-    let rest = Args { resume: true, config: None, ..args.clone() };
+    let rest = TrainRun { resume: true, config: None, ..args.clone() };
     assert!(matches!(run_training(&rest, &no_stop()).unwrap(), RunOutcome::Finished(_)));
     let (fa, fb) = (checkpoint_files(dir.join("full")).unwrap(), checkpoint_files(dir.join("run")).unwrap());
     for (a, b) in [(fa.model, fb.model), (dir.join("full/loss_log.csv"), dir.join("run/loss_log.csv"))] {
@@ -155,12 +155,12 @@ fn a_diverging_run_stops_on_the_non_finite_loss_and_keeps_the_last_good_checkpoi
     // Two good iterations (checkpointed), then the same run resumed with a learning rate
     // that blows the weights up.
     let args = setup(&dir, 60, 1e-2, 6);
-    run_training(&Args { stop_after: Some(2), ..args.clone() }, &no_stop()).unwrap();
+    run_training(&TrainRun { stop_after: Some(2), ..args.clone() }, &no_stop()).unwrap();
     let text = std::fs::read_to_string(dir.join("train.toml"))
         .unwrap()
         .replace("learning_rate = 1e-2", "learning_rate = 1e4");
     std::fs::write(dir.join("diverge.toml"), text).unwrap();
-    let args = Args { resume: true, config: Some(dir.join("diverge.toml")), ..args };
+    let args = TrainRun { resume: true, config: Some(dir.join("diverge.toml")), ..args };
     let outcome = run_training(&args, &no_stop()).unwrap();
     let RunOutcome::NonFinite { iteration, last_checkpoint } = outcome else {
         panic!("expected a non-finite stop, got {outcome:?}")
@@ -180,8 +180,8 @@ fn a_diverging_run_stops_on_the_non_finite_loss_and_keeps_the_last_good_checkpoi
 fn corrupt_checkpoints_give_clear_errors_naming_the_file() {
     let dir = temp_dir("corrupt");
     let args = setup(&dir, 4, 1e-2, 6);
-    run_training(&Args { stop_after: Some(2), ..args.clone() }, &no_stop()).unwrap();
-    let resume = Args { resume: true, ..args.clone() };
+    run_training(&TrainRun { stop_after: Some(2), ..args.clone() }, &no_stop()).unwrap();
+    let resume = TrainRun { resume: true, ..args.clone() };
     // A flipped byte in the weights.
     let set = checkpoint_files(&args.out).unwrap();
     let path = set.model.clone();

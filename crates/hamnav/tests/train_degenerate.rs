@@ -9,7 +9,7 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use hamnav::train::{Args, RunOutcome, run_training};
+use hamnav::train::{RunOutcome, TrainRun, run_training};
 use hamnav_hamiltonian::{Dataset, VelocityState};
 use hamnav_lie::{coords_from_pose, so3_exp};
 use nalgebra::{Vector3, Vector6};
@@ -48,7 +48,7 @@ fn train_on(name: &str, train: Dataset, test: Dataset) -> serde_json::Value {
         "iterations = 8\noptimizer = \"adam-then-lm\"\nlm = { iterations = 5, l2 = 1e-6 }\n",
     ) + "rotation_samples = 256\n";
     std::fs::write(dir.join("train.toml"), config).unwrap();
-    let args = Args {
+    let args = TrainRun {
         config: Some(dir.join("train.toml")),
         data: dir.join("sim-train.mcap"),
         test_data: None,

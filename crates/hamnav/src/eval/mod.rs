@@ -1,4 +1,4 @@
-//! `hamnav eval` (`cargo xtask eval`): the Monte Carlo evaluation. Every method row
+//! The Monte Carlo evaluation of `hamnav eval` (`cargo xtask eval`). Every method row
 //! (`governor-learned`, `governor-true`, `direct`, `cbf-qp`, ...) flies the same seeded worlds
 //! of every family (`configs/eval.toml`) with the same sensing, planning, physics and safety
 //! check (the navigation loop of sections 4 and 5), flights in parallel. It writes `eval.csv`
@@ -13,6 +13,7 @@
 //! into what one unsharded run writes.
 
 mod config;
+mod flight;
 mod sweep;
 mod table;
 
@@ -27,105 +28,15 @@ use hamnav_hamiltonian::NeuralHamiltonian;
 use rayon::prelude::*;
 
 pub use config::{EvalConfig, Family, FamilyKind, MethodRow, check_world, world_scenario};
+pub use flight::{Flight, Models, flights, fly, fly_scenario, seed_of};
 pub use sweep::{
-    SWEEP_KINDS, SWEEP_ROWS, SweepConfig, SweepKind, SweepRecord, SweepRow, read_sweep, run_sweep,
-    sweep_figure, sweep_markdown,
+    SWEEP_KINDS, SWEEP_ROWS, SweepConfig, SweepKind, SweepRecord, SweepRow, read_sweep, read_sweep_config,
+    run_sweep, sweep_figure, sweep_markdown,
 };
-pub use table::{Row, csv_text, quantile, read_rows, summary_markdown, wilson_95};
+use table::write_atomic;
+pub use table::{Row, Timing, csv_text, quantile, read_rows, summary_markdown, wilson_95};
 
-use crate::navigate::{
-    ModelChoice, NavigationResult, RunOptions, ScenarioConfig, load_scenario_assets, run_scenario,
-};
-
-/// Whether the timing columns are written.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Timing {
-    /// Measured `control_us_per_step` and `wall_s`.
-    On,
-    /// Empty timing columns: the CSV is then byte-identical from run to run.
-    Off,
-}
-
-/// Options of this command.
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    /// `--set SECTION.KEY=VALUE` overrides of the configuration.
-    #[command(flatten)]
-    pub overrides: crate::overrides::SetArgs,
-    /// The evaluation config [configs/eval.toml].
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// Worlds per family (overrides the config's `worlds`).
-    #[arg(long, value_name = "N")]
-    pub worlds: Option<usize>,
-    /// Method rows, comma-separated (overrides the config's `methods`), e.g.
-    /// `governor-learned,governor-true,direct,cbf-qp`.
-    #[arg(long, value_name = "LIST", value_delimiter = ',')]
-    pub methods: Option<Vec<String>>,
-    /// The output folder [runs/eval, or runs/eval-quadrotor with --robot quadrotor].
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
-    /// The robot of every flight (overrides the config's `robot`): the scenarios' hexarotor,
-    /// or the quadrotor with its energy-based law in the same worlds.
-    #[arg(long, value_enum)]
-    pub robot: Option<crate::navigate::RobotChoice>,
-    /// The learned model's training run [runs/train, or runs/train-quadrotor for the
-    /// quadrotor; trained first if missing].
-    #[arg(long, value_name = "PATH")]
-    pub checkpoint: Option<PathBuf>,
-    /// Flights in parallel [default: all cores].
-    #[arg(long, value_name = "N")]
-    pub threads: Option<usize>,
-    /// Fly only the K-th of N deterministic slices (`1/2`, `2/2`).
-    #[arg(long, value_name = "K/N")]
-    pub shard: Option<String>,
-    /// Merge the outputs of shard folders into `--out` instead of flying.
-    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with = "shard")]
-    pub merge: Option<Vec<PathBuf>>,
-    /// Write the measured timing columns.
-    #[arg(long, value_enum, default_value = "on")]
-    pub timing: Timing,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
-    /// Run a robustness sweep instead of the evaluation: every method row at every size of one
-    /// disturbance (`configs/sweep.toml`), into `--out` [runs/sweep/KIND].
-    #[arg(long, value_enum, value_name = "KIND")]
-    pub sweep: Option<SweepKind>,
-    /// The sweep config [configs/sweep.toml].
-    #[arg(long, value_name = "FILE", requires = "sweep")]
-    pub sweep_config: Option<PathBuf>,
-    /// Print the scenario TOML of one world (`FAMILY/INDEX`, e.g. `forest-dense/7`) instead of
-    /// flying: `hamnav navigate --config FILE --method M` then replays that flight with its
-    /// outputs (log, plots).
-    #[arg(long, value_name = "FAMILY/INDEX")]
-    pub print_scenario: Option<String>,
-}
-
-/// One flight to fly.
-#[derive(Clone, Debug)]
-pub struct Flight {
-    /// Index of the family in the config.
-    pub family: usize,
-    /// World index within the family.
-    pub world: usize,
-    /// The method row.
-    pub row: MethodRow,
-}
-
-/// Every flight of a config in the canonical order (family, world, method).
-pub fn flights(config: &EvalConfig) -> Result<Vec<Flight>> {
-    let rows = config.method_rows()?;
-    let mut out = Vec::new();
-    for (family, f) in config.families.iter().enumerate() {
-        for world in 0..config.worlds_of(f) {
-            for row in &rows {
-                out.push(Flight { family, world, row: *row });
-            }
-        }
-    }
-    Ok(out)
-}
+use crate::navigate::ModelChoice;
 
 /// Parses `K/N` (1 <= K <= N).
 pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
@@ -136,59 +47,6 @@ pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
         bail!(bad());
     }
     Ok((k, n))
-}
-
-/// The models the flights need, loaded once and shared by every thread.
-pub struct Models {
-    learned: Option<NeuralHamiltonian>,
-}
-
-fn seed_of(config: &EvalConfig, world: usize) -> u64 {
-    config.seed.wrapping_add(world as u64)
-}
-
-/// Flies one flight and returns its row.
-pub fn fly(config: &EvalConfig, flight: &Flight, models: &Models, timing: Timing) -> Result<Row> {
-    let family = &config.families[flight.family];
-    let scenario = world_scenario(config, family, flight.world)?;
-    let result = fly_scenario(&scenario, flight.row, models)?;
-    let s = &result.summary;
-    let on = timing == Timing::On;
-    let control_s = s.stage_seconds.control_s + s.stage_seconds.governor_s;
-    Ok(Row {
-        family: family.name.clone(),
-        seed: seed_of(config, flight.world),
-        method: flight.row.method.name().to_string(),
-        model: flight.row.model.name().to_string(),
-        status: s.status.as_str().to_string(),
-        time_to_goal_s: s.time_to_goal_s,
-        path_length_m: s.path_length_m,
-        min_clearance_m: s.min_clearance_m,
-        min_delta_e: s.min_delta_e,
-        distance_premise_steps: s.premises.distance.violations,
-        max_distance_excess_m: s.premises.distance.worst,
-        hold_premise_steps: s.premises.hold.violations,
-        max_hold_rise_m2: s.premises.hold.worst,
-        actuation_premise_steps: s.premises.actuation.violations,
-        control_us_per_step: on.then(|| 1e6 * control_s / (s.control_steps.max(1) as f64)),
-        wall_s: on.then_some(s.wall_s),
-    })
-}
-
-fn fly_scenario(scenario: &ScenarioConfig, row: MethodRow, models: &Models) -> Result<NavigationResult> {
-    // No stop flag: a flight is short, and an interrupted flight must not become a row.
-    let options =
-        RunOptions { model_label: row.model.name().to_string(), method: row.method, ..Default::default() };
-    match row.model {
-        ModelChoice::True => {
-            let (robot, _, _) = load_scenario_assets(scenario)?;
-            run_scenario(scenario, robot.rigid_body().clone(), &options)
-        }
-        ModelChoice::Learned => {
-            let model = models.learned.as_ref().context("the learned model was not loaded")?;
-            run_scenario(scenario, model, &options)
-        }
-    }
 }
 
 const PARTIAL: &str = "eval.partial.csv";
@@ -236,12 +94,6 @@ fn resolved_text(config: &EvalConfig, timing: Timing) -> Result<String> {
     Ok(text)
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
-}
-
 /// Sorts rows into the canonical order of the config (family, seed, method row).
 fn canonical(config: &EvalConfig, rows: &mut [Row]) -> Result<()> {
     let families: BTreeMap<&str, usize> =
@@ -283,13 +135,6 @@ fn write_outputs(config: &EvalConfig, out: &Path, rows: &mut [Row], note: &str) 
     write_atomic(&out.join("eval.md"), md.as_bytes())
 }
 
-fn find_config(path: &Option<PathBuf>) -> Result<PathBuf> {
-    match path {
-        Some(p) => Ok(p.clone()),
-        None => crate::builtin::default_config("configs/eval.toml"),
-    }
-}
-
 /// The scenario TOML of `FAMILY/INDEX`, with its file paths made absolute.
 pub fn scenario_text(config: &EvalConfig, which: &str) -> Result<String> {
     let bad = || format!("`--print-scenario` = {which:?}: expected FAMILY/INDEX, e.g. forest-dense/7");
@@ -315,54 +160,6 @@ pub fn scenario_text(config: &EvalConfig, which: &str) -> Result<String> {
     ))
 }
 
-/// Runs the command.
-pub fn run(args: Args) -> Result<()> {
-    if let Some(kind) = args.sweep {
-        let mut sweep = sweep::read_config(&args.sweep_config, &args.overrides)?;
-        if let Some(n) = args.worlds {
-            sweep.worlds = n;
-        }
-        sweep.validate().with_context(|| format!("{}: with the command line", sweep.source.display()))?;
-        let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs/sweep").join(kind.name()));
-        println!("{}", run_sweep(&sweep, kind, &out, args.threads, args.quiet)?);
-        return Ok(());
-    }
-    let config_path = find_config(&args.config)?;
-    let mut config = EvalConfig::from_toml_str(&args.overrides.read(&config_path)?, &config_path)?;
-    if let Some(n) = args.worlds {
-        config.set_worlds(n);
-    }
-    if let Some(m) = &args.methods {
-        config.methods = m.clone();
-    }
-    if let Some(r) = args.robot {
-        config.robot = r;
-    }
-    config.validate().with_context(|| format!("{}: with the command line", config.source.display()))?;
-    if let Some(which) = &args.print_scenario {
-        print!("{}", scenario_text(&config, which)?);
-        return Ok(());
-    }
-    let out = args.out.clone().unwrap_or_else(|| match config.robot {
-        crate::navigate::RobotChoice::Hexarotor => PathBuf::from("runs/eval"),
-        r => PathBuf::from(format!("runs/eval-{}", r.name())),
-    });
-    if let Some(dirs) = &args.merge {
-        return merge(&config, dirs, &out, args.timing);
-    }
-    let shard = args.shard.as_deref().map(parse_shard).transpose()?;
-    let stop = crate::cli::stop_flag();
-    let outcome =
-        evaluate(&config, &out, shard, args.threads, args.timing, stop, !args.quiet, &args.checkpoint);
-    match outcome {
-        Ok(outcome) => println!("{outcome}"),
-        // Ctrl-C: the rows flown so far are kept; exit as an interrupted command does.
-        Err(e) if stop.load(Ordering::SeqCst) => crate::cli::exit_interrupted(format!("eval: {e:#}")),
-        Err(e) => return Err(e),
-    }
-    Ok(())
-}
-
 /// Flies every flight of the config (or of one shard) not yet in `out`'s partial file, then
 /// writes `eval.csv` and `eval.md`. Returns a sentence about what was done.
 #[allow(clippy::too_many_arguments)]
@@ -377,7 +174,7 @@ pub fn evaluate(
     checkpoint: &Option<PathBuf>,
 ) -> Result<String> {
     let started = std::time::Instant::now();
-    let cpu_start_s = crate::navigate::process_cpu_s();
+    let cpu_start_s = hamnav_navigation::process_cpu_s();
     let load_start = load_average();
     let all = flights(config)?;
     let mine: Vec<Flight> = match shard {
@@ -454,8 +251,8 @@ pub fn evaluate(
     let models = Models {
         learned: if needs_learned {
             let ckpt = checkpoint.clone().unwrap_or_else(|| PathBuf::from(config.robot.default_checkpoint()));
-            if checkpoint.is_none() && !crate::navigate::is_finished_run(&ckpt) {
-                crate::navigate::train_robot_model(config.robot, &ckpt, !progress)?;
+            if checkpoint.is_none() {
+                crate::ensure::default_model(config.robot, &ckpt, !progress)?;
             }
             let model = NeuralHamiltonian::load(&ckpt)
                 .with_context(|| format!("loading the learned model from {}", ckpt.display()))?;
@@ -482,7 +279,7 @@ pub fn evaluate(
     // seeds, the learned model's checkpoint.
     let mut record = crate::provenance::Provenance::new("eval", config, CONFIG_COPY)?.source(&config.source);
     let ckpt = checkpoint.clone().unwrap_or_else(|| PathBuf::from(config.robot.default_checkpoint()));
-    let have_ckpt = ckpt.is_file() || crate::navigate::is_finished_run(&ckpt);
+    let have_ckpt = ckpt.is_file() || crate::train::is_finished_run(&ckpt);
     if have_ckpt && mine.iter().any(|f| f.row.model == ModelChoice::Learned) {
         for f in crate::provenance::checkpoint_files(&ckpt)? {
             record = record.input(f);
@@ -574,7 +371,7 @@ pub fn evaluate(
         shard: shard.map(|(k, n)| format!("{k}/{n}")),
         threads: pool.current_num_threads(),
         wall_s: started.elapsed().as_secs_f64(),
-        process_cpu_s: crate::navigate::process_cpu_s() - cpu_start_s,
+        process_cpu_s: hamnav_navigation::process_cpu_s() - cpu_start_s,
         load_average_start: load_start,
         load_average_end: load_average(),
         finished_unix_s: std::time::SystemTime::now()

@@ -36,12 +36,16 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::config::{EvalConfig, MethodRow, world_scenario};
+use super::flight::{Models, fly_scenario, seed_of};
+use super::table::write_atomic;
 use super::table::{quantile, wilson_95};
-use super::{Models, fly_scenario, seed_of, write_atomic};
 use crate::navigate::{
-    MarginChoice, MethodChoice, ModelChoice, PayloadConfig, ScenarioConfig, StateNoiseConfig, WindConfig,
+    MarginChoice, MethodChoice, ModelChoice, PayloadConfig, RobotChoice, ScenarioConfig, StateNoiseConfig,
+    WindConfig,
 };
+use crate::overrides::Override;
 use crate::plot::{Figure, Panel, Series};
+use crate::train::{RunOutcome, TrainRun, is_finished_run, run_training, test_path_for};
 
 /// What a sweep varies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
@@ -360,27 +364,17 @@ fn flight_scenario(
 /// Trains (or reuses) the models of the `data` sweep: one per fraction, on the first
 /// `ceil(fraction x flights)` training flights, tested on the full test set.
 fn data_models(sweep: &SweepConfig, out: &Path, quiet: bool) -> Result<Vec<NeuralHamiltonian>> {
-    let data = PathBuf::from(crate::train::DEFAULT_DATA);
-    if !data.exists() {
-        eprintln!("sweep data: no {}: generating the default dataset first", data.display());
-        let dir = data.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("datasets"));
-        crate::generate::run(crate::generate::Args {
-            config: None,
-            robot: None,
-            out: dir,
-            seed: None,
-            overrides: Default::default(),
-        })
-        .context("generating the default dataset")?;
-    }
+    let data = crate::ensure::default_dataset(RobotChoice::Hexarotor, |data| {
+        format!("sweep data: no {}: generating the default dataset first", data.display())
+    })?;
     let full = Dataset::read(&data).with_context(|| format!("reading {}", data.display()))?;
     let ids = full.flight_ids();
-    let test = crate::train::test_path_for(&data);
+    let test = test_path_for(&data);
     let mut models = Vec::new();
     for &fraction in &sweep.data_fractions {
         let keep = ((fraction * ids.len() as f64).ceil() as usize).clamp(1, ids.len());
         let dir = out.join(format!("model-{keep}-of-{}", ids.len()));
-        if !crate::navigate::is_finished_run(&dir) {
+        if !is_finished_run(&dir) {
             let keep_ids: std::collections::BTreeSet<u32> = ids[..keep].iter().copied().collect();
             let subset = Dataset {
                 windows: full.windows.iter().filter(|w| keep_ids.contains(&w.flight)).cloned().collect(),
@@ -400,18 +394,16 @@ fn data_models(sweep: &SweepConfig, out: &Path, quiet: bool) -> Result<Vec<Neura
                 extra: Default::default(),
             };
             subset.write(&file, &meta).with_context(|| format!("writing {}", file.display()))?;
-            let args = crate::train::Args {
-                overrides: Default::default(),
-                config: None,
+            let run = TrainRun {
                 data: file,
                 test_data: Some(test.clone()),
                 out: dir.clone(),
                 resume: dir.join(hamnav_hamiltonian::CHECKPOINT_JSON).exists(),
-                stop_after: None,
                 quiet,
+                ..TrainRun::default()
             };
-            match crate::train::run_training(&args, crate::cli::stop_flag())? {
-                crate::train::RunOutcome::Finished(m) => eprintln!(
+            match run_training(&run, crate::shared::stop_flag())? {
+                RunOutcome::Finished(m) => eprintln!(
                     "sweep data: trained on {keep} of {} flights ({} iterations, {:.1} s) into {}",
                     ids.len(),
                     m.iterations,
@@ -713,11 +705,11 @@ pub fn sweep_figure(kind: SweepKind, records: &[SweepRecord]) -> Result<Figure> 
     Ok(Figure::new(panels, 3))
 }
 
-/// Reads `configs/sweep.toml` (or `path`).
-pub fn read_config(path: &Option<PathBuf>, overrides: &crate::overrides::SetArgs) -> Result<SweepConfig> {
+/// Reads `configs/sweep.toml` (or `path`) with `overrides` applied.
+pub fn read_sweep_config(path: Option<&Path>, overrides: &[Override]) -> Result<SweepConfig> {
     let file = match path {
-        Some(p) => p.clone(),
-        None => crate::builtin::default_config("configs/sweep.toml")?,
+        Some(p) => p.to_path_buf(),
+        None => crate::shared::default_config("configs/sweep.toml")?,
     };
-    SweepConfig::from_toml_str(&overrides.read(&file)?, &file)
+    SweepConfig::from_toml_str(&crate::overrides::read(&file, overrides)?, &file)
 }

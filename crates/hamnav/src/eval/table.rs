@@ -276,3 +276,19 @@ pub fn summary_markdown(
     }
     Ok(s)
 }
+
+/// Whether the timing columns are written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Timing {
+    /// Measured `control_us_per_step` and `wall_s`.
+    On,
+    /// Empty timing columns: the CSV is then byte-identical from run to run.
+    Off,
+}
+
+/// Writes `bytes` to `path` through a temporary file renamed into place.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}

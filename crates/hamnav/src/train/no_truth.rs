@@ -16,7 +16,6 @@ use hamnav_hamiltonian::{
 };
 use serde::Serialize;
 
-use super::RunOutcome;
 use crate::plot::{Figure, Panel, Series};
 
 /// What [`RolloutMetrics::truth`] says.
@@ -66,27 +65,27 @@ pub struct RolloutMetrics {
 }
 
 /// The end of a run without a truth, once the training is done: the evaluation, the plots
-/// and `metrics.json`.
+/// (`loss`, the training's loss curve, and the rollouts) and `metrics.json`. `None` when `stop`
+/// was set during the evaluation (the trained model is saved; nothing of this is written).
+/// `timing` is when the invocation started, its training seconds and iterations.
 pub(super) fn finish(
     out: &Path,
     trainer: &Trainer,
-    train: &Dataset,
-    test: &Dataset,
+    (train, test): (&Dataset, &Dataset),
     final_rec: LossRecord,
-    started: Instant,
-    train_s: f64,
-    iterations_run: u64,
+    (started, train_s, iterations_run): (Instant, f64, u64),
+    loss: Figure,
     stop: &AtomicBool,
-) -> Result<RunOutcome> {
+) -> Result<Option<Box<RolloutMetrics>>> {
     let config = trainer.config();
     let e = &config.evaluation;
     let Some(evaluation) = evaluate_rollouts_until(trainer.model(), test, e.rollout_s, e.rollout, stop)
         .context("the open-loop rollouts of the test flights")?
     else {
         eprintln!("stopped during the final evaluation; the trained model is saved (--resume redoes it)");
-        return Ok(RunOutcome::Stopped { iteration: trainer.iteration() });
+        return Ok(None);
     };
-    plots(out, trainer, test, trainer.history())?;
+    plots(out, trainer, test, loss)?;
     let data_max_tilt_deg = hamnav_navigation::max_or_nan(
         train
             .windows
@@ -116,12 +115,12 @@ pub(super) fn finish(
         evaluation,
     };
     write_atomic(&out.join("metrics.json"), &serde_json::to_vec_pretty(&metrics)?)?;
-    Ok(RunOutcome::FinishedWithoutTruth(Box::new(metrics)))
+    Ok(Some(Box::new(metrics)))
 }
 
 /// The loss curve and the rollouts of the first three test flights against the logged ones.
-fn plots(out: &Path, trainer: &Trainer, test: &Dataset, history: &[LossRecord]) -> Result<()> {
-    super::loss_figure(history).save(&out.join("loss"))?;
+fn plots(out: &Path, trainer: &Trainer, test: &Dataset, loss: Figure) -> Result<()> {
+    loss.save(&out.join("loss"))?;
     let config = trainer.config();
     let mut panels = Vec::new();
     for f in flights_from_windows(test)?.iter().take(3) {

@@ -252,8 +252,8 @@ fn print_ulog_report(report: &ImportReport) {
 pub fn run(args: Args) -> Result<()> {
     // Past 1e-2 a "rotation" may be 1% off orthonormal, and controls that change by 10% within
     // a hold would count as one constant control: such data is not what it claims to be.
-    crate::cli::check_range("--rotation-tolerance", args.rotation_tolerance, 0.0, 1e-2)?;
-    crate::cli::check_range("--control-tolerance", args.control_tolerance, 0.0, 0.1)?;
+    crate::shared::check_range("--rotation-tolerance", args.rotation_tolerance, 0.0, 1e-2)?;
+    crate::shared::check_range("--control-tolerance", args.control_tolerance, 0.0, 0.1)?;
     if let Some((a, b)) = args.test_time_range {
         match args.time_range {
             Some((c, d)) if d <= a || b <= c => {}

@@ -8,7 +8,7 @@
 //! same machine in the same run; then the authors'-sized iteration (their quadrotor model,
 //! 993k parameters, on 1728 windows of their data's shape) in both precisions, with the ratio
 //! to their PyTorch code's time printed with where that time was measured (never as if
-//! measured now). `hamnav bench navigate` measures the navigation loop (`navigate::bench`).
+//! measured now). `hamnav bench navigate` measures the navigation loop ([`bench_navigate`]).
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -21,7 +21,11 @@ use hamnav_hamiltonian::{
     Window, matmul_flops, matmul_peak_gflops,
 };
 
-use crate::train::{DEFAULT_DATA, find_upwards, read_config};
+use crate::navigate::{
+    NavigationStatus, RunOptions, Scenario, ScenarioConfig, load_scenario_assets, run_scenario,
+};
+use crate::shared::{Exit, check_range, find_upwards, stop_flag};
+use crate::train::{DEFAULT_DATA, read_config};
 
 /// What to benchmark.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -60,23 +64,24 @@ pub struct Args {
 /// CPU time of this process so far, in seconds (the navigation loop's process clock, also
 /// used by `eval.run.json`; `None` where it is not available).
 fn process_cpu_s() -> Option<f64> {
-    let s = crate::navigate::process_cpu_s();
+    let s = hamnav_navigation::process_cpu_s();
     s.is_finite().then_some(s)
 }
 
-/// Runs the command; Ctrl-C (see [`crate::cli::stop_flag`]) stops it after the current
+/// Runs the command; Ctrl-C (see [`crate::shared::stop_flag`]) stops it after the current
 /// measurement (with status 130; it writes no files).
 pub fn run(args: Args) -> Result<()> {
-    crate::cli::check_range("--iterations", args.iterations as f64, 1.0, 1e6)?;
-    crate::cli::check_range("--min-time-s", args.min_time_s, 0.0, 3600.0)?;
+    check_range("--iterations", args.iterations as f64, 1.0, 1e6)?;
+    check_range("--min-time-s", args.min_time_s, 0.0, 3600.0)?;
     match args.what {
-        What::Train => match bench_train(&args, crate::cli::stop_flag()) {
-            Err(e) if e.is::<Interrupted>() => crate::cli::exit_interrupted(
+        What::Train => match bench_train(&args, stop_flag()) {
+            Err(e) if e.is::<Interrupted>() => Err(Exit::interrupted(
                 "bench train: interrupted (Ctrl-C); the lines above are the measurements completed",
-            ),
+            )
+            .into()),
             other => other,
         },
-        What::Navigate => crate::navigate::bench(),
+        What::Navigate => bench_navigate(),
     }
 }
 
@@ -456,5 +461,48 @@ fn lm_products(
         "{name}: Levenberg-Marquardt products J^T J and J^T r ({rows} residuals x {p} params) in {s:.4} s \
          ({cpu} CPU s) per step"
     );
+    Ok(())
+}
+
+/// `hamnav bench navigate`: the shipped forest and cluttered flights with the true model and
+/// the governor, no log, on this thread; prints the real-time factor (simulated over wall and
+/// over the thread's CPU time) and the seconds of each stage.
+pub fn bench_navigate() -> Result<()> {
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("bench navigate: one thread, true model, governor, no log (load average {})", load.trim());
+    for scenario in [Scenario::Forest, Scenario::Cluttered] {
+        let rel = format!("configs/navigate-{}.toml", scenario.name());
+        let path = find_upwards(&rel).with_context(|| format!("{rel} not found"))?;
+        let config = ScenarioConfig::from_file(&path)?;
+        let (robot, _, _) = load_scenario_assets(&config)?;
+        let options =
+            RunOptions { model_label: "true".into(), stop: Some(stop_flag()), ..Default::default() };
+        let r = run_scenario(&config, robot.rigid_body().clone(), &options)?;
+        let s = &r.summary;
+        let st = &s.stage_seconds;
+        println!(
+            "{:<9} {}: {:.1} s simulated in {:.2} s wall ({:.1}x real time), {:.2} s CPU ({:.1}x); per stage (s): \
+             lidar {:.2}, mapping {:.2}, distance {:.2}, planning {:.2}, governor {:.2}, control {:.2}, physics {:.2}, \
+             truth check {:.2}",
+            scenario.name(),
+            s.status.as_str(),
+            s.sim_time_s,
+            s.wall_s,
+            s.real_time_factor,
+            s.cpu_s,
+            s.real_time_factor_cpu,
+            st.lidar_s,
+            st.mapping_s,
+            st.distance_s,
+            st.planning_s,
+            st.governor_s,
+            st.control_s,
+            st.physics_s,
+            st.truth_check_s
+        );
+        if s.status == NavigationStatus::Interrupted {
+            break;
+        }
+    }
     Ok(())
 }

@@ -542,23 +542,16 @@ fn file_name(p: &Path) -> Result<&std::ffi::OsStr> {
 
 /// Makes the held-out datasets when they are missing; returns the seed they were made with.
 fn ensure_held_out(args: &Args, train: &Path, test: &Path) -> Result<u64> {
-    let config_path = crate::train::find_upwards(crate::generate::DEFAULT_CONFIG)
+    let config_path = crate::shared::find_upwards(crate::generate::DEFAULT_CONFIG)
         .with_context(|| format!("{} not found", crate::generate::DEFAULT_CONFIG))?;
     let config = crate::generate::GenerateConfig::from_file(&config_path)?;
     let seed = config.seed.wrapping_add(1);
-    if !(train.exists() && test.exists()) {
-        eprintln!(
+    crate::ensure::datasets(&[train, test], (Some(&config_path), None), Some(seed), &args.held_out, || {
+        format!(
             "report: making the held-out flights (generate-data --seed {seed} --out {})",
             args.held_out.display()
-        );
-        crate::generate::run(crate::generate::Args {
-            overrides: Default::default(),
-            config: Some(config_path),
-            robot: None,
-            out: args.held_out.clone(),
-            seed: Some(seed),
-        })?;
-    }
+        )
+    })?;
     Ok(seed)
 }
 

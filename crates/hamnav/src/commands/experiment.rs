@@ -26,6 +26,8 @@ use hamnav_hamiltonian::{NeuralHamiltonian, write_atomic};
 use hamnav_sim::Hexarotor;
 use serde::Serialize;
 
+use crate::shared::Exit;
+
 /// Options of this command.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -130,7 +132,7 @@ fn control_default(fully_actuated: bool) -> &'static str {
 fn default_file(given: &Option<PathBuf>, rel: &str) -> Result<PathBuf> {
     match given {
         Some(p) => Ok(p.clone()),
-        None => crate::builtin::default_config(rel),
+        None => crate::shared::default_config(rel),
     }
 }
 
@@ -146,7 +148,7 @@ pub fn learned_control_until(
     args: &LearnedControlArgs,
     stop: &AtomicBool,
 ) -> Result<Option<LearnedControlReport>> {
-    use crate::cli::check_range;
+    use crate::shared::check_range;
     check_range("--trials", args.trials as f64, 1.0, 1e6)?;
     check_range("--duration-s", args.duration_s, 1e-3, 3600.0)?;
     if let Some(tilt) = args.max_tilt_deg {
@@ -286,12 +288,13 @@ fn write_learned_control_provenance(args: &LearnedControlArgs) -> Result<()> {
 pub fn run(args: Args) -> Result<()> {
     match args.experiment {
         Experiment::LearnedControl(args) => {
-            let Some(report) = learned_control_until(&args, crate::cli::stop_flag())? else {
-                crate::cli::exit_interrupted(format!(
+            let Some(report) = learned_control_until(&args, crate::shared::stop_flag())? else {
+                return Err(Exit::interrupted(format!(
                     "learned-control: interrupted (Ctrl-C) before all {} trials ran; no report written ({} unchanged)",
                     args.trials,
                     args.out.display()
-                ));
+                ))
+                .into());
             };
             if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

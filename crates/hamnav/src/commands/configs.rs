@@ -1,0 +1,56 @@
+//! `hamnav configs`: lists the built-in configurations ([`crate::builtin`]), writes copies to
+//! edit (`--out configs`) or prints one (`--show NAME`).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+
+use crate::builtin;
+
+/// Options of `hamnav configs`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Write the built-in configurations into this folder (e.g. `configs`, then edit them: the
+    /// commands find `configs/` in the working directory or its parents).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Replace files in --out that differ from the built-in ones.
+    #[arg(long)]
+    pub force: bool,
+    /// Print one built-in file (e.g. `--show train.toml`) instead.
+    #[arg(long, value_name = "NAME", conflicts_with = "out")]
+    pub show: Option<String>,
+}
+
+/// Runs `hamnav configs`: lists the built-in files, writes them out, or prints one.
+pub fn run(args: Args) -> Result<()> {
+    if let Some(name) = &args.show {
+        let Some(text) = builtin::file(name) else {
+            let names: Vec<&str> = builtin::FILES.iter().map(|(n, _)| *n).collect();
+            bail!("--show {name}: no such built-in configuration (there are: {})", names.join(", "));
+        };
+        use std::io::Write;
+        std::io::stdout().write_all(text).context("writing to stdout")?;
+        return Ok(());
+    }
+    match &args.out {
+        Some(out) => {
+            let written = builtin::write_all(out, args.force)?;
+            println!(
+                "configs: {} of {} built-in files written into {} (the others were already there)",
+                written.len(),
+                builtin::FILES.len(),
+                out.display()
+            );
+        }
+        None => {
+            println!(
+                "built-in configurations (`hamnav configs --out DIR` writes them, `--show NAME` prints one):"
+            );
+            for (name, text) in builtin::FILES {
+                println!("  {name:<34} {:>7} bytes", text.len());
+            }
+        }
+    }
+    Ok(())
+}
