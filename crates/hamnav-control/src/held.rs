@@ -25,17 +25,19 @@
 //! envelopes over the period follow from the energy of the held dynamics
 //! (`d/dt (w^T J w / 2) = w . tau_k`, `d/dt (m |v|^2 / 2) = v . (net force)`).
 
-use hamnav_hamiltonian::{RigidBody, VelocityState};
+use hamnav_hamiltonian::{HamiltonianModel, RigidBody, VelocityState};
 use hamnav_lie::pose_from_coords;
 use nalgebra::{Matrix3, Vector3};
 
-use crate::controller::ControllerOutput;
+use crate::controller::{Controller, ControllerOutput};
 use crate::energy::Reference;
 use crate::error::ControlError;
 use crate::gains::Gains;
 use crate::interval::{Dual, Interval, M3, Num, V3, mag_norm, mat_tr_vec, mat_vec, vee_tr_mul};
-use crate::robust::{HeldGrowth, RobustMargin};
-use crate::underactuated::{LyapunovConstants, UnderactuatedConfig, UnderactuatedOutput};
+use crate::robust::{HeldGrowth, MarginRule, RobustMargin};
+use crate::underactuated::{
+    LyapunovConstants, UnderactuatedConfig, UnderactuatedController, UnderactuatedOutput,
+};
 
 /// The plant the held input acts on: a rigid body `M = diag(m I, J)` under gravity
 /// (`U = m g e3^T p`) with a constant input matrix whose range holds the law's wrench (eq.
@@ -686,6 +688,57 @@ pub(crate) fn quad_law<T: Num>(k: &QuadLaw, e_p: V3<T>, e_v: V3<T>, r: &M3<T>, w
         cross,
         desired_angular_velocity: omega_d,
         tilt: b3.cross(b3_d).norm(),
+    }
+}
+
+// The laws' own entry points to the bounds (here, not in the laws' modules, so that the bound
+// depends on the laws and not the other way round).
+impl<M: HamiltonianModel> Controller<M> {
+    /// An upper bound (m^2) of how much the margin's certified quantity (`2 H_d / k_p`, or
+    /// under [`MarginRule::Robust`] the robust radius squared) can rise over one control period
+    /// of `period_s` during which `out`'s input, computed at `x`, is held on `plant` (the
+    /// model's rigid body): [`HeldInput::energy_rise_m2`] or [`HeldInput::robust_rise_m2`]
+    /// (`docs/held-input.md`). `Delta E - bound >= 0` at `x` keeps `|p(t) - p*| <= dbar` over
+    /// the whole period. Errors when the period is not positive and finite or the state is not
+    /// finite.
+    pub fn held_rise_m2(
+        &self,
+        plant: &HeldInput,
+        x: &VelocityState,
+        out: &ControllerOutput,
+        period_s: f64,
+    ) -> Result<f64, ControlError> {
+        match self.margin_rule() {
+            MarginRule::Robust(robust) if robust.force_bound_n() > 0.0 => {
+                plant.robust_rise_m2(self.gains(), robust, x, out, period_s)
+            }
+            _ => plant.energy_rise_m2(self.gains(), x, out, period_s),
+        }
+    }
+}
+
+impl<M: HamiltonianModel> UnderactuatedController<M> {
+    /// An upper bound (m^2) of how much the certified radius squared
+    /// (`out.certified_radius_m`, the smaller of the cascade and `V` radii) can rise over one
+    /// control period of `period_s` during which `out`'s input, computed at `x` for
+    /// `reference`, is held on `plant` (the model's rigid body): every later certified radius
+    /// is at most the cascade radius, so the bound is [`HeldInput::cascade_rise_m2`] plus
+    /// `rho_c^2 - out.certified_radius_m^2` (`docs/held-input.md`, section 3); infinite when
+    /// the cascade certificate does not hold. Errors when the period is not positive and
+    /// finite or the state is not finite.
+    pub fn held_rise_m2(
+        &self,
+        plant: &HeldInput,
+        x: &VelocityState,
+        reference: &Reference,
+        out: &UnderactuatedOutput,
+        period_s: f64,
+    ) -> Result<f64, ControlError> {
+        let cascade = plant.cascade_rise_m2(self.config(), self.constants(), x, reference, out, period_s)?;
+        let gap = out
+            .cascade_radius_m
+            .map_or(f64::INFINITY, |c| c * c - out.certified_radius_m * out.certified_radius_m);
+        Ok(cascade + gap.max(0.0))
     }
 }
 
