@@ -119,7 +119,7 @@ pub fn run_scenario<M: HamiltonianModel>(
 /// The steps: check the scenario against the model and the robot, lay out the run (robot
 /// radius, map bounds), refuse a start inside the robot radius, build the plant, the tracking
 /// law and the safety method, take the first scan, refuse a start with `Delta E(x0) <= 0`, and
-/// run the [`Navigator`].
+/// run the `Navigator`.
 pub fn run_scenario_with<M: HamiltonianModel>(
     config: &ScenarioConfig,
     model: M,
