@@ -202,14 +202,9 @@ fn assert_premises_counted(res: &NavigationResult) {
     assert_eq!(p.point, if res.summary.method == "governor" { "governor" } else { "robot" });
 }
 
-/// A slab over the start that the +-20 degree LiDAR cannot see (its edge lies closer than where
-/// the top beam reaches its height): the sensed `dbar(g, O)` counts only the ground, far beyond
-/// the true distance to the slab, so Proposition 1's premise `dbar <= d` fails from the first
-/// step, and the monitor says so, apart from the outcome.
-#[test]
-fn an_unseen_slab_breaks_the_distance_premise_and_the_monitor_reports_it() {
-    let dir = temp_dir("unseen-slab");
-    let world = r#"
+/// A 1 m x 1 m slab 0.65 m above the start (its edge closer than where the +-20 degree LiDAR's
+/// top beam reaches its height).
+const UNSEEN_SLAB: &str = r#"
 [world]
 kind = "custom"
 ground_z_m = 0.0
@@ -219,6 +214,15 @@ shape = "box"
 position_m = [0.0, 0.0, 2.2]
 size_m = [1.0, 1.0, 0.1]
 "#;
+
+/// A slab over the start that the +-20 degree LiDAR cannot see (its edge lies closer than where
+/// the top beam reaches its height): the sensed `dbar(g, O)` counts only the ground, far beyond
+/// the true distance to the slab, so Proposition 1's premise `dbar <= d` fails from the first
+/// step, and the monitor says so, apart from the outcome.
+#[test]
+fn an_unseen_slab_breaks_the_distance_premise_and_the_monitor_reports_it() {
+    let dir = temp_dir("unseen-slab");
+    let world = UNSEEN_SLAB;
     let config = scenario(&dir, &format!("{}{world}", common([0.0, 0.0, 1.5], [3.0, 0.0, 1.5], "")));
     let res = run(&config);
     let s = &res.summary;
@@ -243,16 +247,7 @@ size_m = [1.0, 1.0, 0.1]
 #[test]
 fn the_known_free_bound_counts_the_unseen_slab() {
     let dir = temp_dir("unseen-slab-known-free");
-    let world = r#"
-[world]
-kind = "custom"
-ground_z_m = 0.0
-bounds = { min_m = [-2.0, -3.0, -0.5], max_m = [6.0, 3.0, 3.0] }
-[[world.primitive]]
-shape = "box"
-position_m = [0.0, 0.0, 2.2]
-size_m = [1.0, 1.0, 0.1]
-"#;
+    let world = UNSEEN_SLAB;
     let text = format!("{}{world}", common([0.0, 0.0, 1.5], [3.0, 0.0, 1.5], ""))
         .replace("distance = \"scan_and_map\"", "distance = \"known_free\"")
         .replace("[start]\n", "[start]\nfree_radius_m = 0.5\n");
