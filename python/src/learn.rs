@@ -134,10 +134,10 @@ pub fn generate_data(
     }
     let robot_path = dir.join(&cfg.robot);
     let robot = hamnav_sim::Hexarotor::from_urdf_file(&robot_path).map_err(err)?;
-    let stop = &crate::STOP;
+    let stop = &crate::interrupt::STOP;
     stop.store(false, std::sync::atomic::Ordering::SeqCst);
-    let generated = crate::run_interruptibly(py, move || {
-        hamnav::generate::generate_until(&cfg, &robot, &crate::STOP, |_| {})
+    let generated = crate::interrupt::run_interruptibly(py, move || {
+        hamnav::generate::generate_until(&cfg, &robot, &crate::interrupt::STOP, |_| {})
     })?;
     match generated.map_err(|e| crate::convert::anyhow_err(&e))? {
         Some(g) => Ok((PyDataset { inner: g.train }, PyDataset { inner: g.test })),

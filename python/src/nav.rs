@@ -112,10 +112,10 @@ pub fn navigate<'py>(
     let options = RunOptions {
         model_label: label,
         method: self::method(method)?,
-        stop: Some(&crate::STOP),
+        stop: Some(&crate::interrupt::STOP),
         checkpoint: None,
     };
-    let result = crate::run_interruptibly(py, move || match out {
+    let result = crate::interrupt::run_interruptibly(py, move || match out {
         Some(dir) => run_and_write(&config, model, options, Path::new(&dir), no_log, false),
         None => run_scenario(&config, model, &options),
     })?

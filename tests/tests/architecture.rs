@@ -776,20 +776,6 @@ fn crate_roots() -> Vec<(String, PathBuf)> {
 const KNOWN_CIRCLES: &[&[&str]] = &[
     &["crates/hamnav-hamiltonian/src/dataset.rs", "crates/hamnav-hamiltonian/src/dataset/mcap_io.rs"],
     &["crates/hamnav-hamiltonian/src/import.rs", "crates/hamnav-hamiltonian/src/ulog.rs"],
-    // `Input`, `End`, `Flow`, the loop's basic types, live in `method.rs`, which the law,
-    // the actuation and the methods below it import, and `Sensing::new` reads the whole
-    // `ScenarioConfig`, which names the methods' configurations.
-    &[
-        "crates/hamnav-navigation/src/actuation.rs",
-        "crates/hamnav-navigation/src/config.rs",
-        "crates/hamnav-navigation/src/law.rs",
-        "crates/hamnav-navigation/src/method.rs",
-        "crates/hamnav-navigation/src/method/cbf.rs",
-        "crates/hamnav-navigation/src/method/direct.rs",
-        "crates/hamnav-navigation/src/method/governor.rs",
-        "crates/hamnav-navigation/src/record.rs",
-        "crates/hamnav-navigation/src/sensing.rs",
-    ],
     &[
         "crates/hamnav-sim/src/world/cluttered.rs",
         "crates/hamnav-sim/src/world/forest.rs",
@@ -802,15 +788,9 @@ const KNOWN_CIRCLES: &[&[&str]] = &[
 /// and not fixed yet, as [`KNOWN_CIRCLES`].
 const KNOWN_UPWARD: &[(&str, &str)] = &[
     ("crates/hamnav-hamiltonian/src/dataset/mcap_io.rs", "crates/hamnav-hamiltonian/src/dataset.rs"),
-    ("crates/hamnav-navigation/src/method/cbf.rs", "crates/hamnav-navigation/src/method.rs"),
-    ("crates/hamnav-navigation/src/method/direct.rs", "crates/hamnav-navigation/src/method.rs"),
-    ("crates/hamnav-navigation/src/method/governor.rs", "crates/hamnav-navigation/src/method.rs"),
     ("crates/hamnav-sim/src/world/cluttered.rs", "crates/hamnav-sim/src/world/mod.rs"),
     ("crates/hamnav-sim/src/world/forest.rs", "crates/hamnav-sim/src/world/mod.rs"),
     ("crates/hamnav-sim/src/world/mesh.rs", "crates/hamnav-sim/src/world/mod.rs"),
-    // `crate::STOP` and `crate::run_interruptibly`, defined in the extension's `lib.rs`.
-    ("python/src/learn.rs", "python/src/lib.rs"),
-    ("python/src/nav.rs", "python/src/lib.rs"),
 ];
 
 /// The module graph of every crate of the workspace (libraries, the app and its binary, the

@@ -12,7 +12,7 @@ use hamnav_sim::{Allocation, Hexarotor, RotorAllocator, RotorLimits};
 use nalgebra::Vector6;
 use serde::{Deserialize, Serialize};
 
-use super::method::Input;
+use crate::input::Input;
 
 /// `[actuation]` of the scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::actuation::ActuationConfig;
 use super::disturbance::DisturbanceConfig;
 use super::method::{CarrotConfig, CbfConfig};
+use super::sensing::DistanceSource;
 
 /// Where the robot starts: at rest (or with the given world-frame velocity), level, facing
 /// `yaw_rad`.
@@ -81,25 +82,6 @@ impl Default for RatesConfig {
     fn default() -> Self {
         Self { physics_hz: 480.0, control_hz: 120.0, planning_hz: 1.0 }
     }
-}
-
-/// Which sensed distances make up `dbar(g, O)`.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DistanceSource {
-    /// `scan_and_map`, and at most the distance to the nearest voxel not observed free
-    /// (unknown, or occupied): sound for surfaces that no scan has sensed, under the start
-    /// ball of `[start] free_radius_m` (docs/premises.md).
-    #[default]
-    KnownFree,
-    /// The minimum of the current scan's and the accumulated map's conservative distances:
-    /// lower bounds of the distance to the *sensed* surfaces only (an unseen surface is not in
-    /// it).
-    ScanAndMap,
-    /// The current scan only (the paper's `dbar(g) ~ min_y |g - y|`, made conservative).
-    Scan,
-    /// The accumulated map only.
-    Map,
 }
 
 /// The dynamic safety margin `Delta E = dbar^2(g, O) - 2 H_d / k_p` (eq. pbf) as the loop

@@ -17,7 +17,7 @@ use hamnav_control::{ControlError, Controller, Reference, UnderactuatedControlle
 use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
 use nalgebra::{Matrix3, Vector3};
 
-use super::method::Input;
+use crate::input::Input;
 
 /// One evaluation of the tracking law: what the loop reads from it.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -4,8 +4,10 @@
 mod actuation;
 mod config;
 mod disturbance;
+mod flow;
 #[cfg(feature = "foxglove")]
 mod foxglove;
+mod input;
 mod inputs;
 mod law;
 #[cfg(feature = "foxglove")]
@@ -21,8 +23,8 @@ mod sensing;
 
 pub use actuation::{ActuationConfig, ActuationSummary};
 pub use config::{
-    DistanceSource, GoalConfig, LoggingConfig, MapSection, MarginChoice, RatesConfig, RunConfig,
-    SafetyConfig, ScenarioConfig, StartConfig,
+    GoalConfig, LoggingConfig, MapSection, MarginChoice, RatesConfig, RunConfig, SafetyConfig,
+    ScenarioConfig, StartConfig,
 };
 pub use disturbance::{DisturbanceConfig, DisturbanceSummary, PayloadConfig, StateNoiseConfig, WindConfig};
 #[cfg(feature = "foxglove")]
@@ -39,3 +41,4 @@ pub use record::{
 pub use recorder::{NoRecorder, Progress, Recorder};
 pub use reduce::max_or_nan;
 pub use runner::{LawConfig, RunOptions, load_scenario_assets, map_bounds, run_scenario, run_scenario_with};
+pub use sensing::DistanceSource;

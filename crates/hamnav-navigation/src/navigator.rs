@@ -37,16 +37,19 @@ use hamnav_sim::{Lidar, Scan, Simulator, World};
 use nalgebra::Point3;
 
 use super::actuation::{Actuation, ActuationSummary};
-use super::config::{DistanceSource, ScenarioConfig};
+use super::config::ScenarioConfig;
 use super::disturbance::{DisturbanceSummary, Disturbances};
+use super::flow::{End, Flow};
+use super::input::Input;
 use super::law::{LawOutput, TrackingLaw};
-use super::method::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
+use super::method::{ReferenceStep, SafetyMethod, StepContext};
 use super::premises::{PremiseSummary, Premises};
 use super::record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
     Stage, StageTimes, StepStatus, Summary, thread_cpu_s,
 };
 use super::recorder::{Progress, Recorder};
+use super::sensing::DistanceSource;
 use super::sensing::Sensing;
 
 /// Steps per period of each rate of the loop.

@@ -18,12 +18,13 @@ use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 use super::actuation::Actuation;
 use super::config::{MarginChoice, ScenarioConfig};
 use super::disturbance::Disturbances;
+use super::flow::End;
 use super::law::{TrackingLaw, law_name, level_heading};
-use super::method::{Carrot, CbfMethod, DirectMethod, End, GovernorMethod, MethodChoice, SafetyMethod};
+use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
 use super::navigator::{Before, Measured, Navigator, Parts, RunFacts, result};
 use super::record::{BoundsSource, NavigationResult, NavigationStatus, Stage, StageTimes, thread_cpu_s};
 use super::recorder::{NoRecorder, Recorder};
-use super::sensing::Sensing;
+use super::sensing::{Sensing, SensingSetup};
 
 /// Options of a run that are not part of the scenario.
 #[derive(Clone, Debug, Default)]
@@ -424,7 +425,7 @@ fn first_scan(
     }
     let mut scan = Scan::with_capacity(config.lidar.rays_per_scan());
     times.measure(Stage::Lidar, || plant.lidar.scan_into(world, &plant.sim.pose(), 0.0, &mut scan));
-    let sensing = times.measure(Stage::Mapping, || Sensing::new(config, map, &scan))?;
+    let sensing = times.measure(Stage::Mapping, || Sensing::new(sensing_setup(config), map, &scan))?;
     if logging {
         times.measure(Stage::Logging, || recorder.scan(0.0, &scan.points))?;
     }
@@ -460,5 +461,17 @@ fn refused_margin<M: HamiltonianModel>(
             out0.safety_margin_m2,
         )),
         Ok(_) => None,
+    }
+}
+
+/// The sensing's settings from the scenario.
+fn sensing_setup(config: &ScenarioConfig) -> SensingSetup {
+    SensingSetup {
+        source: config.safety.distance,
+        resolution: config.sensor_resolution(),
+        beta_m: config.beta_m(),
+        noise_margin_m: config.range_noise_margin_m(),
+        range_m: config.lidar.range_m,
+        free_ball: (Point3::from(config.start.position_m), config.start.free_radius_m),
     }
 }

@@ -10,7 +10,43 @@ use hamnav_governor::{ObstacleDistance, OccupancyMap, ScanDistanceField, SensorR
 use hamnav_sim::Scan;
 use nalgebra::Point3;
 
-use super::config::{DistanceSource, ScenarioConfig};
+use serde::{Deserialize, Serialize};
+
+/// Which sensed distances make up `dbar(g, O)`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DistanceSource {
+    /// `scan_and_map`, and at most the distance to the nearest voxel not observed free
+    /// (unknown, or occupied): sound for surfaces that no scan has sensed, under the start
+    /// ball of `[start] free_radius_m` (docs/premises.md).
+    #[default]
+    KnownFree,
+    /// The minimum of the current scan's and the accumulated map's conservative distances:
+    /// lower bounds of the distance to the *sensed* surfaces only (an unseen surface is not in
+    /// it).
+    ScanAndMap,
+    /// The current scan only (the paper's `dbar(g) ~ min_y |g - y|`, made conservative).
+    Scan,
+    /// The accumulated map only.
+    Map,
+}
+
+/// What the sensing is built from: the `[safety]`, `[lidar]` and `[start]` settings it reads.
+#[derive(Clone, Debug)]
+pub(crate) struct SensingSetup {
+    /// Which sensed distances make up `dbar`.
+    pub(crate) source: DistanceSource,
+    /// The LiDAR's resolution, for the conservative distance's error terms.
+    pub(crate) resolution: SensorResolution,
+    /// The truncation `beta` of eq. (dyO), m.
+    pub(crate) beta_m: f64,
+    /// The range-noise margin subtracted from `dbar`, m.
+    pub(crate) noise_margin_m: f64,
+    /// The LiDAR's range, m.
+    pub(crate) range_m: f64,
+    /// The start ball assumed free by the `known_free` source: its centre and radius (m).
+    pub(crate) free_ball: (Point3<f64>, f64),
+}
 
 /// The map, the current scan's distance field and how they make up `dbar`.
 pub(crate) struct Sensing {
@@ -27,21 +63,20 @@ pub(crate) struct Sensing {
 impl Sensing {
     /// Sensing that starts from `map` and the first scan (inserted into the map after the start
     /// ball, which the `known_free` source assumes free).
-    pub(crate) fn new(config: &ScenarioConfig, mut map: OccupancyMap, first: &Scan) -> Result<Self> {
-        if config.safety.distance == DistanceSource::KnownFree && config.start.free_radius_m > 0.0 {
-            map.assume_free_ball(&Point3::from(config.start.position_m), config.start.free_radius_m)?;
+    pub(crate) fn new(setup: SensingSetup, mut map: OccupancyMap, first: &Scan) -> Result<Self> {
+        let (center, radius_m) = setup.free_ball;
+        if setup.source == DistanceSource::KnownFree && radius_m > 0.0 {
+            map.assume_free_ball(&center, radius_m)?;
         }
-        let resolution = config.sensor_resolution();
-        let field =
-            ScanDistanceField::new(&first.origin(), &first.points, &resolution, config.lidar.range_m)?;
+        let field = ScanDistanceField::new(&first.origin(), &first.points, &setup.resolution, setup.range_m)?;
         let mut sensing = Self {
             map,
             field,
-            resolution,
-            source: config.safety.distance,
-            beta_m: config.beta_m(),
-            noise_margin_m: config.range_noise_margin_m(),
-            range_m: config.lidar.range_m,
+            resolution: setup.resolution,
+            source: setup.source,
+            beta_m: setup.beta_m,
+            noise_margin_m: setup.noise_margin_m,
+            range_m: setup.range_m,
             no_returns: Vec::with_capacity(first.no_return_directions.len()),
         };
         sensing.insert(first)?;

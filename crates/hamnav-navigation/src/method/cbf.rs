@@ -35,8 +35,10 @@ use hamnav_hamiltonian::{Dynamics, HamiltonianModel};
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::contract::{ReferenceStep, SafetyMethod, StepContext};
 use super::direct::Carrot;
-use super::{End, Flow, Input, ReferenceStep, SafetyMethod, StepContext};
+use crate::flow::{End, Flow};
+use crate::input::Input;
 use crate::record::NavigationStatus;
 
 /// `[cbf]`: the barrier and its gains.

@@ -13,7 +13,8 @@ use hamnav_hamiltonian::HamiltonianModel;
 use nalgebra::{Matrix3, Point3};
 use serde::{Deserialize, Serialize};
 
-use super::{Flow, ReferenceStep, SafetyMethod, StepContext};
+use super::contract::{ReferenceStep, SafetyMethod, StepContext};
+use crate::flow::Flow;
 
 /// `[direct]`: the carrot of the `direct` and `cbf-qp` methods.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -19,8 +19,9 @@ use hamnav_governor::Governor;
 use hamnav_hamiltonian::HamiltonianModel;
 use nalgebra::{Matrix3, Point3};
 
-use super::{Flow, ReferenceStep, SafetyMethod, StepContext};
+use super::contract::{ReferenceStep, SafetyMethod, StepContext};
 use crate::config::SafetyConfig;
+use crate::flow::Flow;
 use crate::record::StepStatus;
 
 /// The reference governor with the sampled-time guard.
