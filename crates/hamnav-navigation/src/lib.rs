@@ -14,6 +14,7 @@ mod law;
 mod log;
 mod method;
 mod navigator;
+mod plant;
 mod premises;
 mod record;
 mod recorder;
@@ -33,6 +34,7 @@ pub use inputs::{InputSide, check_inputs};
 #[cfg(feature = "foxglove")]
 pub use log::FoxgloveRecorder;
 pub use method::{CarrotConfig, CbfConfig, MethodChoice, UnknownMethod};
+pub use plant::{Plant, SimulatedPlant};
 pub use premises::{ACTUATION_TOLERANCE_N, PremiseMonitor, PremiseSummary, StartBall, Tightness};
 pub use record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
@@ -40,5 +42,7 @@ pub use record::{
 };
 pub use recorder::{NoRecorder, Progress, Recorder};
 pub use reduce::max_or_nan;
-pub use runner::{LawConfig, RunOptions, load_scenario_assets, map_bounds, run_scenario, run_scenario_with};
+pub use runner::{
+    LawConfig, RunOptions, load_scenario_assets, map_bounds, run_plant, run_scenario, run_scenario_with,
+};
 pub use sensing::DistanceSource;

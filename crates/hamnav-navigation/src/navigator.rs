@@ -8,8 +8,9 @@
 //!
 //! The safety method is behind [`SafetyMethod`], so every method shares the same sensing,
 //! planning, physics, safety check and outputs. The navigator knows the world only through the
-//! LiDAR's points: the world is used by the simulator (ray casts), by the truth check
-//! `d(p, O) > r` at every physics step, and by the diagnostics of a negative-`Delta E` step.
+//! LiDAR's points: the plant ([`Plant`]: hamnav's simulator or another project's) owns the
+//! world, and its true distance serves the truth check `d(p, O) > r` at every physics step, the
+//! premise monitors and the diagnostics of a negative-`Delta E` step.
 //!
 //! # The safety margin with a robot of radius r
 //!
@@ -33,7 +34,7 @@ use std::time::Instant;
 use anyhow::Result;
 use hamnav_governor::{Aabb, PlanStatus, Planner, path_clear, path_length_m};
 use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
-use hamnav_sim::{Lidar, Scan, Simulator, World};
+use hamnav_sim::{Scan, Shortfall};
 use nalgebra::Point3;
 
 use super::actuation::{Actuation, ActuationSummary};
@@ -43,6 +44,7 @@ use super::flow::{End, Flow};
 use super::input::Input;
 use super::law::{LawOutput, TrackingLaw};
 use super::method::{ReferenceStep, SafetyMethod, StepContext};
+use super::plant::Plant;
 use super::premises::{PremiseSummary, Premises};
 use super::record::{
     BoundsSource, ControlSample, MAX_NEGATIVE_EVENTS, NavigationResult, NavigationStatus, NegativeDeltaE,
@@ -152,7 +154,6 @@ struct Margin {
 /// controller, safety method) and the sinks (samples, MCAP log, statistics, stage times).
 pub(crate) struct Navigator<'a, M: HamiltonianModel> {
     config: &'a ScenarioConfig,
-    world: &'a World,
     robot_radius_m: f64,
     robot_radius_source: String,
     goal: Point3<f64>,
@@ -163,10 +164,9 @@ pub(crate) struct Navigator<'a, M: HamiltonianModel> {
     stop: Option<&'static AtomicBool>,
     cadence: Cadence,
     // The plant.
-    sim: Simulator,
+    plant: Box<dyn Plant + 'a>,
     actuation: Actuation,
     disturbances: Disturbances,
-    lidar: Lidar,
     scan: Scan,
     // The navigator.
     sensing: Sensing,
@@ -188,7 +188,6 @@ pub(crate) struct Navigator<'a, M: HamiltonianModel> {
 /// The parts a navigator is built from (see `runner.rs`).
 pub(crate) struct Parts<'a, M: HamiltonianModel> {
     pub(crate) config: &'a ScenarioConfig,
-    pub(crate) world: &'a World,
     pub(crate) robot_radius_m: f64,
     pub(crate) robot_radius_source: String,
     pub(crate) bounds: Aabb,
@@ -196,10 +195,9 @@ pub(crate) struct Parts<'a, M: HamiltonianModel> {
     pub(crate) method_name: &'static str,
     pub(crate) stop: Option<&'static AtomicBool>,
     pub(crate) model_label: String,
-    pub(crate) sim: Simulator,
+    pub(crate) plant: Box<dyn Plant + 'a>,
     pub(crate) actuation: Actuation,
     pub(crate) disturbances: Disturbances,
-    pub(crate) lidar: Lidar,
     pub(crate) scan: Scan,
     pub(crate) sensing: Sensing,
     pub(crate) planner: Planner,
@@ -225,7 +223,6 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         let premise_point = if parts.method.bound_at_reference() { "governor" } else { "robot" };
         Ok(Self {
             config,
-            world: parts.world,
             robot_radius_m: parts.robot_radius_m,
             robot_radius_source: parts.robot_radius_source,
             goal: config.goal_m(),
@@ -234,10 +231,9 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             method_name: parts.method_name,
             stop: parts.stop,
             model_label: parts.model_label,
-            sim: parts.sim,
+            plant: parts.plant,
             actuation: parts.actuation,
             disturbances: parts.disturbances,
-            lidar: parts.lidar,
             scan: parts.scan,
             sensing: parts.sensing,
             planning: Planning::new(parts.planner),
@@ -291,7 +287,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
 
     /// One control step: every stage in order. Breaks with how the run ended.
     fn step(&mut self) -> Result<Flow<()>> {
-        let t_s = self.sim.time_s();
+        let t_s = self.plant.time_s();
         if self.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             let message =
                 format!("interrupted (Ctrl-C) at t = {t_s:.2} s; the outputs hold the run up to there");
@@ -358,7 +354,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         self.k += 1;
         if self.k.is_multiple_of(12) {
             self.recorder.progress(&Progress {
-                t_s: self.sim.time_s(),
+                t_s: self.plant.time_s(),
                 timeout_s: self.config.run.timeout_s,
                 to_goal_m: (margin.p - self.goal).norm(),
                 delta_e_m2: margin.out.safety_margin_m2,
@@ -370,8 +366,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
 
     /// `sense`: a LiDAR scan from the true pose (the plant's sensor).
     fn sense(&mut self, t_s: f64) {
-        let (lidar, world, scan, pose) = (&mut self.lidar, self.world, &mut self.scan, self.sim.pose());
-        self.times.measure(Stage::Lidar, || lidar.scan_into(world, &pose, t_s, scan));
+        let (plant, scan) = (&mut self.plant, &mut self.scan);
+        self.times.measure(Stage::Lidar, || plant.scan_into(t_s, scan));
     }
 
     /// `map`: the scan into the map and the scan distance field; logs it; flags a replan when
@@ -429,7 +425,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         let g = self.method.position();
         let sensing = &self.sensing;
         let dbar = self.times.measure(Stage::Distance, || sensing.sensed(&g))?;
-        let truth = *self.sim.state();
+        let truth = *self.plant.state();
         let x = self.disturbances.estimate(&truth);
         let d = Sensing::margin_distance(dbar, self.robot_radius_m);
         let (controller, reference) = (&mut self.controller, self.method.reference());
@@ -456,7 +452,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                 previous_sensed_distance_m: self.stats.prev_dbar_m,
                 scan_distance_m: scan_d.distance_m,
                 map_distance_m: map_d.distance_m,
-                true_governor_distance_m: self.world.distance(&g),
+                true_governor_distance_m: self.plant.true_distance_m(&g),
                 new_scan,
             });
         }
@@ -469,8 +465,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             let sensing = &self.sensing;
             (self.times.measure(Stage::Distance, || sensing.sensed(&p))?, p)
         };
-        let world = self.world;
-        let premise_true_m = self.times.measure(Stage::TruthCheck, || world.distance(&premise_point));
+        let plant = &self.plant;
+        let premise_true_m = self.times.measure(Stage::TruthCheck, || plant.true_distance_m(&premise_point));
         self.stats.premises.distance(t_s, premise_sensed_m, premise_true_m);
         // The reference in force is the one applied at the previous step; without a new scan
         // its dbar is unchanged too.
@@ -619,26 +615,26 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
     /// period (plus the wind, and the payload from its time on), each physics step checked
     /// against the true world (`d(p, O) > r`).
     fn physics(&mut self, applied: &Input) -> Result<Flow<()>> {
-        self.sim.set_input(applied.as_slice())?;
+        self.plant.set_input(applied.as_slice())?;
         let r = self.robot_radius_m;
         let mut min_next = f64::INFINITY;
         let mut end = None;
         let mut finite = true;
         for _ in 0..self.cadence.physics_per_control {
-            if let Some(body) = self.disturbances.payload_due(self.sim.time_s()) {
-                self.sim.replace_model(body)?;
+            if let Some(body) = self.disturbances.payload_due(self.plant.time_s()) {
+                self.plant.replace_body(body)?;
             }
             if self.disturbances.has_wind() {
                 let mut u = *applied;
-                self.disturbances.add_wind(&self.sim.rotation(), &mut u.values[..u.len]);
-                self.sim.set_input(u.as_slice())?;
+                self.disturbances.add_wind(&self.plant.state().rotation(), &mut u.values[..u.len]);
+                self.plant.set_input(u.as_slice())?;
             }
-            let sim = &mut self.sim;
-            self.times.measure(Stage::Physics, || sim.step());
-            let (sim, world) = (&self.sim, self.world);
+            let plant = &mut self.plant;
+            self.times.measure(Stage::Physics, || plant.step())?;
+            let plant = &self.plant;
             let checked = self.times.measure(Stage::TruthCheck, || {
-                let q = Point3::from(sim.position_m());
-                q.iter().all(|c| c.is_finite()).then(|| (q, world.distance(&q)))
+                let q = Point3::from(plant.state().position());
+                q.iter().all(|c| c.is_finite()).then(|| (q, plant.true_distance_m(&q)))
             });
             let Some((q, d)) = checked else {
                 finite = false;
@@ -646,7 +642,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                     status: NavigationStatus::ControllerError,
                     message: format!(
                         "the simulated state is not finite at t = {:.3} s after the input u = {:?}; stopped there",
-                        self.sim.time_s(),
+                        self.plant.time_s(),
                         applied.as_slice()
                     ),
                 });
@@ -663,7 +659,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                     status: NavigationStatus::Collision,
                     message: format!(
                         "collision at t = {:.3} s: d(p, O) = {d:.4} m <= robot radius {r:.3} m at [{:.3}, {:.3}, {:.3}]",
-                        self.sim.time_s(),
+                        self.plant.time_s(),
                         q.x,
                         q.y,
                         q.z
@@ -693,15 +689,16 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             .map(|v| self.sensing.map.voxel_center(v))
             .collect();
         // The final map is stamped at the end of the flight, when it was complete.
-        let (map, t_end_s) = (&self.sensing.map, self.sim.time_s());
+        let (map, t_end_s) = (&self.sensing.map, self.plant.time_s());
         if self.logging {
             times.measure(Stage::Logging, || self.recorder.finish(t_end_s, map))?;
         } else {
             self.recorder.finish(t_end_s, map)?;
         }
+        let shortfalls = self.plant.world().map_or_else(Vec::new, |w| w.shortfalls().to_vec());
         let facts = RunFacts {
             config: self.config,
-            world: self.world,
+            world_shortfalls: &shortfalls,
             method: self.method_name,
             model: &self.model_label,
             controller: self.controller.name(),
@@ -716,7 +713,9 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             samples: self.samples,
             scan_points: self.scan_points,
             occupied_voxels,
-            sim: &self.sim,
+            sim_time_s: self.plant.time_s(),
+            final_position_m: Point3::from(self.plant.state().position()),
+            physics_steps: self.plant.physics_steps(),
             map_memory_bytes: self.sensing.map.memory_bytes(),
             governor_m: self.method.position(),
             wall_s: self.loop_start.elapsed().as_secs_f64().max(wall),
@@ -733,7 +732,8 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
 /// What a run's summary says whether or not the loop ran: the scenario and the setup.
 pub(crate) struct RunFacts<'a> {
     pub(crate) config: &'a ScenarioConfig,
-    pub(crate) world: &'a World,
+    /// What the simulated world's generator could not place (none without a simulated world).
+    pub(crate) world_shortfalls: &'a [Shortfall],
     pub(crate) method: &'a str,
     pub(crate) model: &'a str,
     pub(crate) controller: &'a str,
@@ -744,13 +744,15 @@ pub(crate) struct RunFacts<'a> {
 }
 
 /// What the loop measured, as it ends.
-pub(crate) struct Flown<'a> {
+pub(crate) struct Flown {
     stats: RunStats,
     planning: Planning,
     samples: Vec<ControlSample>,
     scan_points: Vec<Point3<f64>>,
     occupied_voxels: Vec<Point3<f64>>,
-    sim: &'a Simulator,
+    sim_time_s: f64,
+    final_position_m: Point3<f64>,
+    physics_steps: u64,
     map_memory_bytes: usize,
     governor_m: Point3<f64>,
     wall_s: f64,
@@ -775,16 +777,16 @@ pub(crate) struct Before {
 }
 
 /// What a result is made of beyond its [`RunFacts`].
-pub(crate) enum Measured<'a> {
+pub(crate) enum Measured {
     /// A run refused before the loop.
     Before(Before),
     /// The loop ran.
-    Flown(Box<Flown<'a>>),
+    Flown(Box<Flown>),
 }
 
 /// A run's result: the one place its [`Summary`] is written, each field for a run that flew
 /// and for one that did not (a new field is one line here).
-pub(crate) fn result(facts: &RunFacts<'_>, end: End, measured: Measured<'_>) -> NavigationResult {
+pub(crate) fn result(facts: &RunFacts<'_>, end: End, measured: Measured) -> NavigationResult {
     let config = facts.config;
     let (start, goal) = (config.start_m(), config.goal_m());
     // (`b` says nothing of a run that flew: its own measurements are in `f`.)
@@ -796,7 +798,7 @@ pub(crate) fn result(facts: &RunFacts<'_>, end: End, measured: Measured<'_>) -> 
     };
     let samples: &[ControlSample] = f.as_ref().map_or(&[], |f| &f.samples);
     let min_true_m = f.as_ref().map_or(b.d0_m, |f| f.stats.min_true_m);
-    let sim_time = f.as_ref().map_or(0.0, |f| f.sim.time_s());
+    let sim_time = f.as_ref().map_or(0.0, |f| f.sim_time_s);
     let (min_de, min_de_t) = samples
         .iter()
         .fold((f64::INFINITY, 0.0), |acc, s| if s.delta_e_m2 < acc.0 { (s.delta_e_m2, s.t_s) } else { acc });
@@ -834,14 +836,14 @@ pub(crate) fn result(facts: &RunFacts<'_>, end: End, measured: Measured<'_>) -> 
         max_speed_m_s: crate::reduce::max_or_nan(samples.iter().map(|s| s.speed_m_s)),
         final_goal_distance_m: f
             .as_ref()
-            .map_or((goal - start).norm(), |f| (Point3::from(f.sim.position_m()) - goal).norm()),
-        physics_steps: f.as_ref().map_or(0, |f| f.sim.step_count()),
+            .map_or((goal - start).norm(), |f| (f.final_position_m - goal).norm()),
+        physics_steps: f.as_ref().map_or(0, |f| f.physics_steps),
         control_steps: samples.len() as u64,
         scans: f.as_ref().map_or(b.scans, |f| f.stats.scans),
         plans: f.as_ref().map_or(0, |f| f.planning.runs),
         plan_failures: f.as_ref().map_or(0, |f| f.planning.failures),
         reference_status_steps,
-        world_shortfalls: facts.world.shortfalls().to_vec(),
+        world_shortfalls: facts.world_shortfalls.to_vec(),
         map_bounds_source: facts.bounds_source,
         map_bounds_m: [facts.bounds.min_m.into(), facts.bounds.max_m.into()],
         final_governor_m: f

@@ -12,7 +12,7 @@ use hamnav_control::{
 };
 use hamnav_governor::{Aabb, Governor, OccupancyMap, Planner};
 use hamnav_hamiltonian::{HamiltonianModel, Integrator, VelocityState};
-use hamnav_sim::{Hexarotor, Lidar, Scan, Simulator, SimulatorConfig, World};
+use hamnav_sim::{Hexarotor, Lidar, Scan, Shortfall, Simulator, SimulatorConfig, World};
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 
 use super::actuation::Actuation;
@@ -22,6 +22,7 @@ use super::flow::End;
 use super::law::{TrackingLaw, law_name, level_heading};
 use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
 use super::navigator::{Before, Measured, Navigator, Parts, RunFacts, result};
+use super::plant::{Plant, SimulatedPlant};
 use super::record::{BoundsSource, NavigationResult, NavigationStatus, Stage, StageTimes, thread_cpu_s};
 use super::recorder::{NoRecorder, Recorder};
 use super::sensing::{Sensing, SensingSetup};
@@ -75,6 +76,18 @@ pub enum LawConfig {
 /// Loads the robot, the tracking law's gains (the `control` file read in the format of the
 /// robot's law; the built-in defaults when unset) and the world of a scenario.
 pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Hexarotor, LawConfig, World)> {
+    let (robot, control) = load_robot_and_law(config)?;
+    Ok((robot, control, load_world(config)?))
+}
+
+/// The scenario's world (`[world]`).
+fn load_world(config: &ScenarioConfig) -> Result<World> {
+    World::from_config(&config.world, &config.base_dir)
+        .with_context(|| format!("{}: [world]", config.source.display()))
+}
+
+/// The scenario's robot and the gains of its tracking law.
+fn load_robot_and_law(config: &ScenarioConfig) -> Result<(Hexarotor, LawConfig)> {
     let src = config.source.display();
     let robot_path = config.resolve(&config.robot);
     let robot = Hexarotor::from_urdf_file(&robot_path)
@@ -97,9 +110,7 @@ pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Hexarotor, LawCo
         (None, true) => LawConfig::FullyActuated(ControlConfig::default()),
         (None, false) => LawConfig::Underactuated(UnderactuatedConfig::default()),
     };
-    let world =
-        World::from_config(&config.world, &config.base_dir).with_context(|| format!("{src}: [world]"))?;
-    Ok((robot, control, world))
+    Ok((robot, control))
 }
 
 /// Runs a scenario with the controller on `model` (the learned or the true model; the plant is
@@ -128,24 +139,79 @@ pub fn run_scenario_with<M: HamiltonianModel>(
     recorder: &mut dyn Recorder,
 ) -> Result<NavigationResult> {
     let (robot, control, world) = checked_assets(config, &model, options)?;
-    let layout = Layout::new(config, &robot, &world)?;
-    let facts = layout.facts(config, &world, options, law_name(robot.is_fully_actuated()));
+    let plant =
+        SimulatedPlant::new(simulator_at_start(config, &robot)?, Lidar::new(config.lidar.clone())?, &world);
+    run_checked(config, (&robot, control), model, Box::new(plant), options, recorder)
+}
+
+/// Runs a scenario on `plant`, another project's robot or simulator, with the controller on
+/// `model`: the loop of [`run_scenario_with`] with the plant's true state, scans and true
+/// distance in place of hamnav's simulator. The scenario's `robot` (the URDF: the collision
+/// radius, the actuators) and its gains, rates, LiDAR settings, start and goal still hold; its
+/// `[world]` is not read (the plant's [`Plant::world`] is used where a world is needed, and the
+/// map bounds must be given in `[map] bounds` when the plant has none). The plant must start
+/// at the scenario's start position.
+pub fn run_plant<'a, M: HamiltonianModel, P: Plant + 'a>(
+    config: &ScenarioConfig,
+    model: M,
+    plant: P,
+    options: &RunOptions,
+    recorder: &'a mut dyn Recorder,
+) -> Result<NavigationResult> {
+    let (robot, control) = checked_robot(config, &model, options)?;
+    let src = config.source.display();
+    if plant.world().is_none() && config.map.bounds.is_none() {
+        anyhow::bail!("{src}: `map.bounds` is unset, and the plant has no world to take them from");
+    }
+    let (p0, start) = (Point3::from(plant.state().position()), config.start_m());
+    if (p0 - start).norm() > START_TOLERANCE_M {
+        anyhow::bail!(
+            "{src}: `start.position_m` = [{}, {}, {}], but the plant starts at [{:.3}, {:.3}, {:.3}]",
+            start.x,
+            start.y,
+            start.z,
+            p0.x,
+            p0.y,
+            p0.z
+        );
+    }
+    run_checked(config, (&robot, control), model, Box::new(plant), options, recorder)
+}
+
+/// How far a plant given to [`run_plant`] may start from the scenario's start, m.
+const START_TOLERANCE_M: f64 = 0.01;
+
+/// The steps of a run after the checks: lay out the run (robot radius, map bounds), refuse a
+/// start inside the robot radius, build the actuation, the tracking law and the safety method,
+/// take the first scan, refuse a start with `Delta E(x0) <= 0`, and run the `Navigator`.
+fn run_checked<'a, M: HamiltonianModel>(
+    config: &ScenarioConfig,
+    (robot, control): (&Hexarotor, LawConfig),
+    model: M,
+    mut plant: Box<dyn Plant + 'a>,
+    options: &RunOptions,
+    recorder: &'a mut dyn Recorder,
+) -> Result<NavigationResult> {
+    let layout = Layout::new(config, robot, plant.as_ref())?;
+    let shortfalls = plant.world().map_or_else(Vec::new, |w| w.shortfalls().to_vec());
+    let facts = layout.facts(config, &shortfalls, options, law_name(robot.is_fully_actuated()));
     let premise_point = if options.method == MethodChoice::Governor { "governor" } else { "robot" };
     let before = Before { d0_m: layout.d0, premise_point, min_delta_e: f64::NAN, scans: 0 };
     if let Some(message) = unsafe_start_message(&layout) {
         let end = End { status: NavigationStatus::UnsafeStart, message };
         return Ok(result(&facts, end, Measured::Before(before)));
     }
-    let mut plant = Plant::new(config, &robot)?;
+    let r0 = yaw_rotation(config.start.yaw_rad);
+    let (actuation, disturbances) = actuators_and_disturbances(config, robot)?;
     let (map, planner) = map_and_planner(config, &layout)?;
-    let mut controller = tracking_law(config, control, model, &robot, &plant.r0)?;
-    let method = safety_method(config, options.method, layout.start, plant.r0)?;
+    let mut controller = tracking_law(config, control, model, robot, &r0)?;
+    let method = safety_method(config, options.method, layout.start, r0)?;
     let mut times = StageTimes::default();
     let (loop_start, cpu_start_s) = (Instant::now(), thread_cpu_s());
-    let (scan, sensing) = first_scan(config, (&world, &robot), &mut plant, map, recorder, &mut times)?;
+    let (scan, sensing) = first_scan(config, robot, plant.as_mut(), map, recorder, &mut times)?;
     let dbar0 = times.measure(Stage::Distance, || sensing.sensed(&layout.start))?;
     if let Some((status, message, min_delta_e)) =
-        refused_margin(&mut controller, &plant.sim, method.reference(), dbar0, layout.r)
+        refused_margin(&mut controller, plant.state(), method.reference(), dbar0, layout.r)
     {
         recorder.finish(0.0, &sensing.map)?;
         let before = Before { min_delta_e, scans: 1, ..before };
@@ -153,16 +219,14 @@ pub fn run_scenario_with<M: HamiltonianModel>(
     }
     Navigator::new(Parts {
         config,
-        world: &world,
         robot_radius_m: layout.r,
         robot_radius_source: layout.r_source.clone(),
         bounds: layout.bounds,
         bounds_source: layout.bounds_source,
         model_label: options.model_label.clone(),
-        sim: plant.sim,
-        actuation: plant.actuation,
-        disturbances: plant.disturbances,
-        lidar: plant.lidar,
+        plant,
+        actuation,
+        disturbances,
         scan,
         sensing,
         planner,
@@ -188,9 +252,19 @@ fn checked_assets<M: HamiltonianModel>(
     model: &M,
     options: &RunOptions,
 ) -> Result<(Hexarotor, LawConfig, World)> {
+    let (robot, control) = checked_robot(config, model, options)?;
+    Ok((robot, control, load_world(config)?))
+}
+
+/// The scenario checked, then its robot and gains (as [`checked_assets`], without the world).
+fn checked_robot<M: HamiltonianModel>(
+    config: &ScenarioConfig,
+    model: &M,
+    options: &RunOptions,
+) -> Result<(Hexarotor, LawConfig)> {
     config.validate().with_context(|| format!("{}: invalid scenario", config.source.display()))?;
     let src = config.source.display().to_string();
-    let (robot, control, world) = load_scenario_assets(config)?;
+    let (robot, control) = load_robot_and_law(config)?;
     crate::inputs::check_inputs(&[
         crate::inputs::InputSide {
             what: format!("the {} model", options.model_label),
@@ -222,7 +296,7 @@ fn checked_assets<M: HamiltonianModel>(
             );
         }
     }
-    Ok((robot, control, world))
+    Ok((robot, control))
 }
 
 /// Where a run happens: the robot's radius, the map bounds, the start and goal (checked inside
@@ -238,8 +312,12 @@ struct Layout {
 }
 
 impl Layout {
-    fn new(config: &ScenarioConfig, robot: &Hexarotor, world: &World) -> Result<Self> {
-        let (bounds, bounds_source) = map_bounds(config, world);
+    fn new(config: &ScenarioConfig, robot: &Hexarotor, plant: &dyn Plant) -> Result<Self> {
+        let (bounds, bounds_source) = match (config.map.bounds, plant.world()) {
+            (Some(b), _) => (b, BoundsSource::Scenario),
+            (None, Some(world)) => map_bounds(config, world),
+            (None, None) => anyhow::bail!("{}: `map.bounds` is unset", config.source.display()),
+        };
         let (start, goal) = (config.start_m(), config.goal_m());
         for (field, p) in [("start.position_m", &start), ("goal.position_m", &goal)] {
             if !bounds.contains(p) {
@@ -260,7 +338,7 @@ impl Layout {
             bounds,
             bounds_source,
             start,
-            d0: world.distance(&start),
+            d0: plant.true_distance_m(&start),
         })
     }
 
@@ -268,13 +346,13 @@ impl Layout {
     fn facts<'a>(
         &'a self,
         config: &'a ScenarioConfig,
-        world: &'a World,
+        world_shortfalls: &'a [Shortfall],
         options: &'a RunOptions,
         controller: &'a str,
     ) -> RunFacts<'a> {
         RunFacts {
             config,
-            world,
+            world_shortfalls,
             method: options.method.name(),
             model: &options.model_label,
             controller,
@@ -305,33 +383,29 @@ fn unsafe_start_message(layout: &Layout) -> Option<String> {
     })
 }
 
-/// The plant: the true robot in the simulator at the start (at rest or with the start's
-/// velocity, level, facing the start's heading `r0`), its actuators, the disturbances and the
-/// LiDAR.
-struct Plant {
-    r0: Matrix3<f64>,
-    sim: Simulator,
-    actuation: Actuation,
-    disturbances: Disturbances,
-    lidar: Lidar,
+/// The true robot in the simulator at the start (at rest or with the start's velocity, level,
+/// facing the start's heading).
+fn simulator_at_start(config: &ScenarioConfig, robot: &Hexarotor) -> Result<Simulator> {
+    let r0 = yaw_rotation(config.start.yaw_rad);
+    let v_body = r0.transpose() * config.start_velocity_m_s();
+    let x0 = VelocityState::from_pose(&config.start_m().coords, &r0, &v_body, &Vector3::zeros());
+    let sim_config =
+        SimulatorConfig { physics_rate_hz: config.rates.physics_hz, integrator: Integrator::LieRk4 };
+    Ok(Simulator::new(robot.rigid_body().clone(), &sim_config, &x0)?)
 }
 
-impl Plant {
-    fn new(config: &ScenarioConfig, robot: &Hexarotor) -> Result<Self> {
-        let src = config.source.display();
-        let r0 = yaw_rotation(config.start.yaw_rad);
-        let v_body = r0.transpose() * config.start_velocity_m_s();
-        let x0 = VelocityState::from_pose(&config.start_m().coords, &r0, &v_body, &Vector3::zeros());
-        let sim_config =
-            SimulatorConfig { physics_rate_hz: config.rates.physics_hz, integrator: Integrator::LieRk4 };
-        let sim = Simulator::new(robot.rigid_body().clone(), &sim_config, &x0)?;
-        let actuation =
-            Actuation::new(&config.actuation, robot).with_context(|| format!("{src}: [actuation]"))?;
-        let disturbances = Disturbances::new(&config.disturbance, robot.rigid_body(), sim.dt_s())
-            .with_context(|| format!("{src}: [disturbance]"))?;
-        let lidar = Lidar::new(config.lidar.clone())?;
-        Ok(Self { r0, sim, actuation, disturbances, lidar })
-    }
+/// The robot's actuators and the disturbances of the scenario.
+fn actuators_and_disturbances(
+    config: &ScenarioConfig,
+    robot: &Hexarotor,
+) -> Result<(Actuation, Disturbances)> {
+    let src = config.source.display();
+    let actuation =
+        Actuation::new(&config.actuation, robot).with_context(|| format!("{src}: [actuation]"))?;
+    let dt_s = 1.0 / config.rates.physics_hz;
+    let disturbances = Disturbances::new(&config.disturbance, robot.rigid_body(), dt_s)
+        .with_context(|| format!("{src}: [disturbance]"))?;
+    Ok((actuation, disturbances))
 }
 
 /// The navigator's occupancy map (within the layout's bounds, inflated by the robot radius)
@@ -413,18 +487,18 @@ fn safety_method<M: HamiltonianModel>(
 /// scan, from the start, with the sensing it starts (the scan inserted into `map`).
 fn first_scan(
     config: &ScenarioConfig,
-    (world, robot): (&World, &Hexarotor),
-    plant: &mut Plant,
+    robot: &Hexarotor,
+    plant: &mut dyn Plant,
     map: OccupancyMap,
     recorder: &mut dyn Recorder,
     times: &mut StageTimes,
 ) -> Result<(Scan, Sensing)> {
     let logging = recorder.logs();
-    if logging {
+    if logging && let Some(world) = plant.world() {
         times.measure(Stage::Logging, || recorder.start(world, robot))?;
     }
     let mut scan = Scan::with_capacity(config.lidar.rays_per_scan());
-    times.measure(Stage::Lidar, || plant.lidar.scan_into(world, &plant.sim.pose(), 0.0, &mut scan));
+    times.measure(Stage::Lidar, || plant.scan_into(0.0, &mut scan));
     let sensing = times.measure(Stage::Mapping, || Sensing::new(sensing_setup(config), map, &scan))?;
     if logging {
         times.measure(Stage::Logging, || recorder.scan(0.0, &scan.points))?;
@@ -437,12 +511,12 @@ fn first_scan(
 /// radius `r`.
 fn refused_margin<M: HamiltonianModel>(
     controller: &mut TrackingLaw<M>,
-    sim: &Simulator,
+    x0: &VelocityState,
     reference: &Reference,
     dbar0: f64,
     r: f64,
 ) -> Option<(NavigationStatus, String, f64)> {
-    match controller.compute(sim.state(), reference, Sensing::margin_distance(dbar0, r)) {
+    match controller.compute(x0, reference, Sensing::margin_distance(dbar0, r)) {
         Err(e) => Some((
             NavigationStatus::ControllerError,
             format!("the controller failed at the start (t = 0 s): {e}"),
