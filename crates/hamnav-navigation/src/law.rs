@@ -13,7 +13,7 @@
 //!   to the attitude error the certificate pays for, with nothing gained for a LiDAR that sees
 //!   all around.
 
-use hamnav_control::{ControlError, Controller, Reference, UnderactuatedController};
+use hamnav_control::{ControlError, Controller, HeldInput, Reference, UnderactuatedController};
 use hamnav_hamiltonian::{HamiltonianModel, VelocityState};
 use nalgebra::{Matrix3, Vector3};
 
@@ -24,17 +24,31 @@ use crate::input::Input;
 pub(crate) struct LawOutput {
     /// The input `u` to apply.
     pub(crate) input: Input,
-    /// The dynamic safety margin `Delta E` (m^2): eq. pbf's for IDA-PBC (or the robust one),
-    /// `dbar^2 - rho^2` for the under-actuated law (`-inf` when no certificate holds).
+    /// The dynamic safety margin over the held period (m^2): the law's `Delta E` (eq. pbf's
+    /// for IDA-PBC, or the robust one; `dbar^2 - rho^2` for the under-actuated law, `-inf`
+    /// when no certificate holds) less [`hold_bound_m2`](Self::hold_bound_m2), so that
+    /// `>= 0` keeps the robot within `dbar` over the whole control period the input is held
+    /// (`docs/held-input.md`, section 7).
     pub(crate) safety_margin_m2: f64,
+    /// The bound `B` on how much the certified quantity can rise over the control period this
+    /// output's input is held (m^2; `+inf` where none can be given).
+    pub(crate) hold_bound_m2: f64,
     /// The squared radius the law's energy certifies (m^2): `2 H_d / k_p` for IDA-PBC; for the
     /// under-actuated law the certified radius squared, or `V / lambda_e` when no certificate
     /// holds.
     pub(crate) energy_m2: f64,
 }
 
-/// The law of a run.
-pub(crate) enum TrackingLaw<M> {
+/// The law of a run, with what its hold bound needs: the plant's rigid body and the control
+/// period.
+pub(crate) struct TrackingLaw<M> {
+    law: Law<M>,
+    plant: HeldInput,
+    period_s: f64,
+}
+
+/// The law proper.
+pub(crate) enum Law<M> {
     /// The paper's IDA-PBC controller.
     FullyActuated(Controller<M>),
     /// The energy-based law of an under-actuated robot, with the heading it holds.
@@ -47,48 +61,58 @@ pub(crate) enum TrackingLaw<M> {
 }
 
 impl<M: HamiltonianModel> TrackingLaw<M> {
+    /// `law`, its input held over `period_s` on `plant` (the true robot's rigid body).
+    pub(crate) fn new(law: Law<M>, plant: HeldInput, period_s: f64) -> Self {
+        Self { law, plant, period_s }
+    }
+
     /// The name in every output.
     pub(crate) fn name(&self) -> &'static str {
-        law_name(matches!(self, Self::FullyActuated(_)))
+        law_name(matches!(self.law, Law::FullyActuated(_)))
     }
 
     /// The model the law runs on.
     pub(crate) fn model(&self) -> &M {
-        match self {
-            Self::FullyActuated(c) => c.model(),
-            Self::Underactuated { law, .. } => law.model(),
+        match &self.law {
+            Law::FullyActuated(c) => c.model(),
+            Law::Underactuated { law, .. } => law.model(),
         }
     }
 
     /// The attitude the law holds at a reference whose rotation is `r_star` (what the log
     /// shows as the reference attitude).
     pub(crate) fn tracked_rotation(&self, r_star: &Matrix3<f64>) -> Matrix3<f64> {
-        match self {
-            Self::FullyActuated(_) => *r_star,
-            Self::Underactuated { heading, .. } => *heading,
+        match &self.law {
+            Law::FullyActuated(_) => *r_star,
+            Law::Underactuated { heading, .. } => *heading,
         }
     }
 
     /// The law at the state `x` the navigator sees, for `reference`, with the truncated
-    /// obstacle distance `obstacle_distance_m` of the reference position.
+    /// obstacle distance `obstacle_distance_m` of the reference position, and its margin over
+    /// the period the input will be held.
     pub(crate) fn compute(
         &mut self,
         x: &VelocityState,
         reference: &Reference,
         obstacle_distance_m: f64,
     ) -> Result<LawOutput, ControlError> {
-        match self {
-            Self::FullyActuated(c) => {
+        let (plant, period_s) = (&self.plant, self.period_s);
+        match &mut self.law {
+            Law::FullyActuated(c) => {
                 let out = c.compute(x, reference, obstacle_distance_m)?;
+                let bound = c.held_rise_m2(plant, x, &out, period_s)?;
                 Ok(LawOutput {
                     input: Input::from_slice(out.u()),
-                    safety_margin_m2: out.safety_margin_m2,
+                    safety_margin_m2: out.safety_margin_m2 - bound,
+                    hold_bound_m2: bound,
                     energy_m2: 2.0 * out.desired_hamiltonian_j / c.gains().k_p(),
                 })
             }
-            Self::Underactuated { law, heading } => {
+            Law::Underactuated { law, heading } => {
                 let held = Reference::new(*reference.position_m(), *heading)?;
                 let out = law.compute(x, &held, obstacle_distance_m)?;
+                let bound = law.held_rise_m2(plant, x, &held, &out, period_s)?;
                 let energy_m2 = if out.certified_radius_m.is_finite() {
                     out.certified_radius_m * out.certified_radius_m
                 } else {
@@ -96,7 +120,8 @@ impl<M: HamiltonianModel> TrackingLaw<M> {
                 };
                 Ok(LawOutput {
                     input: Input::from_slice(out.u()),
-                    safety_margin_m2: out.safety_margin_m2,
+                    safety_margin_m2: out.safety_margin_m2 - bound,
+                    hold_bound_m2: bound,
                     energy_m2,
                 })
             }

@@ -91,14 +91,16 @@ struct SafetySample {
 
 /// The premise monitors of a control step (`/premises`): the sensed bound and the true distance
 /// at the distance premise's point, their difference (positive: the premise failed), the
-/// certified quantity's rise over the held period (null after a new scan) and the allocation's
-/// force deficit.
+/// certified quantity's rise over the held period (null after a new scan), the bound on the
+/// rise over the period that follows (charged in the margin) and the allocation's force
+/// deficit.
 #[derive(Serialize)]
 struct PremiseSample {
     sensed_m: f64,
     true_m: f64,
     distance_excess_m: f64,
     hold_rise_m2: Option<f64>,
+    hold_bound_m2: f64,
     force_deficit_n: f64,
 }
 
@@ -336,6 +338,7 @@ impl Recorder for FoxgloveRecorder {
             true_m: s.premise_true_m,
             distance_excess_m: s.premise_sensed_m - s.premise_true_m,
             hold_rise_m2: s.hold_rise_m2,
+            hold_bound_m2: s.hold_bound_m2,
             force_deficit_n: s.force_deficit_n,
         };
         log.json("/premises", "hamnav.Premises", t, &premises)

@@ -23,9 +23,13 @@
 //!
 //! # Sampled time
 //!
-//! Between control steps `H_d` only decreases (Lemma 1, up to the zero-order hold's tiny error)
-//! and the margin changes only when a new scan changes `dbar`. The logged `Delta E` is the
-//! margin of the reference in force at each control step, before the method moves it.
+//! The input is held over each control period, so the certified quantity (`2 H_d / k_p`, or
+//! the robust or cascade radius squared) can rise a little over it: the tracking law charges
+//! each output's margin the bound `B` of `docs/held-input.md` on that rise
+//! (`Delta E - B`), so a margin `>= 0` covers the whole period; the hold premise monitor
+//! checks each period's rise against the `B` charged for it. Otherwise the margin changes
+//! only when a new scan changes `dbar`. The logged `Delta E` is the margin of the reference in
+//! force at each control step, before the method moves it.
 
 use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -128,8 +132,9 @@ pub(crate) struct RunStats {
     events: Vec<NegativeDeltaE>,
     prev_dbar_m: f64,
     /// The certified quantity (`energy_m2`) of the output applied at the previous control
-    /// step, for the hold premise (none before the first).
-    prev_applied_energy_m2: Option<f64>,
+    /// step and the bound on its rise over the hold (`hold_bound_m2`), for the hold premise
+    /// (none before the first).
+    prev_applied_energy_m2: Option<(f64, f64)>,
     premises: Premises,
 }
 
@@ -323,7 +328,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         if let Some(a) = allocation {
             self.stats.premises.actuation(t_s, a.force_deficit_n, a.torque_deficit_n_m);
         }
-        self.stats.prev_applied_energy_m2 = Some(step.applied.energy_m2);
+        self.stats.prev_applied_energy_m2 = Some((step.applied.energy_m2, step.applied.hold_bound_m2));
         self.record(ControlSample {
             t_s,
             position_m: margin.p,
@@ -347,6 +352,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             premise_sensed_m: margin.premise_sensed_m,
             premise_true_m: margin.premise_true_m,
             hold_rise_m2: margin.hold_rise_m2,
+            hold_bound_m2: step.applied.hold_bound_m2,
         })?;
         if let ControlFlow::Break(end) = self.physics(&applied)? {
             return Ok(ControlFlow::Break(end));
@@ -469,11 +475,12 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         let premise_true_m = self.times.measure(Stage::TruthCheck, || plant.true_distance_m(&premise_point));
         self.stats.premises.distance(t_s, premise_sensed_m, premise_true_m);
         // The reference in force is the one applied at the previous step; without a new scan
-        // its dbar is unchanged too.
-        let hold_rise_m2 =
-            self.stats.prev_applied_energy_m2.filter(|_| !new_scan).map(|before| out.energy_m2 - before);
-        if let Some(rise) = hold_rise_m2 {
-            self.stats.premises.hold(t_s, rise);
+        // its dbar is unchanged too. The premise: the rise stayed within the bound the margin
+        // was charged for it.
+        let applied = self.stats.prev_applied_energy_m2.filter(|_| !new_scan);
+        let hold_rise_m2 = applied.map(|(before, _)| out.energy_m2 - before);
+        if let (Some(rise), Some((_, bound))) = (hold_rise_m2, applied) {
+            self.stats.premises.hold(t_s, rise - bound);
         }
         Ok(ControlFlow::Continue(Margin {
             p,
@@ -539,6 +546,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             premise_sensed_m: m.premise_sensed_m,
             premise_true_m: m.premise_true_m,
             hold_rise_m2: m.hold_rise_m2,
+            hold_bound_m2: m.out.hold_bound_m2,
         });
         Some(End { status, message })
     }

@@ -8,10 +8,13 @@
 //!   the reference governor, the robot for the baselines. A control step whose sensed bound
 //!   there exceeds the true distance is a violation; the worst excess and its time are kept.
 //! - **Hold**: the certificates are continuous-time, the loop holds its input over a control
-//!   period. Over one period at the same reference, with the same `dbar`, the certified
+//!   period. The margin is charged, at each step, a bound `B` on how much the certified
 //!   quantity (`2 H_d / k_p` for IDA-PBC, the certified radius squared of the robust margin or
-//!   the quadrotor's cascade: the law's `energy_m2`) must not rise. A period over which it rose
-//!   is a violation; the worst rise is kept.
+//!   the quadrotor's cascade: the law's `energy_m2`) can rise over the period its input is
+//!   held (`docs/held-input.md`). Over one period at the same reference, with the same `dbar`,
+//!   the quantity must not rise by more than that `B`: a period over which it did is a
+//!   violation (of the bound's own premises: the model, the actuation, the integrator); the
+//!   worst excess over `B` is kept.
 //! - **Actuation**: Lemma 1's matching needs the applied wrench to be the law's. A step whose
 //!   rotor allocation left a deficit beyond [`ACTUATION_TOLERANCE_N`] (force in N or torque in
 //!   N m) is a violation.
@@ -185,9 +188,10 @@ impl Premises {
         }
     }
 
-    /// The hold premise over the period ending at `t_s`: the certified quantity's `rise_m2`.
-    pub(crate) fn hold(&mut self, t_s: f64, rise_m2: f64) {
-        self.hold.observe(t_s, rise_m2);
+    /// The hold premise over the period ending at `t_s`: the certified quantity's rise beyond
+    /// the bound the margin was charged for it, `excess_m2`.
+    pub(crate) fn hold(&mut self, t_s: f64, excess_m2: f64) {
+        self.hold.observe(t_s, excess_m2);
     }
 
     /// The actuation premise at a control step: the allocation's deficits.

@@ -271,6 +271,9 @@ pub struct ControlSample {
     /// reference and `dbar` (the hold premise; none at the first step and when a new scan
     /// changed `dbar`), m^2.
     pub hold_rise_m2: Option<f64>,
+    /// The bound `B` on that rise over the control period after this step, for the input
+    /// applied at this step (charged in `delta_e_m2`; `docs/held-input.md`), m^2.
+    pub hold_bound_m2: f64,
 }
 
 /// A control step whose `Delta E` came out negative: where it happened and what the navigator

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use hamnav_control::{
-    ControlConfig, Controller, MarginRule, Reference, RobustMargin, UnderactuatedConfig,
+    ControlConfig, Controller, HeldInput, MarginRule, Reference, RobustMargin, UnderactuatedConfig,
     UnderactuatedController,
 };
 use hamnav_governor::{Aabb, Governor, OccupancyMap, Planner};
@@ -19,7 +19,7 @@ use super::actuation::Actuation;
 use super::config::{MarginChoice, ScenarioConfig};
 use super::disturbance::Disturbances;
 use super::flow::End;
-use super::law::{TrackingLaw, law_name, level_heading};
+use super::law::{Law, TrackingLaw, law_name, level_heading};
 use super::method::{Carrot, CbfMethod, DirectMethod, GovernorMethod, MethodChoice, SafetyMethod};
 use super::navigator::{Before, Measured, Navigator, Parts, RunFacts, result};
 use super::plant::{Plant, SimulatedPlant};
@@ -428,7 +428,7 @@ fn tracking_law<M: HamiltonianModel>(
     r0: &Matrix3<f64>,
 ) -> Result<TrackingLaw<M>> {
     let src = config.source.display();
-    Ok(match control {
+    let law = match control {
         LawConfig::FullyActuated(control) => {
             let margin = match config.safety.margin {
                 MarginChoice::Nominal => MarginRule::Nominal,
@@ -445,14 +445,18 @@ fn tracking_law<M: HamiltonianModel>(
                     )
                 }
             };
-            TrackingLaw::FullyActuated(Controller::new(model, control)?.with_margin(margin))
+            Law::FullyActuated(Controller::new(model, control)?.with_margin(margin))
         }
-        LawConfig::Underactuated(control) => TrackingLaw::Underactuated {
+        LawConfig::Underactuated(control) => Law::Underactuated {
             law: UnderactuatedController::new(model, control)
                 .with_context(|| format!("{src}: `control` (the under-actuated law's gains)"))?,
             heading: level_heading(r0),
         },
-    })
+    };
+    // The bound on what the hold can add is the true robot's (the URDF's body), over one
+    // control period.
+    let plant = HeldInput::for_body(robot.rigid_body()).with_context(|| format!("{src}: `robot`"))?;
+    Ok(TrackingLaw::new(law, plant, 1.0 / config.rates.control_hz))
 }
 
 /// The safety method `choice`, with its reference at the start (`start`, `r0`).

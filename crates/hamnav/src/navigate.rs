@@ -282,13 +282,14 @@ fn write_provenance(config: &ScenarioConfig, options: &RunOptions, out: &Path) -
 /// `Delta E` and `2 H_d / k_p` (m^2), the sensed `dbar(g, O)` and the true `d(p, O)` (m), and
 /// the premise monitors: the sensed bound and the true distance at the distance premise's
 /// point (`g` for the governor, the robot for the baselines; m), the certified quantity's
-/// rise over the held period (m^2, NaN after a new scan) and the rotor allocation's force
+/// rise over the held period (m^2, NaN after a new scan), the bound on that rise over the
+/// period after the step, charged in `delta_e_m2` (m^2), and the rotor allocation's force
 /// deficit (N).
 pub fn write_trajectory(path: &Path, result: &NavigationResult) -> Result<()> {
     use std::fmt::Write as _;
     let mut text = String::from(
         "t_s,x_m,y_m,z_m,qx,qy,qz,qw,speed_m_s,gx_m,gy_m,gz_m,delta_e_m2,energy_m2,sensed_distance_m,true_distance_m,\
-         premise_sensed_m,premise_true_m,hold_rise_m2,force_deficit_n\n",
+         premise_sensed_m,premise_true_m,hold_rise_m2,hold_bound_m2,force_deficit_n\n",
     );
     for s in &result.samples {
         let q = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
@@ -297,7 +298,7 @@ pub fn write_trajectory(path: &Path, result: &NavigationResult) -> Result<()> {
         let (p, g) = (s.position_m, s.governor_m);
         let _ = writeln!(
             text,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.t_s,
             p.x,
             p.y,
@@ -317,6 +318,7 @@ pub fn write_trajectory(path: &Path, result: &NavigationResult) -> Result<()> {
             s.premise_sensed_m,
             s.premise_true_m,
             s.hold_rise_m2.unwrap_or(f64::NAN),
+            s.hold_bound_m2,
             s.force_deficit_n
         );
     }

@@ -189,7 +189,10 @@ fn assert_premises_counted(res: &NavigationResult) {
         res.samples.iter().map(|s| s.premise_sensed_m - s.premise_true_m).filter(|e| *e > 0.0).collect();
     assert_eq!(p.distance.violations, excess.len() as u64, "{p:?}");
     assert_eq!(p.distance.worst, excess.iter().copied().fold(0.0, f64::max));
-    let rises = res.samples.iter().filter(|s| s.hold_rise_m2.is_some_and(|r| r > 0.0)).count() as u64;
+    // A period's rise against the bound charged for it at the step that applied its input.
+    let rises =
+        res.samples.windows(2).filter(|w| w[1].hold_rise_m2.is_some_and(|r| r > w[0].hold_bound_m2)).count()
+            as u64;
     assert_eq!(p.hold.violations, rises);
     assert_eq!(
         p.held,

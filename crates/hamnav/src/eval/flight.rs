@@ -67,7 +67,7 @@ pub fn fly(config: &EvalConfig, flight: &Flight, models: &Models, timing: Timing
         distance_premise_steps: s.premises.distance.violations,
         max_distance_excess_m: s.premises.distance.worst,
         hold_premise_steps: s.premises.hold.violations,
-        max_hold_rise_m2: s.premises.hold.worst,
+        max_hold_excess_m2: s.premises.hold.worst,
         actuation_premise_steps: s.premises.actuation.violations,
         tightness_median: s.premises.tightness.median,
         tightness_p5: s.premises.tightness.p5,

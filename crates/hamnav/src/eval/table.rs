@@ -25,7 +25,7 @@ pub const COLUMNS: [&str; 18] = [
     "distance_premise_steps",
     "max_distance_excess_m",
     "hold_premise_steps",
-    "max_hold_rise_m2",
+    "max_hold_excess_m2",
     "actuation_premise_steps",
     "tightness_median",
     "tightness_p5",
@@ -61,8 +61,8 @@ pub struct Row {
     pub max_distance_excess_m: f64,
     /// Control periods over which the certified quantity rose at a held reference.
     pub hold_premise_steps: u64,
-    /// The largest rise (0 when none), m^2.
-    pub max_hold_rise_m2: f64,
+    /// The largest rise beyond the bound charged for it in the margin (0 when none), m^2.
+    pub max_hold_excess_m2: f64,
     /// Control steps whose applied wrench fell short of the law's (rotor limits).
     pub actuation_premise_steps: u64,
     /// The median over the flight's control steps of `dbar / d` at the premise's point, within
@@ -104,7 +104,7 @@ impl Row {
             self.distance_premise_steps,
             self.max_distance_excess_m,
             self.hold_premise_steps,
-            self.max_hold_rise_m2,
+            self.max_hold_excess_m2,
             self.actuation_premise_steps,
             self.tightness_median,
             self.tightness_p5,
@@ -141,7 +141,7 @@ impl Row {
             distance_premise_steps: int(9)?,
             max_distance_excess_m: num(10)?,
             hold_premise_steps: int(11)?,
-            max_hold_rise_m2: num(12)?,
+            max_hold_excess_m2: num(12)?,
             actuation_premise_steps: int(13)?,
             tightness_median: num(14)?,
             tightness_p5: num(15)?,
