@@ -11,9 +11,9 @@ use pyo3::prelude::*;
 use crate::convert::err;
 
 /// The folder holding the shipped configurations (written on first use): the `hamnav` app's
-/// built-in files (`hamnav::builtin`), the same that an installed `hamnav` binary uses.
+/// built-in files (`hamnav_runs::BUILTIN_FILES`), the same that an installed `hamnav` binary uses.
 pub fn config_dir() -> PyResult<PathBuf> {
-    hamnav::builtin::dir().map_err(|e| err(format!("{e:#}")))
+    hamnav_runs::builtin_dir().map_err(|e| err(format!("{e:#}")))
 }
 
 /// The folder holding the shipped configurations (the repository's `configs/`): the scenarios
@@ -28,7 +28,7 @@ pub fn py_config_dir() -> PyResult<PathBuf> {
 /// The text of a shipped configuration file (e.g. "train.toml", "navigate-forest.toml").
 #[pyfunction]
 pub fn config_text(name: &str) -> PyResult<String> {
-    let files = hamnav::builtin::FILES;
+    let files = hamnav_runs::BUILTIN_FILES;
     files.iter().find(|(n, _)| *n == name).map(|(_, t)| String::from_utf8_lossy(t).into_owned()).ok_or_else(
         || {
             let names: Vec<&str> = files.iter().map(|(n, _)| *n).collect();

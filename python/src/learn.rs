@@ -127,7 +127,7 @@ pub fn generate_data(
         }
     };
     let file = dir.join("generate-data.toml");
-    let mut cfg = hamnav::generate::GenerateConfig::from_toml_str(&text, &file)
+    let mut cfg = hamnav_runs::GenerateConfig::from_toml_str(&text, &file)
         .map_err(|e| crate::convert::anyhow_err(&e))?;
     if let Some(s) = seed {
         cfg.seed = s;
@@ -137,7 +137,7 @@ pub fn generate_data(
     let stop = &crate::interrupt::STOP;
     stop.store(false, std::sync::atomic::Ordering::SeqCst);
     let generated = crate::interrupt::run_interruptibly(py, move || {
-        hamnav::generate::generate_until(&cfg, &robot, &crate::interrupt::STOP, |_| {})
+        hamnav_runs::generate_until(&cfg, &robot, &crate::interrupt::STOP, |_| {})
     })?;
     match generated.map_err(|e| crate::convert::anyhow_err(&e))? {
         Some(g) => Ok((PyDataset { inner: g.train }, PyDataset { inner: g.test })),

@@ -1,11 +1,11 @@
-//! Navigation from Python (paper sections 4 and 5, Theorem 1): runs a scenario with the app
+//! Navigation from Python (paper sections 4 and 5, Theorem 1): runs a scenario with the navigation
 //! crate's loop (`hamnav_navigation::run_scenario`; LiDAR, occupancy map, A*, the safety method,
 //! the IDA-PBC controller, the true hexarotor) and returns its summary and trajectory.
 
 use std::path::{Path, PathBuf};
 
-use hamnav::navigate::run_and_write;
-use hamnav_navigation::{MethodChoice, RunOptions, ScenarioConfig, run_scenario};
+use hamnav_navigation::{MethodChoice, NoRecorder, RunOptions, ScenarioConfig, run_scenario};
+use hamnav_runs::run_and_write;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -116,7 +116,7 @@ pub fn navigate<'py>(
         checkpoint: None,
     };
     let result = crate::interrupt::run_interruptibly(py, move || match out {
-        Some(dir) => run_and_write(&config, model, options, Path::new(&dir), no_log, false),
+        Some(dir) => run_and_write(&config, model, options, Path::new(&dir), no_log, &mut NoRecorder),
         None => run_scenario(&config, model, &options),
     })?
     .map_err(|e| anyhow_err(&e))?;

@@ -53,6 +53,7 @@ fn allowed(krate: &str) -> &'static [&'static str] {
         "hamnav-navigation" => {
             &["hamnav-lie", "hamnav-hamiltonian", "hamnav-control", "hamnav-governor", "hamnav-sim"]
         }
+        "hamnav-runs" => &["hamnav-lie", "hamnav-hamiltonian", "hamnav-sim", "hamnav-navigation"],
         "hamnav" => &[
             "hamnav-lie",
             "hamnav-hamiltonian",
@@ -60,6 +61,7 @@ fn allowed(krate: &str) -> &'static [&'static str] {
             "hamnav-governor",
             "hamnav-sim",
             "hamnav-navigation",
+            "hamnav-runs",
         ],
         _ => &[],
     }
@@ -68,14 +70,14 @@ fn allowed(krate: &str) -> &'static [&'static str] {
 #[test]
 fn dependencies_point_one_way() {
     let mut checked = 0;
-    for krate in LIBRARIES.iter().copied().chain(["hamnav"]) {
+    for krate in LIBRARIES.iter().copied().chain(["hamnav-runs", "hamnav"]) {
         let deps = internal_deps(&root().join("crates").join(krate).join("Cargo.toml"));
         for dep in &deps {
             assert!(allowed(krate).contains(&dep.as_str()), "{krate} must not depend on {dep}");
         }
         checked += 1;
     }
-    assert_eq!(checked, 7);
+    assert_eq!(checked, 8);
     // The app depends on every library; xtask only on nothing internal but runs the app.
     let app = internal_deps(&root().join("crates/hamnav/Cargo.toml"));
     for lib in LIBRARIES {
@@ -180,12 +182,30 @@ fn libraries_are_documented() {
 
 #[test]
 fn the_python_package_sits_on_top() {
-    // python/ (hamnav-python) uses the libraries and the app; nothing uses it.
+    // python/ (hamnav-python) uses the libraries and the run folders (hamnav-runs), never the
+    // app; nothing uses it.
     let python = internal_deps(&root().join("python/Cargo.toml"));
     let mut expected: BTreeSet<String> = LIBRARIES.iter().map(|s| s.to_string()).collect();
-    expected.insert("hamnav".into());
+    expected.insert("hamnav-runs".into());
     assert!(python.is_subset(&expected), "hamnav-python depends on {python:?}");
-    for krate in LIBRARIES.iter().copied().chain(["hamnav"]) {
+    // Nor anything the app alone needs: the command line, progress bars, Ctrl-C.
+    let manifest = std::fs::read_to_string(root().join("python/Cargo.toml")).expect("python/Cargo.toml");
+    let doc: toml::Table = manifest.parse().expect("python/Cargo.toml parses");
+    let direct: Vec<String> = doc
+        .get("dependencies")
+        .and_then(|t| t.as_table())
+        .map(|t| t.keys().cloned().collect())
+        .unwrap_or_default();
+    let mut closure: BTreeSet<String> = direct.iter().cloned().collect();
+    for dep in &direct {
+        if dep.starts_with("hamnav") {
+            closure.extend(locked_closure(dep));
+        }
+    }
+    for cli in ["hamnav", "clap", "indicatif", "ctrlc"] {
+        assert!(!closure.contains(cli), "hamnav-python pulls in {cli}");
+    }
+    for krate in LIBRARIES.iter().copied().chain(["hamnav-runs", "hamnav"]) {
         let deps = internal_deps(&root().join("crates").join(krate).join("Cargo.toml"));
         assert!(!deps.contains("hamnav-python"), "{krate} depends on hamnav-python");
     }

@@ -553,3 +553,81 @@ fn sensing_setup(config: &ScenarioConfig) -> SensingSetup {
         free_ball: (Point3::from(config.start.position_m), config.start.free_radius_m),
     }
 }
+
+#[cfg(test)]
+mod plant_tests {
+    use super::*;
+
+    /// A plant in open space above the ground, with a LiDAR that sees nothing.
+    struct Open(Simulator);
+
+    impl Plant for Open {
+        fn time_s(&self) -> f64 {
+            self.0.time_s()
+        }
+        fn state(&self) -> &VelocityState {
+            self.0.state()
+        }
+        fn physics_steps(&self) -> u64 {
+            self.0.step_count()
+        }
+        fn set_input(&mut self, u: &[f64]) -> Result<()> {
+            Ok(self.0.set_input(u)?)
+        }
+        fn step(&mut self) -> Result<()> {
+            self.0.step();
+            Ok(())
+        }
+        fn scan_into(&mut self, t_s: f64, scan: &mut Scan) {
+            scan.time_s = t_s;
+            scan.points.clear();
+            scan.no_return_directions.clear();
+        }
+        fn true_distance_m(&self, p: &Point3<f64>) -> f64 {
+            p.z
+        }
+    }
+
+    fn open_at(p: Vector3<f64>) -> Open {
+        let x0 = VelocityState::from_pose(&p, &Matrix3::identity(), &Vector3::zeros(), &Vector3::zeros());
+        let config = SimulatorConfig { physics_rate_hz: 480.0, integrator: Integrator::LieRk4 };
+        Open(
+            Simulator::new(Hexarotor::paper().rigid_body().clone(), &config, &x0).expect("a valid simulator"),
+        )
+    }
+
+    fn scenario(map_bounds: &str) -> ScenarioConfig {
+        let dir = std::env::temp_dir().join(format!("hamnav-plant-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("a temporary folder");
+        std::fs::write(dir.join("hexarotor.urdf"), hamnav_sim::PAPER_HEXAROTOR_URDF).expect("the URDF");
+        let text = format!(
+            "name = \"t\"\nrobot = \"hexarotor.urdf\"\n[start]\nposition_m = [0.0, 0.0, 1.0]\n[goal]\n\
+             position_m = [3.0, 0.0, 1.0]\n{map_bounds}\n[world]\nkind = \"custom\"\n\
+             bounds = {{ min_m = [-2.0, -3.0, 0.0], max_m = [7.0, 3.0, 3.0] }}\n"
+        );
+        ScenarioConfig::from_toml_str(&text, &dir.join("t.toml")).expect("a valid scenario")
+    }
+
+    #[test]
+    fn run_plant_refuses_a_plant_away_from_the_start_and_missing_bounds() {
+        let body = Hexarotor::paper().rigid_body().clone();
+        let options = RunOptions { model_label: "true".into(), ..Default::default() };
+        let bounds = "[map]\nbounds = { min_m = [-2.0, -3.0, 0.0], max_m = [7.0, 3.0, 3.0] }";
+        let away = run_plant(
+            &scenario(bounds),
+            body.clone(),
+            open_at(Vector3::new(1.0, 0.0, 1.0)),
+            &options,
+            &mut NoRecorder,
+        );
+        let message = format!("{:#}", away.expect_err("a plant away from the start is refused"));
+        assert!(
+            message.contains("`start.position_m` = [0, 0, 1]") && message.contains("[1.000, 0.000, 1.000]"),
+            "{message}"
+        );
+        let unbounded =
+            run_plant(&scenario(""), body, open_at(Vector3::new(0.0, 0.0, 1.0)), &options, &mut NoRecorder);
+        let message = format!("{:#}", unbounded.expect_err("no bounds is refused"));
+        assert!(message.contains("`map.bounds` is unset"), "{message}");
+    }
+}

@@ -1,7 +1,6 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(test), warn(clippy::unwrap_used))]
 
-pub mod builtin;
 pub mod cli;
 pub mod commands;
 pub mod ensure;
@@ -11,7 +10,5 @@ pub mod inputs;
 pub mod model_eval;
 pub mod navigate;
 pub mod overrides;
-pub mod plot;
-pub mod provenance;
 pub mod shared;
 pub mod train;

@@ -2,7 +2,7 @@
 //! codes and the [`Exit`] a command returns instead of exiting (the binary's `main` alone
 //! exits), the range check of numbers given on the command line, and where a default
 //! configuration file is found (`configs/` in the working directory or a parent, else the
-//! built-in copy of [`crate::builtin`]). It imports nothing of the app but the built-in files.
+//! built-in copy of [`hamnav_runs::BUILTIN_FILES`]). It imports nothing of the app but the built-in files.
 
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -92,12 +92,12 @@ pub fn default_config(rel: &str) -> Result<PathBuf> {
         return Ok(p);
     }
     let name = rel.strip_prefix("configs/").unwrap_or(rel);
-    if crate::builtin::file(name).is_none() {
+    if hamnav_runs::builtin_file(name).is_none() {
         bail!(
             "{rel} not found in the working directory or its parents, and it is not a built-in configuration"
         );
     }
-    let path = crate::builtin::dir()?.join(name);
+    let path = hamnav_runs::builtin_dir()?.join(name);
     eprintln!(
         "hamnav: no {rel} in the working directory or its parents: using the built-in {name} \
          (`hamnav configs --out configs` writes copies to edit)"

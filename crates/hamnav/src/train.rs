@@ -33,10 +33,8 @@ use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::overrides::Override;
-use crate::plot::{Figure, Panel, Series};
-use crate::provenance::{
-    InputFile, Provenance, RESOLVED_CONFIG_FILE, checkpoint_files, write_resolved_config,
-};
+use hamnav_runs::{Figure, Panel, Series};
+use hamnav_runs::{InputFile, Provenance, RESOLVED_CONFIG_FILE, checkpoint_files, write_resolved_config};
 
 mod no_truth;
 pub use no_truth::{NO_TRUTH, RolloutMetrics};
@@ -330,12 +328,8 @@ fn read_dataset(path: &Path) -> Result<Dataset> {
 
 /// The files of the run folder written by [`write_atomic`] (whose temporary `<name>.tmp` a
 /// killed run can leave behind).
-const ATOMIC_OUTPUTS: [&str; 4] = [
-    "loss_log.csv",
-    "metrics.json",
-    crate::provenance::PROVENANCE_FILE,
-    crate::provenance::RESOLVED_CONFIG_FILE,
-];
+const ATOMIC_OUTPUTS: [&str; 4] =
+    ["loss_log.csv", "metrics.json", hamnav_runs::PROVENANCE_FILE, hamnav_runs::RESOLVED_CONFIG_FILE];
 /// Plots are drawn into `<run>/.plots-tmp-<pid>` and renamed into place when all are drawn.
 const PLOTS_TMP_PREFIX: &str = ".plots-tmp-";
 

@@ -32,7 +32,7 @@ fn configs_writes_the_repository_files_and_never_overwrites_edits() {
     let out = hamnav().current_dir(&dir).args(["configs", "--out", "configs"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // Every built-in file is the repository's, byte for byte, and every repository config is built in.
-    for (name, bytes) in hamnav::builtin::FILES {
+    for (name, bytes) in hamnav_runs::BUILTIN_FILES {
         assert_eq!(&std::fs::read(dir.join("configs").join(name)).unwrap(), bytes, "{name}");
         assert_eq!(&std::fs::read(repo("configs").join(name)).unwrap(), bytes, "{name}");
     }
@@ -49,8 +49,8 @@ fn configs_writes_the_repository_files_and_never_overwrites_edits() {
         }
     }
     in_repo.sort();
-    let built_in: Vec<String> = hamnav::builtin::FILES.iter().map(|(n, _)| n.to_string()).collect();
-    assert_eq!(in_repo, built_in, "configs/ and hamnav::builtin::FILES differ");
+    let built_in: Vec<String> = hamnav_runs::BUILTIN_FILES.iter().map(|(n, _)| n.to_string()).collect();
+    assert_eq!(in_repo, built_in, "configs/ and hamnav_runs::BUILTIN_FILES differ");
 
     // An edited copy is kept unless --force.
     let edited = dir.join("configs/train.toml");
@@ -62,10 +62,10 @@ fn configs_writes_the_repository_files_and_never_overwrites_edits() {
     assert_eq!(std::fs::read_to_string(&edited).unwrap(), "seed = 7\n");
     let out = hamnav().current_dir(&dir).args(["configs", "--out", "configs", "--force"]).output().unwrap();
     assert!(out.status.success());
-    assert_eq!(std::fs::read(&edited).unwrap(), hamnav::builtin::file("train.toml").unwrap());
+    assert_eq!(std::fs::read(&edited).unwrap(), hamnav_runs::builtin_file("train.toml").unwrap());
 
     let out = hamnav().args(["configs", "--show", "navigate-forest.toml"]).output().unwrap();
-    assert_eq!(out.stdout, hamnav::builtin::file("navigate-forest.toml").unwrap());
+    assert_eq!(out.stdout, hamnav_runs::builtin_file("navigate-forest.toml").unwrap());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

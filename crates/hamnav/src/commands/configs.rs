@@ -1,11 +1,11 @@
-//! `hamnav configs`: lists the built-in configurations ([`crate::builtin`]), writes copies to
+//! `hamnav configs`: lists the built-in configurations ([`hamnav_runs::BUILTIN_FILES`]), writes copies to
 //! edit (`--out configs`) or prints one (`--show NAME`).
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
-use crate::builtin;
+use hamnav_runs::{BUILTIN_FILES, builtin_file, write_builtin_files};
 
 /// Options of `hamnav configs`.
 #[derive(Debug, clap::Args)]
@@ -25,8 +25,8 @@ pub struct Args {
 /// Runs `hamnav configs`: lists the built-in files, writes them out, or prints one.
 pub fn run(args: Args) -> Result<()> {
     if let Some(name) = &args.show {
-        let Some(text) = builtin::file(name) else {
-            let names: Vec<&str> = builtin::FILES.iter().map(|(n, _)| *n).collect();
+        let Some(text) = builtin_file(name) else {
+            let names: Vec<&str> = BUILTIN_FILES.iter().map(|(n, _)| *n).collect();
             bail!("--show {name}: no such built-in configuration (there are: {})", names.join(", "));
         };
         use std::io::Write;
@@ -35,11 +35,11 @@ pub fn run(args: Args) -> Result<()> {
     }
     match &args.out {
         Some(out) => {
-            let written = builtin::write_all(out, args.force)?;
+            let written = write_builtin_files(out, args.force)?;
             println!(
                 "configs: {} of {} built-in files written into {} (the others were already there)",
                 written.len(),
-                builtin::FILES.len(),
+                BUILTIN_FILES.len(),
                 out.display()
             );
         }
@@ -47,7 +47,7 @@ pub fn run(args: Args) -> Result<()> {
             println!(
                 "built-in configurations (`hamnav configs --out DIR` writes them, `--show NAME` prints one):"
             );
-            for (name, text) in builtin::FILES {
+            for (name, text) in BUILTIN_FILES {
                 println!("  {name:<34} {:>7} bytes", text.len());
             }
         }

@@ -270,9 +270,9 @@ fn write_learned_control_provenance(args: &LearnedControlArgs) -> Result<()> {
     let stem = args.out.file_stem().map_or("learned-control".into(), |s| s.to_string_lossy().into_owned());
     let dir = args.out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
     let config_name = format!("{stem}.config.toml");
-    crate::provenance::write_resolved_config(dir, &config_name, "experiment learned-control", args)?;
-    let mut record = crate::provenance::Provenance::new("experiment learned-control", args, &config_name)?;
-    for input in crate::provenance::checkpoint_files(&args.checkpoint)? {
+    hamnav_runs::write_resolved_config(dir, &config_name, "experiment learned-control", args)?;
+    let mut record = hamnav_runs::Provenance::new("experiment learned-control", args, &config_name)?;
+    for input in hamnav_runs::checkpoint_files(&args.checkpoint)? {
         record = record.input(input);
     }
     let robot_file = default_file(&args.robot, "configs/hexarotor.urdf")?;

@@ -24,7 +24,7 @@ use hamnav_hamiltonian::{Dataset, write_atomic};
 
 use crate::eval::{EvalConfig, FamilyKind, Row, RunRecord, read_rows, summary_markdown, wilson_95};
 use crate::model_eval::{ModelScores, score_run};
-use crate::plot::{Figure, Panel, Series};
+use hamnav_runs::{Figure, Panel, Series};
 
 /// Options of this command.
 #[derive(Debug, Clone, clap::Args)]

@@ -277,11 +277,11 @@ pub fn evaluate(
     };
     // What this evaluation is made of: the resolved config (eval.config.toml), the code, the
     // seeds, the learned model's checkpoint.
-    let mut record = crate::provenance::Provenance::new("eval", config, CONFIG_COPY)?.source(&config.source);
+    let mut record = hamnav_runs::Provenance::new("eval", config, CONFIG_COPY)?.source(&config.source);
     let ckpt = checkpoint.clone().unwrap_or_else(|| PathBuf::from(config.robot.default_checkpoint()));
     let have_ckpt = ckpt.is_file() || crate::train::is_finished_run(&ckpt);
     if have_ckpt && mine.iter().any(|f| f.row.model == ModelChoice::Learned) {
-        for f in crate::provenance::checkpoint_files(&ckpt)? {
+        for f in hamnav_runs::checkpoint_files(&ckpt)? {
             record = record.input(f);
         }
     }

@@ -44,8 +44,8 @@ use crate::navigate::{
     WindConfig,
 };
 use crate::overrides::Override;
-use crate::plot::{Figure, Panel, Series};
 use crate::train::{RunOutcome, TrainRun, is_finished_run, run_training, test_path_for};
+use hamnav_runs::{Figure, Panel, Series};
 
 /// What a sweep varies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]

@@ -16,7 +16,7 @@ use hamnav_hamiltonian::{
 };
 use serde::Serialize;
 
-use crate::plot::{Figure, Panel, Series};
+use hamnav_runs::{Figure, Panel, Series};
 
 /// What [`RolloutMetrics::truth`] says.
 pub const NO_TRUTH: &str = "none: no true model was given ([evaluation] truth_known = false); every error is \

@@ -4,7 +4,7 @@
 //! runs from any folder.
 //!
 //! A command that is not given `--config` looks for `configs/<file>` in the working directory
-//! and its parents first (a checkout, or copies a user edits; `crate::shared::default_config`);
+//! and its parents first (a checkout, or copies a user edits; the app's `default_config`);
 //! when there is none it uses the built-in file, written once into a folder of the temporary
 //! directory named after the content, so that the files' relative paths (`robot =
 //! "hexarotor.urdf"`) resolve as in the repository. `hamnav configs --out DIR` writes copies to
