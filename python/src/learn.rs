@@ -133,7 +133,7 @@ pub fn generate_data(
         cfg.seed = s;
     }
     let robot_path = dir.join(&cfg.robot);
-    let robot = hamnav_sim::Hexarotor::from_urdf_file(&robot_path).map_err(err)?;
+    let robot = hamnav_sim::Multirotor::from_urdf_file(&robot_path).map_err(err)?;
     let stop = &crate::interrupt::STOP;
     stop.store(false, std::sync::atomic::Ordering::SeqCst);
     let generated = crate::interrupt::run_interruptibly(py, move || {

@@ -153,7 +153,7 @@ impl PyModel {
             Some(p) => p,
             None => crate::configs::config_dir()?.join("hexarotor.urdf"),
         };
-        let robot = hamnav_sim::Hexarotor::from_urdf_file(&path).map_err(err)?;
+        let robot = hamnav_sim::Multirotor::from_urdf_file(&path).map_err(err)?;
         Ok(Self { inner: AnyModel::Rigid(robot.rigid_body().clone()) })
     }
 

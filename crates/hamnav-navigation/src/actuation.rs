@@ -8,7 +8,7 @@
 //! the run ends with `actuator_error` and its outputs ([`ActuatorFailure`]).
 
 use anyhow::{Result, bail};
-use hamnav_sim::{Allocation, Hexarotor, RotorAllocator, RotorLimits};
+use hamnav_sim::{Allocation, Multirotor, RotorAllocator, RotorLimits};
 use nalgebra::Vector6;
 use serde::{Deserialize, Serialize};
 
@@ -129,7 +129,7 @@ pub(crate) struct Actuation {
 
 impl Actuation {
     /// The actuators of `robot` as `config` sets them.
-    pub(crate) fn new(config: &ActuationConfig, robot: &Hexarotor) -> Result<Self> {
+    pub(crate) fn new(config: &ActuationConfig, robot: &Multirotor) -> Result<Self> {
         config.validate()?;
         let allocator = if config.rotor_limits {
             Some(RotorAllocator::with_weights(robot, config.limits(), config.wrench_weights)?)

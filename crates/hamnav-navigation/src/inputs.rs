@@ -9,7 +9,7 @@
 use std::path::Path;
 
 use anyhow::{Result, bail};
-use hamnav_sim::Hexarotor;
+use hamnav_sim::Multirotor;
 
 /// One side of an input-dimension check: what it is (with its file) and its input count.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -33,7 +33,7 @@ impl InputSide {
     }
 
     /// A robot (plant) read from `file`.
-    pub fn robot(robot: &Hexarotor, file: impl AsRef<Path>) -> Self {
+    pub fn robot(robot: &Multirotor, file: impl AsRef<Path>) -> Self {
         let meaning = if robot.is_fully_actuated() {
             "the body wrench, B = I: a fully-actuated robot".to_string()
         } else {

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use hamnav_governor::OccupancyMap;
 use hamnav_lie::Pose;
-use hamnav_sim::{Hexarotor, VisualGeometry, World};
+use hamnav_sim::{Multirotor, VisualGeometry, World};
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 use serde::Serialize;
 
@@ -174,7 +174,7 @@ impl FoxgloveRecorder {
     /// (the body frame at the centre of mass, which `/tf` moves), frame-locked so the model
     /// follows the robot, and an arm (a thin cylinder) from the centre to each rotor. Mesh
     /// visuals are not drawn (their files are not read); the metadata counts them.
-    fn robot(&mut self, t_s: f64, robot: &Hexarotor) -> Result<()> {
+    fn robot(&mut self, t_s: f64, robot: &Multirotor) -> Result<()> {
         let grey = [0.6, 0.6, 0.6, 1.0];
         let mut primitives = Vec::new();
         let mut meshes = 0usize;
@@ -249,7 +249,7 @@ impl Recorder for FoxgloveRecorder {
     }
 
     /// The true world and the robot model, at t = 0.
-    fn start(&mut self, world: &World, robot: &Hexarotor) -> Result<()> {
+    fn start(&mut self, world: &World, robot: &Multirotor) -> Result<()> {
         self.world(0.0, world)?;
         self.robot(0.0, robot)
     }

@@ -335,7 +335,7 @@ pub struct Summary {
     /// Least true distance `d(p, O)` over every physics step, m.
     pub min_true_distance_m: f64,
     /// The robot's collision radius, m: the bounding sphere of its collision geometry and
-    /// rotor discs (`hamnav_sim::Hexarotor::collision_radius_m`).
+    /// rotor discs (`hamnav_sim::Multirotor::collision_radius_m`).
     pub robot_radius_m: f64,
     /// Which geometry of the URDF sets the collision radius, e.g. "rotor disc of link
     /// `rotor_0` (0.0625 m from the centre of mass)".

@@ -11,7 +11,7 @@
 
 use anyhow::Result;
 use hamnav_governor::OccupancyMap;
-use hamnav_sim::{Allocation, Hexarotor, World};
+use hamnav_sim::{Allocation, Multirotor, World};
 use nalgebra::Point3;
 
 use crate::record::ControlSample;
@@ -41,7 +41,7 @@ pub trait Recorder {
 
     /// Once, before the first scan: the true world (ground truth, never seen by the navigator)
     /// and the robot.
-    fn start(&mut self, world: &World, robot: &Hexarotor) -> Result<()> {
+    fn start(&mut self, world: &World, robot: &Multirotor) -> Result<()> {
         let _ = (world, robot);
         Ok(())
     }
@@ -100,7 +100,7 @@ impl<R: Recorder + ?Sized> Recorder for &mut R {
     fn logs(&self) -> bool {
         (**self).logs()
     }
-    fn start(&mut self, world: &World, robot: &Hexarotor) -> Result<()> {
+    fn start(&mut self, world: &World, robot: &Multirotor) -> Result<()> {
         (**self).start(world, robot)
     }
     fn scan(&mut self, t_s: f64, points: &[Point3<f64>]) -> Result<()> {
@@ -132,7 +132,7 @@ impl<A: Recorder, B: Recorder> Recorder for (A, B) {
     fn logs(&self) -> bool {
         self.0.logs() || self.1.logs()
     }
-    fn start(&mut self, world: &World, robot: &Hexarotor) -> Result<()> {
+    fn start(&mut self, world: &World, robot: &Multirotor) -> Result<()> {
         both(self, |r| r.start(world, robot))
     }
     fn scan(&mut self, t_s: f64, points: &[Point3<f64>]) -> Result<()> {

@@ -12,7 +12,7 @@ use hamnav_control::{
 };
 use hamnav_governor::{Aabb, Governor, OccupancyMap, Planner};
 use hamnav_hamiltonian::{HamiltonianModel, Integrator, VelocityState};
-use hamnav_sim::{Hexarotor, Lidar, Scan, Shortfall, Simulator, SimulatorConfig, World};
+use hamnav_sim::{Lidar, Multirotor, Scan, Shortfall, Simulator, SimulatorConfig, World};
 use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
 
 use super::actuation::Actuation;
@@ -75,7 +75,7 @@ pub enum LawConfig {
 
 /// Loads the robot, the tracking law's gains (the `control` file read in the format of the
 /// robot's law; the built-in defaults when unset) and the world of a scenario.
-pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Hexarotor, LawConfig, World)> {
+pub fn load_scenario_assets(config: &ScenarioConfig) -> Result<(Multirotor, LawConfig, World)> {
     let (robot, control) = load_robot_and_law(config)?;
     Ok((robot, control, load_world(config)?))
 }
@@ -87,10 +87,10 @@ fn load_world(config: &ScenarioConfig) -> Result<World> {
 }
 
 /// The scenario's robot and the gains of its tracking law.
-fn load_robot_and_law(config: &ScenarioConfig) -> Result<(Hexarotor, LawConfig)> {
+fn load_robot_and_law(config: &ScenarioConfig) -> Result<(Multirotor, LawConfig)> {
     let src = config.source.display();
     let robot_path = config.resolve(&config.robot);
-    let robot = Hexarotor::from_urdf_file(&robot_path)
+    let robot = Multirotor::from_urdf_file(&robot_path)
         .with_context(|| format!("{src}: `robot` = {:?}", config.robot.display().to_string()))?;
     let fully_actuated = robot.is_fully_actuated();
     let control = match (&config.control, fully_actuated) {
@@ -186,7 +186,7 @@ const START_TOLERANCE_M: f64 = 0.01;
 /// take the first scan, refuse a start with `Delta E(x0) <= 0`, and run the `Navigator`.
 fn run_checked<'a, M: HamiltonianModel>(
     config: &ScenarioConfig,
-    (robot, control): (&Hexarotor, LawConfig),
+    (robot, control): (&Multirotor, LawConfig),
     model: M,
     mut plant: Box<dyn Plant + 'a>,
     options: &RunOptions,
@@ -251,7 +251,7 @@ fn checked_assets<M: HamiltonianModel>(
     config: &ScenarioConfig,
     model: &M,
     options: &RunOptions,
-) -> Result<(Hexarotor, LawConfig, World)> {
+) -> Result<(Multirotor, LawConfig, World)> {
     let (robot, control) = checked_robot(config, model, options)?;
     Ok((robot, control, load_world(config)?))
 }
@@ -261,7 +261,7 @@ fn checked_robot<M: HamiltonianModel>(
     config: &ScenarioConfig,
     model: &M,
     options: &RunOptions,
-) -> Result<(Hexarotor, LawConfig)> {
+) -> Result<(Multirotor, LawConfig)> {
     config.validate().with_context(|| format!("{}: invalid scenario", config.source.display()))?;
     let src = config.source.display().to_string();
     let (robot, control) = load_robot_and_law(config)?;
@@ -312,7 +312,7 @@ struct Layout {
 }
 
 impl Layout {
-    fn new(config: &ScenarioConfig, robot: &Hexarotor, plant: &dyn Plant) -> Result<Self> {
+    fn new(config: &ScenarioConfig, robot: &Multirotor, plant: &dyn Plant) -> Result<Self> {
         let (bounds, bounds_source) = match (config.map.bounds, plant.world()) {
             (Some(b), _) => (b, BoundsSource::Scenario),
             (None, Some(world)) => map_bounds(config, world),
@@ -385,7 +385,7 @@ fn unsafe_start_message(layout: &Layout) -> Option<String> {
 
 /// The true robot in the simulator at the start (at rest or with the start's velocity, level,
 /// facing the start's heading).
-fn simulator_at_start(config: &ScenarioConfig, robot: &Hexarotor) -> Result<Simulator> {
+fn simulator_at_start(config: &ScenarioConfig, robot: &Multirotor) -> Result<Simulator> {
     let r0 = yaw_rotation(config.start.yaw_rad);
     let v_body = r0.transpose() * config.start_velocity_m_s();
     let x0 = VelocityState::from_pose(&config.start_m().coords, &r0, &v_body, &Vector3::zeros());
@@ -397,7 +397,7 @@ fn simulator_at_start(config: &ScenarioConfig, robot: &Hexarotor) -> Result<Simu
 /// The robot's actuators and the disturbances of the scenario.
 fn actuators_and_disturbances(
     config: &ScenarioConfig,
-    robot: &Hexarotor,
+    robot: &Multirotor,
 ) -> Result<(Actuation, Disturbances)> {
     let src = config.source.display();
     let actuation =
@@ -424,7 +424,7 @@ fn tracking_law<M: HamiltonianModel>(
     config: &ScenarioConfig,
     control: LawConfig,
     model: M,
-    robot: &Hexarotor,
+    robot: &Multirotor,
     r0: &Matrix3<f64>,
 ) -> Result<TrackingLaw<M>> {
     let src = config.source.display();
@@ -491,7 +491,7 @@ fn safety_method<M: HamiltonianModel>(
 /// scan, from the start, with the sensing it starts (the scan inserted into `map`).
 fn first_scan(
     config: &ScenarioConfig,
-    robot: &Hexarotor,
+    robot: &Multirotor,
     plant: &mut dyn Plant,
     map: OccupancyMap,
     recorder: &mut dyn Recorder,
@@ -592,7 +592,8 @@ mod plant_tests {
         let x0 = VelocityState::from_pose(&p, &Matrix3::identity(), &Vector3::zeros(), &Vector3::zeros());
         let config = SimulatorConfig { physics_rate_hz: 480.0, integrator: Integrator::LieRk4 };
         Open(
-            Simulator::new(Hexarotor::paper().rigid_body().clone(), &config, &x0).expect("a valid simulator"),
+            Simulator::new(Multirotor::paper().rigid_body().clone(), &config, &x0)
+                .expect("a valid simulator"),
         )
     }
 
@@ -610,7 +611,7 @@ mod plant_tests {
 
     #[test]
     fn run_plant_refuses_a_plant_away_from_the_start_and_missing_bounds() {
-        let body = Hexarotor::paper().rigid_body().clone();
+        let body = Multirotor::paper().rigid_body().clone();
         let options = RunOptions { model_label: "true".into(), ..Default::default() };
         let bounds = "[map]\nbounds = { min_m = [-2.0, -3.0, 0.0], max_m = [7.0, 3.0, 3.0] }";
         let away = run_plant(

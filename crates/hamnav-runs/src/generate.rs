@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{Dataset, DatasetMeta, Integrator, VelocityState, Window};
 use hamnav_lie::{Pose, so3_exp};
 use hamnav_sim::{
-    GeometricController, GeometricGains, Hexarotor, HoldSchedule, PidController, PidGains, Simulator,
+    GeometricController, GeometricGains, HoldSchedule, Multirotor, PidController, PidGains, Simulator,
     fly_holds,
 };
 use nalgebra::{Matrix3, Vector3};
@@ -242,7 +242,11 @@ pub fn flight_setup(config: &GenerateConfig, flight: u32) -> (VelocityState, Pos
 
 /// Flies every flight and cuts it into train and test windows. `on_flight` is called after
 /// each flight (for progress reporting).
-pub fn generate(config: &GenerateConfig, robot: &Hexarotor, on_flight: impl FnMut(u32)) -> Result<Generated> {
+pub fn generate(
+    config: &GenerateConfig,
+    robot: &Multirotor,
+    on_flight: impl FnMut(u32),
+) -> Result<Generated> {
     Ok(generate_until(config, robot, &AtomicBool::new(false), on_flight)?
         .unwrap_or_else(|| unreachable!("generate-data was not stopped")))
 }
@@ -250,7 +254,7 @@ pub fn generate(config: &GenerateConfig, robot: &Hexarotor, on_flight: impl FnMu
 /// [`generate`] that stops once `stop` is set (checked before every flight): `None` then.
 pub fn generate_until(
     config: &GenerateConfig,
-    robot: &Hexarotor,
+    robot: &Multirotor,
     stop: &AtomicBool,
     mut on_flight: impl FnMut(u32),
 ) -> Result<Option<Generated>> {
@@ -334,7 +338,7 @@ pub fn generate_until(
 }
 
 /// The metadata of one split.
-pub fn metadata(config: &GenerateConfig, robot: &Hexarotor, split: &str) -> Result<DatasetMeta> {
+pub fn metadata(config: &GenerateConfig, robot: &Multirotor, split: &str) -> Result<DatasetMeta> {
     let schedule = config.schedule()?;
     let mut extra = std::collections::BTreeMap::new();
     let j = robot.inertia_kg_m2();

@@ -1,7 +1,7 @@
 //! Rotor thrust allocation under thrust bounds. The paper's hexarotor takes the body wrench
 //! `u = [f, tau]` directly (`B = I` in eq. Ham_sys_pf_nlin); a real one makes it from six
 //! bounded rotor thrusts `t`, `u = A t` with `A` the allocation matrix of
-//! [`Hexarotor::allocation_matrix`]. The wrench the controller asks for (eq. stab_ctrl_law) is
+//! [`Multirotor::allocation_matrix`]. The wrench the controller asks for (eq. stab_ctrl_law) is
 //! split into thrusts by the least-squares QP
 //!
 //! ```text
@@ -24,7 +24,7 @@ use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, Nonnegat
 use nalgebra::{DMatrix, DVector, Vector6};
 use serde::{Deserialize, Serialize};
 
-use crate::Hexarotor;
+use crate::Multirotor;
 
 /// The default priorities of the wrench's entries `[f_x, f_y, f_z, tau_x / L, tau_y / L,
 /// tau_z / L]` in the allocation's least squares (body frame).
@@ -104,7 +104,7 @@ pub enum AllocationError {
 /// Thrusts for a wrench, and how far the wrench they make is from the one asked for.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Allocation {
-    /// One thrust per rotor (in [`Hexarotor::rotors`] order), N.
+    /// One thrust per rotor (in [`Multirotor::rotors`] order), N.
     pub thrusts_n: Vec<f64>,
     /// The body wrench `A t` the thrusts make, `[N, N m]`.
     pub wrench: Vector6<f64>,
@@ -136,14 +136,14 @@ pub struct RotorAllocator {
 
 impl RotorAllocator {
     /// An allocator for `robot`'s rotors with `limits` and [`DEFAULT_WRENCH_WEIGHTS`].
-    pub fn new(robot: &Hexarotor, limits: RotorLimits) -> Result<Self, AllocationError> {
+    pub fn new(robot: &Multirotor, limits: RotorLimits) -> Result<Self, AllocationError> {
         Self::with_weights(robot, limits, DEFAULT_WRENCH_WEIGHTS)
     }
 
     /// An allocator with the priorities `weights` of `[f_x, f_y, f_z, tau_x / L, tau_y / L,
     /// tau_z / L]`.
     pub fn with_weights(
-        robot: &Hexarotor,
+        robot: &Multirotor,
         limits: RotorLimits,
         weights: [f64; 6],
     ) -> Result<Self, AllocationError> {

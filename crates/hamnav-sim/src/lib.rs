@@ -16,8 +16,12 @@ pub use geometric::{GeometricController, GeometricGains};
 pub use lidar::{Lidar, LidarConfig, LidarError, Scan, SensorMount};
 pub use pid::{PidController, PidError, PidGains};
 pub use robot::{
-    CollisionRadiusSource, Hexarotor, PAPER_HEXAROTOR_URDF, RobotError, Rotor, Visual, VisualGeometry,
+    CollisionRadiusSource, Multirotor, PAPER_HEXAROTOR_URDF, RobotError, Rotor, Visual, VisualGeometry,
 };
+/// The former name of [`Multirotor`], which models any multirotor read from URDF (the paper's
+/// hexarotor, the quadrotor), kept for one release.
+#[deprecated(since = "0.1.0", note = "renamed `Multirotor`: it models any multirotor read from URDF")]
+pub type Hexarotor = Multirotor;
 pub use simulator::{STATE_ROTATION_TOLERANCE, SimError, Simulator, SimulatorConfig};
 pub use world::{
     Bounds, ClearZone, ClutteredConfig, CustomWorldConfig, ForestConfig, MeshConfig, MeshObstacle, Primitive,

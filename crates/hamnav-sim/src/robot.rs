@@ -19,16 +19,16 @@
 //!   or blade flapping; for the tilted discs of `configs/hexarotor.urdf` the furthest disc point
 //!   is 0.0623 m, the bound 0.0625 m). A rotor without a cylinder counts as its centre. Mesh
 //!   collision geometry is refused (it cannot be bounded without reading the mesh).
-//!   [`Hexarotor::collision_radius_source`] names the geometry that sets the radius;
+//!   [`Multirotor::collision_radius_source`] names the geometry that sets the radius;
 //! - a rotor on a `continuous` joint spins about its joint `<axis>`: an axis along `+z` of the
 //!   rotor frame is counter-clockwise about the thrust axis, `-z` clockwise (any other axis
 //!   is refused). Its propeller drag torque on the body is `-s k T a` for spin sign `s`,
 //!   thrust `T` along axis `a`, with the torque-to-thrust ratio `k` (m) of the robot-level
 //!   element `<rotor_drag torque_per_thrust_m="..."/>` (0 when absent; urdf-rs ignores the
 //!   element, it is read from the text). Rotors on `fixed` joints have no drag torque;
-//! - the input of the true model ([`Hexarotor::input_matrix`]): the 6-D body wrench (`B = I`,
+//! - the input of the true model ([`Multirotor::input_matrix`]): the 6-D body wrench (`B = I`,
 //!   the paper's hexarotor) when the rotors span every wrench, otherwise the rotor thrusts
-//!   in N, with `B` the rotor map ([`Hexarotor::allocation_matrix`]): `6 x 4` for a quadrotor
+//!   in N, with `B` the rotor map ([`Multirotor::allocation_matrix`]): `6 x 4` for a quadrotor
 //!   (under-actuated: every thrust along body z).
 
 use std::path::{Path, PathBuf};
@@ -197,7 +197,7 @@ pub struct Visual {
 
 /// A multirotor read from URDF: the true rigid-body model, its rotors and collision radius.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Hexarotor {
+pub struct Multirotor {
     name: String,
     body: RigidBody,
     rotors: Vec<Rotor>,
@@ -212,7 +212,7 @@ pub struct Hexarotor {
 /// `robots/hexarotor.urdf` of hamnav-sim (`configs/hexarotor.urdf` of the repository links to it).
 pub const PAPER_HEXAROTOR_URDF: &str = include_str!("../robots/hexarotor.urdf");
 
-impl Hexarotor {
+impl Multirotor {
     /// The paper's hexarotor from the built-in [`PAPER_HEXAROTOR_URDF`]: no file needed.
     pub fn paper() -> Self {
         // The built-in file is checked by the tests (`paper_hexarotor_is_the_file`), so this
@@ -343,7 +343,7 @@ impl Hexarotor {
     }
 }
 
-/// The rotor map of [`Hexarotor::allocation_matrix`].
+/// The rotor map of [`Multirotor::allocation_matrix`].
 fn allocation_of(rotors: &[Rotor], drag_m: f64) -> nalgebra::DMatrix<f64> {
     let mut a = nalgebra::DMatrix::zeros(6, rotors.len());
     for (i, r) in rotors.iter().enumerate() {
@@ -356,7 +356,7 @@ fn allocation_of(rotors: &[Rotor], drag_m: f64) -> nalgebra::DMatrix<f64> {
     a
 }
 
-/// The input matrix of [`Hexarotor::input_matrix`].
+/// The input matrix of [`Multirotor::input_matrix`].
 fn input_matrix_of(rotors: &[Rotor], drag_m: f64) -> nalgebra::OMatrix<f64, nalgebra::U6, nalgebra::Dyn> {
     use nalgebra::{Dyn, OMatrix, U6};
     let a = allocation_of(rotors, drag_m);
@@ -495,7 +495,7 @@ fn link_has_inertial(text: &str, name: &str) -> bool {
     false
 }
 
-fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Hexarotor, RobotError> {
+fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Multirotor, RobotError> {
     if robot.links.is_empty() {
         return Err(RobotError::Structure { file, what: "the robot has no links".into() });
     }
@@ -715,7 +715,7 @@ fn build(robot: &urdf_rs::Robot, text: &str, file: PathBuf) -> Result<Hexarotor,
             reason: "must be finite with 1 to 64 rotors",
         }
     })?;
-    Ok(Hexarotor {
+    Ok(Multirotor {
         name: robot.name.clone(),
         body,
         rotors,

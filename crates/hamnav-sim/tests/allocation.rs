@@ -5,22 +5,22 @@
 //! thrusts within the bounds make a smaller weighted error; bad bounds are errors naming the
 //! field and the value.
 
-use hamnav_sim::{Hexarotor, RotorAllocator, RotorLimits};
+use hamnav_sim::{Multirotor, RotorAllocator, RotorLimits};
 use nalgebra::{DMatrix, DVector, Vector6};
 use rand::{Rng, SeedableRng};
 
-fn robot() -> Hexarotor {
+fn robot() -> Multirotor {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/hexarotor.urdf");
-    Hexarotor::from_urdf_file(p).unwrap()
+    Multirotor::from_urdf_file(p).unwrap()
 }
 
-fn hover(robot: &Hexarotor) -> Vector6<f64> {
+fn hover(robot: &Multirotor) -> Vector6<f64> {
     // The body wrench that holds the level robot still: its weight, upwards, no torque.
     Vector6::new(0.0, 0.0, robot.mass_kg() * 9.80665, 0.0, 0.0, 0.0)
 }
 
 /// `|W (A t - u)|^2` with the default priorities, torques over the arm length.
-fn weighted_error(robot: &Hexarotor, t: &[f64], u: &Vector6<f64>) -> f64 {
+fn weighted_error(robot: &Multirotor, t: &[f64], u: &Vector6<f64>) -> f64 {
     let a: DMatrix<f64> = robot.allocation_matrix();
     let e = &a * DVector::from_column_slice(t) - DVector::from_column_slice(u.as_slice());
     let l = robot.arm_length_m();

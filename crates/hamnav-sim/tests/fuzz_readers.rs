@@ -14,7 +14,7 @@ mod fuzz;
 use std::path::{Path, PathBuf};
 
 use fuzz::{cases, mutated, names_file, random_bytes, run, work_dir};
-use hamnav_sim::{Hexarotor, MeshObstacle, World, read_mesh_file};
+use hamnav_sim::{MeshObstacle, Multirotor, World, read_mesh_file};
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
 
@@ -66,7 +66,7 @@ fn check_mesh(path: &Path) -> Result<(), String> {
 }
 
 fn check_urdf(path: &Path) -> Result<(), String> {
-    match Hexarotor::from_urdf_file(path) {
+    match Multirotor::from_urdf_file(path) {
         Ok(robot) => {
             let _ = robot.allocation_condition_number();
             if !(robot.mass_kg() > 0.0 && robot.mass_kg().is_finite()) {
@@ -254,7 +254,7 @@ fn urdf_mutated() {
         let path = dir.join("seed.urdf");
         std::fs::write(&path, s).unwrap();
         check_urdf(&path).unwrap();
-        Hexarotor::from_urdf_file(&path).unwrap_or_else(|e| panic!("a seed does not read: {e}"));
+        Multirotor::from_urdf_file(&path).unwrap_or_else(|e| panic!("a seed does not read: {e}"));
     }
     run("urdf", cases(500), &dir.join("input.urdf"), mutated(seeds), check_urdf);
 }
@@ -375,7 +375,7 @@ fn regression_urdf_collision_out_of_reach() {
         1,
     );
     assert_ne!(far, text);
-    let e = refused("far.urdf", far.as_bytes(), |p| Hexarotor::from_urdf_file(p));
+    let e = refused("far.urdf", far.as_bytes(), |p| Multirotor::from_urdf_file(p));
     assert!(e.contains("link `base_link` <collision> 0 <origin xyz>") && e.contains("1e308"), "{e}");
 }
 
@@ -385,7 +385,7 @@ fn regression_urdf_nested_too_deep() {
     // overflowed the stack.
     let n = 200_000;
     let text = format!("<robot name='r'>\n{}{}</robot>\n", "<a>".repeat(n), "</a>".repeat(n));
-    let e = refused("deep.urdf", text.as_bytes(), |p| Hexarotor::from_urdf_file(p));
+    let e = refused("deep.urdf", text.as_bytes(), |p| Multirotor::from_urdf_file(p));
     assert!(e.contains("line 2: elements nest more than 100 deep"), "{e}");
     // Comments, declarations and quoted `>` do not count as elements.
     let ok = format!(
@@ -393,6 +393,6 @@ fn regression_urdf_nested_too_deep() {
         "<x>".repeat(200),
         "<![CDATA[<y>]]>".repeat(200)
     );
-    let e = refused("shallow.urdf", ok.as_bytes(), |p| Hexarotor::from_urdf_file(p));
+    let e = refused("shallow.urdf", ok.as_bytes(), |p| Multirotor::from_urdf_file(p));
     assert!(!e.contains("nest"), "{e}");
 }

@@ -5,7 +5,7 @@
 
 use hamnav_hamiltonian::{Integrator, VelocityState};
 use hamnav_lie::{Pose, so3_exp};
-use hamnav_sim::{GeometricController, GeometricGains, Hexarotor, Simulator, SimulatorConfig};
+use hamnav_sim::{GeometricController, GeometricGains, Multirotor, Simulator, SimulatorConfig};
 use nalgebra::Vector3;
 
 fn config_path(name: &str) -> std::path::PathBuf {
@@ -26,7 +26,7 @@ fn gains() -> GeometricGains {
 
 #[test]
 fn the_quadrotor_is_regulated_to_hover_at_the_target() {
-    let robot = Hexarotor::from_urdf_file(config_path("quadrotor.urdf")).unwrap();
+    let robot = Multirotor::from_urdf_file(config_path("quadrotor.urdf")).unwrap();
     let body = robot.rigid_body().clone();
     let mut ctrl = GeometricController::new(gains(), &body).unwrap();
     let config = SimulatorConfig { physics_rate_hz: 480.0, integrator: Integrator::LieRk4 };
@@ -59,11 +59,11 @@ fn the_quadrotor_is_regulated_to_hover_at_the_target() {
 
 #[test]
 fn the_hexarotor_is_not_a_quadrotor() {
-    let hex = Hexarotor::from_urdf_file(config_path("hexarotor.urdf")).unwrap();
+    let hex = Multirotor::from_urdf_file(config_path("hexarotor.urdf")).unwrap();
     let e = GeometricController::new(gains(), hex.rigid_body()).unwrap_err().to_string();
     assert!(e.contains("4 rotor inputs"), "{e}");
     let bad = GeometricGains { thrust_max_n: 0.0, ..gains() };
-    let quad = Hexarotor::from_urdf_file(config_path("quadrotor.urdf")).unwrap();
+    let quad = Multirotor::from_urdf_file(config_path("quadrotor.urdf")).unwrap();
     let e = GeometricController::new(bad, quad.rigid_body()).unwrap_err().to_string();
     assert!(e.contains("thrust_max_n"), "{e}");
 }

@@ -1,7 +1,7 @@
 //! The robot read from URDF: the paper's hexarotor from `configs/hexarotor.urdf`, the
 //! composite rigid body of several links, and every bad-input case named in the error.
 
-use hamnav_sim::{Hexarotor, RobotError};
+use hamnav_sim::{Multirotor, RobotError};
 use nalgebra::{Matrix3, Vector3};
 
 fn urdf_path() -> std::path::PathBuf {
@@ -10,7 +10,7 @@ fn urdf_path() -> std::path::PathBuf {
 
 #[test]
 fn paper_hexarotor_from_the_config_urdf() {
-    let robot = Hexarotor::from_urdf_file(urdf_path()).unwrap();
+    let robot = Multirotor::from_urdf_file(urdf_path()).unwrap();
     assert_eq!(robot.name(), "hexarotor");
     assert_eq!(robot.mass_kg(), 0.027);
     let j = Matrix3::from_diagonal(&Vector3::new(2.4e-5, 2.4e-5, 3.2e-5));
@@ -53,7 +53,7 @@ fn paper_hexarotor_from_the_config_urdf() {
 #[test]
 fn crazyflie_class_quadrotor_from_the_config_urdf() {
     let path = urdf_path().with_file_name("quadrotor.urdf");
-    let robot = Hexarotor::from_urdf_file(&path).unwrap();
+    let robot = Multirotor::from_urdf_file(&path).unwrap();
     assert_eq!(robot.name(), "quadrotor");
     assert_eq!(robot.mass_kg(), 0.027);
     let j = Matrix3::from_diagonal(&Vector3::new(1.4e-5, 1.4e-5, 2.17e-5));
@@ -84,7 +84,7 @@ fn crazyflie_class_quadrotor_from_the_config_urdf() {
     // The true model is driven through this B.
     assert_eq!(robot.rigid_body().input_matrix(), &b);
     // The hexarotor keeps B = I.
-    let hex = Hexarotor::from_urdf_file(urdf_path()).unwrap();
+    let hex = Multirotor::from_urdf_file(urdf_path()).unwrap();
     assert!(hex.is_fully_actuated());
     assert_eq!(hex.input_dim(), 6);
 }
@@ -96,12 +96,12 @@ fn a_rotor_spinning_about_another_axis_is_refused() {
         "<axis xyz=\"1 0 0\"/>",
         1,
     );
-    let e = Hexarotor::from_urdf_str(&text, "q.urdf").unwrap_err().to_string();
+    let e = Multirotor::from_urdf_str(&text, "q.urdf").unwrap_err().to_string();
     assert!(e.contains("q.urdf") && e.contains("arm_0") && e.contains("<axis xyz>"), "{e}");
     let bad = std::fs::read_to_string(urdf_path().with_file_name("quadrotor.urdf"))
         .unwrap()
         .replace("torque_per_thrust_m=\"0.0251\"", "torque_per_thrust_m=\"-1\"");
-    let e = Hexarotor::from_urdf_str(&bad, "q.urdf").unwrap_err().to_string();
+    let e = Multirotor::from_urdf_str(&bad, "q.urdf").unwrap_err().to_string();
     assert!(e.contains("rotor_drag") && e.contains("-1"), "{e}");
 }
 
@@ -124,7 +124,7 @@ const COMPOSITE: &str = r#"<?xml version="1.0"?>
 
 #[test]
 fn composite_body_uses_parallel_axes_and_measures_arms_from_the_centre_of_mass() {
-    let robot = Hexarotor::from_urdf_str(COMPOSITE, "composite.urdf").unwrap();
+    let robot = Multirotor::from_urdf_str(COMPOSITE, "composite.urdf").unwrap();
     assert_eq!(robot.mass_kg(), 2.0);
     // Every mass sits at z = 0.01, so the centre of mass is (0, 0, 0.01).
     assert!((robot.com_in_root_m() - Vector3::new(0.0, 0.0, 0.01)).amax() < 1e-15);
@@ -142,7 +142,7 @@ fn composite_body_uses_parallel_axes_and_measures_arms_from_the_centre_of_mass()
 }
 
 fn err(text: &str) -> String {
-    let e = Hexarotor::from_urdf_str(text, "bad.urdf").unwrap_err();
+    let e = Multirotor::from_urdf_str(text, "bad.urdf").unwrap_err();
     let msg = e.to_string();
     assert!(msg.starts_with("bad.urdf: "), "error does not name the file: {msg}");
     msg
@@ -161,7 +161,7 @@ fn missing_inertial_is_named() {
     assert!(msg.contains("`base_link`") && msg.contains("<inertial>"), "{msg}");
     let self_closing = r#"<robot name="h"><link name="base_link"/><link name="rotor_0"/>
         <joint name="a0" type="fixed"><parent link="base_link"/><child link="rotor_0"/><origin xyz="0.04 0 0"/></joint></robot>"#;
-    let e = Hexarotor::from_urdf_str(self_closing, "bad.urdf").unwrap_err();
+    let e = Multirotor::from_urdf_str(self_closing, "bad.urdf").unwrap_err();
     assert!(matches!(e, RobotError::MissingInertial { .. }), "{e}");
 }
 
@@ -202,7 +202,7 @@ fn no_rotors_is_rejected() {
 fn unparsable_and_missing_files_are_named() {
     let msg = err("<robot name=\"h\"><link name=");
     assert!(msg.contains("cannot read the URDF"), "{msg}");
-    let e = Hexarotor::from_urdf_file("/nonexistent/robot.urdf").unwrap_err();
+    let e = Multirotor::from_urdf_file("/nonexistent/robot.urdf").unwrap_err();
     assert!(e.to_string().starts_with("/nonexistent/robot.urdf: "), "{e}");
 }
 
@@ -257,7 +257,7 @@ fn collision_radius_bounds_every_collision_shape_and_names_it() {
         ),
     ];
     for (geometry, origin, kind, want) in cases {
-        let robot = Hexarotor::from_urdf_str(&with_collision(geometry, origin), "c.urdf").unwrap();
+        let robot = Multirotor::from_urdf_str(&with_collision(geometry, origin), "c.urdf").unwrap();
         let source = robot.collision_radius_source();
         assert_eq!((source.link.as_str(), source.geometry), ("base_link", kind), "{geometry}");
         assert!(
@@ -269,7 +269,7 @@ fn collision_radius_bounds_every_collision_shape_and_names_it() {
     }
     // A small shape inside the rotor disc's reach (0.04 + 0.01): the rotor disc sets it.
     let robot =
-        Hexarotor::from_urdf_str(&with_collision(r#"<sphere radius="0.02"/>"#, r#"xyz="0 0 0""#), "c.urdf")
+        Multirotor::from_urdf_str(&with_collision(r#"<sphere radius="0.02"/>"#, r#"xyz="0 0 0""#), "c.urdf")
             .unwrap();
     assert_eq!(robot.collision_radius_source().geometry, "rotor disc");
     assert!((robot.collision_radius_m() - 0.05).abs() < 1e-15);
@@ -285,8 +285,8 @@ fn paper_hexarotor_is_the_file() {
     // The built-in URDF is the repository's configs/hexarotor.urdf (a link to the crate's file).
     let text = std::fs::read_to_string(urdf_path()).unwrap();
     assert_eq!(text, hamnav_sim::PAPER_HEXAROTOR_URDF);
-    let built_in = Hexarotor::paper();
-    let from_file = Hexarotor::from_urdf_file(urdf_path()).unwrap();
+    let built_in = Multirotor::paper();
+    let from_file = Multirotor::from_urdf_file(urdf_path()).unwrap();
     assert_eq!(built_in.mass_kg(), from_file.mass_kg());
     assert_eq!(built_in.inertia_kg_m2(), from_file.inertia_kg_m2());
     assert_eq!(built_in.allocation_matrix(), from_file.allocation_matrix());
@@ -296,7 +296,7 @@ fn paper_hexarotor_is_the_file() {
 #[test]
 fn visuals_of_the_paper_hexarotor_sit_on_the_rotors_with_their_colours() {
     use hamnav_sim::VisualGeometry;
-    let robot = Hexarotor::from_urdf_file(urdf_path()).unwrap();
+    let robot = Multirotor::from_urdf_file(urdf_path()).unwrap();
     let visuals = robot.visuals();
     // base_link's hub and one disc per rotor.
     assert_eq!(visuals.len(), 7);
@@ -326,7 +326,7 @@ fn visuals_follow_the_centre_of_mass_and_name_bad_sizes() {
         r#"<link name="prop_b"><visual><origin xyz="0 0 0.03"/><geometry><box size="0.1 0.2 0.3"/></geometry>
            <material name="red"><color rgba="1 0 0 1"/></material></visual>"#,
     );
-    let robot = Hexarotor::from_urdf_str(&text, "composite.urdf").unwrap();
+    let robot = Multirotor::from_urdf_str(&text, "composite.urdf").unwrap();
     let v = robot.visuals().iter().find(|v| v.link == "prop_b").unwrap();
     assert_eq!(v.geometry, VisualGeometry::Box { size_m: Vector3::new(0.1, 0.2, 0.3) });
     assert_eq!(v.rgba, Some([1.0, 0.0, 0.0, 1.0]));
@@ -334,4 +334,12 @@ fn visuals_follow_the_centre_of_mass_and_name_bad_sizes() {
     let bad = text.replace(r#"size="0.1 0.2 0.3""#, r#"size="0.1 -0.2 0.3""#);
     let msg = err(&bad);
     assert!(msg.contains("link `prop_b` <visual> 0 <box size>") && msg.contains("-0.2"), "{msg}");
+}
+
+/// The former name still compiles, for one release, and names the same type.
+#[test]
+#[allow(deprecated)]
+fn the_former_name_hexarotor_is_a_deprecated_alias() {
+    let robot: hamnav_sim::Hexarotor = Multirotor::paper();
+    assert_eq!(robot, hamnav_sim::Hexarotor::paper());
 }

@@ -17,7 +17,7 @@ use crate::train::{RunOutcome, TrainRun, is_finished_run, run_training};
 /// test dataset is its `-test` twin).
 pub fn default_dataset_path(robot: RobotChoice) -> PathBuf {
     match robot {
-        RobotChoice::Hexarotor => PathBuf::from(crate::train::DEFAULT_DATA),
+        RobotChoice::ScenarioRobot => PathBuf::from(crate::train::DEFAULT_DATA),
         RobotChoice::Quadrotor => PathBuf::from("datasets/quadrotor-train.mcap"),
     }
 }
@@ -60,7 +60,7 @@ pub fn default_model(robot: RobotChoice, checkpoint: &Path, quiet: bool) -> Resu
         return Ok(());
     }
     let config = match robot {
-        RobotChoice::Hexarotor => None,
+        RobotChoice::ScenarioRobot => None,
         RobotChoice::Quadrotor => Some(crate::shared::default_config("configs/train-quadrotor.toml")?),
     };
     let data = default_dataset(robot, |data| {

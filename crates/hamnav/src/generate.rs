@@ -11,7 +11,7 @@ pub use hamnav_runs::{
     ControllerKind, DEFAULT_GENERATE_CONFIG as DEFAULT_CONFIG, GenerateConfig, Generated, InitialRanges,
     TargetRanges, flight_setup, generate, generate_until, metadata,
 };
-use hamnav_sim::Hexarotor;
+use hamnav_sim::Multirotor;
 
 use crate::overrides::Override;
 use crate::shared::Exit;
@@ -53,7 +53,7 @@ pub fn generate_datasets(
         config.seed = seed;
     }
     let robot_path = config_path.parent().unwrap_or(Path::new(".")).join(&config.robot);
-    let robot = Hexarotor::from_urdf_file(&robot_path)
+    let robot = Multirotor::from_urdf_file(&robot_path)
         .with_context(|| format!("{}: robot = {:?}", config_path.display(), config.robot))?;
 
     let bar = indicatif::ProgressBar::with_draw_target(

@@ -10,7 +10,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use hamnav_hamiltonian::{Dataset, TrainConfig, TruthConfig};
 pub use hamnav_navigation::{InputSide, check_inputs};
-use hamnav_sim::Hexarotor;
+use hamnav_sim::Multirotor;
 
 /// The sides of a training run, as [`InputSide`] constructors (`InputSide::dataset(..)` with
 /// this trait in scope).
@@ -68,7 +68,7 @@ pub fn resolve_truth(config: &mut TrainConfig, config_file: &Path) -> Result<()>
     } else {
         config_file.parent().unwrap_or(Path::new(".")).join(&robot)
     };
-    let body = Hexarotor::from_urdf_file(&path).with_context(|| {
+    let body = Multirotor::from_urdf_file(&path).with_context(|| {
         format!("{}: [evaluation.truth] robot = {:?}", config_file.display(), robot.display().to_string())
     })?;
     let truth = &mut config.evaluation.truth;

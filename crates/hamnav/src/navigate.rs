@@ -73,9 +73,13 @@ impl Scenario {
 )]
 #[serde(rename_all = "lowercase")]
 pub enum RobotChoice {
-    /// The scenario's `robot` and `control` (the hexarotor and IDA-PBC in the shipped ones).
+    /// The scenario's own `robot` and `control`, unchanged: in the shipped scenarios the
+    /// paper's hexarotor with IDA-PBC, hence its name on the command line and in outputs
+    /// (`--robot hexarotor`).
     #[default]
-    Hexarotor,
+    #[value(name = "hexarotor")]
+    #[serde(rename = "hexarotor")]
+    ScenarioRobot,
     /// The Crazyflie-class quadrotor (`configs/quadrotor.urdf`, `configs/control-quadrotor.toml`,
     /// default model `runs/train-quadrotor`).
     Quadrotor,
@@ -87,13 +91,13 @@ pub const QUADROTOR_CHECKPOINT: &str = "runs/train-quadrotor";
 impl RobotChoice {
     /// Whether this is the scenarios' own robot (not written into a resolved config).
     pub fn is_scenario_default(&self) -> bool {
-        *self == Self::Hexarotor
+        *self == Self::ScenarioRobot
     }
 
     /// The name in outputs ("hexarotor", "quadrotor").
     pub fn name(self) -> &'static str {
         match self {
-            Self::Hexarotor => "hexarotor",
+            Self::ScenarioRobot => "hexarotor",
             Self::Quadrotor => "quadrotor",
         }
     }
@@ -101,7 +105,7 @@ impl RobotChoice {
     /// The default checkpoint of the robot's learned model.
     pub fn default_checkpoint(self) -> &'static str {
         match self {
-            Self::Hexarotor => DEFAULT_CHECKPOINT,
+            Self::ScenarioRobot => DEFAULT_CHECKPOINT,
             Self::Quadrotor => QUADROTOR_CHECKPOINT,
         }
     }

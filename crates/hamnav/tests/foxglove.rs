@@ -283,7 +283,7 @@ struct Message {
 fn a_navigation_log_shows_world_robot_voxels_path_scans_and_safety_under_the_published_schemas() {
     let dir = temp_dir("log");
     let config = scenario(&dir);
-    let robot = hamnav_sim::Hexarotor::from_urdf_file(urdf()).unwrap();
+    let robot = hamnav_sim::Multirotor::from_urdf_file(urdf()).unwrap();
     let options = RunOptions { model_label: "true".into(), ..Default::default() };
     let out = dir.join("run");
     let res = run_and_write(&config, robot.rigid_body().clone(), options, &out, false, false).unwrap();

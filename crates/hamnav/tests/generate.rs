@@ -7,7 +7,7 @@ use std::process::Command;
 
 use hamnav::generate::{GenerateConfig, generate};
 use hamnav_hamiltonian::{Dataset, ReadOptions};
-use hamnav_sim::Hexarotor;
+use hamnav_sim::Multirotor;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -99,7 +99,7 @@ fn training_data_excite_every_input_and_rotation_about_every_axis() {
     // What the training work needs to identify J^-1(q) and B(q) (6 x 6): the controls span
     // R^6 evenly and the body rotates about all three axes.
     let config = GenerateConfig::from_file(&root().join("configs/generate-data.toml")).unwrap();
-    let robot = Hexarotor::from_urdf_file(root().join("configs/hexarotor.urdf")).unwrap();
+    let robot = Multirotor::from_urdf_file(root().join("configs/hexarotor.urdf")).unwrap();
     let generated = generate(&config, &robot, |_| {}).unwrap();
     let train = &generated.train;
     let d = train.len();
@@ -161,7 +161,7 @@ fn the_seed_changes_the_flights() {
     config.flights = 2;
     config.train_windows_per_flight = 2;
     config.test_windows_per_flight = 1;
-    let robot = Hexarotor::from_urdf_file(root().join("configs/hexarotor.urdf")).unwrap();
+    let robot = Multirotor::from_urdf_file(root().join("configs/hexarotor.urdf")).unwrap();
     let a = generate(&config, &robot, |_| {}).unwrap();
     assert_eq!((a.train.len(), a.test.len()), (4, 2));
     // Flight 0 does not depend on the number of flights.

@@ -7,7 +7,7 @@ use std::process::Command;
 
 use hamnav::generate::{GenerateConfig, generate};
 use hamnav_hamiltonian::Dataset;
-use hamnav_sim::Hexarotor;
+use hamnav_sim::Multirotor;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -26,7 +26,7 @@ fn generated_log(dir: &Path) -> (PathBuf, Dataset) {
     config.flights = 3;
     config.train_windows_per_flight = 4;
     config.test_windows_per_flight = 2;
-    let robot = Hexarotor::from_urdf_file(root().join("configs/hexarotor.urdf")).unwrap();
+    let robot = Multirotor::from_urdf_file(root().join("configs/hexarotor.urdf")).unwrap();
     let g = generate(&config, &robot, |_| {}).unwrap();
     let mut all = g.train.windows.clone();
     all.extend(g.test.windows.iter().cloned());

@@ -27,7 +27,7 @@ fn urdf() -> String {
 }
 
 fn truth() -> RigidBody {
-    hamnav_sim::Hexarotor::from_urdf_file(urdf()).unwrap().rigid_body().clone()
+    hamnav_sim::Multirotor::from_urdf_file(urdf()).unwrap().rigid_body().clone()
 }
 
 /// The common part of the small scenarios: a reduced LiDAR (8 x 120 over +-20 degrees) so that
@@ -1106,7 +1106,7 @@ fn the_quadrotor_crosses_the_small_forest_safely() {
         )
         .replace("timeout_s = 60.0", "timeout_s = 120.0");
     let config = scenario(&dir, &text);
-    let body = hamnav_sim::Hexarotor::from_urdf_file(&urdf_q).unwrap().rigid_body().clone();
+    let body = hamnav_sim::Multirotor::from_urdf_file(&urdf_q).unwrap().rigid_body().clone();
     let res = run_scenario(&config, body, &options("true")).unwrap();
     let s = &res.summary;
     println!(
@@ -1147,7 +1147,7 @@ fn wrench_only_settings_are_refused_for_the_quadrotor() {
         ),
     ] {
         let config = scenario(&dir, &text);
-        let body = hamnav_sim::Hexarotor::from_urdf_file(&urdf_q).unwrap().rigid_body().clone();
+        let body = hamnav_sim::Multirotor::from_urdf_file(&urdf_q).unwrap().rigid_body().clone();
         let err = format!("{:#}", run_scenario(&config, body, &options("true")).unwrap_err());
         assert!(err.contains(field) && err.contains("under-actuated"), "{field}: {err}");
     }

@@ -105,7 +105,7 @@ pub fn run(args: Args) -> Result<()> {
         return Ok(());
     }
     let out = args.out.clone().unwrap_or_else(|| match config.robot {
-        RobotChoice::Hexarotor => PathBuf::from("runs/eval"),
+        RobotChoice::ScenarioRobot => PathBuf::from("runs/eval"),
         r => PathBuf::from(format!("runs/eval-{}", r.name())),
     });
     if let Some(dirs) = &args.merge {

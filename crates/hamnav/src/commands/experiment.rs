@@ -23,7 +23,7 @@ use hamnav_control::{
     UnderactuatedController,
 };
 use hamnav_hamiltonian::{NeuralHamiltonian, write_atomic};
-use hamnav_sim::Hexarotor;
+use hamnav_sim::Multirotor;
 use serde::Serialize;
 
 use crate::shared::Exit;
@@ -166,7 +166,7 @@ pub fn learned_control_until(
         )
     })?;
     let robot_file = default_file(&args.robot, "configs/hexarotor.urdf")?;
-    let robot = Hexarotor::from_urdf_file(&robot_file)?;
+    let robot = Multirotor::from_urdf_file(&robot_file)?;
     {
         use crate::inputs::{InputSide, check_inputs};
         use hamnav_hamiltonian::HamiltonianModel;
@@ -276,7 +276,7 @@ fn write_learned_control_provenance(args: &LearnedControlArgs) -> Result<()> {
         record = record.input(input);
     }
     let robot_file = default_file(&args.robot, "configs/hexarotor.urdf")?;
-    let fully_actuated = Hexarotor::from_urdf_file(&robot_file)?.is_fully_actuated();
+    let fully_actuated = Multirotor::from_urdf_file(&robot_file)?.is_fully_actuated();
     let record = record
         .input_file("robot", &robot_file)?
         .input_file("control", &default_file(&args.control, control_default(fully_actuated))?)?;

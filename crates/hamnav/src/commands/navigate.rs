@@ -77,7 +77,7 @@ pub fn run(args: Args) -> Result<()> {
     args.robot.apply(&mut config)?;
     let model_name = args.model.name();
     let robot_part = match args.robot {
-        RobotChoice::Hexarotor => String::new(),
+        RobotChoice::ScenarioRobot => String::new(),
         RobotChoice::Quadrotor => "-quadrotor".to_string(),
     };
     let out = args.out.clone().unwrap_or_else(|| match args.method {

@@ -260,7 +260,7 @@ pub fn evaluate(
             for family in &config.families {
                 let s = world_scenario(config, family, 0)?;
                 let robot_file = s.resolve(&s.robot);
-                let robot = hamnav_sim::Hexarotor::from_urdf_file(&robot_file)
+                let robot = hamnav_sim::Multirotor::from_urdf_file(&robot_file)
                     .with_context(|| format!("family {:?}: `robot`", family.name))?;
                 use crate::inputs::{InputSide, check_inputs};
                 use hamnav_hamiltonian::HamiltonianModel;

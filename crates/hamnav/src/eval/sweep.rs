@@ -340,7 +340,7 @@ fn flight_scenario(
             s.lidar.seed = seed;
         }
         SweepKind::Mass if size > 0.0 => {
-            let robot = hamnav_sim::Hexarotor::from_urdf_file(s.resolve(&s.robot))
+            let robot = hamnav_sim::Multirotor::from_urdf_file(s.resolve(&s.robot))
                 .with_context(|| format!("{}: `robot`", s.source.display()))?;
             let body = robot.rigid_body();
             let ratio = size / body.mass_kg();
@@ -364,7 +364,7 @@ fn flight_scenario(
 /// Trains (or reuses) the models of the `data` sweep: one per fraction, on the first
 /// `ceil(fraction x flights)` training flights, tested on the full test set.
 fn data_models(sweep: &SweepConfig, out: &Path, quiet: bool) -> Result<Vec<NeuralHamiltonian>> {
-    let data = crate::ensure::default_dataset(RobotChoice::Hexarotor, |data| {
+    let data = crate::ensure::default_dataset(RobotChoice::ScenarioRobot, |data| {
         format!("sweep data: no {}: generating the default dataset first", data.display())
     })?;
     let full = Dataset::read(&data).with_context(|| format!("reading {}", data.display()))?;
