@@ -34,6 +34,7 @@ pub use inputs::{InputSide, check_inputs};
 #[cfg(feature = "foxglove")]
 pub use log::FoxgloveRecorder;
 pub use method::{CarrotConfig, CbfConfig, MethodChoice, UnknownMethod};
+pub use navigator::{DIVERGED_OUTSIDE_BOUNDS_M, DIVERGED_RATE_RAD_S, DIVERGED_SPEED_M_S};
 pub use plant::{Plant, SimulatedPlant};
 pub use premises::{ACTUATION_TOLERANCE_N, PremiseMonitor, PremiseSummary, StartBall, Tightness};
 pub use record::{

@@ -639,22 +639,29 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
             }
             let plant = &mut self.plant;
             self.times.measure(Stage::Physics, || plant.step())?;
-            let plant = &self.plant;
+            let (plant, bounds) = (&self.plant, &self.bounds);
             let checked = self.times.measure(Stage::TruthCheck, || {
-                let q = Point3::from(plant.state().position());
-                q.iter().all(|c| c.is_finite()).then(|| (q, plant.true_distance_m(&q)))
+                let x = plant.state();
+                let q = Point3::from(x.position());
+                match divergence(x, bounds) {
+                    None => Ok((q, plant.true_distance_m(&q))),
+                    Some(why) => Err(why),
+                }
             });
-            let Some((q, d)) = checked else {
-                finite = false;
-                end = Some(End {
-                    status: NavigationStatus::ControllerError,
-                    message: format!(
-                        "the simulated state is not finite at t = {:.3} s after the input u = {:?}; stopped there",
-                        self.plant.time_s(),
-                        applied.as_slice()
-                    ),
-                });
-                break;
+            let (q, d) = match checked {
+                Ok(qd) => qd,
+                Err(why) => {
+                    finite = false;
+                    end = Some(End {
+                        status: NavigationStatus::Diverged,
+                        message: format!(
+                            "the simulated state diverged at t = {:.3} s ({why}) after the input u = {:?}; stopped there",
+                            self.plant.time_s(),
+                            applied.as_slice()
+                        ),
+                    });
+                    break;
+                }
             };
             let s = &mut self.stats;
             s.flown_m += (q - s.prev_p).norm();
@@ -735,6 +742,42 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
         };
         Ok(result(&facts, end, Measured::Flown(Box::new(flown))))
     }
+}
+
+/// A speed no flight of a multirotor reaches: beyond it the simulated state has diverged, m/s.
+pub const DIVERGED_SPEED_M_S: f64 = 100.0;
+/// A body rate beyond which the simulated state has diverged, rad/s.
+pub const DIVERGED_RATE_RAD_S: f64 = 1000.0;
+/// How far outside the map bounds the robot may get before its state counts as diverged, m.
+pub const DIVERGED_OUTSIDE_BOUNDS_M: f64 = 100.0;
+
+/// Why the state `x` has left what a flight can reach (not finite, faster than
+/// [`DIVERGED_SPEED_M_S`], turning faster than [`DIVERGED_RATE_RAD_S`], or farther than
+/// [`DIVERGED_OUTSIDE_BOUNDS_M`] outside `bounds`), if it has: such a state is a numerical
+/// failure, not a flight, and its distance to the world means nothing.
+pub(crate) fn divergence(x: &VelocityState, bounds: &Aabb) -> Option<String> {
+    let p = x.position();
+    if !(p.iter().all(|c| c.is_finite())
+        && x.zeta.iter().all(|c| c.is_finite())
+        && x.q.iter().all(|c| c.is_finite()))
+    {
+        return Some("not finite".into());
+    }
+    let (speed, rate) = (x.zeta.fixed_rows::<3>(0).norm(), x.zeta.fixed_rows::<3>(3).norm());
+    if speed > DIVERGED_SPEED_M_S {
+        return Some(format!("speed {speed:.3e} m/s > {DIVERGED_SPEED_M_S} m/s"));
+    }
+    if rate > DIVERGED_RATE_RAD_S {
+        return Some(format!("body rate {rate:.3e} rad/s > {DIVERGED_RATE_RAD_S} rad/s"));
+    }
+    let outside = (0..3).map(|k| (bounds.min_m[k] - p[k]).max(p[k] - bounds.max_m[k])).fold(0.0, f64::max);
+    if outside > DIVERGED_OUTSIDE_BOUNDS_M {
+        return Some(format!(
+            "at [{:.3e}, {:.3e}, {:.3e}], {outside:.3e} m outside the map bounds",
+            p[0], p[1], p[2]
+        ));
+    }
+    None
 }
 
 /// What a run's summary says whether or not the loop ran: the scenario and the setup.
@@ -914,5 +957,40 @@ pub(crate) fn result(facts: &RunFacts<'_>, end: End, measured: Measured) -> Navi
         occupied_voxels,
         voxel_size_m: config.map.voxel_size_m,
         bounds: facts.bounds,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Matrix3, Vector3};
+
+    use super::*;
+
+    fn state(p: Vector3<f64>, v: Vector3<f64>, w: Vector3<f64>) -> VelocityState {
+        VelocityState::from_pose(&p, &Matrix3::identity(), &v, &w)
+    }
+
+    #[test]
+    fn a_state_beyond_any_flight_has_diverged_and_a_flight_has_not() {
+        let bounds = Aabb::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(10.0, 5.0, 3.0));
+        let z = Vector3::zeros();
+        // Flights, fast ones and ones just outside the bounds included.
+        for (p, v, w) in [
+            (Vector3::new(1.0, 1.0, 1.0), z, z),
+            (Vector3::new(1.0, 1.0, 1.0), Vector3::new(30.0, 0.0, 0.0), Vector3::new(0.0, 0.0, 50.0)),
+            (Vector3::new(10.0 + DIVERGED_OUTSIDE_BOUNDS_M - 1.0, 0.0, -50.0), z, z),
+        ] {
+            assert_eq!(divergence(&state(p, v, w), &bounds), None, "{p:?} {v:?} {w:?}");
+        }
+        // Numerical failures: the -1e35 m "clearances" of a blown-up closed loop among them.
+        for (p, v, w) in [
+            (Vector3::new(f64::NAN, 0.0, 0.0), z, z),
+            (Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, f64::INFINITY, 0.0), z),
+            (Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, -1.5 * DIVERGED_SPEED_M_S), z),
+            (Vector3::new(0.0, 0.0, 1.0), z, Vector3::new(2.0 * DIVERGED_RATE_RAD_S, 0.0, 0.0)),
+            (Vector3::new(0.0, 0.0, -1e35), z, z),
+        ] {
+            assert!(divergence(&state(p, v, w), &bounds).is_some(), "{p:?} {v:?} {w:?}");
+        }
     }
 }

@@ -42,6 +42,10 @@ pub enum NavigationStatus {
     ActuatorError,
     /// Ctrl-C: the run stopped there, with its outputs.
     Interrupted,
+    /// The simulated state left what a flight can reach (not finite, or far beyond any speed,
+    /// body rate or place a flight reaches; `navigator::divergence`): a numerical failure of
+    /// the closed loop, reported apart from a collision, with its outputs up to there.
+    Diverged,
 }
 
 impl NavigationStatus {
@@ -57,6 +61,7 @@ impl NavigationStatus {
             Self::QpInfeasible => "qp_infeasible",
             Self::ActuatorError => "actuator_error",
             Self::Interrupted => "interrupted",
+            Self::Diverged => "diverged",
         }
     }
 }
@@ -306,7 +311,7 @@ pub const MAX_NEGATIVE_EVENTS: usize = 20;
 /// `summary.json`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
-    /// "reached", "timeout", "collision", "unsafe_start", "no_path", "controller_error",
+    /// "reached", "timeout", "collision", "unsafe_start", "no_path", "controller_error", "diverged",
     /// "qp_infeasible", "actuator_error" or "interrupted".
     pub status: NavigationStatus,
     /// A sentence about how the run ended.
