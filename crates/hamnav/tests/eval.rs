@@ -4,17 +4,14 @@
 //! resumes from the rows already written, and bad configs are refused before the first flight
 //! with the file, field and value named.
 
+mod common;
+
+use common::temp_dir;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 use hamnav::eval::{EvalConfig, Timing, evaluate, merge, read_rows, wilson_95};
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hamnav-eval-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn configs() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs").canonicalize().unwrap()
@@ -34,20 +31,10 @@ kind = "forest"
 position_m = [4.0, 20.0, 1.5]
 [goal]
 position_m = [76.0, 20.0, 1.5]
-[lidar]
-beams = 8
-azimuths = 120
-elevation_min_rad = -0.35
-elevation_max_rad = 0.35
-rate_hz = 10.0
-range_m = 15.0
-[map]
-voxel_size_m = 0.2
-inflation_margin_m = 0.3
-max_hit_range_m = 8.0
-"#,
+{sensor}"#,
         c.join("hexarotor.urdf").display(),
-        c.join("control.toml").display()
+        c.join("control.toml").display(),
+        sensor = common::SMALL_SENSOR
     );
     let p = dir.join("base.toml");
     std::fs::write(&p, text).unwrap();

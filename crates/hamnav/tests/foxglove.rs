@@ -11,8 +11,12 @@
 //! `additionalProperties`, `contentEncoding: base64`); a keyword outside it fails the test
 //! rather than being skipped.
 
+mod common;
+
+use common::temp_dir;
+
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use hamnav::navigate::{NavigationStatus, RunOptions, ScenarioConfig, run_and_write};
 use serde_json::Value;
@@ -188,17 +192,6 @@ fn the_validator_rejects_what_the_published_schemas_forbid() {
     assert_eq!(errors_of(&pc, &cloud("AA*A", serde_json::json!(4.5))).len(), 2);
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hamnav-foxglove-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn urdf() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/hexarotor.urdf").canonicalize().unwrap()
-}
-
 /// A short flight past one obstacle of every kind (box, cylinder, sphere, cone, capsule and a
 /// closed mesh), with a reduced LiDAR so the debug-profile test stays fast.
 fn scenario(dir: &Path) -> ScenarioConfig {
@@ -220,18 +213,7 @@ position_m = [4.0, 0.0, 1.5]
 physics_hz = 480.0
 control_hz = 120.0
 planning_hz = 1.0
-[lidar]
-beams = 8
-azimuths = 120
-elevation_min_rad = -0.35
-elevation_max_rad = 0.35
-rate_hz = 10.0
-range_m = 15.0
-[map]
-voxel_size_m = 0.2
-inflation_margin_m = 0.3
-max_hit_range_m = 8.0
-[run]
+{sensor}[run]
 timeout_s = 40.0
 no_path_timeout_s = 3.0
 [world]
@@ -267,7 +249,8 @@ length_m = 1.0
 path = "tetra.obj"
 position_m = [1.0, -2.8, 0.0]
 "#,
-        urdf = urdf().display()
+        urdf = common::hexarotor_urdf().display(),
+        sensor = common::SMALL_SENSOR
     );
     let file = dir.join("scenario.toml");
     std::fs::write(&file, text).unwrap();
@@ -283,7 +266,7 @@ struct Message {
 fn a_navigation_log_shows_world_robot_voxels_path_scans_and_safety_under_the_published_schemas() {
     let dir = temp_dir("log");
     let config = scenario(&dir);
-    let robot = hamnav_sim::Multirotor::from_urdf_file(urdf()).unwrap();
+    let robot = hamnav_sim::Multirotor::from_urdf_file(common::hexarotor_urdf()).unwrap();
     let options = RunOptions { model_label: "true".into(), ..Default::default() };
     let out = dir.join("run");
     let res = run_and_write(&config, robot.rigid_body().clone(), options, &out, false, false).unwrap();

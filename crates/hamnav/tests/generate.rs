@@ -2,6 +2,10 @@
 //! the held-out test tails, byte-identical on a second run, read back and checked; the data
 //! excite every input and rotation about every axis; bad configurations are named.
 
+mod common;
+
+use common::temp_dir;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -11,13 +15,6 @@ use hamnav_sim::Multirotor;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hamnav-generate-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 fn run_cli(out: &Path) -> String {

@@ -1,6 +1,10 @@
 //! `hamnav import-data`: a CSV flight log exported from generated data comes back as the same
 //! windows, split into train and test files; bad inputs fail naming the file.
 
+mod common;
+
+use common::temp_dir;
+
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -11,13 +15,6 @@ use hamnav_sim::Multirotor;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hamnav-import-cli-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 /// Generated flights written as a per-sample CSV log (the format a user would export).

@@ -6,7 +6,11 @@
 //! `Delta E(x0) <= 0`, a goal inside an obstacle or behind a wall) ends with an error naming
 //! the file and field, or with a clear status, never a panic or a collision.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::temp_dir;
+
+use std::path::Path;
 
 use hamnav::navigate::{
     ACTUATION_TOLERANCE_N, BoundsSource, ControlSample, DistanceSource, MethodChoice, NavigationResult,
@@ -14,16 +18,8 @@ use hamnav::navigate::{
 };
 use hamnav_hamiltonian::RigidBody;
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hamnav-navigate-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 fn urdf() -> String {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/hexarotor.urdf");
-    p.canonicalize().unwrap().display().to_string()
+    common::hexarotor_urdf().display().to_string()
 }
 
 fn truth() -> RigidBody {
@@ -45,25 +41,15 @@ position_m = {goal:?}
 physics_hz = 480.0
 control_hz = 120.0
 planning_hz = 1.0
-[lidar]
-beams = 8
-azimuths = 120
-elevation_min_rad = -0.35
-elevation_max_rad = 0.35
-rate_hz = 10.0
-range_m = 15.0
-[map]
-voxel_size_m = 0.2
-inflation_margin_m = 0.3
-max_hit_range_m = 8.0
-[safety]
+{sensor}[safety]
 distance = "scan_and_map"
 [run]
 timeout_s = 60.0
 no_path_timeout_s = 3.0
 {extra}
 "#,
-        urdf = urdf()
+        urdf = urdf(),
+        sensor = common::SMALL_SENSOR
     )
 }
 

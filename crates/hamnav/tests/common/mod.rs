@@ -1,4 +1,5 @@
-//! Small simulated datasets and configurations shared by the `train` command's tests.
+//! What the app's tests share: small simulated datasets and training configurations, the small
+//! scenarios' sensor, fresh folders.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -9,9 +10,13 @@ use nalgebra::{Vector3, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// A fresh, empty folder for test `name` of this process.
+/// A fresh, empty folder for test `name` of this test binary's process.
 pub fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hamnav-train-test-{}-{name}", std::process::id()));
+    let d = std::env::temp_dir().join(format!(
+        "hamnav-{}-test-{}-{name}",
+        env!("CARGO_CRATE_NAME"),
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -136,3 +141,23 @@ pub fn write_datasets(dir: &Path, train: &Dataset, test: &Dataset) {
     train.write(dir.join("sim-train.mcap"), &meta).unwrap();
     test.write(dir.join("sim-test.mcap"), &meta).unwrap();
 }
+
+/// The repository's hexarotor URDF, absolute.
+pub fn hexarotor_urdf() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/hexarotor.urdf").canonicalize().unwrap()
+}
+
+/// The small scenarios' sensor and map: a reduced LiDAR (8 x 120 over +-20 degrees at 10 Hz,
+/// 15 m) so that the debug-profile tests stay fast, 0.2 m voxels.
+pub const SMALL_SENSOR: &str = "[lidar]\n\
+beams = 8\n\
+azimuths = 120\n\
+elevation_min_rad = -0.35\n\
+elevation_max_rad = 0.35\n\
+rate_hz = 10.0\n\
+range_m = 15.0\n\
+[map]\n\
+voxel_size_m = 0.2\n\
+inflation_margin_m = 0.3\n\
+max_hit_range_m = 8.0\n\
+";
