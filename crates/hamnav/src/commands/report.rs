@@ -88,6 +88,20 @@ fn plot_dir(out: &Path) -> PathBuf {
     out.with_extension("")
 }
 
+/// The verdict on the target "0 collisions and at least 95% success" from the collisions
+/// seen and the 95% Wilson interval `[lo, hi]` of the success rate: met only when the
+/// interval's lower bound reaches 95%, missed when a flight collided or its upper bound is
+/// below 95%, and otherwise not decided by this many flights.
+fn success_verdict(collisions: usize, lo: f64, hi: f64) -> &'static str {
+    if collisions > 0 || hi < 0.95 {
+        "**misses the target**"
+    } else if lo >= 0.95 {
+        "meets the target"
+    } else {
+        "not shown: the interval straddles 95%, more flights would decide it"
+    }
+}
+
 /// A path as the report shows it: relative to the report's folder when it can be.
 fn link(out: &Path, target: &Path) -> String {
     let base = out.parent().unwrap_or(Path::new(""));
@@ -209,15 +223,17 @@ fn eval_section(s: &mut String, args: &Args, plots: &Path) -> Result<()> {
             let collisions = sel.iter().filter(|r| r.status == "collision").count();
             let reached = sel.iter().filter(|r| r.status == "reached").count();
             let (lo, hi) = wilson_95(reached, worlds);
-            let ok = collisions == 0 && reached * 100 >= 95 * worlds;
+            let (_, collision_hi) = wilson_95(collisions, worlds);
+            let verdict = success_verdict(collisions, lo, hi);
             let _ = writeln!(
                 s,
-                "- {group}, `{label}`: {collisions} collisions and {reached}/{worlds} reached ({:.1}%, 95% CI \
-                 [{:.1}, {:.1}]): {} (0 collisions and at least 95% success)",
+                "- {group}, `{label}`: {collisions} collisions (95% CI of the rate up to {:.1}%) and \
+                 {reached}/{worlds} reached ({:.1}%, 95% CI [{:.1}, {:.1}]): {verdict} (0 collisions and at \
+                 least 95% success, judged by the interval's bounds)",
+                100.0 * collision_hi,
                 100.0 * reached as f64 / worlds.max(1) as f64,
                 100.0 * lo,
                 100.0 * hi,
-                if ok { "meets the target" } else { "**misses the target**" }
             );
         }
     }
@@ -620,4 +636,26 @@ fn utc_now() -> String {
     let mo = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(mo <= 2);
     format!("{y:04}-{mo:02}-{d:02} {h:02}:{m:02} UTC")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_target_is_judged_by_the_interval_not_the_point_estimate() {
+        // 98 of 100 (98%) has a lower bound of 93.0%: not shown, though the point estimate
+        // exceeds 95%.
+        let (lo, hi) = wilson_95(98, 100);
+        assert!((lo - 0.930).abs() < 1e-3 && hi > 0.95, "{lo} {hi}");
+        assert!(success_verdict(0, lo, hi).starts_with("not shown"));
+        // 100 of 100 reaches a lower bound of 96.3%: met.
+        let (lo, hi) = wilson_95(100, 100);
+        assert_eq!(success_verdict(0, lo, hi), "meets the target");
+        // 85 of 100 is below 95% even at its upper bound, and any collision misses.
+        let (lo, hi) = wilson_95(85, 100);
+        assert_eq!(success_verdict(0, lo, hi), "**misses the target**");
+        let (lo, hi) = wilson_95(100, 100);
+        assert_eq!(success_verdict(1, lo, hi), "**misses the target**");
+    }
 }
