@@ -794,7 +794,6 @@ fn crate_roots() -> Vec<(String, PathBuf)> {
 /// circle found must lie inside one of these; one listed and no longer found is reported, to
 /// be removed from the list. Every other crate has none.
 const KNOWN_CIRCLES: &[&[&str]] = &[
-    &["crates/hamnav-hamiltonian/src/dataset.rs", "crates/hamnav-hamiltonian/src/dataset/mcap_io.rs"],
     &["crates/hamnav-hamiltonian/src/import.rs", "crates/hamnav-hamiltonian/src/ulog.rs"],
     &[
         "crates/hamnav-sim/src/world/cluttered.rs",
@@ -807,7 +806,6 @@ const KNOWN_CIRCLES: &[&[&str]] = &[
 /// The upward imports (importing file, the ancestor file it imports from) found already there
 /// and not fixed yet, as [`KNOWN_CIRCLES`].
 const KNOWN_UPWARD: &[(&str, &str)] = &[
-    ("crates/hamnav-hamiltonian/src/dataset/mcap_io.rs", "crates/hamnav-hamiltonian/src/dataset.rs"),
     ("crates/hamnav-sim/src/world/cluttered.rs", "crates/hamnav-sim/src/world/mod.rs"),
     ("crates/hamnav-sim/src/world/forest.rs", "crates/hamnav-sim/src/world/mod.rs"),
     ("crates/hamnav-sim/src/world/mesh.rs", "crates/hamnav-sim/src/world/mod.rs"),

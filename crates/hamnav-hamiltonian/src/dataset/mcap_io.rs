@@ -16,7 +16,7 @@ use serde::Serialize;
 use serde_json::Value;
 
 use super::error::{DatasetError, RecordId};
-use super::{Dataset, DatasetMeta, ReadOptions, Window, check_consistent, validate_window};
+use super::windows::{Dataset, DatasetMeta, ReadOptions, Window, check_consistent, validate_window};
 
 /// The MCAP topic of the windows.
 pub const WINDOW_TOPIC: &str = "/hamnav/dataset/window";
