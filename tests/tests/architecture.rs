@@ -795,20 +795,11 @@ fn crate_roots() -> Vec<(String, PathBuf)> {
 /// be removed from the list. Every other crate has none.
 const KNOWN_CIRCLES: &[&[&str]] = &[
     &["crates/hamnav-hamiltonian/src/import.rs", "crates/hamnav-hamiltonian/src/ulog.rs"],
-    &[
-        "crates/hamnav-sim/src/world/cluttered.rs",
-        "crates/hamnav-sim/src/world/forest.rs",
-        "crates/hamnav-sim/src/world/mesh.rs",
-        "crates/hamnav-sim/src/world/mod.rs",
-    ],
 ];
 
 /// The upward imports (importing file, the ancestor file it imports from) found already there
 /// and not fixed yet, as [`KNOWN_CIRCLES`].
 const KNOWN_UPWARD: &[(&str, &str)] = &[
-    ("crates/hamnav-sim/src/world/cluttered.rs", "crates/hamnav-sim/src/world/mod.rs"),
-    ("crates/hamnav-sim/src/world/forest.rs", "crates/hamnav-sim/src/world/mod.rs"),
-    ("crates/hamnav-sim/src/world/mesh.rs", "crates/hamnav-sim/src/world/mod.rs"),
 ];
 
 /// The module graph of every crate of the workspace (libraries, the app and its binary, the

@@ -13,8 +13,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::common::{Bounds, ClearZone, Shortfall, WorldError, check_positive, check_range, invalid};
 use super::primitive::Primitive;
-use super::{Bounds, ClearZone, Shortfall, WorldError, check_positive, check_range, invalid};
 
 /// The cluttered world's parameters (the defaults are `configs/worlds/cluttered.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -15,7 +15,7 @@ use parry3d_f64::query::{PointQueryWithLocation, Ray, RayCast};
 use parry3d_f64::shape::{TriMesh, TriMeshFlags};
 use serde::{Deserialize, Serialize};
 
-use super::WorldError;
+use super::common::WorldError;
 use super::primitive::{TriangleMesh, rotation_from_rpy};
 
 /// A mesh file placed in the world.
