@@ -33,7 +33,7 @@ pub use hamnav_navigation::{
     StateNoiseConfig, StepStatus, Summary, WindConfig, load_scenario_assets, map_bounds, process_cpu_s,
     run_scenario, run_scenario_with,
 };
-pub use outputs::{write_plots, write_summary};
+pub use outputs::{figures, write_plots, write_summary};
 
 /// The default checkpoint folder (the default `hamnav train` run).
 pub const DEFAULT_CHECKPOINT: &str = "runs/train";

@@ -10,18 +10,49 @@ use anyhow::{Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+/// A marker shape (for single points such as a start or a goal).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Marker {
+    /// A filled circle.
+    Circle,
+    /// A filled square.
+    Square,
+    /// A filled triangle pointing up.
+    Triangle,
+    /// A filled diamond.
+    Diamond,
+    /// A filled five-pointed star.
+    Star,
+}
+
 /// How a series is drawn.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum Style {
     /// A solid line.
     #[default]
     Line,
     /// A dashed line.
     Dashed,
+    /// A dotted line.
+    Dotted,
     /// Points.
     Scatter,
     /// Small points (one pixel radius), for dense clouds.
     Dots,
+    /// A large marker with a black outline at each point.
+    Marker(Marker),
+    /// Filled polygons ([`Series::shapes`], in data coordinates: true sizes) with an outline.
+    Filled,
+}
+
+/// What a legend entry shows: its glyph and colour. Two entries of one panel with the same
+/// key cannot be told apart ([`Figure::legend_clashes`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct LegendKey {
+    /// The glyph: scatter and dot clouds share one (a few points).
+    pub glyph: Style,
+    /// The colour, as drawn.
+    pub rgb: (u8, u8, u8),
 }
 
 /// One data series.
@@ -31,6 +62,8 @@ pub struct Series {
     pub label: String,
     /// The points `(x, y)`; non-finite points are skipped.
     pub points: Vec<(f64, f64)>,
+    /// The polygons of a [`Style::Filled`] series (each a list of vertices).
+    pub shapes: Vec<Vec<(f64, f64)>>,
     /// Drawing style.
     pub style: Style,
     /// Palette index (series with the same index share a colour).
@@ -40,23 +73,67 @@ pub struct Series {
 impl Series {
     /// A solid line.
     pub fn line(label: impl Into<String>, color: usize, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), points, style: Style::Line, color }
+        Self { label: label.into(), points, style: Style::Line, color, shapes: vec![] }
     }
 
     /// A dashed line.
     pub fn dashed(label: impl Into<String>, color: usize, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), points, style: Style::Dashed, color }
+        Self { label: label.into(), points, style: Style::Dashed, color, shapes: vec![] }
     }
 
     /// Points.
     pub fn scatter(label: impl Into<String>, color: usize, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), points, style: Style::Scatter, color }
+        Self { label: label.into(), points, style: Style::Scatter, color, shapes: vec![] }
     }
 
     /// Small points, for dense clouds.
     pub fn dots(label: impl Into<String>, color: usize, points: Vec<(f64, f64)>) -> Self {
-        Self { label: label.into(), points, style: Style::Dots, color }
+        Self { label: label.into(), points, style: Style::Dots, color, shapes: vec![] }
     }
+
+    /// A large outlined marker at each point.
+    pub fn marker(label: impl Into<String>, color: usize, marker: Marker, points: Vec<(f64, f64)>) -> Self {
+        Self { label: label.into(), points, style: Style::Marker(marker), color, shapes: vec![] }
+    }
+
+    /// Filled polygons at their true size (data coordinates).
+    pub fn filled(label: impl Into<String>, color: usize, shapes: Vec<Vec<(f64, f64)>>) -> Self {
+        Self { label: label.into(), points: vec![], style: Style::Filled, color, shapes }
+    }
+
+    /// The `k`-th of a family of lines (one per row of a table, say): the palette's colours
+    /// solid, then dashed, then dotted, so that the first 30 differ ([`cycled_style`]).
+    pub fn cycled(label: impl Into<String>, k: usize, points: Vec<(f64, f64)>) -> Self {
+        let (style, color) = cycled_style(k);
+        Self { label: label.into(), points, style, color, shapes: vec![] }
+    }
+
+    /// What its legend entry shows.
+    pub fn legend_key(&self) -> LegendKey {
+        let glyph = match self.style {
+            Style::Dots => Style::Scatter,
+            s => s,
+        };
+        let RGBColor(r, g, b) = palette(self.color);
+        LegendKey { glyph, rgb: (r, g, b) }
+    }
+}
+
+/// The `k`-th of the [`cycled_style`]s that are not in `reserved` (the styles other series of
+/// the panel use).
+pub fn cycled_style_except(k: usize, reserved: &[(Style, usize)]) -> (Style, usize) {
+    (0..30 * (k + 2)).map(cycled_style).filter(|s| !reserved.contains(s)).nth(k).unwrap_or((Style::Line, 0))
+}
+
+/// The `k`-th style of [`Series::cycled`]: colour `k mod 10`, solid for `k < 10`, dashed for
+/// the next 10, dotted for the 10 after (then again).
+pub fn cycled_style(k: usize) -> (Style, usize) {
+    let style = match (k / PALETTE.len()) % 3 {
+        0 => Style::Line,
+        1 => Style::Dashed,
+        _ => Style::Dotted,
+    };
+    (style, k % PALETTE.len())
 }
 
 /// One panel (a set of axes).
@@ -76,6 +153,20 @@ pub struct Panel {
     pub y_range: Option<(f64, f64)>,
     /// Fixed x range (otherwise from the data).
     pub x_range: Option<(f64, f64)>,
+    /// The legend right of the axes (for maps, whose every corner holds data) instead of in
+    /// their upper-right corner.
+    pub legend_outside: bool,
+}
+
+impl Panel {
+    /// The legend: the labelled series' labels and what each entry shows, in order.
+    pub fn legend(&self) -> Vec<(String, LegendKey)> {
+        self.series
+            .iter()
+            .filter(|s| !s.label.is_empty())
+            .map(|s| (s.label.clone(), s.legend_key()))
+            .collect()
+    }
 }
 
 /// A figure: panels on a grid of `columns` columns.
@@ -95,8 +186,38 @@ impl Figure {
         Self { panels, columns: columns.max(1), panel_size: (560, 380) }
     }
 
-    /// Writes `<stem>.png` and `<stem>.svg`; returns both paths.
+    /// The legend entries of one panel that look alike (the same glyph in the same colour),
+    /// one line per pair naming the panel and both labels; empty when every entry of every
+    /// panel can be told from the others.
+    pub fn legend_clashes(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for panel in &self.panels {
+            let legend = panel.legend();
+            for (i, (a, ka)) in legend.iter().enumerate() {
+                for (b, kb) in &legend[i + 1..] {
+                    if ka == kb {
+                        out.push(format!(
+                            "panel '{}': '{a}' and '{b}' are both drawn {:?} in rgb{:?}",
+                            panel.title, ka.glyph, ka.rgb
+                        ));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Writes `<stem>.png` and `<stem>.svg`; returns both paths. A debug build (every test)
+    /// refuses a figure whose legend has two entries that look alike
+    /// ([`Figure::legend_clashes`]): that is a bug of the plot, not of the data.
     pub fn save(&self, stem: &Path) -> Result<(PathBuf, PathBuf)> {
+        #[cfg(debug_assertions)]
+        {
+            let clashes = self.legend_clashes();
+            if !clashes.is_empty() {
+                anyhow::bail!("{}: legend entries that look alike: {}", stem.display(), clashes.join("; "));
+            }
+        }
         register_fonts();
         let rows = self.panels.len().div_ceil(self.columns).max(1);
         let size = (self.panel_size.0 * self.columns as u32, self.panel_size.1 * rows as u32);
@@ -129,21 +250,23 @@ impl Figure {
     }
 }
 
-/// A colour of the palette (Tableau 10).
+/// The palette (Tableau 10): blue, orange, green, red, purple, brown, pink, grey, olive, cyan.
+const PALETTE: [(u8, u8, u8); 10] = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+];
+
+/// A colour of the palette (Tableau 10; the index wraps around).
 pub fn palette(i: usize) -> RGBColor {
-    const P: [(u8, u8, u8); 10] = [
-        (31, 119, 180),
-        (255, 127, 14),
-        (44, 160, 44),
-        (214, 39, 40),
-        (148, 103, 189),
-        (140, 86, 75),
-        (227, 119, 194),
-        (127, 127, 127),
-        (188, 189, 34),
-        (23, 190, 207),
-    ];
-    let (r, g, b) = P[i % P.len()];
+    let (r, g, b) = PALETTE[i % PALETTE.len()];
     RGBColor(r, g, b)
 }
 
@@ -165,8 +288,28 @@ fn finite_points(panel: &Panel, s: &Series) -> Vec<(f64, f64)> {
         .collect()
 }
 
+fn finite_shapes(panel: &Panel, s: &Series) -> Vec<Vec<(f64, f64)>> {
+    s.shapes
+        .iter()
+        .map(|shape| {
+            shape
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite() && (!panel.log_y || *y > 0.0))
+                .collect::<Vec<_>>()
+        })
+        .filter(|shape| !shape.is_empty())
+        .collect()
+}
+
 fn ranges(panel: &Panel) -> ((f64, f64), (f64, f64)) {
-    let pts: Vec<(f64, f64)> = panel.series.iter().flat_map(|s| finite_points(panel, s)).collect();
+    let pts: Vec<(f64, f64)> = panel
+        .series
+        .iter()
+        .flat_map(|s| {
+            finite_points(panel, s).into_iter().chain(finite_shapes(panel, s).into_iter().flatten())
+        })
+        .collect();
     let (mut x0, mut x1, mut y0, mut y1) =
         (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for (x, y) in &pts {
@@ -200,9 +343,18 @@ fn ranges(panel: &Panel) -> ((f64, f64), (f64, f64)) {
 
 macro_rules! draw_with {
     ($area:expr, $panel:expr, $xr:expr, $yr:expr, $panel_x_span:expr, $panel_y_span:expr) => {{
+        let legend: Vec<(String, Style, RGBColor)> = $panel
+            .series
+            .iter()
+            .filter(|s| !s.label.is_empty())
+            .map(|s| (s.label.clone(), s.style, palette(s.color)))
+            .collect();
+        let legend_w = legend_width(&$area, &legend)?;
+        let right = if $panel.legend_outside && legend_w > 0 { legend_w + 24 } else { 12 };
         let mut chart = ChartBuilder::on($area)
             .caption(&$panel.title, ("sans-serif", 18))
             .margin(12)
+            .margin_right(right)
             .x_label_area_size(38)
             .y_label_area_size(72)
             .build_cartesian_2d($xr, $yr)?;
@@ -219,38 +371,172 @@ macro_rules! draw_with {
             .axis_desc_style(("sans-serif", 14))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()?;
-        let mut any_label = false;
         for s in &$panel.series {
             let color = palette(s.color);
             let pts = finite_points($panel, s);
-            let anno = match s.style {
-                Style::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?,
+            match s.style {
+                Style::Line => {
+                    chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
+                }
                 Style::Dashed => {
-                    chart.draw_series(DashedLineSeries::new(pts, 6, 4, color.stroke_width(2)))?
+                    chart.draw_series(DashedLineSeries::new(pts, 7, 5, color.stroke_width(2)))?;
+                }
+                Style::Dotted => {
+                    chart.draw_series(DashedLineSeries::new(pts, 2, 4, color.stroke_width(2)))?;
                 }
                 Style::Scatter => {
-                    chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, color.filled())))?
+                    chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 2, color.filled())))?;
                 }
                 Style::Dots => {
-                    chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 1, color.filled())))?
+                    chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 1, color.filled())))?;
                 }
-            };
-            if !s.label.is_empty() {
-                any_label = true;
-                anno.label(s.label.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+                Style::Marker(m) => {
+                    for p in pts {
+                        let anchor = chart.backend_coord(&p);
+                        draw_marker(&$area, m, anchor, 7, color)?;
+                    }
+                }
+                Style::Filled => {
+                    let shapes = finite_shapes($panel, s);
+                    let fill = color.mix(0.55).filled();
+                    chart.draw_series(
+                        shapes.iter().filter(|p| p.len() >= 3).map(|p| Polygon::new(p.clone(), fill)),
+                    )?;
+                    chart.draw_series(shapes.into_iter().map(|mut p| {
+                        if let Some(&first) = p.first() {
+                            p.push(first);
+                        }
+                        PathElement::new(p, color.stroke_width(1))
+                    }))?;
+                }
             }
         }
-        if any_label {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(RGBColor(180, 180, 180))
-                .label_font(("sans-serif", 13))
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()?;
-        }
+        let (xs, ys) = chart.plotting_area().get_pixel_range();
+        let (bx, by) = $area.get_base_pixel();
+        let corner = if $panel.legend_outside {
+            (xs.end - bx + 12, ys.start - by)
+        } else {
+            (xs.end - bx - 10 - legend_w, ys.start - by + 10)
+        };
+        draw_legend(&$area, &legend, corner, legend_w)?;
     }};
+}
+
+/// Draws a marker of half-size `r` px centred on the pixel `c` (of `area`, in the backend's
+/// coordinates: the chart's `backend_coord`), filled with `color`, outlined in black.
+fn draw_marker<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    marker: Marker,
+    c: (i32, i32),
+    r: i32,
+    color: RGBColor,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (bx, by) = area.get_base_pixel();
+    let (x, y) = (c.0 - bx, c.1 - by);
+    let outline = BLACK.stroke_width(1);
+    let poly: Vec<(i32, i32)> = match marker {
+        Marker::Circle => {
+            area.draw(&Circle::new((x, y), r, color.filled()))?;
+            return area.draw(&Circle::new((x, y), r, outline));
+        }
+        Marker::Square => vec![(x - r, y - r), (x + r, y - r), (x + r, y + r), (x - r, y + r)],
+        Marker::Triangle => vec![(x, y - r - 1), (x + r + 1, y + r), (x - r - 1, y + r)],
+        Marker::Diamond => vec![(x, y - r - 1), (x + r + 1, y), (x, y + r + 1), (x - r - 1, y)],
+        Marker::Star => (0..10)
+            .map(|k| {
+                let a = std::f64::consts::PI * (k as f64 / 5.0 - 0.5);
+                let rr = if k % 2 == 0 { r as f64 * 1.5 } else { r as f64 * 0.65 };
+                (x + (rr * a.cos()).round() as i32, y + (rr * a.sin()).round() as i32)
+            })
+            .collect(),
+    };
+    area.draw(&Polygon::new(poly.clone(), color.filled()))?;
+    let mut closed = poly;
+    closed.push(closed[0]);
+    area.draw(&PathElement::new(closed, outline))
+}
+
+/// The legend's glyph of a style, 24 px wide, its left end at `(x, y)` (pixels of `area`).
+fn draw_glyph<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    style: Style,
+    (x, y): (i32, i32),
+    color: RGBColor,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let stroke = color.stroke_width(2);
+    let pieces = |spans: &[(i32, i32)]| -> Vec<Vec<(i32, i32)>> {
+        spans.iter().map(|&(a, b)| vec![(x + a, y), (x + b, y)]).collect()
+    };
+    let segments = match style {
+        Style::Line => pieces(&[(0, 24)]),
+        Style::Dashed => pieces(&[(0, 7), (12, 19)]),
+        Style::Dotted => pieces(&[(0, 2), (6, 8), (12, 14), (18, 20)]),
+        Style::Scatter | Style::Dots => {
+            for dx in [3, 12, 21] {
+                area.draw(&Circle::new((x + dx, y), 2, color.filled()))?;
+            }
+            return Ok(());
+        }
+        Style::Marker(m) => {
+            let (bx, by) = area.get_base_pixel();
+            return draw_marker(area, m, (x + 12 + bx, y + by), 6, color);
+        }
+        Style::Filled => {
+            area.draw(&Rectangle::new([(x, y - 6), (x + 24, y + 6)], color.mix(0.55).filled()))?;
+            return area.draw(&Rectangle::new([(x, y - 6), (x + 24, y + 6)], color.stroke_width(1)));
+        }
+    };
+    for s in segments {
+        area.draw(&PathElement::new(s, stroke))?;
+    }
+    Ok(())
+}
+
+fn legend_font() -> TextStyle<'static> {
+    ("sans-serif", 13).into_font().color(&BLACK)
+}
+
+/// The legend box's width in pixels (0 with no entries).
+fn legend_width<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(String, Style, RGBColor)],
+) -> Result<i32, DrawingAreaErrorKind<DB::ErrorType>> {
+    if entries.is_empty() {
+        return Ok(0);
+    }
+    let font = legend_font();
+    let mut text_w = 0;
+    for (label, _, _) in entries {
+        let (w, _) = area.estimate_text_size(label, &font)?;
+        text_w = text_w.max(w as i32);
+    }
+    Ok(8 + 24 + 8 + text_w + 8)
+}
+
+/// The legend: one row per entry (its glyph, then its label) in a box `w` px wide whose
+/// upper-left corner is `corner` (pixels of `area`).
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(String, Style, RGBColor)],
+    corner: (i32, i32),
+    w: i32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    if entries.is_empty() {
+        return Ok(());
+    }
+    let font = legend_font();
+    let row = 18;
+    let h = 6 + row * entries.len() as i32 + 2;
+    let (x0, y0) = corner;
+    let x1 = x0 + w;
+    area.draw(&Rectangle::new([(x0, y0), (x1, y0 + h)], WHITE.mix(0.88).filled()))?;
+    area.draw(&Rectangle::new([(x0, y0), (x1, y0 + h)], RGBColor(180, 180, 180).stroke_width(1)))?;
+    for (k, (label, style, color)) in entries.iter().enumerate() {
+        let y = y0 + 6 + row * k as i32 + row / 2 - 2;
+        draw_glyph(area, *style, (x0 + 8, y), *color)?;
+        area.draw(&Text::new(label.clone(), (x0 + 8 + 24 + 8, y - 7), font.clone()))?;
+    }
+    Ok(())
 }
 
 /// A tick label with as many decimals as an axis of extent `span` needs to tell its ticks
@@ -328,6 +614,109 @@ mod tests {
     }
 
     use super::*;
+
+    #[test]
+    fn legend_clashes_name_the_entries_that_look_alike() {
+        let panel = |series| Figure::new(vec![Panel { title: "p".into(), series, ..Default::default() }], 1);
+        let pts = vec![(0.0, 0.0), (1.0, 1.0)];
+        // The clashes: one colour for two scatter entries, two lines of one colour.
+        let fig = panel(vec![
+            Series::scatter("start", 3, pts.clone()),
+            Series::dots("LiDAR returns", 3, pts.clone()),
+            Series::line("first plan", 0, pts.clone()),
+            Series::line("last plan", 0, pts.clone()),
+            Series::line("", 0, pts.clone()),
+        ]);
+        let clashes = fig.legend_clashes();
+        assert_eq!(clashes.len(), 2, "{clashes:?}");
+        assert!(clashes[0].contains("'start' and 'LiDAR returns'"), "{clashes:?}");
+        assert!(clashes[1].contains("'first plan' and 'last plan'"), "{clashes:?}");
+        // A dashed line, a marker or another colour tells them apart.
+        let fig = panel(vec![
+            Series::line("first plan", 0, pts.clone()),
+            Series::dashed("last plan", 0, pts.clone()),
+            Series::marker("start", 3, Marker::Triangle, pts.clone()),
+            Series::scatter("returns", 3, pts.clone()),
+            Series::filled("obstacles", 3, vec![pts.clone()]),
+        ]);
+        assert!(fig.legend_clashes().is_empty(), "{:?}", fig.legend_clashes());
+        // The palette wraps: colour 10 is colour 0.
+        assert_eq!(
+            panel(vec![Series::line("a", 0, pts.clone()), Series::line("b", 10, pts)]).legend_clashes().len(),
+            1
+        );
+        let dir = std::env::temp_dir().join(format!("hamnav-plot-clash-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        if cfg!(debug_assertions) {
+            let err = fig_with_clash().save(&dir.join("clash")).unwrap_err();
+            assert!(format!("{err:#}").contains("'a' and 'b'"), "{err:#}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn fig_with_clash() -> Figure {
+        let pts = vec![(0.0, 0.0), (1.0, 1.0)];
+        Figure::new(
+            vec![Panel {
+                series: vec![Series::line("a", 1, pts.clone()), Series::line("b", 1, pts)],
+                ..Default::default()
+            }],
+            1,
+        )
+    }
+
+    #[test]
+    fn cycled_styles_differ_for_thirty_series() {
+        let styles: std::collections::HashSet<LegendKey> =
+            (0..30).map(|k| Series::cycled("s", k, vec![]).legend_key()).collect();
+        assert_eq!(styles.len(), 30);
+        let reserved = [(Style::Dashed, 7)];
+        let kept: Vec<(Style, usize)> = (0..29).map(|k| cycled_style_except(k, &reserved)).collect();
+        assert!(!kept.contains(&(Style::Dashed, 7)));
+        assert_eq!(kept.iter().collect::<std::collections::HashSet<_>>().len(), 29);
+    }
+
+    #[test]
+    fn every_style_draws_with_its_legend_inside_or_outside() {
+        let dir = std::env::temp_dir().join(format!("hamnav-plot-styles-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let pts: Vec<(f64, f64)> = (0..20).map(|i| (i as f64, (i as f64 * 0.3).sin())).collect();
+        let square = vec![(2.0, -0.5), (4.0, -0.5), (4.0, 0.5), (2.0, 0.5)];
+        let mut series = vec![
+            Series::line("line", 0, pts.clone()),
+            Series::dashed("dashed", 1, pts.clone()),
+            Series { style: Style::Dotted, ..Series::line("dotted", 2, pts.clone()) },
+            Series::scatter("scatter", 3, pts.clone()),
+            Series::dots("dots", 4, pts.clone()),
+            Series::filled("filled", 5, vec![square, vec![(6.0, 0.0), (7.0, 0.2)]]),
+        ];
+        for (k, m) in [Marker::Circle, Marker::Square, Marker::Triangle, Marker::Diamond, Marker::Star]
+            .into_iter()
+            .enumerate()
+        {
+            series.push(Series::marker(format!("{m:?}"), 6 + k, m, vec![(k as f64 * 3.0, 0.8)]));
+        }
+        for outside in [false, true] {
+            let fig = Figure::new(
+                vec![Panel {
+                    title: "styles".into(),
+                    series: series.clone(),
+                    legend_outside: outside,
+                    ..Default::default()
+                }],
+                1,
+            );
+            assert!(fig.legend_clashes().is_empty(), "{:?}", fig.legend_clashes());
+            let (png, svg) = fig.save(&dir.join(format!("styles-{outside}"))).unwrap();
+            assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+            let text = std::fs::read_to_string(&svg).unwrap();
+            assert!(
+                text.contains("Diamond") && text.contains("<polygon"),
+                "the legend and the filled shapes"
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn writes_png_and_svg_with_text() {

@@ -33,7 +33,7 @@ use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::overrides::Override;
-use crate::plot::{Figure, Panel, Series};
+use crate::plot::{Figure, Panel, Series, Style};
 use crate::provenance::{
     InputFile, Provenance, RESOLVED_CONFIG_FILE, checkpoint_files, write_resolved_config,
 };
@@ -853,7 +853,9 @@ fn draw_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<Option
                 let v = t_b[(i, j)];
                 if v != 0.0 {
                     let k = nonzero.len() / 2;
-                    nonzero.push(Series::line(format!("B{i}{j}"), k % 7, pts));
+                    // Every entry its own line style, none the truth's dashed grey.
+                    let (style, color) = crate::plot::cycled_style_except(k, &[(Style::Dashed, 7)]);
+                    nonzero.push(Series { style, ..Series::line(format!("B{i}{j}"), color, pts) });
                     nonzero.push(Series::dashed(
                         if k == 0 { "truth" } else { "" },
                         7,

@@ -332,6 +332,34 @@ fn small_forest_reaches_the_goal_safely_and_writes_the_outputs() {
     check_mcap(&out.join("navigation.mcap"), s);
     check_run_record(&out, &config, &res);
     assert!(s.output_errors.is_empty(), "{:?}", s.output_errors);
+    // Every legend entry of every plot has its own glyph and colour, and the obstacles are
+    // drawn as filled shapes (issue 24).
+    let (_, _, world) = hamnav::navigate::load_scenario_assets(&config).unwrap();
+    let figures = hamnav::navigate::figures(&world, &res, &config.start_m(), &config.goal_m());
+    let names: Vec<&str> = figures.iter().map(|(n, _)| *n).collect();
+    assert_eq!(names, ["top_view", "side_view", "safety", "heading"]);
+    for (name, figure) in &figures {
+        assert!(figure.legend_clashes().is_empty(), "{name}: {:?}", figure.legend_clashes());
+    }
+    let top = &figures[0].1.panels[0];
+    let trees = top.series.iter().find(|s| s.label.starts_with("obstacles at z")).unwrap();
+    assert_eq!(trees.style, hamnav::plot::Style::Filled);
+    assert!(
+        !trees.shapes.is_empty() && trees.shapes.iter().all(|p| p.len() >= 3),
+        "{} shapes",
+        trees.shapes.len()
+    );
+    // The first tree (radius 0.25 m at x = 2.5, y = 0.3) is a disc of its true radius: every
+    // vertex of its section within the inscribed polygon's tolerance of the circle.
+    let disc = trees
+        .shapes
+        .iter()
+        .find(|p| p.iter().all(|(x, y)| (x - 2.5).hypot(y - 0.3) < 0.3))
+        .expect("the first tree's section");
+    for (x, y) in disc {
+        let r = (x - 2.5).hypot(y - 0.3);
+        assert!(r <= 0.25 + 1e-9 && r >= 0.25 * (std::f64::consts::PI / 48.0).cos() - 1e-9, "r = {r}");
+    }
     // A plot that cannot be written (here its file name is taken by a folder) loses none of
     // the others, and the error names it.
     let blocked = dir.join("blocked");

@@ -240,14 +240,14 @@ fn eval_section(s: &mut String, args: &Args, plots: &Path) -> Result<()> {
             let n = sel.len() as f64;
             let mut t: Vec<f64> = sel.iter().filter_map(|r| r.time_to_goal_s).collect();
             t.sort_by(f64::total_cmp);
-            times.push(Series::line(
+            times.push(Series::cycled(
                 label.clone(),
                 k,
                 t.iter().enumerate().map(|(i, &x)| (x, (i + 1) as f64 / n)).collect(),
             ));
             let mut c: Vec<f64> = sel.iter().map(|r| r.min_clearance_m).collect();
             c.sort_by(f64::total_cmp);
-            clear.push(Series::line(
+            clear.push(Series::cycled(
                 label.clone(),
                 k,
                 c.iter().enumerate().map(|(i, &x)| (x, (i + 1) as f64 / n)).collect(),
@@ -428,14 +428,15 @@ fn training_section(s: &mut String, args: &Args, plots: &Path) -> Result<()> {
         if r.history.is_empty() {
             continue;
         }
+        // One colour per run: its train loss solid, its test loss dashed.
         series.push(Series::line(
             format!("{} train", r.name),
-            2 * k,
+            k,
             r.history.iter().map(|h| (h.0, h.1)).collect(),
         ));
         let test: Vec<(f64, f64)> = r.history.iter().filter_map(|h| h.2.map(|t| (h.0, t))).collect();
         if !test.is_empty() {
-            series.push(Series::dashed(format!("{} test", r.name), 2 * k + 1, test));
+            series.push(Series::dashed(format!("{} test", r.name), k, test));
         }
     }
     if !series.is_empty() {

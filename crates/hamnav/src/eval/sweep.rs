@@ -698,9 +698,9 @@ pub fn sweep_figure(kind: SweepKind, records: &[SweepRecord]) -> Result<Figure> 
                 time.push((size, t));
             }
         }
-        panels[0].series.push(Series::line(row.name, k, success));
-        panels[1].series.push(Series::line(row.name, k, collision));
-        panels[2].series.push(Series::line(row.name, k, time));
+        panels[0].series.push(Series::cycled(row.name, k, success));
+        panels[1].series.push(Series::cycled(row.name, k, collision));
+        panels[2].series.push(Series::cycled(row.name, k, time));
     }
     Ok(Figure::new(panels, 3))
 }
