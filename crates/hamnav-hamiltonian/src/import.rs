@@ -23,7 +23,8 @@
 //! `ulog` module and `docs/real-data.md`), each kept segment one flight. Their inputs change
 //! at every actuator message, so they are usually cut into fixed windows whose control is
 //! the first or the mean of the held inputs ([`WindowControl`]), with a warning saying how
-//! much of the input's variation that holding loses.
+//! much of the input's variation that holding loses. ROS 2 bags in MCAP ([`ImportFormat::Ros2`],
+//! `.mcap`) go the same way (the `ros2` module).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -34,6 +35,7 @@ use hamnav_lie::{Vector12, coords_from_pose, orthonormality_error, project_to_so
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
 
 use crate::dataset::{Dataset, DatasetError, ReadOptions, Window};
+use crate::ros2::{Ros2Options, read_ros2_samples};
 use crate::ulog::{UlogOptions, UlogReport, read_ulog_samples};
 
 /// An input file's layout.
@@ -48,6 +50,8 @@ pub enum ImportFormat {
     Npz,
     /// A PX4 ULog flight log (`.ulg`), read with [`ImportOptions::ulog`].
     Ulog,
+    /// A ROS 2 bag in MCAP with CDR messages (`.mcap`), read with [`ImportOptions::ros2`].
+    Ros2,
 }
 
 impl ImportFormat {
@@ -58,6 +62,7 @@ impl ImportFormat {
             "npy" => Some(Self::Npy),
             "npz" => Some(Self::Npz),
             "ulg" | "ulog" => Some(Self::Ulog),
+            "mcap" => Some(Self::Ros2),
             _ => None,
         }
     }
@@ -188,6 +193,8 @@ pub struct ImportOptions {
     pub window_control: WindowControl,
     /// How PX4 ULog files are read.
     pub ulog: UlogOptions,
+    /// How ROS 2 bags are read.
+    pub ros2: Ros2Options,
 }
 
 impl Default for ImportOptions {
@@ -204,6 +211,7 @@ impl Default for ImportOptions {
             control_timing: ControlTiming::AppliesFromSample,
             window_control: WindowControl::Constant,
             ulog: UlogOptions::default(),
+            ros2: Ros2Options::default(),
         }
     }
 }
@@ -241,8 +249,8 @@ pub struct ImportReport {
     /// the control is constant within each window, about 1 when the windows keep none of its
     /// variation). Absent when the controls never vary.
     pub held_control_residual: Option<f64>,
-    /// What the conversion of each PX4 ULog file did (topics, rates, gaps, dropped samples,
-    /// segments).
+    /// What the conversion of each PX4 ULog file or ROS 2 bag did (topics, rates, gaps,
+    /// dropped samples, segments, frames).
     pub ulog: Vec<UlogReport>,
     /// Warnings: the data imported, but look unlike what the options say.
     pub warnings: Vec<String>,
@@ -383,7 +391,8 @@ fn read_table(
         None => {
             return Err(ImportError::Format {
                 file: path.to_path_buf(),
-                reason: "unknown format: use a .csv, .npy, .npz or .ulg file, or name the format".into(),
+                reason: "unknown format: use a .csv, .npy, .npz, .ulg or .mcap (ROS 2 bag) file, or name the format"
+                    .into(),
             });
         }
     };
@@ -393,6 +402,10 @@ fn read_table(
         ImportFormat::Npz => read_npz(path)?,
         ImportFormat::Ulog => {
             let (table, report) = read_ulog_samples(path, &options.ulog)?;
+            return Ok((table, Some(report)));
+        }
+        ImportFormat::Ros2 => {
+            let (table, report) = read_ros2_samples(path, &options.ros2)?;
             return Ok((table, Some(report)));
         }
     };

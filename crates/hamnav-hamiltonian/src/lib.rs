@@ -23,6 +23,8 @@ mod import;
 #[cfg(feature = "data")]
 mod rollout;
 #[cfg(feature = "data")]
+mod ros2;
+#[cfg(feature = "data")]
 mod ulog;
 
 #[cfg(any(feature = "neural", feature = "data"))]
@@ -67,6 +69,12 @@ pub use import::{
 };
 #[cfg(feature = "data")]
 pub use rollout::{Flight, RolloutMethod, flights_from_windows, rollout, state_errors};
+#[cfg(feature = "data")]
+pub use ros2::{
+    ACTUATOR_MOTORS, CdrReader, CdrWriter, Header as Ros2Header, INPUT_SCHEMAS, ODOMETRY, POSE_STAMPED,
+    RC_OUT, Ros2Channel, Ros2Message, Ros2Options, Ros2Time, TWIST_STAMPED, WRENCH_STAMPED, decode_message,
+    encode_message, read_ros2_samples, ros2_channels,
+};
 #[cfg(feature = "data")]
 pub use ulog::{
     TopicStats, ULOG_MAGIC, UlogFile, UlogInput, UlogOptions, UlogPose, UlogReport, UlogSegment, UlogTopic,

@@ -206,6 +206,11 @@ pub struct UlogSegment {
 pub struct UlogReport {
     /// The file.
     pub file: PathBuf,
+    /// The log's format, as printed: `PX4 ULog` or `ROS 2 bag (MCAP, CDR)` (the ROS 2
+    /// conversion, `read_ros2_samples`, reports in the same form).
+    pub source: String,
+    /// The frames read and how they were converted.
+    pub frames: String,
     /// The log's length: the last message time of the topics used (s since the start).
     pub duration_s: f64,
     /// The topics used, with their rates and gaps.
@@ -529,16 +534,36 @@ pub fn body_velocity_flu(
 // Resampling
 
 /// One topic's valid messages in time order: times (s since the log's start) and the
-/// values of the fields asked for.
-struct Series {
-    topic: String,
-    t_s: Vec<f64>,
-    values: Vec<Vec<f64>>,
-    dropped: usize,
-    gap_s: f64,
+/// values of the fields asked for (shared with the ROS 2 bag conversion, `ros2`).
+pub(crate) struct Series {
+    pub(crate) topic: String,
+    pub(crate) t_s: Vec<f64>,
+    pub(crate) values: Vec<Vec<f64>>,
+    pub(crate) dropped: usize,
+    pub(crate) gap_s: f64,
 }
 
 impl Series {
+    /// A topic's messages `(time s, values)` in any order: sorted by time, with the ones at a
+    /// repeated time, with a non-finite time or refused by `valid` dropped (and counted).
+    pub(crate) fn from_rows(
+        topic: &str,
+        mut rows: Vec<(f64, Vec<f64>)>,
+        valid: impl Fn(&[f64]) -> bool,
+    ) -> Self {
+        rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut s = Series { topic: topic.to_string(), t_s: vec![], values: vec![], dropped: 0, gap_s: 0.0 };
+        for (t, row) in rows {
+            if !t.is_finite() || s.t_s.last().is_some_and(|&last| t <= last) || !valid(&row) {
+                s.dropped += 1;
+                continue;
+            }
+            s.t_s.push(t);
+            s.values.push(row);
+        }
+        s
+    }
+
     /// Messages of `topic` with every one of `fields` read; `valid` refuses messages (the
     /// values in `fields` order). Times from `timestamp_sample` when `sample_time` and the
     /// topic has it, else `timestamp`.
@@ -578,7 +603,7 @@ impl Series {
         Ok(s)
     }
 
-    fn median_interval_s(&self) -> f64 {
+    pub(crate) fn median_interval_s(&self) -> f64 {
         let mut d: Vec<f64> = self.t_s.windows(2).map(|w| w[1] - w[0]).collect();
         if d.is_empty() {
             return 0.0;
@@ -587,7 +612,7 @@ impl Series {
         d[d.len() / 2]
     }
 
-    fn stats(&self) -> TopicStats {
+    pub(crate) fn stats(&self) -> TopicStats {
         let n = self.t_s.len();
         let span = if n >= 2 { self.t_s[n - 1] - self.t_s[0] } else { 0.0 };
         let intervals = self.t_s.windows(2).map(|w| w[1] - w[0]);
@@ -605,7 +630,7 @@ impl Series {
 
     /// The bracketing messages of `t`: `(i, j, alpha)` with `t = (1 - alpha) t_i + alpha t_j`
     /// (`i = j` when a message is at `t`); `Err` names why not (outside the span, or a gap).
-    fn bracket(&self, t: f64) -> Result<(usize, usize, f64), Drop> {
+    pub(crate) fn bracket(&self, t: f64) -> Result<(usize, usize, f64), Drop> {
         let n = self.t_s.len();
         let j = self.t_s.partition_point(|&x| x <= t);
         if j == 0 {
@@ -625,14 +650,14 @@ impl Series {
         Ok((i, j, (t - self.t_s[i]) / dt))
     }
 
-    fn lerp(&self, t: f64) -> Result<Vec<f64>, Drop> {
+    pub(crate) fn lerp(&self, t: f64) -> Result<Vec<f64>, Drop> {
         let (i, j, a) = self.bracket(t)?;
         Ok(self.values[i].iter().zip(&self.values[j]).map(|(x, y)| x + a * (y - x)).collect())
     }
 
     /// The last message at or before `t` (a zero-order hold); `Err` before the first
     /// message, or when the last one is older than the gap threshold.
-    fn held(&self, t: f64) -> Result<&[f64], Drop> {
+    pub(crate) fn held(&self, t: f64) -> Result<&[f64], Drop> {
         let j = self.t_s.partition_point(|&x| x <= t);
         if j == 0 {
             return Err(Drop::Outside);
@@ -646,7 +671,7 @@ impl Series {
 
 /// Why a clock sample is dropped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Drop {
+pub(crate) enum Drop {
     Outside,
     Gap,
 }
@@ -658,7 +683,7 @@ fn quat(v: &[f64]) -> Option<UnitQuaternion<f64>> {
     (norm.is_finite() && (norm - 1.0).abs() < 1e-2).then(|| UnitQuaternion::from_quaternion(q))
 }
 
-fn slerp(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, alpha: f64) -> UnitQuaternion<f64> {
+pub(crate) fn slerp(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, alpha: f64) -> UnitQuaternion<f64> {
     // The same hemisphere, so that the two are never antipodal.
     let b = if a.coords.dot(&b.coords) < 0.0 { UnitQuaternion::new_unchecked(-b.into_inner()) } else { *b };
     let q = a.try_slerp(&b, alpha, 1e-12).unwrap_or(*a);
@@ -670,7 +695,7 @@ fn fields(prefix: &str, n: usize) -> Vec<String> {
     (0..n).map(|k| format!("{prefix}[{k}]")).collect()
 }
 
-fn all_finite(v: &[f64]) -> bool {
+pub(crate) fn all_finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
@@ -712,6 +737,8 @@ pub fn read_ulog_samples(
     let log = read_ulog(path, &wanted)?;
     let mut report = UlogReport {
         file: file.clone(),
+        source: "PX4 ULog".into(),
+        frames: "world NED, body FRD (PX4); converted to world ENU, body FLU, R = world_from_body".into(),
         input_topic: input.topic().to_string(),
         input_meaning: input.meaning().to_string(),
         dropouts: log.dropouts,
@@ -1032,6 +1059,25 @@ pub fn read_ulog_samples(
             }
         }
     }
+    let table = into_segments(file, t_s, q, zeta, u, seg_of, &mut report)?;
+    Ok((table, report))
+}
+
+/// The kept samples (each with its run number `seg_of`) as a table with one flight label per
+/// run of at least 2 samples (a run of one sample gives no interval and is dropped), the runs
+/// recorded in the report (shared with the ROS 2 bag conversion).
+pub(crate) fn into_segments(
+    file: PathBuf,
+    t_s: Vec<f64>,
+    q: Vec<Vector12>,
+    zeta: Vec<Vector6<f64>>,
+    u: Vec<Vec<f64>>,
+    seg_of: Vec<i64>,
+    report: &mut UlogReport,
+) -> Result<SampleTable, ImportError> {
+    let drop = |why: String, report: &mut UlogReport| {
+        *report.dropped.entry(why).or_default() += 1;
+    };
     // Segments of one sample give no interval: dropped.
     let mut keep = vec![true; t_s.len()];
     let mut k = 0;
@@ -1044,7 +1090,7 @@ pub fn read_ulog_samples(
         }
         if e == k {
             keep[k] = false;
-            drop("a segment of one sample".into(), &mut report);
+            drop("a segment of one sample".into(), report);
         } else {
             report.segments.push(UlogSegment { start_s: t_s[k], end_s: t_s[e], samples: e - k + 1 });
             flight.extend(std::iter::repeat_n(label, e - k + 1));
@@ -1081,5 +1127,5 @@ pub fn read_ulog_samples(
         u,
         flight: Some(flight),
     };
-    Ok((table, report))
+    Ok(table)
 }

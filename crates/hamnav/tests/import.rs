@@ -189,3 +189,82 @@ fn px4_ulog_imports_and_trains_without_a_truth() {
     }
     assert!(run.join("rollouts.png").exists() && run.join("loss.png").exists());
 }
+
+/// A ROS 2 bag (MCAP, CDR) written here the way `ros2 bag record -s mcap` writes one, odometry
+/// in NED/FRD frames at 50 Hz and MAVROS RC outputs at 200 Hz, imports with its report, and the
+/// dataset's metadata names the source, the input and the frames.
+#[test]
+fn a_ros2_bag_imports_with_its_report_and_frames() {
+    use hamnav_hamiltonian::{ODOMETRY, RC_OUT, Ros2Header, Ros2Message, encode_message};
+    use nalgebra::{UnitQuaternion, Vector3};
+    let dir = temp_dir("ros2");
+    let bag = dir.join("flight.mcap");
+    {
+        let file = std::io::BufWriter::new(std::fs::File::create(&bag).unwrap());
+        let mut w = mcap::WriteOptions::new().profile("ros2").create(file).unwrap();
+        let meta = std::collections::BTreeMap::new();
+        let s = w.add_schema(ODOMETRY, "ros2msg", b"").unwrap();
+        let odom = w.add_channel(s, "/mavros/local_position/odom", "cdr", &meta).unwrap();
+        let s = w.add_schema(RC_OUT, "ros2msg", b"").unwrap();
+        let rc = w.add_channel(s, "/mavros/rc/out", "cdr", &meta).unwrap();
+        let t0: u64 = 1_700_000_000_000_000_000;
+        let header = |ns: u64, frame: &str| Ros2Header { stamp_ns: i128::from(ns), frame_id: frame.into() };
+        for k in 0..800u64 {
+            let ns = t0 + k * 5_000_000;
+            let t = (k as f64) * 0.005;
+            let (ch, m, schema) = if k % 4 == 0 {
+                // Flying north (NED x) at 1 m/s, 2 m up, level and heading north.
+                let q = UnitQuaternion::identity();
+                let m = Ros2Message::Odometry {
+                    header: header(ns, "odom_ned"),
+                    child_frame_id: "base_link_frd".into(),
+                    position: Vector3::new(t, 0.0, -2.0),
+                    orientation_wxyz: [q.w, q.i, q.j, q.k],
+                    linear: Vector3::new(1.0, 0.0, 0.0),
+                    angular: Vector3::zeros(),
+                };
+                (odom, m, ODOMETRY)
+            } else {
+                let pwm = (0..4).map(|i| 1500.0 + ((k + i) % 7) as f64).collect();
+                (rc, Ros2Message::Input { header: Some(header(ns, "")), channels: pwm }, RC_OUT)
+            };
+            let data = encode_message(schema, &m).unwrap();
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: k as u32,
+                    log_time: ns,
+                    publish_time: ns,
+                },
+                &data,
+            )
+            .unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let output = Command::new(env!("CARGO_BIN_EXE_hamnav"))
+        .args(["import-data", "--input"])
+        .arg(&bag)
+        .args(["--name", "ros2", "--out"])
+        .arg(&dir)
+        .args(["--ros2-input", "/mavros/rc/out", "--windowing", "fixed", "--steps", "5"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        stdout.contains("ROS 2 bag (MCAP, CDR)") && stdout.contains("/mavros/rc/out channels [0, 1, 2, 3]"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("`odom_ned` (NED)") && stdout.contains("`base_link_frd` (FRD)"), "{stdout}");
+    let (train, meta) = Dataset::read_with(dir.join("ros2-train.mcap"), &Default::default()).unwrap();
+    assert_eq!(train.input_dim(), 4);
+    assert_eq!(meta.extra.get("source_format").map(String::as_str), Some("ros2-mcap-cdr"));
+    assert!(meta.extra.get("input").is_some_and(|s| s.contains("PWM")), "{:?}", meta.extra);
+    // Flying forward at 1 m/s, the body's forward axis north: ENU +y (yaw 90 deg).
+    let w = &train.windows[0];
+    assert!((w.zeta[0][0] - 1.0).abs() < 1e-9, "forward speed {:?}", w.zeta[0]);
+    let (_, r) = hamnav_lie::pose_from_coords(&w.q[0]);
+    assert!((r * Vector3::x() - Vector3::y()).norm() < 1e-9, "{r}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,19 +1,20 @@
-//! `hamnav import-data`: flight logs from CSV, NPY/NPZ arrays or PX4 ULog into the MCAP dataset format,
+//! `hamnav import-data`: flight logs from CSV, NPY/NPZ arrays, PX4 ULog or ROS 2 bags into the MCAP dataset format,
 //! so that users can train on their own flights. The windows are formed from holds of
 //! constant control (or fixed-length windows), shifted to start at position 0 (paper
 //! section 3.1) and checked like every dataset (see `docs/dataset-format.md`). The control
 //! timing is explicit (`--control-timing`, with a warning when the data fit the other one
 //! better); NPZ archives may hold per-window arrays; the test split may come from its own
 //! files (`--test-input`). PX4 ULog files are converted to hamnav's frames and resampled onto
-//! one clock first (`--ulog-*`, `--rate-hz`, `--time-range`, ...; see `docs/real-data.md`),
+//! one clock first (`--ulog-*`, `--rate-hz`, `--time-range`, ...; see `docs/real-data.md`), and so
+//! are ROS 2 bags in MCAP with CDR messages (`--ros2-*`, the same clock and segment flags),
 //! and the conversion's report (topics, rates, gaps, dropped samples, segments) is printed.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{
-    ControlTiming, Dataset, DatasetMeta, ImportFormat, ImportOptions, ImportReport, UlogInput, UlogOptions,
-    UlogPose, VelocityFrame, WindowControl, Windowing, import_files,
+    ControlTiming, Dataset, DatasetMeta, ImportFormat, ImportOptions, ImportReport, Ros2Options, Ros2Time,
+    UlogInput, UlogOptions, UlogPose, VelocityFrame, WindowControl, Windowing, import_files,
 };
 
 /// The input layout.
@@ -27,6 +28,8 @@ pub enum FormatArg {
     Npz,
     /// A PX4 ULog flight log (.ulg).
     Ulog,
+    /// A ROS 2 bag in MCAP with CDR messages (.mcap).
+    Ros2,
 }
 
 /// The control of a fixed window whose logged control varies.
@@ -181,6 +184,35 @@ pub struct Args {
     /// false, e.g. no GPS fix yet).
     #[arg(long)]
     pub ignore_position_validity: bool,
+    /// ROS 2: the nav_msgs/msg/Odometry topic giving the state [default: the bag's only one].
+    #[arg(long, value_name = "TOPIC")]
+    pub ros2_odometry: Option<String>,
+    /// ROS 2: a geometry_msgs/msg/PoseStamped topic giving the pose (with --ros2-twist).
+    #[arg(long, value_name = "TOPIC")]
+    pub ros2_pose: Option<String>,
+    /// ROS 2: a geometry_msgs/msg/TwistStamped topic giving the velocities (with --ros2-pose).
+    #[arg(long, value_name = "TOPIC")]
+    pub ros2_twist: Option<String>,
+    /// ROS 2: the input topic (px4_msgs/msg/ActuatorMotors, mavros_msgs/msg/RCOut or
+    /// geometry_msgs/msg/WrenchStamped) [default: the bag's only one].
+    #[arg(long, value_name = "TOPIC")]
+    pub ros2_input: Option<String>,
+    /// ROS 2: use input channels 0..N [default: every channel finite and non-zero somewhere].
+    #[arg(long, value_name = "N")]
+    pub ros2_input_channels: Option<usize>,
+    /// ROS 2: time messages by their header stamps (the bag's log time for px4_msgs) or every
+    /// message by the bag's log time.
+    #[arg(long, value_enum, default_value = "header")]
+    pub ros2_time: Ros2TimeArg,
+}
+
+/// How the messages of a ROS 2 bag are timed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Ros2TimeArg {
+    /// By `header.stamp` (px4_msgs, which have no header, by the bag's log time).
+    Header,
+    /// Every message by the bag's log time.
+    Log,
 }
 
 fn parse_time_range(s: &str) -> std::result::Result<(f64, f64), String> {
@@ -197,8 +229,9 @@ fn parse_time_range(s: &str) -> std::result::Result<(f64, f64), String> {
 fn print_ulog_report(report: &ImportReport) {
     for u in &report.ulog {
         println!(
-            "{}: PX4 ULog, {:.1} s; clock: {} ({} samples); body rates: {}",
+            "{}: {}, {:.1} s; clock: {} ({} samples); body rates: {}",
             u.file.display(),
+            u.source,
             u.duration_s,
             u.clock,
             u.clock_samples,
@@ -222,6 +255,7 @@ fn print_ulog_report(report: &ImportReport) {
             );
         }
         println!("  input: {} channels {:?}: {}", u.input_topic, u.input_channels, u.input_meaning);
+        println!("  frames: {}", u.frames);
         let segments: Vec<String> =
             u.segments.iter().map(|s| format!("{:.2}-{:.2} s ({})", s.start_s, s.end_s, s.samples)).collect();
         println!(
@@ -235,7 +269,9 @@ fn print_ulog_report(report: &ImportReport) {
             let dropped: Vec<String> = u.dropped.iter().map(|(k, v)| format!("{v} {k}")).collect();
             println!("  dropped: {}", dropped.join(", "));
         }
-        println!("  logger dropouts: {} ({} ms)", u.dropouts, u.dropout_total_ms);
+        if u.source == "PX4 ULog" {
+            println!("  logger dropouts: {} ({} ms)", u.dropouts, u.dropout_total_ms);
+        }
     }
     if !report.ulog.is_empty() {
         match report.held_control_residual {
@@ -263,9 +299,13 @@ pub fn run(args: Args) -> Result<()> {
             ),
         }
     }
-    let is_ulog = match args.format {
-        Some(f) => f == FormatArg::Ulog,
-        None => args.input.iter().any(|p| ImportFormat::from_path(p) == Some(ImportFormat::Ulog)),
+    // Logs whose input changes at every actuator message: fixed windows hold its mean.
+    let is_log = match args.format {
+        Some(f) => matches!(f, FormatArg::Ulog | FormatArg::Ros2),
+        None => args
+            .input
+            .iter()
+            .any(|p| matches!(ImportFormat::from_path(p), Some(ImportFormat::Ulog | ImportFormat::Ros2))),
     };
     let options = ImportOptions {
         format: args.format.map(|f| match f {
@@ -273,6 +313,7 @@ pub fn run(args: Args) -> Result<()> {
             FormatArg::Npy => ImportFormat::Npy,
             FormatArg::Npz => ImportFormat::Npz,
             FormatArg::Ulog => ImportFormat::Ulog,
+            FormatArg::Ros2 => ImportFormat::Ros2,
         }),
         windowing: match args.windowing {
             WindowingArg::Holds => Windowing::Holds,
@@ -295,7 +336,7 @@ pub fn run(args: Args) -> Result<()> {
             Some(WindowControlArg::Constant) => WindowControl::Constant,
             Some(WindowControlArg::First) => WindowControl::First,
             Some(WindowControlArg::Mean) => WindowControl::Mean,
-            None if is_ulog => WindowControl::Mean,
+            None if is_log => WindowControl::Mean,
             None => WindowControl::Constant,
         },
         ulog: UlogOptions {
@@ -317,6 +358,21 @@ pub fn run(args: Args) -> Result<()> {
             max_gap_s: args.max_gap,
             require_valid_position: !args.ignore_position_validity,
         },
+        ros2: Ros2Options {
+            odometry_topic: args.ros2_odometry.clone(),
+            pose_topic: args.ros2_pose.clone(),
+            twist_topic: args.ros2_twist.clone(),
+            input_topic: args.ros2_input.clone(),
+            input_channels: args.ros2_input_channels,
+            time: match args.ros2_time {
+                Ros2TimeArg::Header => Ros2Time::Header,
+                Ros2TimeArg::Log => Ros2Time::Log,
+            },
+            rate_hz: args.rate_hz,
+            time_range_s: args.time_range,
+            min_speed_m_s: args.min_speed,
+            max_gap_s: args.max_gap,
+        },
     };
     let (dataset, report) = import_files(&args.input, &options)?;
     print_ulog_report(&report);
@@ -334,6 +390,7 @@ pub fn run(args: Args) -> Result<()> {
         };
         if let Some(range) = args.test_time_range {
             test_options.ulog.time_range_s = Some(range);
+            test_options.ros2.time_range_s = Some(range);
         }
         let test_files = if args.test_input.is_empty() { &args.input } else { &args.test_input };
         let (test, test_report) = import_files(test_files, &test_options)
@@ -381,9 +438,30 @@ pub fn run(args: Args) -> Result<()> {
         args.test_flights,
         options.window_control.name()
     );
-    // What a ULog import read, for the metadata: the options, the input and the frames.
+    // What a ULog or ROS 2 import read, for the metadata: the options, the input and the frames.
     let mut extra = std::collections::BTreeMap::new();
-    if let Some(u) = report.ulog.first() {
+    let ros2 = report.ulog.first().filter(|u| u.source != "PX4 ULog");
+    if let Some(u) = ros2 {
+        let o = &options.ros2;
+        config.push_str(&format!(
+            "ros2_odometry = {:?}\nros2_pose = {:?}\nros2_twist = {:?}\nros2_input = {:?}\nros2_input_channels = {:?}\n\
+             ros2_time = {:?}\nrate_hz = {}\ntime_range_s = {}\ntest_time_range_s = {}\nmin_speed_m_s = {:e}\nmax_gap_s = {}\n",
+            o.odometry_topic.as_deref().unwrap_or(""),
+            o.pose_topic.as_deref().unwrap_or(""),
+            o.twist_topic.as_deref().unwrap_or(""),
+            u.input_topic,
+            u.input_channels,
+            format!("{:?}", args.ros2_time).to_lowercase(),
+            o.rate_hz.map_or("\"pose\"".to_string(), |r| format!("{r:e}")),
+            o.time_range_s.map_or("\"all\"".to_string(), |(a, b)| format!("[{a:e}, {b:e}]")),
+            args.test_time_range.map_or("\"none\"".to_string(), |(a, b)| format!("[{a:e}, {b:e}]")),
+            o.min_speed_m_s,
+            o.max_gap_s.map_or("\"5 median intervals\"".to_string(), |g| format!("{g:e}")),
+        ));
+        extra.insert("source_format".to_string(), "ros2-mcap-cdr".to_string());
+        extra.insert("frames".to_string(), u.frames.clone());
+    }
+    if let Some(u) = report.ulog.first().filter(|u| u.source == "PX4 ULog") {
         let o = &options.ulog;
         config.push_str(&format!(
             "ulog_input = {:?}\nulog_input_channels = {:?}\nulog_pose = {:?}\nrate_hz = {}\nairborne_only = {}\n\
@@ -401,6 +479,12 @@ pub fn run(args: Args) -> Result<()> {
         ));
         extra.insert("source_format".to_string(), "px4-ulog".to_string());
         extra.insert(
+            "frames".to_string(),
+            "world ENU, body FLU, R = world_from_body (converted from PX4's NED / FRD)".to_string(),
+        );
+    }
+    if let Some(u) = report.ulog.first() {
+        extra.insert(
             "input".to_string(),
             format!("{} {:?}: {}", u.input_topic, u.input_channels, u.input_meaning),
         );
@@ -408,10 +492,6 @@ pub fn run(args: Args) -> Result<()> {
         extra.insert(
             "input_channels".to_string(),
             u.input_channels.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(","),
-        );
-        extra.insert(
-            "frames".to_string(),
-            "world ENU, body FLU, R = world_from_body (converted from PX4's NED / FRD)".to_string(),
         );
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
