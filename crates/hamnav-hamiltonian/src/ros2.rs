@@ -549,11 +549,11 @@ struct Timed {
     message: Ros2Message,
 }
 
+/// The decoded messages of some topics, by topic.
+type Messages = BTreeMap<String, Vec<Timed>>;
+
 /// The channels of a bag and the messages of the wanted topics, decoded.
-fn read_bag(
-    path: &Path,
-    wanted: &[&str],
-) -> Result<(Vec<Ros2Channel>, BTreeMap<String, Vec<Timed>>), ImportError> {
+fn read_bag(path: &Path, wanted: &[&str]) -> Result<(Vec<Ros2Channel>, Messages), ImportError> {
     let file = path.to_path_buf();
     let bytes = std::fs::read(path).map_err(|source| ImportError::Io { file: file.clone(), source })?;
     let format = |reason: String| ImportError::Format { file: file.clone(), reason };

@@ -21,11 +21,14 @@ pub fn write_summary(dir: &Path, result: &NavigationResult) -> Result<PathBuf> {
     Ok(path)
 }
 
+/// A polygon's vertices in plot coordinates.
+type Polygon = Vec<(f64, f64)>;
+
 /// The obstacles' cross-sections by the horizontal plane at `z_m`, at their true size: for
 /// each primitive (all are convex) the convex hull of its tessellation's edges cut by the
 /// plane (a disc for an upright cylinder, a rectangle for a box); for each mesh, the segments
 /// of its triangles cut by the plane (drawn as outlines).
-fn top_sections(world: &World, z_m: f64) -> (Vec<Vec<(f64, f64)>>, Vec<Vec<(f64, f64)>>) {
+fn top_sections(world: &World, z_m: f64) -> (Vec<Polygon>, Vec<Polygon>) {
     let cut = |mesh: &TriangleMesh, tri: &[u32; 3]| -> Vec<(f64, f64)> {
         let mut pts = Vec::new();
         for k in 0..3 {
@@ -98,7 +101,7 @@ fn curtain_sections(
     world: &World,
     result: &NavigationResult,
     step_m: f64,
-) -> (Vec<Vec<(f64, f64)>>, Vec<(f64, f64)>) {
+) -> (Vec<Polygon>, Vec<(f64, f64)>) {
     // The columns: (s, x, y) every step_m along the track, and the track's last point.
     let mut columns: Vec<(f64, f64, f64)> = Vec::new();
     let mut s_along = 0.0;
@@ -268,11 +271,12 @@ pub fn figures(
         Series::marker("goal", GOAL, Marker::Star, vec![(goal.x, goal.y)]),
     ];
     let mut series = obstacles.clone();
+    // The plans over the trajectory: the last one, often short, would hide under it.
     series.extend([
         Series::dots("LiDAR returns near flight height", SCANS, scans_top),
+        Series::line("trajectory", TRAJECTORY, xy(&traj)),
         Series::dashed("first plan", FIRST_PLAN, xy(&first_path)),
         Series::line("last plan", LAST_PLAN, xy(&last_path)),
-        Series::line("trajectory", TRAJECTORY, xy(&traj)),
     ]);
     series.extend(markers.clone());
     let top = Panel {
@@ -304,7 +308,15 @@ pub fn figures(
     let t_plan = result.plans.last().map_or(0.0, |(t, _)| *t);
     let i_plan = result.samples.iter().position(|s| s.t_s >= t_plan).unwrap_or(0);
     let s_plan0 = s_traj.get(i_plan).copied().unwrap_or(0.0);
-    let mut z_range = (b.min_m.z, b.max_m.z);
+    // Up to the highest obstacle over the track (a canopy above the map), at most twice the
+    // map's height; the shapes are cut to the axes.
+    let top = cuts.iter().flatten().map(|p| p.1).fold(b.max_m.z, f64::max);
+    let mut z_range = (b.min_m.z, top.min(b.max_m.z + (b.max_m.z - b.min_m.z)));
+    let cuts: Vec<Vec<(f64, f64)>> = cuts
+        .into_iter()
+        .map(|p| p.into_iter().map(|(s, z)| (s, z.clamp(z_range.0, z_range.1))).collect::<Vec<_>>())
+        .filter(|p| p.iter().any(|q| q.1 != p[0].1))
+        .collect();
     let mut side_series = vec![Series::filled("obstacles (true world)", TRUE_WORLD, cuts)];
     if let Some(g) = world.ground_z_m() {
         // The ground as a band below its surface.
@@ -393,8 +405,8 @@ pub fn figures(
     // Heading along the path: the robot's x axis, every ~ 1/40 of the trajectory.
     let mut heading = obstacles;
     heading.extend([
-        Series::line("last plan", LAST_PLAN, xy(&last_path)),
         Series::line("trajectory", TRAJECTORY, xy(&traj)),
+        Series::line("last plan", LAST_PLAN, xy(&last_path)),
     ]);
     let arrow_len = (size.x.max(size.y) / 40.0).max(0.2);
     let every = (result.samples.len() / 40).max(1);
