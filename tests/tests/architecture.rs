@@ -775,7 +775,6 @@ fn crate_roots() -> Vec<(String, PathBuf)> {
 /// be removed from the list. Every other crate has none.
 const KNOWN_CIRCLES: &[&[&str]] = &[
     &["crates/hamnav-hamiltonian/src/dataset.rs", "crates/hamnav-hamiltonian/src/dataset/mcap_io.rs"],
-    &["crates/hamnav-hamiltonian/src/import.rs", "crates/hamnav-hamiltonian/src/ulog.rs"],
     // `Input`, `End`, `Flow`, the loop's basic types, live in `method.rs`, which the law,
     // the actuation and the methods below it import, and `Sensing::new` reads the whole
     // `ScenarioConfig`, which names the methods' configurations.

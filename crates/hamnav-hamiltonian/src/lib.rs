@@ -25,6 +25,8 @@ mod rollout;
 #[cfg(feature = "data")]
 mod ros2;
 #[cfg(feature = "data")]
+mod samples;
+#[cfg(feature = "data")]
 mod ulog;
 
 #[cfg(any(feature = "neural", feature = "data"))]

@@ -37,7 +37,7 @@ use std::path::Path;
 use hamnav_lie::{Vector12, coords_from_pose};
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3, Vector6};
 
-use crate::import::{ImportError, SampleTable};
+use crate::samples::{ImportError, SampleTable};
 use crate::ulog::{Drop, Series, UlogReport, all_finite, enu_from_ned, flu_from_frd, into_segments, slerp};
 
 /// The most samples a uniform clock may have (5.5 hours at 1 kHz).

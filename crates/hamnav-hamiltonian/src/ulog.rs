@@ -36,7 +36,7 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
 use px4_ulog::stream_parser::model::{Completeness, FlattenedFieldType};
 use px4_ulog::stream_parser::{Message, SimpleCallbackResult, read_file_with_simple_callback};
 
-use crate::import::{ImportError, SampleTable};
+use crate::samples::{ImportError, SampleTable};
 
 /// The most samples a uniform clock may have (5.5 hours at 1 kHz).
 const MAX_CLOCK_SAMPLES: usize = 20_000_000;
