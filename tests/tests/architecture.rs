@@ -793,14 +793,11 @@ fn crate_roots() -> Vec<(String, PathBuf)> {
 /// others were changing when it was written): each is one strongly connected set of files. A
 /// circle found must lie inside one of these; one listed and no longer found is reported, to
 /// be removed from the list. Every other crate has none.
-const KNOWN_CIRCLES: &[&[&str]] = &[
-    &["crates/hamnav-hamiltonian/src/import.rs", "crates/hamnav-hamiltonian/src/ulog.rs"],
-];
+const KNOWN_CIRCLES: &[&[&str]] = &[];
 
 /// The upward imports (importing file, the ancestor file it imports from) found already there
 /// and not fixed yet, as [`KNOWN_CIRCLES`].
-const KNOWN_UPWARD: &[(&str, &str)] = &[
-];
+const KNOWN_UPWARD: &[(&str, &str)] = &[];
 
 /// The module graph of every crate of the workspace (libraries, the app and its binary, the
 /// Python extension, xtask): its files, their `mod` declarations, and their imports (every

@@ -23,7 +23,8 @@
 //! `ulog` module and `docs/real-data.md`), each kept segment one flight. Their inputs change
 //! at every actuator message, so they are usually cut into fixed windows whose control is
 //! the first or the mean of the held inputs ([`WindowControl`]), with a warning saying how
-//! much of the input's variation that holding loses.
+//! much of the input's variation that holding loses. ROS 2 bags in MCAP ([`ImportFormat::Ros2`],
+//! `.mcap`) go the same way (the `ros2` module).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -33,7 +34,9 @@ use std::path::{Path, PathBuf};
 use hamnav_lie::{Vector12, coords_from_pose, orthonormality_error, project_to_so3};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
 
-use crate::dataset::{Dataset, DatasetError, ReadOptions, Window};
+use crate::dataset::{Dataset, ReadOptions, Window};
+use crate::ros2::{Ros2Options, read_ros2_samples};
+pub use crate::samples::{ImportError, SampleTable};
 use crate::ulog::{UlogOptions, UlogReport, read_ulog_samples};
 
 /// An input file's layout.
@@ -48,6 +51,8 @@ pub enum ImportFormat {
     Npz,
     /// A PX4 ULog flight log (`.ulg`), read with [`ImportOptions::ulog`].
     Ulog,
+    /// A ROS 2 bag in MCAP with CDR messages (`.mcap`), read with [`ImportOptions::ros2`].
+    Ros2,
 }
 
 impl ImportFormat {
@@ -58,6 +63,7 @@ impl ImportFormat {
             "npy" => Some(Self::Npy),
             "npz" => Some(Self::Npz),
             "ulg" | "ulog" => Some(Self::Ulog),
+            "mcap" => Some(Self::Ros2),
             _ => None,
         }
     }
@@ -188,6 +194,8 @@ pub struct ImportOptions {
     pub window_control: WindowControl,
     /// How PX4 ULog files are read.
     pub ulog: UlogOptions,
+    /// How ROS 2 bags are read.
+    pub ros2: Ros2Options,
 }
 
 impl Default for ImportOptions {
@@ -204,6 +212,7 @@ impl Default for ImportOptions {
             control_timing: ControlTiming::AppliesFromSample,
             window_control: WindowControl::Constant,
             ulog: UlogOptions::default(),
+            ros2: Ros2Options::default(),
         }
     }
 }
@@ -241,90 +250,11 @@ pub struct ImportReport {
     /// the control is constant within each window, about 1 when the windows keep none of its
     /// variation). Absent when the controls never vary.
     pub held_control_residual: Option<f64>,
-    /// What the conversion of each PX4 ULog file did (topics, rates, gaps, dropped samples,
-    /// segments).
+    /// What the conversion of each PX4 ULog file or ROS 2 bag did (topics, rates, gaps,
+    /// dropped samples, segments, frames).
     pub ulog: Vec<UlogReport>,
     /// Warnings: the data imported, but look unlike what the options say.
     pub warnings: Vec<String>,
-}
-
-/// An input that cannot be imported; each names the file and, when it applies, the line
-/// or row and the column.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum ImportError {
-    /// The file cannot be read.
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        /// The file.
-        file: PathBuf,
-        /// The I/O error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// The file's layout is unknown or not what it should be.
-    #[error("{file}: {reason}")]
-    Format {
-        /// The file.
-        file: PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
-    /// A required column (CSV, NPY) or array (NPZ) is missing.
-    #[error("{file}: missing column `{column}` (found: {found})")]
-    MissingColumn {
-        /// The file.
-        file: PathBuf,
-        /// The column or array.
-        column: String,
-        /// The columns or arrays that are there.
-        found: String,
-    },
-    /// A value is unreadable or invalid.
-    #[error("{file}: {location}, column `{column}`: {reason}")]
-    Value {
-        /// The file.
-        file: PathBuf,
-        /// `line L` (CSV, from 1) or `row R` (NPY/NPZ, from 0).
-        location: String,
-        /// The column (or array).
-        column: String,
-        /// What is wrong.
-        reason: String,
-    },
-    /// The options are inconsistent or the samples give no usable window.
-    #[error("{file}: {reason}")]
-    Windowing {
-        /// The file.
-        file: PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
-    /// The windows failed the dataset's checks.
-    #[error(transparent)]
-    Dataset(#[from] DatasetError),
-}
-
-/// Per-sample arrays read from one file, before windowing.
-#[derive(Clone, Debug, PartialEq)]
-pub struct SampleTable {
-    /// The file.
-    pub file: PathBuf,
-    /// How rows are named in errors (`line` for CSV, `row` for arrays) and each sample's
-    /// line or row number.
-    pub row_label: &'static str,
-    /// Each sample's line (CSV) or row (arrays) number.
-    pub rows: Vec<usize>,
-    /// Times (s).
-    pub t_s: Vec<f64>,
-    /// World-frame coordinates `q = [p, r1, r2, r3]`, rotations projected onto SO(3).
-    pub q: Vec<Vector12>,
-    /// Body-frame velocities `[v, w]`.
-    pub zeta: Vec<Vector6<f64>>,
-    /// Controls, one row per sample.
-    pub u: Vec<Vec<f64>>,
-    /// Flight labels, when the file has a `flight` (or `segment`) column.
-    pub flight: Option<Vec<i64>>,
 }
 
 /// Raw named columns of one file before interpretation.
@@ -383,7 +313,8 @@ fn read_table(
         None => {
             return Err(ImportError::Format {
                 file: path.to_path_buf(),
-                reason: "unknown format: use a .csv, .npy, .npz or .ulg file, or name the format".into(),
+                reason: "unknown format: use a .csv, .npy, .npz, .ulg or .mcap (ROS 2 bag) file, or name the format"
+                    .into(),
             });
         }
     };
@@ -393,6 +324,10 @@ fn read_table(
         ImportFormat::Npz => read_npz(path)?,
         ImportFormat::Ulog => {
             let (table, report) = read_ulog_samples(path, &options.ulog)?;
+            return Ok((table, Some(report)));
+        }
+        ImportFormat::Ros2 => {
+            let (table, report) = read_ros2_samples(path, &options.ros2)?;
             return Ok((table, Some(report)));
         }
     };

@@ -15,8 +15,8 @@ pub use generate::{
     ControllerKind, DEFAULT_CONFIG as DEFAULT_GENERATE_CONFIG, GenerateConfig, Generated, InitialRanges,
     TargetRanges, flight_setup, generate, generate_until, metadata,
 };
-pub use outputs::{write_plots, write_summary};
-pub use plot::{Figure, Panel, Series, Style, palette};
+pub use outputs::{figures, write_plots, write_summary};
+pub use plot::{Figure, LegendKey, Marker, Panel, Series, Style, cycled_style, cycled_style_except, palette};
 pub use provenance::{
     CodeVersion, InputFile, PROVENANCE_FILE, PROVENANCE_SCHEMA, Provenance, RESOLVED_CONFIG_FILE,
     checkpoint_files, code_version, seeds_of, sha256_file, write_resolved_config,

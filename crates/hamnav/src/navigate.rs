@@ -31,7 +31,7 @@ pub use hamnav_navigation::{
     StateNoiseConfig, StepStatus, Summary, WindConfig, load_scenario_assets, map_bounds, process_cpu_s,
     run_scenario, run_scenario_with,
 };
-pub use hamnav_runs::{RUN_OUTPUTS, write_plots, write_summary, write_trajectory};
+pub use hamnav_runs::{RUN_OUTPUTS, figures, write_plots, write_summary, write_trajectory};
 
 /// The default checkpoint folder (the default `hamnav train` run).
 pub const DEFAULT_CHECKPOINT: &str = "runs/train";

@@ -5,7 +5,7 @@
 //! `loss_log.csv`, checkpoints (`checkpoint.json` and the folder it names, holding
 //! `model.safetensors` and `optimizer.safetensors`, committed as one set every
 //! `checkpoint_every` iterations and at the end, see [`hamnav_hamiltonian::save_checkpoint`]),
-//! `metrics.json`, `config.resolved.toml` and `provenance.json` (`crate::provenance`: the
+//! `metrics.json`, `config.resolved.toml` and `provenance.json` (`hamnav_runs::Provenance`: the
 //! code version, the seeds, the data's and the checkpoints' hashes), and the plots of section 3.2 (loss curve, learned `J^-1` and `B` along a
 //! test flight after the best scale, open-loop rollouts of the test windows, the held-out 1-s tails of the
 //! training flights; `hamnav evaluate-model` scores a run on flights of another seed), PNG and SVG.
@@ -33,7 +33,7 @@ use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::overrides::Override;
-use hamnav_runs::{Figure, Panel, Series};
+use hamnav_runs::{Figure, Panel, Series, Style};
 use hamnav_runs::{InputFile, Provenance, RESOLVED_CONFIG_FILE, checkpoint_files, write_resolved_config};
 
 mod no_truth;
@@ -847,7 +847,9 @@ fn draw_plots(dir: &Path, plots: &Plots<'_>, stop: &AtomicBool) -> Result<Option
                 let v = t_b[(i, j)];
                 if v != 0.0 {
                     let k = nonzero.len() / 2;
-                    nonzero.push(Series::line(format!("B{i}{j}"), k % 7, pts));
+                    // Every entry its own line style, none the truth's dashed grey.
+                    let (style, color) = hamnav_runs::cycled_style_except(k, &[(Style::Dashed, 7)]);
+                    nonzero.push(Series { style, ..Series::line(format!("B{i}{j}"), color, pts) });
                     nonzero.push(Series::dashed(
                         if k == 0 { "truth" } else { "" },
                         7,

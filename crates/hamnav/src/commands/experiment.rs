@@ -264,7 +264,7 @@ pub fn learned_control_until(
 }
 
 /// Writes `<report>.config.toml` (the resolved options) and `<report>.provenance.json` beside
-/// the report (`crate::provenance`): the code version, the seed, and the hashes of the
+/// the report (`hamnav_runs::Provenance`): the code version, the seed, and the hashes of the
 /// checkpoint, the robot and the gains.
 fn write_learned_control_provenance(args: &LearnedControlArgs) -> Result<()> {
     let stem = args.out.file_stem().map_or("learned-control".into(), |s| s.to_string_lossy().into_owned());
