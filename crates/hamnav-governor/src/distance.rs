@@ -1,6 +1,6 @@
 //! The truncated obstacle distance `dbar(g, O) = min(d(g, O), beta)` of eq. (dyO), measured
-//! from the current LiDAR scan (a static KD-tree over its returns, as in the paper's evaluation:
-//! `dbar(g) ~ min_{y in P(t)} |g - y|`) or from the accumulated occupancy map, and made
+//! from the current LiDAR scan (its nearest return, as in the paper's evaluation:
+//! `dbar(g) ~ min_{y in P(t)} |g - y|`, by a linear scan and then a static KD-tree) or from the accumulated occupancy map, and made
 //! *conservative*: the returned distance is a lower bound of the true distance to the sensed
 //! surface (up to `beta`), so that the dynamic safety margin of eq. (pbf) built on it stays safe.
 //!
@@ -257,7 +257,7 @@ impl KdTree {
         off: &mut [f64; 3],
         best: &mut (usize, f64),
     ) {
-        let d2 = |p: &[f64; 3]| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+        let d2 = |p: &[f64; 3]| dist2(p, q);
         if hi - lo <= LEAF {
             for i in lo..hi {
                 let d = d2(&self.points[i]);
@@ -288,10 +288,59 @@ impl KdTree {
     }
 }
 
-/// Nearest-return queries on one scan (a KD-tree over its returns).
+/// The squared distance from `q` to `p`, as the KD-tree computes it.
+#[inline(always)]
+fn dist2(p: &[f64; 3], q: &[f64; 3]) -> f64 {
+    (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)
+}
+
+/// The first of the points nearest to `q` and its squared distance, by a linear scan: the
+/// least squared distance over four interleaved lanes (a minimum is exact, so the lanes'
+/// order does not change it), then the first point that attains it.
+fn nearest_linear(points: &[[f64; 3]], q: &[f64; 3]) -> Option<(usize, f64)> {
+    if points.is_empty() {
+        return None;
+    }
+    let mut lanes = [f64::INFINITY; 4];
+    let mut quads = points.chunks_exact(4);
+    for quad in &mut quads {
+        for (lane, p) in lanes.iter_mut().zip(quad) {
+            let d = dist2(p, q);
+            *lane = if d < *lane { d } else { *lane };
+        }
+    }
+    let mut least = lanes.iter().fold(f64::INFINITY, |m, &d| if d < m { d } else { m });
+    for p in quads.remainder() {
+        let d = dist2(p, q);
+        least = if d < least { d } else { least };
+    }
+    // (A NaN distance never wins; with none below infinity, as the tree: the first point.)
+    let i = points.iter().position(|p| dist2(p, q) == least).unwrap_or(0);
+    Some((i, least))
+}
+
+/// Queries answered by a linear scan over the returns before the KD-tree is built (see
+/// [`ScanDistanceField`]).
+const LINEAR_QUERIES: u32 = 32;
+
+/// Nearest-return queries on one scan: a linear scan over its returns for the first
+/// [`LINEAR_QUERIES`] queries, then a KD-tree built on demand.
+///
+/// The navigation loop asks about a dozen queries of a scan (one per control step between two
+/// scans), and building the tree (`O(n log n)` partitioning of some 10^4 returns) cost more
+/// than all of them done linearly: measured on the development machine (2-core AMD EPYC, the
+/// default forest flight) the build was a fifth of the loop's CPU time. Both paths compute the
+/// same squared distance `(x - qx)^2 + (y - qy)^2 + (z - qz)^2` of the same points, so the
+/// distance is bit for bit the same either way (on an exact tie the linear scan returns the
+/// first of the nearest returns in scan order, the tree any of them).
 pub struct ScanDistanceField {
     origin: Point3<f64>,
-    tree: KdTree,
+    /// The returns, in scan order.
+    points: Vec<[f64; 3]>,
+    /// The KD-tree, built at the first query past [`LINEAR_QUERIES`].
+    tree: std::sync::OnceLock<KdTree>,
+    /// Queries answered so far (saturating).
+    queries: std::sync::atomic::AtomicU32,
     range_m: f64,
     spacing_per_m: f64,
 }
@@ -300,7 +349,7 @@ impl std::fmt::Debug for ScanDistanceField {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ScanDistanceField")
             .field("origin", &self.origin)
-            .field("returns", &self.tree.points.len())
+            .field("returns", &self.points.len())
             .field("range_m", &self.range_m)
             .finish()
     }
@@ -326,7 +375,9 @@ impl ScanDistanceField {
             .collect();
         Ok(Self {
             origin: *origin,
-            tree: KdTree::new(points),
+            points,
+            tree: std::sync::OnceLock::new(),
+            queries: std::sync::atomic::AtomicU32::new(0),
             range_m,
             spacing_per_m: sensor.spacing_error_per_m(),
         })
@@ -334,12 +385,12 @@ impl ScanDistanceField {
 
     /// Number of returns in the field.
     pub fn len(&self) -> usize {
-        self.tree.points.len()
+        self.points.len()
     }
 
     /// Whether the scan had no usable return.
     pub fn is_empty(&self) -> bool {
-        self.tree.points.is_empty()
+        self.points.is_empty()
     }
 
     /// The sensor origin.
@@ -349,9 +400,21 @@ impl ScanDistanceField {
 
     /// The nearest return to `g` and its squared distance (exact; `None` for an empty scan).
     pub fn nearest(&self, g: &Point3<f64>) -> Option<(Point3<f64>, f64)> {
-        let best = self.tree.nearest(&[g.x, g.y, g.z])?;
-        let p = self.tree.points.get(best.0)?;
-        Some((Point3::new(p[0], p[1], p[2]), best.1))
+        use std::sync::atomic::Ordering::Relaxed;
+        let q = [g.x, g.y, g.z];
+        let p = if let Some(tree) = self.tree.get() {
+            let best = tree.nearest(&q)?;
+            (tree.points.get(best.0)?, best.1)
+        } else if self.queries.load(Relaxed) < LINEAR_QUERIES {
+            self.queries.fetch_add(1, Relaxed);
+            let best = nearest_linear(&self.points, &q)?;
+            (self.points.get(best.0)?, best.1)
+        } else {
+            let tree = self.tree.get_or_init(|| KdTree::new(self.points.clone()));
+            let best = tree.nearest(&q)?;
+            (tree.points.get(best.0)?, best.1)
+        };
+        Some((Point3::new(p.0[0], p.0[1], p.0[2]), p.1))
     }
 
     /// The conservative truncated distance `dbar(g, O)` of the module docs.

@@ -1,5 +1,5 @@
-//! Laws of the obstacle distance (eq. dyO): the scan's KD-tree nearest return equals brute force,
-//! and the conservative distances from the scan and from the map are lower bounds of the true
+//! Laws of the obstacle distance (eq. dyO): the scan's nearest return (by a linear scan for the
+//! first queries of a scan, then by its KD-tree) equals brute force, both paths bit for bit, and the conservative distances from the scan and from the map are lower bounds of the true
 //! distance to the sensed surface (checked against a ten-times finer scan of the same world).
 
 use std::cell::Cell;
@@ -50,6 +50,42 @@ fn nearest_return_equals_brute_force() {
         let brute = hits.iter().map(|h| (h - g).norm_squared()).fold(f64::INFINITY, f64::min);
         prop_assert!((d2 - brute).abs() <= 1e-12 * (1.0 + brute));
         prop_assert!(((p - g).norm_squared() - d2).abs() <= 1e-12 * (1.0 + d2));
+        Ok(())
+    });
+}
+
+#[test]
+fn the_linear_nearest_return_equals_the_tree_bit_for_bit() {
+    // A field answers its first queries by a linear scan and builds its KD-tree later: the same
+    // queries asked of a fresh field (linear) and again of a field past its linear queries
+    // (tree) give the same squared distance, bit for bit, and the same distance.
+    let world = SyntheticForest::random(7, (-15.0, 15.0), (-15.0, 15.0), 0.08, &[Point3::origin()], 1.5);
+    let lidar = LidarPattern {
+        beams: 32,
+        min_elevation_rad: -0.78,
+        max_elevation_rad: 0.78,
+        ..LidarPattern::vlp16()
+    };
+    let o = Point3::new(0.3, -0.2, 1.5);
+    let (hits, _) = lidar.scan(&world, &o);
+    let sensor = resolution(&lidar);
+    let tree = ScanDistanceField::new(&o, &hits, &sensor, lidar.range_m).unwrap();
+    for k in 0..100 {
+        tree.nearest(&Point3::new(0.1 * k as f64, 0.0, 1.0));
+    }
+    let coords = (-20.0..20.0f64, -20.0..20.0f64, -1.0..6.0f64);
+    run(300, coords, |(x, y, z)| {
+        let g = Point3::new(x, y, z);
+        let linear = ScanDistanceField::new(&o, &hits, &sensor, lidar.range_m).unwrap();
+        let (p, d2) = linear.nearest(&g).unwrap();
+        let (q, e2) = tree.nearest(&g).unwrap();
+        prop_assert_eq!(d2.to_bits(), e2.to_bits());
+        prop_assert_eq!((p - g).norm_squared().to_bits(), (q - g).norm_squared().to_bits());
+        let (a, b) = (linear.distance(&g, 10.0).unwrap(), tree.distance(&g, 10.0).unwrap());
+        prop_assert_eq!(a.distance_m.to_bits(), b.distance_m.to_bits());
+        // The linear path returns the first nearest return in scan order.
+        let first = hits.iter().position(|h| (h - g).norm_squared() == d2);
+        prop_assert_eq!(first.map(|i| hits[i]), Some(p));
         Ok(())
     });
 }
