@@ -294,30 +294,41 @@ fn dist2(p: &[f64; 3], q: &[f64; 3]) -> f64 {
     (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)
 }
 
-/// The first of the points nearest to `q` and its squared distance, by a linear scan: the
-/// least squared distance over four interleaved lanes (a minimum is exact, so the lanes'
-/// order does not change it), then the first point that attains it.
+/// The first of the points nearest to `q` and its squared distance, by a linear scan in blocks
+/// of [`BLOCK`] points: a block's least squared distance over four interleaved lanes (a
+/// minimum is exact, so the lanes' order does not change it), the first block that attains
+/// the least of all, and in it the first point that does.
 fn nearest_linear(points: &[[f64; 3]], q: &[f64; 3]) -> Option<(usize, f64)> {
     if points.is_empty() {
         return None;
     }
-    let mut lanes = [f64::INFINITY; 4];
-    let mut quads = points.chunks_exact(4);
-    for quad in &mut quads {
-        for (lane, p) in lanes.iter_mut().zip(quad) {
-            let d = dist2(p, q);
-            *lane = if d < *lane { d } else { *lane };
+    let min = |a: f64, b: f64| if b < a { b } else { a };
+    let block_min = |block: &[[f64; 3]]| {
+        let mut lanes = [f64::INFINITY; 4];
+        let mut quads = block.chunks_exact(4);
+        for quad in &mut quads {
+            for (lane, p) in lanes.iter_mut().zip(quad) {
+                *lane = min(*lane, dist2(p, q));
+            }
+        }
+        let tail = quads.remainder().iter().fold(f64::INFINITY, |m, p| min(m, dist2(p, q)));
+        lanes.iter().fold(tail, |m, &d| min(m, d))
+    };
+    let (mut least, mut first_block) = (f64::INFINITY, 0);
+    for (b, block) in points.chunks(BLOCK).enumerate() {
+        let d = block_min(block);
+        if d < least {
+            (least, first_block) = (d, b);
         }
     }
-    let mut least = lanes.iter().fold(f64::INFINITY, |m, &d| if d < m { d } else { m });
-    for p in quads.remainder() {
-        let d = dist2(p, q);
-        least = if d < least { d } else { least };
-    }
     // (A NaN distance never wins; with none below infinity, as the tree: the first point.)
-    let i = points.iter().position(|p| dist2(p, q) == least).unwrap_or(0);
+    let start = first_block * BLOCK;
+    let i = points[start..].iter().position(|p| dist2(p, q) == least).map_or(0, |i| start + i);
     Some((i, least))
 }
+
+/// Points per block of [`nearest_linear`].
+const BLOCK: usize = 64;
 
 /// Queries answered by a linear scan over the returns before the KD-tree is built (see
 /// [`ScanDistanceField`]).
