@@ -335,7 +335,7 @@ const BLOCK: usize = 64;
 const LINEAR_QUERIES: u32 = 32;
 
 /// Nearest-return queries on one scan: a linear scan over its returns for the first
-/// [`LINEAR_QUERIES`] queries, then a KD-tree built on demand.
+/// `LINEAR_QUERIES` (32) queries, then a KD-tree built on demand.
 ///
 /// The navigation loop asks about a dozen queries of a scan (one per control step between two
 /// scans), and building the tree (`O(n log n)` partitioning of some 10^4 returns) cost more
