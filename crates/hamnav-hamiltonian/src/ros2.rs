@@ -37,7 +37,7 @@ use std::path::Path;
 use hamnav_lie::{Vector12, coords_from_pose};
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3, Vector6};
 
-use crate::samples::{ImportError, SampleTable};
+use crate::samples::{ImportError, SampleTable, check_resampling};
 use crate::ulog::{Drop, Series, UlogReport, all_finite, enu_from_ned, flu_from_frd, into_segments, slerp};
 
 /// The most samples a uniform clock may have (5.5 hours at 1 kHz).
@@ -626,24 +626,7 @@ pub fn read_ros2_samples(
 ) -> Result<(SampleTable, UlogReport), ImportError> {
     let file = path.to_path_buf();
     let bad_option = |reason: String| ImportError::Windowing { file: file.clone(), reason };
-    if let Some(r) = options.rate_hz
-        && !(r.is_finite() && r > 0.0 && r <= 10_000.0)
-    {
-        return Err(bad_option(format!("the resampling rate {r} Hz must be in (0, 10000]")));
-    }
-    if let Some(g) = options.max_gap_s
-        && !(g.is_finite() && g > 0.0)
-    {
-        return Err(bad_option(format!("the gap threshold {g} s must be positive")));
-    }
-    if let Some((a, b)) = options.time_range_s
-        && !(a.is_finite() && b.is_finite() && a < b)
-    {
-        return Err(bad_option(format!("the time range {a}:{b} s must have START < END")));
-    }
-    if !(options.min_speed_m_s.is_finite() && options.min_speed_m_s >= 0.0) {
-        return Err(bad_option(format!("the minimum speed {} m/s must be >= 0", options.min_speed_m_s)));
-    }
+    check_resampling(path, options.rate_hz, options.max_gap_s, options.time_range_s, options.min_speed_m_s)?;
     if options.input_channels == Some(0) {
         return Err(bad_option("the number of input channels must be at least 1".into()));
     }

@@ -3,7 +3,7 @@
 //! the log converters (`ulog`, `ros2`) and the importer that calls them import them from a
 //! file below both.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use hamnav_lie::Vector12;
 use nalgebra::Vector6;
@@ -87,4 +87,36 @@ pub struct SampleTable {
     pub u: Vec<Vec<f64>>,
     /// Flight labels, when the file has a `flight` (or `segment`) column.
     pub flight: Option<Vec<i64>>,
+}
+
+/// Checks the resampling options a log reader shares (ULog, ROS 2): the rate in (0, 10000]
+/// Hz, a positive gap threshold, a time range with start < end and a minimum speed >= 0;
+/// the error names `path` and the value.
+pub(crate) fn check_resampling(
+    path: &Path,
+    rate_hz: Option<f64>,
+    max_gap_s: Option<f64>,
+    time_range_s: Option<(f64, f64)>,
+    min_speed_m_s: f64,
+) -> Result<(), ImportError> {
+    let bad_option = |reason: String| ImportError::Windowing { file: path.to_path_buf(), reason };
+    if let Some(r) = rate_hz
+        && !(r.is_finite() && r > 0.0 && r <= 10_000.0)
+    {
+        return Err(bad_option(format!("the resampling rate {r} Hz must be in (0, 10000]")));
+    }
+    if let Some(g) = max_gap_s
+        && !(g.is_finite() && g > 0.0)
+    {
+        return Err(bad_option(format!("the gap threshold {g} s must be positive")));
+    }
+    if let Some((a, b)) = time_range_s
+        && !(a.is_finite() && b.is_finite() && a < b)
+    {
+        return Err(bad_option(format!("the time range {a}:{b} s must have START < END")));
+    }
+    if !(min_speed_m_s.is_finite() && min_speed_m_s >= 0.0) {
+        return Err(bad_option(format!("the minimum speed {min_speed_m_s} m/s must be >= 0")));
+    }
+    Ok(())
 }

@@ -36,7 +36,7 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
 use px4_ulog::stream_parser::model::{Completeness, FlattenedFieldType};
 use px4_ulog::stream_parser::{Message, SimpleCallbackResult, read_file_with_simple_callback};
 
-use crate::samples::{ImportError, SampleTable};
+use crate::samples::{ImportError, SampleTable, check_resampling};
 
 /// The most samples a uniform clock may have (5.5 hours at 1 kHz).
 const MAX_CLOCK_SAMPLES: usize = 20_000_000;
@@ -707,24 +707,7 @@ pub fn read_ulog_samples(
 ) -> Result<(SampleTable, UlogReport), ImportError> {
     let file = path.to_path_buf();
     let bad_option = |reason: String| ImportError::Windowing { file: file.clone(), reason };
-    if let Some(r) = options.rate_hz
-        && !(r.is_finite() && r > 0.0 && r <= 10_000.0)
-    {
-        return Err(bad_option(format!("the resampling rate {r} Hz must be in (0, 10000]")));
-    }
-    if let Some(g) = options.max_gap_s
-        && !(g.is_finite() && g > 0.0)
-    {
-        return Err(bad_option(format!("the gap threshold {g} s must be positive")));
-    }
-    if let Some((a, b)) = options.time_range_s
-        && !(a.is_finite() && b.is_finite() && a < b)
-    {
-        return Err(bad_option(format!("the time range {a}:{b} s must have START < END")));
-    }
-    if !(options.min_speed_m_s.is_finite() && options.min_speed_m_s >= 0.0) {
-        return Err(bad_option(format!("the minimum speed {} m/s must be >= 0", options.min_speed_m_s)));
-    }
+    check_resampling(path, options.rate_hz, options.max_gap_s, options.time_range_s, options.min_speed_m_s)?;
     let input = options.input;
     let wanted = [
         "vehicle_attitude",
