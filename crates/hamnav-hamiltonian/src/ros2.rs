@@ -38,10 +38,9 @@ use hamnav_lie::{Vector12, coords_from_pose};
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3, Vector6};
 
 use crate::samples::{ImportError, SampleTable, check_resampling};
-use crate::ulog::{Drop, Series, UlogReport, all_finite, enu_from_ned, flu_from_frd, into_segments, slerp};
-
-/// The most samples a uniform clock may have (5.5 hours at 1 kHz).
-const MAX_CLOCK_SAMPLES: usize = 20_000_000;
+use crate::ulog::{
+    Drop, Series, UlogReport, all_finite, enu_from_ned, flu_from_frd, into_segments, resampling_clock, slerp,
+};
 
 /// The schema of a ROS 2 odometry message.
 pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
@@ -919,26 +918,7 @@ pub fn read_ros2_samples(
     report.topics = used;
     report.duration_s =
         [&pose, &twist, &inputs].iter().filter_map(|s| s.t_s.last().copied()).fold(0.0, f64::max);
-    let clock: Vec<f64> = match options.rate_hz {
-        None => {
-            report.clock = format!("{} times", pose.topic);
-            pose.t_s.clone()
-        }
-        Some(rate) => {
-            let t0 = pose.t_s[0].max(twist.t_s[0]);
-            let t1 = pose.t_s[pose.t_s.len() - 1].min(twist.t_s[twist.t_s.len() - 1]);
-            report.clock = format!("uniform {rate} Hz");
-            let n = if t1 > t0 { ((t1 - t0) * rate).floor() as usize + 1 } else { 0 };
-            if n > MAX_CLOCK_SAMPLES {
-                return Err(bad_option(format!(
-                    "{rate} Hz over {t0}..{t1} s gives {n} samples, more than {MAX_CLOCK_SAMPLES}: the stamps look \
-                     corrupt (or cut the bag with a time range)"
-                )));
-            }
-            (0..n).map(|k| t0 + k as f64 / rate).collect()
-        }
-    };
-    report.clock_samples = clock.len();
+    let clock = resampling_clock(path, options.rate_hz, &pose, &twist, &mut report)?;
     let (mut t_s, mut q, mut zeta, mut u, mut seg_of) =
         (Vec::new(), Vec::<Vector12>::new(), Vec::new(), Vec::new(), Vec::new());
     let mut segment = 0i64;

@@ -927,27 +927,7 @@ pub fn read_ulog_samples(
         [&att, &pos, &inputs].iter().filter_map(|s| s.t_s.last().copied()).fold(0.0, f64::max);
 
     // The clock.
-    let clock: Vec<f64> = match options.rate_hz {
-        None => {
-            report.clock = format!("{} times", att.topic);
-            att.t_s.clone()
-        }
-        Some(rate) => {
-            let t0 = att.t_s[0].max(pos.t_s[0]);
-            let t1 = att.t_s[att.t_s.len() - 1].min(pos.t_s[pos.t_s.len() - 1]);
-            report.clock = format!("uniform {rate} Hz");
-            let n = if t1 > t0 { ((t1 - t0) * rate).floor() as usize + 1 } else { 0 };
-            // A bound on what a corrupt timestamp could ask for.
-            if n > MAX_CLOCK_SAMPLES {
-                return Err(bad_option(format!(
-                    "{rate} Hz over {t0}..{t1} s gives {n} samples, more than {MAX_CLOCK_SAMPLES}: the timestamps \
-                     look corrupt (or cut the log with a time range)"
-                )));
-            }
-            (0..n).map(|k| t0 + k as f64 / rate).collect()
-        }
-    };
-    report.clock_samples = clock.len();
+    let clock = resampling_clock(path, options.rate_hz, &att, &pos, &mut report)?;
 
     let mut t_s = Vec::new();
     let mut q: Vec<Vector12> = Vec::new();
@@ -1111,4 +1091,43 @@ pub(crate) fn into_segments(
         flight: Some(flight),
     };
     Ok(table)
+}
+
+/// The clock every topic is resampled onto: `primary`'s own times, or with `rate_hz` a
+/// uniform clock over the span both `primary` and `secondary` cover; recorded in `report`.
+/// Errors (naming `path`) when the span asks for more than [`MAX_CLOCK_SAMPLES`] samples, as
+/// corrupt stamps would.
+pub(crate) fn resampling_clock(
+    path: &Path,
+    rate_hz: Option<f64>,
+    primary: &Series,
+    secondary: &Series,
+    report: &mut UlogReport,
+) -> Result<Vec<f64>, ImportError> {
+    let clock: Vec<f64> = match rate_hz {
+        None => {
+            report.clock = format!("{} times", primary.topic);
+            primary.t_s.clone()
+        }
+        Some(rate) => {
+            let (p, s) = (&primary.t_s, &secondary.t_s);
+            let t0 = p[0].max(s[0]);
+            let t1 = p[p.len() - 1].min(s[s.len() - 1]);
+            report.clock = format!("uniform {rate} Hz");
+            let n = if t1 > t0 { ((t1 - t0) * rate).floor() as usize + 1 } else { 0 };
+            // A bound on what a corrupt timestamp could ask for.
+            if n > MAX_CLOCK_SAMPLES {
+                return Err(ImportError::Windowing {
+                    file: path.to_path_buf(),
+                    reason: format!(
+                        "{rate} Hz over {t0}..{t1} s gives {n} samples, more than {MAX_CLOCK_SAMPLES}: the \
+                         timestamps look corrupt (or cut the log with a time range)"
+                    ),
+                });
+            }
+            (0..n).map(|k| t0 + k as f64 / rate).collect()
+        }
+    };
+    report.clock_samples = clock.len();
+    Ok(clock)
 }
