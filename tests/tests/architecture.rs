@@ -158,7 +158,7 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
 
 #[test]
 fn libraries_are_documented() {
-    for krate in LIBRARIES.iter().copied().chain(["hamnav"]) {
+    for krate in LIBRARIES.iter().copied().chain(["hamnav-runs", "hamnav"]) {
         let dir = root().join("crates").join(krate);
         let readme = std::fs::read_to_string(dir.join("README.md")).unwrap_or_default();
         assert!(readme.contains("```rust"), "{krate}/README.md needs a doc-tested example");
