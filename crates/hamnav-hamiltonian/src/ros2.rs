@@ -39,7 +39,8 @@ use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3, Vector6}
 
 use crate::samples::{ImportError, SampleTable, check_resampling};
 use crate::ulog::{
-    Drop, Series, UlogReport, all_finite, enu_from_ned, flu_from_frd, into_segments, resampling_clock, slerp,
+    Drop, Segments, Series, UlogReport, all_finite, enu_from_ned, flu_from_frd, into_segments,
+    resampling_clock, slerp,
 };
 
 /// The schema of a ROS 2 odometry message.
@@ -919,10 +920,8 @@ pub fn read_ros2_samples(
     report.duration_s =
         [&pose, &twist, &inputs].iter().filter_map(|s| s.t_s.last().copied()).fold(0.0, f64::max);
     let clock = resampling_clock(path, options.rate_hz, &pose, &twist, &mut report)?;
-    let (mut t_s, mut q, mut zeta, mut u, mut seg_of) =
-        (Vec::new(), Vec::<Vector12>::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut segment = 0i64;
-    let mut previous_kept = false;
+    let (mut t_s, mut q, mut zeta, mut u) = (Vec::new(), Vec::<Vector12>::new(), Vec::new(), Vec::new());
+    let mut segments = Segments::default();
     let why = |s: &Series, d: Drop| match d {
         Drop::Outside => format!("outside {}'s span", s.topic),
         Drop::Gap => format!("gap in {}", s.topic),
@@ -971,19 +970,13 @@ pub fn read_ros2_samples(
             Ok(())
         })();
         match kept {
-            Ok(()) => {
-                if !previous_kept {
-                    segment += 1;
-                }
-                seg_of.push(segment);
-                previous_kept = true;
-            }
+            Ok(()) => segments.keep(),
             Err(reason) => {
                 *report.dropped.entry(reason).or_default() += 1;
-                previous_kept = false;
+                segments.end();
             }
         }
     }
-    let table = into_segments(file, t_s, q, zeta, u, seg_of, &mut report)?;
+    let table = into_segments(file, t_s, q, zeta, u, segments.of, &mut report)?;
     Ok((table, report))
 }

@@ -933,12 +933,7 @@ pub fn read_ulog_samples(
     let mut q: Vec<Vector12> = Vec::new();
     let mut zeta = Vec::new();
     let mut u = Vec::new();
-    let mut seg_of = Vec::new();
-    let mut segment = 0i64;
-    let mut previous_kept = false;
-    let drop = |why: String, report: &mut UlogReport| {
-        *report.dropped.entry(why).or_default() += 1;
-    };
+    let mut segments = Segments::default();
     let why = |s: &Series, d: Drop| match d {
         Drop::Outside => format!("outside {}'s span", s.topic),
         Drop::Gap => format!("gap in {}", s.topic),
@@ -1009,20 +1004,14 @@ pub fn read_ulog_samples(
             Ok(())
         })();
         match kept {
-            Ok(()) => {
-                if !previous_kept {
-                    segment += 1;
-                }
-                seg_of.push(segment);
-                previous_kept = true;
-            }
+            Ok(()) => segments.keep(),
             Err(reason) => {
-                drop(reason, &mut report);
-                previous_kept = false;
+                *report.dropped.entry(reason).or_default() += 1;
+                segments.end();
             }
         }
     }
-    let table = into_segments(file, t_s, q, zeta, u, seg_of, &mut report)?;
+    let table = into_segments(file, t_s, q, zeta, u, segments.of, &mut report)?;
     Ok((table, report))
 }
 
@@ -1091,6 +1080,32 @@ pub(crate) fn into_segments(
         flight: Some(flight),
     };
     Ok(table)
+}
+
+/// The flight labels of the kept clock samples: a run of kept samples is one segment, and a
+/// dropped sample ends it (shared by the ULog and ROS 2 readers).
+#[derive(Default)]
+pub(crate) struct Segments {
+    /// The label of every kept sample, in order.
+    pub(crate) of: Vec<i64>,
+    current: i64,
+    previous_kept: bool,
+}
+
+impl Segments {
+    /// A kept sample: in the current segment, or the first of a new one after a drop.
+    pub(crate) fn keep(&mut self) {
+        if !self.previous_kept {
+            self.current += 1;
+        }
+        self.of.push(self.current);
+        self.previous_kept = true;
+    }
+
+    /// A dropped sample: the next kept one starts a new segment.
+    pub(crate) fn end(&mut self) {
+        self.previous_kept = false;
+    }
 }
 
 /// The clock every topic is resampled onto: `primary`'s own times, or with `rate_hz` a
