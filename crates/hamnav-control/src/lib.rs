@@ -22,7 +22,7 @@ pub use gains::{ControlConfig, DEFAULT_MAX_CONDITION_NUMBER, Gains, paper_hexaro
 pub use held::HeldInput;
 pub use regulation::{
     ControlHold, RegulationLaw, RegulationOutcome, RegulationSample, RegulationSettings, RegulationStatus,
-    Trial, TrialDistribution, regulate, run_law_trials, run_trials, run_trials_reporting, run_trials_until,
+    Trial, TrialDistribution, regulate, run_law_trials, run_trials,
 };
 pub use robust::{MarginRule, RobustCertificate, RobustMargin};
 pub use underactuated::{

@@ -626,72 +626,19 @@ pub fn run_trials<P: HamiltonianModel, M: HamiltonianModel>(
     threads: usize,
 ) -> Result<Vec<(Trial, RegulationOutcome)>, ControlError> {
     let never = AtomicBool::new(false);
-    // Never stopped, so always `Some`.
-    Ok(run_trials_until(
-        plant_model,
-        controller_model,
-        config,
-        distribution,
-        seed,
-        count,
-        settings,
-        threads,
-        &never,
-    )?
-    .unwrap_or_default())
-}
-
-/// [`run_trials`], checking `stop` before each trial (for Ctrl-C): `None` once it is set, the
-/// same results as [`run_trials`] otherwise.
-pub fn run_trials_until<P: HamiltonianModel, M: HamiltonianModel>(
-    plant_model: &P,
-    controller_model: &M,
-    config: &ControlConfig,
-    distribution: &TrialDistribution,
-    seed: u64,
-    count: u64,
-    settings: &RegulationSettings,
-    threads: usize,
-    stop: &AtomicBool,
-) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError> {
-    run_trials_reporting(
-        plant_model,
-        controller_model,
-        config,
-        distribution,
-        seed,
-        count,
-        settings,
-        threads,
-        stop,
-        &|| {},
-    )
-}
-
-/// [`run_trials_until`] calling `on_trial_done` after each trial finishes (from the worker
-/// that ran it, in any order; e.g. to advance a progress bar). The results do not depend on
-/// it.
-pub fn run_trials_reporting<P: HamiltonianModel, M: HamiltonianModel>(
-    plant_model: &P,
-    controller_model: &M,
-    config: &ControlConfig,
-    distribution: &TrialDistribution,
-    seed: u64,
-    count: u64,
-    settings: &RegulationSettings,
-    threads: usize,
-    stop: &AtomicBool,
-    on_trial_done: &(dyn Fn() + Sync),
-) -> Result<Option<Vec<(Trial, RegulationOutcome)>>, ControlError> {
     let make = || Controller::new(controller_model, config.clone());
-    run_law_trials(plant_model, &make, distribution, seed, count, settings, threads, stop, on_trial_done)
+    // Never stopped, so always `Some`.
+    Ok(run_law_trials(plant_model, &make, distribution, seed, count, settings, threads, &never, &|| {})?
+        .unwrap_or_default())
 }
 
 /// The trial harness for any [`RegulationLaw`]: trials `0..count` of `distribution` seeded by
 /// `seed`, the plant `plant_model` stepped under a law made by `make_law` (once per trial, on
 /// the worker that runs it; and once up front, so that a model the law cannot use fails
-/// early). `threads`, `stop` and `on_trial_done` as in [`run_trials_reporting`]; the result,
-/// in trial order, does not depend on `threads`.
+/// early), on `threads` worker threads (1 for the calling thread only). `stop` is checked
+/// before each trial (for Ctrl-C): `Ok(None)` once it is set. `on_trial_done` is called after
+/// each trial finishes (from the worker that ran it, in any order; e.g. to advance a progress
+/// bar). The result, in trial order, depends on neither `threads` nor `on_trial_done`.
 pub fn run_law_trials<P, L, F>(
     plant_model: &P,
     make_law: &F,

@@ -452,20 +452,10 @@ fn reporting_trials_calls_back_once_per_trial_and_changes_nothing() {
     let plain = run_trials(&body, &body, &config, &dist, SEED, 4, &settings, 2).unwrap();
     let done = AtomicU64::new(0);
     let stop = AtomicBool::new(false);
-    let reported = hamnav_control::run_trials_reporting(
-        &body,
-        &body,
-        &config,
-        &dist,
-        SEED,
-        4,
-        &settings,
-        2,
-        &stop,
-        &|| {
-            done.fetch_add(1, Ordering::SeqCst);
-        },
-    )
+    let make = || hamnav_control::Controller::new(&body, config.clone());
+    let reported = hamnav_control::run_law_trials(&body, &make, &dist, SEED, 4, &settings, 2, &stop, &|| {
+        done.fetch_add(1, Ordering::SeqCst);
+    })
     .unwrap()
     .unwrap();
     assert_eq!(reported, plain);

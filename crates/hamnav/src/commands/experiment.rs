@@ -201,10 +201,10 @@ pub fn learned_control_until(
     );
     let results = if fully_actuated {
         let control = ControlConfig::from_toml_file(&control_file)?;
-        hamnav_control::run_trials_reporting(
+        let make = || hamnav_control::Controller::new(&model, control.clone());
+        hamnav_control::run_law_trials(
             robot.rigid_body(),
-            &model,
-            &control,
+            &make,
             &distribution,
             args.seed,
             args.trials,
