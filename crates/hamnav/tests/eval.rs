@@ -232,12 +232,12 @@ fn a_tiny_wind_sweep_flies_every_row_at_every_size() {
     assert_eq!(rows.len(), 8);
     for size in [0.0, 0.01] {
         for row in SWEEP_ROWS {
-            assert_eq!(rows.iter().filter(|r| r.size == size && r.method == row.name).count(), 1);
+            assert_eq!(rows.iter().filter(|r| r.size == size && r.flight.method == row.name).count(), 1);
         }
     }
-    for r in rows.iter().filter(|r| r.method == "governor-robust") {
-        assert_ne!(r.status, "collision", "{r:?}");
-        assert!(r.min_delta_e >= 0.0 && r.min_clearance_m > 0.0, "{r:?}");
+    for r in rows.iter().filter(|r| r.flight.method == "governor-robust") {
+        assert_ne!(r.flight.status, "collision", "{r:?}");
+        assert!(r.flight.min_delta_e >= 0.0 && r.flight.min_clearance_m > 0.0, "{r:?}");
     }
     let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
     assert!(

@@ -51,29 +51,14 @@ pub fn fly(config: &EvalConfig, flight: &Flight, models: &Models, timing: Timing
     let family = &config.families[flight.family];
     let scenario = world_scenario(config, family, flight.world)?;
     let result = fly_scenario(&scenario, flight.row, models)?;
-    let s = &result.summary;
-    let on = timing == Timing::On;
-    let control_s = s.stage_seconds.control_s + s.stage_seconds.governor_s;
-    Ok(Row {
-        family: family.name.clone(),
-        seed: seed_of(config, flight.world),
-        method: flight.row.method.name().to_string(),
-        model: flight.row.model.name().to_string(),
-        status: s.status.as_str().to_string(),
-        time_to_goal_s: s.time_to_goal_s,
-        path_length_m: s.path_length_m,
-        min_clearance_m: s.min_clearance_m,
-        min_delta_e: s.min_delta_e,
-        distance_premise_steps: s.premises.distance.violations,
-        max_distance_excess_m: s.premises.distance.worst,
-        hold_premise_steps: s.premises.hold.violations,
-        max_hold_excess_m2: s.premises.hold.worst,
-        actuation_premise_steps: s.premises.actuation.violations,
-        tightness_median: s.premises.tightness.median,
-        tightness_p5: s.premises.tightness.p5,
-        control_us_per_step: on.then(|| 1e6 * control_s / (s.control_steps.max(1) as f64)),
-        wall_s: on.then_some(s.wall_s),
-    })
+    Ok(Row::from_summary(
+        &family.name,
+        seed_of(config, flight.world),
+        flight.row.method.name(),
+        flight.row.model.name(),
+        &result.summary,
+        timing,
+    ))
 }
 
 /// Flies a scenario with the model and method of `row` (no stop flag, no recorder).

@@ -38,7 +38,7 @@ use serde::{Deserialize, Serialize};
 use super::config::{EvalConfig, MethodRow, world_scenario};
 use super::flight::{Models, fly_scenario, seed_of};
 use super::table::write_atomic;
-use super::table::{quantile, wilson_95};
+use super::table::{Row, Timing, quantile, wilson_95};
 use crate::navigate::{
     MarginChoice, MethodChoice, ModelChoice, PayloadConfig, RobotChoice, ScenarioConfig, StateNoiseConfig,
     WindConfig,
@@ -208,88 +208,37 @@ struct SweepFlight {
     row: SweepRow,
 }
 
-/// One row of `sweep.csv`.
+/// One row of `sweep.csv`: the disturbance and the flight's evaluation row (the columns of
+/// `eval.csv`, the timing columns empty).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SweepRecord {
     /// The sweep.
     pub kind: String,
     /// The disturbance's size.
     pub size: f64,
-    /// The world family.
-    pub family: String,
-    /// The world's seed.
-    pub seed: u64,
-    /// The row (`governor-nominal`, `governor-robust`, `direct`, `cbf-qp`).
-    pub method: String,
-    /// The model (`true`, or `learned` in the `data` sweep).
-    pub model: String,
-    /// The flight's status.
-    pub status: String,
-    /// Time to goal (reached flights), s.
-    pub time_to_goal_s: Option<f64>,
-    /// Least true distance less the robot radius, m.
-    pub min_clearance_m: f64,
-    /// Least `Delta E` (of the margin the row uses), m^2.
-    pub min_delta_e: f64,
-    /// Control steps that violated the distance premise (`summary.json`'s `premises`).
-    pub distance_premise_steps: u64,
-    /// Control periods that violated the hold premise.
-    pub hold_premise_steps: u64,
-    /// Control steps that violated the actuation premise.
-    pub actuation_premise_steps: u64,
+    /// The flight; its `method` is the sweep's row (`governor-nominal`, `governor-robust`,
+    /// `direct`, `cbf-qp`), its `model` `true`, or `learned` in the `data` sweep.
+    pub flight: Row,
 }
 
-const HEADER: &str = "kind,size,family,seed,method,model,status,time_to_goal_s,min_clearance_m,min_delta_e,\
-                      distance_premise_steps,hold_premise_steps,actuation_premise_steps";
+/// The header of `sweep.csv`: `kind,size,` and the columns of `eval.csv`.
+fn header() -> String {
+    format!("kind,size,{}", super::table::header())
+}
 
 impl SweepRecord {
     fn to_csv(&self) -> String {
-        format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            self.kind,
-            self.size,
-            self.family,
-            self.seed,
-            self.method,
-            self.model,
-            self.status,
-            self.time_to_goal_s.map_or(String::new(), |t| format!("{t}")),
-            self.min_clearance_m,
-            self.min_delta_e,
-            self.distance_premise_steps,
-            self.hold_premise_steps,
-            self.actuation_premise_steps
-        )
+        format!("{},{},{}", self.kind, self.size, self.flight.to_csv())
     }
 
     fn from_csv(line: &str, file: &Path, number: usize) -> Result<Self> {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 13 {
-            bail!("{} line {number}: {} fields, expected 13 ({HEADER})", file.display(), f.len());
-        }
-        let int = |i: usize, name: &str| -> Result<u64> {
-            f[i].parse().with_context(|| format!("{} line {number}: `{name}` = {:?}", file.display(), f[i]))
+        let at = format!("{} line {number}", file.display());
+        let mut f = line.splitn(3, ',');
+        let (Some(kind), Some(size), Some(rest)) = (f.next(), f.next(), f.next()) else {
+            bail!("{at}: fewer than 3 fields ({})", header());
         };
-        let num = |i: usize, name: &str| -> Result<f64> {
-            f[i].parse().with_context(|| format!("{} line {number}: `{name}` = {:?}", file.display(), f[i]))
-        };
-        Ok(Self {
-            kind: f[0].into(),
-            size: num(1, "size")?,
-            family: f[2].into(),
-            seed: f[3]
-                .parse()
-                .with_context(|| format!("{} line {number}: `seed` = {:?}", file.display(), f[3]))?,
-            method: f[4].into(),
-            model: f[5].into(),
-            status: f[6].into(),
-            time_to_goal_s: if f[7].is_empty() { None } else { Some(num(7, "time_to_goal_s")?) },
-            min_clearance_m: num(8, "min_clearance_m")?,
-            min_delta_e: num(9, "min_delta_e")?,
-            distance_premise_steps: int(10, "distance_premise_steps")?,
-            hold_premise_steps: int(11, "hold_premise_steps")?,
-            actuation_premise_steps: int(12, "actuation_premise_steps")?,
-        })
+        let size = size.parse().with_context(|| format!("{at}: `size` = {size:?} is not a number"))?;
+        Ok(Self { kind: kind.into(), size, flight: Row::from_csv(rest, &at)? })
     }
 }
 
@@ -297,8 +246,13 @@ impl SweepRecord {
 pub fn read_sweep(path: &Path) -> Result<Vec<SweepRecord>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut lines = text.lines();
-    if lines.next() != Some(HEADER) {
-        bail!("{}: not a sweep table (its first line is not `{HEADER}`)", path.display());
+    let header = header();
+    if lines.next() != Some(header.as_str()) {
+        bail!(
+            "{}: not a sweep table of this hamnav (its first line is not `{header}`; a sweep written \
+             before the sweep rows carried every column of eval.csv must be run again)",
+            path.display()
+        );
     }
     lines.enumerate().map(|(i, l)| SweepRecord::from_csv(l, path, i + 2)).collect()
 }
@@ -461,29 +415,22 @@ pub fn run_sweep(
                 let row = MethodRow { method: f.row.method, model };
                 let models = if kind == SweepKind::Data { &learned[f.size] } else { &no_models };
                 let result = fly_scenario(&scenario, row, models)?;
-                let s = &result.summary;
-                Ok(SweepRecord {
-                    kind: kind.name().into(),
-                    size: sweep.sizes(kind)[f.size],
-                    family: eval.families[f.family].name.clone(),
-                    seed: seed_of(&eval, f.world),
-                    method: f.row.name.into(),
-                    model: model.name().into(),
-                    status: s.status.as_str().into(),
-                    time_to_goal_s: s.time_to_goal_s,
-                    min_clearance_m: s.min_clearance_m,
-                    min_delta_e: s.min_delta_e,
-                    distance_premise_steps: s.premises.distance.violations,
-                    hold_premise_steps: s.premises.hold.violations,
-                    actuation_premise_steps: s.premises.actuation.violations,
-                })
+                let flight = Row::from_summary(
+                    &eval.families[f.family].name,
+                    seed_of(&eval, f.world),
+                    f.row.name,
+                    model.name(),
+                    &result.summary,
+                    Timing::Off,
+                );
+                Ok(SweepRecord { kind: kind.name().into(), size: sweep.sizes(kind)[f.size], flight })
             })
             .collect()
     });
     let records: Vec<SweepRecord> = records.into_iter().collect::<Result<_>>()?;
     let resolved = toml::to_string(sweep).context("serializing the sweep config")?;
     write_atomic(&out.join("sweep.config.toml"), resolved.as_bytes())?;
-    let mut csv = format!("{HEADER}\n");
+    let mut csv = format!("{}\n", header());
     for r in &records {
         let _ = writeln!(csv, "{}", r.to_csv());
     }
@@ -535,22 +482,23 @@ fn sizes_of(records: &[SweepRecord]) -> Vec<f64> {
 }
 
 fn cell(records: &[SweepRecord], size: f64, method: &str) -> Result<Cell> {
-    let sel: Vec<&SweepRecord> = records.iter().filter(|r| r.size == size && r.method == method).collect();
-    let times: Vec<f64> = sel.iter().filter_map(|r| r.time_to_goal_s).collect();
+    let sel: Vec<&SweepRecord> =
+        records.iter().filter(|r| r.size == size && r.flight.method == method).collect();
+    let times: Vec<f64> = sel.iter().filter_map(|r| r.flight.time_to_goal_s).collect();
     Ok(Cell {
         n: sel.len(),
-        reached: sel.iter().filter(|r| r.status == "reached").count(),
-        collisions: sel.iter().filter(|r| r.status == "collision").count(),
-        timeouts: sel.iter().filter(|r| r.status == "timeout").count(),
+        reached: sel.iter().filter(|r| r.flight.status == "reached").count(),
+        collisions: sel.iter().filter(|r| r.flight.status == "collision").count(),
+        timeouts: sel.iter().filter(|r| r.flight.status == "timeout").count(),
         others: sel
             .iter()
-            .filter(|r| !["reached", "collision", "timeout"].contains(&r.status.as_str()))
+            .filter(|r| !["reached", "collision", "timeout"].contains(&r.flight.status.as_str()))
             .fold(std::collections::BTreeMap::new(), |mut m, r| {
-                *m.entry(r.status.clone()).or_insert(0) += 1;
+                *m.entry(r.flight.status.clone()).or_insert(0) += 1;
                 m
             }),
         median_time_s: if times.is_empty() { None } else { Some(quantile(&times, 0.5)?) },
-        min_clearance_m: sel.iter().map(|r| r.min_clearance_m).fold(f64::INFINITY, f64::min),
+        min_clearance_m: sel.iter().map(|r| r.flight.min_clearance_m).fold(f64::INFINITY, f64::min),
     })
 }
 
@@ -582,13 +530,13 @@ pub fn sweep_markdown(kind: SweepKind, records: &[SweepRecord], design_bound_n: 
                 c.others.iter().map(|(k, v)| format!("{v} {k}")).collect::<Vec<_>>().join(", ")
             };
             let sel: Vec<&SweepRecord> =
-                records.iter().filter(|r| r.size == size && r.method == row.name).collect();
+                records.iter().filter(|r| r.size == size && r.flight.method == row.name).collect();
             let with = |f: &dyn Fn(&SweepRecord) -> u64| sel.iter().filter(|r| f(r) > 0).count();
             let premises = format!(
                 "{} / {} / {}",
-                with(&|r| r.distance_premise_steps),
-                with(&|r| r.hold_premise_steps),
-                with(&|r| r.actuation_premise_steps)
+                with(&|r| r.flight.distance_premise_steps),
+                with(&|r| r.flight.hold_premise_steps),
+                with(&|r| r.flight.actuation_premise_steps)
             );
             let _ = writeln!(
                 s,
@@ -610,8 +558,8 @@ pub fn sweep_markdown(kind: SweepKind, records: &[SweepRecord], design_bound_n: 
         .filter(|r| kind != SweepKind::Wind || r.size <= design_bound_n * (1.0 + 1e-12))
         .collect();
     let count = |m: &str, rs: &[&SweepRecord]| -> (usize, usize) {
-        let sel: Vec<_> = rs.iter().filter(|r| r.method == m).collect();
-        (sel.iter().filter(|r| r.status == "collision").count(), sel.len())
+        let sel: Vec<_> = rs.iter().filter(|r| r.flight.method == m).collect();
+        (sel.iter().filter(|r| r.flight.status == "collision").count(), sel.len())
     };
     let (rc, rn) = count("governor-robust", &within);
     let (nc, nn) = count("governor-nominal", &within);
@@ -625,11 +573,16 @@ pub fn sweep_markdown(kind: SweepKind, records: &[SweepRecord], design_bound_n: 
         "Collisions {scope}: governor-robust {rc} of {rn} flights, governor-nominal {nc} of {nn}."
     );
     let mut ratios = Vec::new();
-    for r in records.iter().filter(|r| r.method == "governor-robust") {
+    for r in records.iter().filter(|r| r.flight.method == "governor-robust") {
         let nominal = records.iter().find(|o| {
-            o.method == "governor-nominal" && o.size == r.size && o.family == r.family && o.seed == r.seed
+            o.flight.method == "governor-nominal"
+                && o.size == r.size
+                && o.flight.family == r.flight.family
+                && o.flight.seed == r.flight.seed
         });
-        if let (Some(t_r), Some(t_n)) = (r.time_to_goal_s, nominal.and_then(|o| o.time_to_goal_s)) {
+        if let (Some(t_r), Some(t_n)) =
+            (r.flight.time_to_goal_s, nominal.and_then(|o| o.flight.time_to_goal_s))
+        {
             ratios.push(t_r / t_n);
         }
     }

@@ -11,6 +11,8 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
+use crate::navigate::Summary;
+
 /// The columns of `eval.csv`, in order.
 pub const COLUMNS: [&str; 18] = [
     "family",
@@ -82,6 +84,41 @@ fn opt(v: Option<f64>) -> String {
 }
 
 impl Row {
+    /// The row of a flown flight: its key (`method` names the row: `governor`, or a sweep's
+    /// `governor-robust`), the outcome and the premise monitors from its summary, the timing
+    /// columns only when `timing` is on.
+    pub fn from_summary(
+        family: &str,
+        seed: u64,
+        method: &str,
+        model: &str,
+        s: &Summary,
+        timing: Timing,
+    ) -> Self {
+        let on = timing == Timing::On;
+        let control_s = s.stage_seconds.control_s + s.stage_seconds.governor_s;
+        Self {
+            family: family.to_string(),
+            seed,
+            method: method.to_string(),
+            model: model.to_string(),
+            status: s.status.as_str().to_string(),
+            time_to_goal_s: s.time_to_goal_s,
+            path_length_m: s.path_length_m,
+            min_clearance_m: s.min_clearance_m,
+            min_delta_e: s.min_delta_e,
+            distance_premise_steps: s.premises.distance.violations,
+            max_distance_excess_m: s.premises.distance.worst,
+            hold_premise_steps: s.premises.hold.violations,
+            max_hold_excess_m2: s.premises.hold.worst,
+            actuation_premise_steps: s.premises.actuation.violations,
+            tightness_median: s.premises.tightness.median,
+            tightness_p5: s.premises.tightness.p5,
+            control_us_per_step: on.then(|| 1e6 * control_s / (s.control_steps.max(1) as f64)),
+            wall_s: on.then_some(s.wall_s),
+        }
+    }
+
     /// The flight's key: family, seed, method, model.
     pub fn key(&self) -> (String, u64, String, String) {
         (self.family.clone(), self.seed, self.method.clone(), self.model.clone())
