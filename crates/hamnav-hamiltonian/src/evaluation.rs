@@ -110,11 +110,12 @@ pub struct FlightEvaluation {
     pub rollout_s: f64,
 }
 
-/// The evaluation of a learned model on held-out flights.
+/// The headline errors of a learned model against the truth over held-out flights: each the
+/// maximum over every test flight (or sample) of its relative error after the fitted scale,
+/// or gauge-free where said. Shared by [`Evaluation`] and the training's `metrics.json`,
+/// which flatten it into their own fields.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Evaluation {
-    /// The fitted scales.
-    pub scale: ScaleFit,
+pub struct ModelErrors {
     /// Max over every test flight of the relative Frobenius error of the scaled `J^-1`.
     pub j_inv_rel_err: f64,
     /// The same for the linear block `M_v^-1` (0 when it is known).
@@ -144,17 +145,27 @@ pub struct Evaluation {
     /// And control-weighted.
     #[serde(default)]
     pub m_inv_b_linear_rel_err_control_weighted: Option<f64>,
-    /// The RMS of each input on the test flights.
-    #[serde(default)]
-    pub control_rms: Vec<f64>,
     /// The entries `[row, column]` of `B` the data barely determine (see the module docs and
     /// [`WEAK_ENTRY_RATIO`]).
     #[serde(default)]
     pub weak_b_entries: Vec<[usize; 2]>,
-    /// Max position error of the 1-s open-loop rollouts, m.
+    /// Max position error of the open-loop rollouts of the test flights, m.
     pub rollout_pos_err_m: f64,
-    /// Max attitude error of the rollouts, degrees.
+    /// Max attitude error of those rollouts, degrees.
     pub rollout_att_err_deg: f64,
+}
+
+/// The evaluation of a learned model on held-out flights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// The fitted scales.
+    pub scale: ScaleFit,
+    /// The maxima over the flights (flattened: `evaluation.j_inv_rel_err` in JSON).
+    #[serde(flatten)]
+    pub errors: ModelErrors,
+    /// The RMS of each input on the test flights.
+    #[serde(default)]
+    pub control_rms: Vec<f64>,
     /// Per flight.
     pub flights: Vec<FlightEvaluation>,
 }
@@ -418,20 +429,22 @@ pub fn evaluate_model_until(
     };
     Ok(Some(Evaluation {
         scale,
-        j_inv_rel_err: max(&|f| f.j_inv_rel_err),
-        m_inv_linear_rel_err: lin_err,
-        b_rel_err: Some(max(&|f| f.b_rel_err.unwrap_or(0.0))),
-        // Undefined when no control ever moves (the weighted truth is 0).
-        b_rel_err_control_weighted: (t_bw.norm() > 0.0).then_some(bw_err),
-        b_rel_err_identified: (t_b_id.norm() > 0.0).then_some(bid_err),
-        j_inv_b_rel_err: (t_ang.norm() > 0.0).then_some(ang_err),
-        j_inv_b_rel_err_control_weighted: (t_ang_w.norm() > 0.0).then_some(ang_w_err),
-        m_inv_b_linear_rel_err: (t_lin.norm() > 0.0).then_some(lv_err),
-        m_inv_b_linear_rel_err_control_weighted: (t_lin_w.norm() > 0.0).then_some(lv_w_err),
+        errors: ModelErrors {
+            j_inv_rel_err: max(&|f| f.j_inv_rel_err),
+            m_inv_linear_rel_err: lin_err,
+            b_rel_err: Some(max(&|f| f.b_rel_err.unwrap_or(0.0))),
+            // Undefined when no control ever moves (the weighted truth is 0).
+            b_rel_err_control_weighted: (t_bw.norm() > 0.0).then_some(bw_err),
+            b_rel_err_identified: (t_b_id.norm() > 0.0).then_some(bid_err),
+            j_inv_b_rel_err: (t_ang.norm() > 0.0).then_some(ang_err),
+            j_inv_b_rel_err_control_weighted: (t_ang_w.norm() > 0.0).then_some(ang_w_err),
+            m_inv_b_linear_rel_err: (t_lin.norm() > 0.0).then_some(lv_err),
+            m_inv_b_linear_rel_err_control_weighted: (t_lin_w.norm() > 0.0).then_some(lv_w_err),
+            weak_b_entries: weak,
+            rollout_pos_err_m: max(&|f| f.rollout_pos_err_m),
+            rollout_att_err_deg: max(&|f| f.rollout_att_err_deg),
+        },
         control_rms: weights,
-        weak_b_entries: weak,
-        rollout_pos_err_m: max(&|f| f.rollout_pos_err_m),
-        rollout_att_err_deg: max(&|f| f.rollout_att_err_deg),
         flights: out,
     }))
 }

@@ -98,8 +98,8 @@ pub use checkpoint::{
 pub use engine::GradientMethod;
 #[cfg(feature = "training")]
 pub use evaluation::{
-    Evaluation, FlightEvaluation, FlightRollout, RolloutEvaluation, RotationSweep, ScaleFit, Spread,
-    WEAK_ENTRY_RATIO, evaluate_model, evaluate_model_until, evaluate_rollouts_until, fit_scales,
+    Evaluation, FlightEvaluation, FlightRollout, ModelErrors, RolloutEvaluation, RotationSweep, ScaleFit,
+    Spread, WEAK_ENTRY_RATIO, evaluate_model, evaluate_model_until, evaluate_rollouts_until, fit_scales,
     rollout_pair, rotation_sweep, rotation_sweep_until,
 };
 #[cfg(feature = "training")]

@@ -86,15 +86,19 @@ fn f32_training_is_as_accurate_as_f64_and_thread_independent() {
     assert_ne!(p32, p64);
     let rows = [
         ("train loss", l64, l32),
-        ("J^-1", e64.j_inv_rel_err, e32.j_inv_rel_err),
-        ("B (identified)", e64.b_rel_err_identified.unwrap(), e32.b_rel_err_identified.unwrap()),
+        ("J^-1", e64.errors.j_inv_rel_err, e32.errors.j_inv_rel_err),
+        (
+            "B (identified)",
+            e64.errors.b_rel_err_identified.unwrap(),
+            e32.errors.b_rel_err_identified.unwrap(),
+        ),
         (
             "J^-1 B (control-weighted)",
-            e64.j_inv_b_rel_err_control_weighted.unwrap(),
-            e32.j_inv_b_rel_err_control_weighted.unwrap(),
+            e64.errors.j_inv_b_rel_err_control_weighted.unwrap(),
+            e32.errors.j_inv_b_rel_err_control_weighted.unwrap(),
         ),
-        ("rollout position (m)", e64.rollout_pos_err_m, e32.rollout_pos_err_m),
-        ("rollout attitude (deg)", e64.rollout_att_err_deg, e32.rollout_att_err_deg),
+        ("rollout position (m)", e64.errors.rollout_pos_err_m, e32.errors.rollout_pos_err_m),
+        ("rollout attitude (deg)", e64.errors.rollout_att_err_deg, e32.errors.rollout_att_err_deg),
     ];
     for (name, a, b) in rows {
         eprintln!("{name:<28} f64 {a:.4e}  f32 {b:.4e}  ratio {:.4}", b / a);

@@ -61,8 +61,8 @@ fn a_model_equal_to_the_truth_evaluates_to_zero_error() {
     let e =
         evaluate_model(&model, &RigidBody::paper_hexarotor(), &data, 1.0, RolloutMethod::default()).unwrap();
     assert_eq!((e.scale.linear, e.scale.angular), (1.0, 1.0));
-    assert!(e.j_inv_rel_err < 1e-12 && e.b_rel_err.unwrap() < 1e-12);
-    assert!(e.rollout_pos_err_m < 1e-7 && e.rollout_att_err_deg < 1e-5, "{e:?}");
+    assert!(e.errors.j_inv_rel_err < 1e-12 && e.errors.b_rel_err.unwrap() < 1e-12);
+    assert!(e.errors.rollout_pos_err_m < 1e-7 && e.errors.rollout_att_err_deg < 1e-5, "{e:?}");
     // A learned model scaled by gamma in the angular block (J^-1 / gamma, torque rows of B
     // times gamma: the same dynamics) is recognized as the truth: the fitted scale is gamma,
     // and after it J^-1, B and the rollouts agree with the truth.
@@ -77,13 +77,23 @@ fn a_model_equal_to_the_truth_evaluates_to_zero_error() {
             RolloutMethod::LieRk4 { substeps: 2 },
         )
         .unwrap();
-        assert!(e.scale.angular > 0.0 && e.j_inv_rel_err.is_finite());
+        assert!(e.scale.angular > 0.0 && e.errors.j_inv_rel_err.is_finite());
         assert_eq!(e.scale.linear, 1.0, "the mass is known");
         assert!((e.scale.angular / gamma - 1.0).abs() < 1e-6, "gamma {gamma}: fitted {:?}", e.scale);
-        let b = e.b_rel_err.unwrap();
-        assert!(e.j_inv_rel_err < 1e-6 && b < 1e-6, "gamma {gamma}: J^-1 {} B {b}", e.j_inv_rel_err);
-        assert!(e.b_rel_err_control_weighted.unwrap() < 1e-6 && e.m_inv_linear_rel_err < 1e-12, "{e:?}");
-        assert!(e.rollout_pos_err_m < 1e-7 && e.rollout_att_err_deg < 1e-5, "gamma {gamma}: {e:?}");
+        let b = e.errors.b_rel_err.unwrap();
+        assert!(
+            e.errors.j_inv_rel_err < 1e-6 && b < 1e-6,
+            "gamma {gamma}: J^-1 {} B {b}",
+            e.errors.j_inv_rel_err
+        );
+        assert!(
+            e.errors.b_rel_err_control_weighted.unwrap() < 1e-6 && e.errors.m_inv_linear_rel_err < 1e-12,
+            "{e:?}"
+        );
+        assert!(
+            e.errors.rollout_pos_err_m < 1e-7 && e.errors.rollout_att_err_deg < 1e-5,
+            "gamma {gamma}: {e:?}"
+        );
         // Unscaled, the same model is far from the truth: the fit is what recognizes it.
         let raw_j = (m.inverse_mass(&data.windows[0].q[0]) - *RigidBody::paper_hexarotor().m_inv()).norm()
             / RigidBody::paper_hexarotor().m_inv().norm();

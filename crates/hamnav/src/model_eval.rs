@@ -82,11 +82,11 @@ pub fn score(
         windows: data.len(),
         flights: evaluation.flights.len(),
         loss_per_window: total / data.len().max(1) as f64,
-        j_inv_rel_err: evaluation.j_inv_rel_err,
-        b_rel_err: evaluation.b_rel_err,
-        b_rel_err_control_weighted: evaluation.b_rel_err_control_weighted,
-        rollout_pos_err_m: evaluation.rollout_pos_err_m,
-        rollout_att_err_deg: evaluation.rollout_att_err_deg,
+        j_inv_rel_err: evaluation.errors.j_inv_rel_err,
+        b_rel_err: evaluation.errors.b_rel_err,
+        b_rel_err_control_weighted: evaluation.errors.b_rel_err_control_weighted,
+        rollout_pos_err_m: evaluation.errors.rollout_pos_err_m,
+        rollout_att_err_deg: evaluation.errors.rollout_att_err_deg,
         rollout_s: e.rollout_s,
     }))
 }

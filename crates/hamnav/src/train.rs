@@ -24,10 +24,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use hamnav_hamiltonian::{
-    CHECKPOINT_JSON, Dataset, Evaluation, Flight, HamiltonianModel, LossRecord, NeuralHamiltonian, RigidBody,
-    RotationSweep, StepOutcome, TrainConfig, Trainer, dataset_hash, evaluate_model_until,
-    flights_from_windows, load_checkpoint, remove_stale_sets, rollout_pair, rotation_sweep_until,
-    save_checkpoint, write_atomic,
+    CHECKPOINT_JSON, Dataset, Evaluation, Flight, HamiltonianModel, LossRecord, ModelErrors,
+    NeuralHamiltonian, RigidBody, RotationSweep, StepOutcome, TrainConfig, Trainer, dataset_hash,
+    evaluate_model_until, flights_from_windows, load_checkpoint, remove_stale_sets, rollout_pair,
+    rotation_sweep_until, save_checkpoint, write_atomic,
 };
 use nalgebra::Matrix3;
 use serde::Serialize;
@@ -102,38 +102,10 @@ pub struct Metrics {
     pub final_train_loss: f64,
     /// Test loss at the final parameters (sum over windows and steps).
     pub final_test_loss: f64,
-    /// Max over every test flight of the relative Frobenius error of the scaled `J^-1`.
-    pub j_inv_rel_err: f64,
-    /// Max over every test flight of the relative Frobenius error of the scaled `B`.
-    pub b_rel_err: Option<f64>,
-    /// The same for `B diag(control RMS)`: the relative error of the wrench typical controls
-    /// produce.
-    pub b_rel_err_control_weighted: Option<f64>,
-    /// Gauge-free (no scale fitted), the headline for `B`: max over the test samples of the
-    /// relative error of `J^-1 B_w` (the angular acceleration per unit input).
-    #[serde(default)]
-    pub j_inv_b_rel_err: Option<f64>,
-    /// The same weighted by the test controls' second moment `S^(1/2)`: the relative RMS error
-    /// of the angular accelerations the data's controls produce.
-    #[serde(default)]
-    pub j_inv_b_rel_err_control_weighted: Option<f64>,
-    /// Gauge-free, linear block: relative error of `M_v^-1 B_v` (force rows).
-    #[serde(default)]
-    pub m_inv_b_linear_rel_err: Option<f64>,
-    /// The same, control-weighted.
-    #[serde(default)]
-    pub m_inv_b_linear_rel_err_control_weighted: Option<f64>,
-    /// The scaled `B`'s relative error over the entries that are not weakly identified.
-    #[serde(default)]
-    pub b_rel_err_identified: Option<f64>,
-    /// The `[row, column]` entries of `B` the data barely determine (see
-    /// `hamnav_hamiltonian::WEAK_ENTRY_RATIO`).
-    #[serde(default)]
-    pub weak_b_entries: Vec<[usize; 2]>,
-    /// Max position error of the open-loop rollouts of the test flights, m.
-    pub rollout_pos_err_m: f64,
-    /// Max attitude error of those rollouts, degrees.
-    pub rollout_att_err_deg: f64,
+    /// The headline errors at the final parameters (flattened: `j_inv_rel_err`, `b_rel_err`,
+    /// ... are top-level keys of `metrics.json`), copied from [`Self::evaluation`].
+    #[serde(flatten)]
+    pub errors: ModelErrors,
     /// Rollout length, s.
     pub rollout_s: f64,
     /// Wall time of this invocation, s.
@@ -146,8 +118,6 @@ pub struct Metrics {
     pub gamma_angular: f64,
     /// Fitted scale of the linear block (1 when the mass is known).
     pub gamma_linear: f64,
-    /// Relative error of the scaled linear block of `M^-1` (0 when known).
-    pub m_inv_linear_rel_err: f64,
     /// Windows in the training and test sets.
     pub train_windows: usize,
     /// Windows in the test set.
@@ -248,13 +218,13 @@ pub fn gauge_notes(config: &TrainConfig, evaluation: &Evaluation) -> Vec<String>
             evaluation.scale.angular
         ));
     }
-    if learned_b && !evaluation.weak_b_entries.is_empty() {
+    if learned_b && !evaluation.errors.weak_b_entries.is_empty() {
         out.push(format!(
             "B entries {:?} ([row, column]): a fit of the accelerations to {}% pins them only to worse than the \
              RMS entry of B ((M^-1)_ii times the RMS of input j is that small), so the data barely determine \
              them: b_rel_err includes them, b_rel_err_identified and the control-weighted errors do not (or \
              weigh them by their effect)",
-            evaluation.weak_b_entries,
+            evaluation.errors.weak_b_entries,
             100.0 * hamnav_hamiltonian::WEAK_ENTRY_RATIO
         ));
     }
@@ -590,24 +560,13 @@ pub fn run_training(args: &TrainRun, stop: &AtomicBool) -> Result<RunOutcome> {
         iterations: trainer.iteration(),
         final_train_loss: final_rec.train_loss,
         final_test_loss: final_rec.test_loss.unwrap_or(f64::NAN),
-        j_inv_rel_err: evaluation.j_inv_rel_err,
-        b_rel_err: evaluation.b_rel_err,
-        b_rel_err_control_weighted: evaluation.b_rel_err_control_weighted,
-        j_inv_b_rel_err: evaluation.j_inv_b_rel_err,
-        j_inv_b_rel_err_control_weighted: evaluation.j_inv_b_rel_err_control_weighted,
-        m_inv_b_linear_rel_err: evaluation.m_inv_b_linear_rel_err,
-        m_inv_b_linear_rel_err_control_weighted: evaluation.m_inv_b_linear_rel_err_control_weighted,
-        b_rel_err_identified: evaluation.b_rel_err_identified,
-        weak_b_entries: evaluation.weak_b_entries.clone(),
-        rollout_pos_err_m: evaluation.rollout_pos_err_m,
-        rollout_att_err_deg: evaluation.rollout_att_err_deg,
+        errors: evaluation.errors.clone(),
         rollout_s: config.evaluation.rollout_s,
         wall_s: started.elapsed().as_secs_f64(),
         s_per_iter: if iterations_run > 0 { train_s / iterations_run as f64 } else { 0.0 },
         params: trainer.model().num_params(),
         gamma_angular: evaluation.scale.angular,
         gamma_linear: evaluation.scale.linear,
-        m_inv_linear_rel_err: evaluation.m_inv_linear_rel_err,
         train_windows: train.len(),
         test_windows: test.len(),
         dataset_hash: trainer.dataset_hash().to_string(),

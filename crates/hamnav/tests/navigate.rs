@@ -909,10 +909,10 @@ fn a_model_trained_in_the_test_flies_the_small_forest_safely() {
     let outcome = hamnav::train::run_training(&args, &std::sync::atomic::AtomicBool::new(false)).unwrap();
     let hamnav::train::RunOutcome::Finished(m) = outcome else { panic!("{outcome:?}") };
     assert_eq!((m.train_windows, m.test_windows, m.iterations), (432, 432, 245));
-    assert!(m.j_inv_rel_err < 1e-3, "scaled J^-1 error {}", m.j_inv_rel_err);
-    let b = m.b_rel_err.unwrap();
+    assert!(m.errors.j_inv_rel_err < 1e-3, "scaled J^-1 error {}", m.errors.j_inv_rel_err);
+    let b = m.errors.b_rel_err.unwrap();
     assert!(b < 5e-3, "B error {b}");
-    assert!(m.rollout_pos_err_m < 5e-4, "1-s rollout error {} m", m.rollout_pos_err_m);
+    assert!(m.errors.rollout_pos_err_m < 5e-4, "1-s rollout error {} m", m.errors.rollout_pos_err_m);
     let model = hamnav_hamiltonian::NeuralHamiltonian::load(dir.join("model")).unwrap();
     let config = scenario(&dir, &format!("{}{SMALL_FOREST}", common([0.0, 0.0, 1.5], [9.0, 0.0, 1.5], "")));
     let res = run_scenario(&config, &model, &options("learned")).unwrap();

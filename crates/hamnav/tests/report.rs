@@ -129,7 +129,7 @@ fn the_report_shows_what_the_commands_wrote() {
         test.loss_per_window,
         metrics.final_test_loss
     );
-    assert_eq!(test.rollout_pos_err_m, metrics.rollout_pos_err_m);
+    assert_eq!(test.rollout_pos_err_m, metrics.errors.rollout_pos_err_m);
     for d in &scores.datasets {
         let cell = format!("| {} | {:.3e} |", d.windows, d.loss_per_window);
         assert!(text.contains(&cell), "the report lacks {cell:?}:\n{text}");

@@ -245,11 +245,12 @@ fn a_four_input_model_trains_against_a_six_by_four_truth() {
     .unwrap();
     args.out = dir.join("run4");
     let RunOutcome::Finished(m) = run_training(&args, &no_stop()).unwrap() else { panic!("not finished") };
-    assert!(m.b_rel_err.is_some_and(f64::is_finite));
+    assert!(m.errors.b_rel_err.is_some_and(f64::is_finite));
     assert!(
-        m.j_inv_b_rel_err.is_some_and(f64::is_finite) && m.m_inv_b_linear_rel_err.is_some_and(f64::is_finite)
+        m.errors.j_inv_b_rel_err.is_some_and(f64::is_finite)
+            && m.errors.m_inv_b_linear_rel_err.is_some_and(f64::is_finite)
     );
-    assert!(m.j_inv_b_rel_err_control_weighted.is_some_and(f64::is_finite));
+    assert!(m.errors.j_inv_b_rel_err_control_weighted.is_some_and(f64::is_finite));
     assert!(args.out.join("metrics.json").exists() && args.out.join("input_matrix.png").exists());
     assert!(m.non_identifiable.iter().any(|n| n.contains("common scale")), "{:?}", m.non_identifiable);
     std::fs::remove_dir_all(&dir).unwrap();

@@ -408,11 +408,11 @@ fn training_section(s: &mut String, args: &Args, plots: &Path) -> Result<()> {
                     m.s_per_iter,
                     m.final_train_loss,
                     m.final_test_loss,
-                    pct(Some(m.j_inv_rel_err)),
-                    pct(m.b_rel_err),
-                    pct(m.b_rel_err_control_weighted),
-                    1e3 * m.rollout_pos_err_m,
-                    m.rollout_att_err_deg
+                    pct(Some(m.errors.j_inv_rel_err)),
+                    pct(m.errors.b_rel_err),
+                    pct(m.errors.b_rel_err_control_weighted),
+                    1e3 * m.errors.rollout_pos_err_m,
+                    m.errors.rollout_att_err_deg
                 );
             }
             (None, Some(&(it, train, _))) => {

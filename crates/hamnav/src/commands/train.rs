@@ -78,16 +78,17 @@ pub fn run(args: Args) -> Result<()> {
                 m.s_per_iter,
                 m.final_train_loss,
                 m.final_test_loss,
-                100.0 * m.j_inv_rel_err,
-                m.b_rel_err.map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b)),
+                100.0 * m.errors.j_inv_rel_err,
+                m.errors.b_rel_err.map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b)),
                 m.evaluation
+                    .errors
                     .b_rel_err_control_weighted
                     .map_or("n/a".to_string(), |b| format!("{:.3}%", 100.0 * b)),
                 m.gamma_angular,
                 m.rollout_s,
                 m.evaluation.flights.len(),
-                1e3 * m.rollout_pos_err_m,
-                m.rollout_att_err_deg,
+                1e3 * m.errors.rollout_pos_err_m,
+                m.errors.rollout_att_err_deg,
                 m.data_max_tilt_deg,
                 100.0 * m.tilt90_j_inv_rel_err_max,
                 pct(m.tilt90_b_rel_err_max),
