@@ -26,16 +26,16 @@ pub fn control_config(gains: Option<&Bound<'_, PyAny>>) -> PyResult<ControlConfi
 pub fn output_dict<'py>(py: Python<'py>, o: &ControllerOutput) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("u", array(py, o.u().to_vec(), &[o.u().len()])?)?;
-    d.set_item("wrench", array(py, o.desired_wrench.as_slice().to_vec(), &[6])?)?;
+    d.set_item("wrench", array(py, o.command.desired_wrench.as_slice().to_vec(), &[6])?)?;
     d.set_item("desired_hamiltonian_j", o.desired_hamiltonian_j)?;
-    d.set_item("delta_e_m2", o.safety_margin_m2)?;
-    d.set_item("energy_radius_m", o.energy_radius_m)?;
-    d.set_item("obstacle_distance_m", o.obstacle_distance_m)?;
+    d.set_item("delta_e_m2", o.margin.safety_margin_m2)?;
+    d.set_item("energy_radius_m", o.margin.energy_radius_m)?;
+    d.set_item("obstacle_distance_m", o.margin.obstacle_distance_m)?;
     d.set_item("desired_hamiltonian_rate_w", o.desired_hamiltonian_rate_w)?;
-    d.set_item("matching_residual", o.matching_residual)?;
+    d.set_item("matching_residual", o.command.matching_residual)?;
     d.set_item("position_error_m", array(py, o.position_error_m.as_slice().to_vec(), &[3])?)?;
     d.set_item("attitude_error_rad", o.attitude_error_rad)?;
-    d.set_item("input_condition_number", o.input_condition_number)?;
+    d.set_item("input_condition_number", o.command.input_condition_number)?;
     Ok(d)
 }
 
@@ -141,9 +141,9 @@ impl PyController {
             let x = VelocityState { q: qs[i], zeta: zs[i] };
             let o = self.inner.compute(&x, &reference, d[i]).map_err(|e| err(format!("state {i}: {e}")))?;
             u.extend_from_slice(o.u());
-            w.extend_from_slice(o.desired_wrench.as_slice());
+            w.extend_from_slice(o.command.desired_wrench.as_slice());
             h.push(o.desired_hamiltonian_j);
-            de.push(o.safety_margin_m2);
+            de.push(o.margin.safety_margin_m2);
         }
         let out = PyDict::new(py);
         out.set_item("u", array(py, u, &[b, m])?)?;

@@ -367,7 +367,7 @@ impl EnvCore {
                         let now = self.control_at(&g)?;
                         let k_g = self.config.governor.k_g;
                         let radius =
-                            (now.safety_margin_m2.max(0.0) / (1.0 + self.config.governor.eps)).sqrt();
+                            (now.margin.safety_margin_m2.max(0.0) / (1.0 + self.config.governor.eps)).sqrt();
                         let to_req = requested - g;
                         let gbar = if to_req.norm() > radius {
                             g + to_req * (radius / to_req.norm())
@@ -379,7 +379,7 @@ impl EnvCore {
                         for _ in 0..5 {
                             let candidate = g + step;
                             let out = self.control_at(&candidate)?;
-                            if out.safety_margin_m2 >= 0.0 {
+                            if out.margin.safety_margin_m2 >= 0.0 {
                                 chosen = Some((candidate, out));
                                 break;
                             }
@@ -399,7 +399,7 @@ impl EnvCore {
                         self.reference_m = requested;
                         self.control_at(&requested)?
                     };
-                    min_delta_e = min_delta_e.min(out.safety_margin_m2);
+                    min_delta_e = min_delta_e.min(out.margin.safety_margin_m2);
                     out.u().to_vec()
                 }
             };

@@ -59,6 +59,7 @@ use crate::energy::{
 };
 use crate::error::ControlError;
 use crate::gains::{ControlConfig, Gains};
+use crate::output::{CertifiedMargin, LawCommand};
 use crate::robust::MarginRule;
 use crate::svd::SmallSvd;
 
@@ -66,14 +67,15 @@ use crate::svd::SmallSvd;
 /// recomputes it. Fixed-size: evaluating does not allocate.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ControllerOutput {
-    input: Vector6<f64>,
-    input_dim: usize,
-    /// The desired wrench `w_d = q^x^T dU/dq - p^x zeta - e - K_d zeta` (body frame), which
-    /// `B u` equals when `B` is invertible.
-    pub desired_wrench: Vector6<f64>,
-    /// `|B u - w_d|`: zero up to rounding for an invertible `B`; positive when the model has
-    /// fewer than six inputs and the desired wrench is not reachable (no exact matching).
-    pub matching_residual: f64,
+    /// The input `u = B^dagger w_d` with the desired wrench `w_d = q^x^T dU/dq - p^x zeta - e -
+    /// K_d zeta` (body frame), which `B u` equals when `B` is invertible
+    /// ([`LawCommand::matching_residual`] positive when the model has fewer than six inputs and
+    /// `w_d` is not reachable), and `cond(B)`.
+    pub command: LawCommand,
+    /// The dynamic safety margin `Delta E = dbar^2 - 2 H_d / k_p` of eq. (pbf), in m^2, or
+    /// under [`MarginRule::Robust`] the conservative `dbar^2 - rho^2` of
+    /// [`crate::RobustMargin`]; its energy radius is `sqrt(2 H_d / k_p)`.
+    pub margin: CertifiedMargin,
     /// The model's generalized momentum `p = M_theta(q) zeta` used by the law and `H_d`.
     pub momentum: Vector6<f64>,
     /// The body velocity `zeta = [v, w]` (m/s, rad/s).
@@ -91,31 +93,17 @@ pub struct ControllerOutput {
     /// Lemma 1's `dH_d/dt = -zeta^T K_d zeta` (W) along the closed loop of the model (exact
     /// when `B` is invertible, i.e. [`Self::matching_residual`] is zero).
     pub desired_hamiltonian_rate_w: f64,
-    /// The truncated obstacle distance `dbar(p*, O)` the margin was computed with (m).
-    pub obstacle_distance_m: f64,
-    /// The dynamic safety margin `Delta E = dbar^2 - 2 H_d / k_p` of eq. (pbf), in m^2, or
-    /// under [`MarginRule::Robust`] the conservative `dbar^2 - rho^2` of
-    /// [`crate::RobustMargin`].
-    pub safety_margin_m2: f64,
-    /// `sqrt(2 H_d / k_p)`: the closed loop keeps `|p(t) - p*|` below this for all future time.
-    pub energy_radius_m: f64,
-    /// The radius the margin certifies (m), `Delta E = dbar^2 - certified_radius_m^2`: the
-    /// energy radius under [`MarginRule::Nominal`], the robust radius under
-    /// [`MarginRule::Robust`].
-    pub certified_radius_m: f64,
-    /// The condition number `sigma_max / sigma_min` of `B(q)`.
-    pub input_condition_number: f64,
 }
 
 impl ControllerOutput {
     /// The control input `u` (one entry per model input).
     pub fn u(&self) -> &[f64] {
-        &self.input.as_slice()[..self.input_dim]
+        self.command.u()
     }
 
     /// Whether `Delta E >= 0`, i.e. the state lies in Proposition 1's safe invariant set.
     pub fn is_safe(&self) -> bool {
-        self.safety_margin_m2 >= 0.0
+        self.margin.is_safe()
     }
 }
 
@@ -299,10 +287,19 @@ impl<M: HamiltonianModel> Controller<M> {
             _ => (safety_margin_m2(obstacle_distance_m, h_d, k_p), energy_radius_m(h_d, k_p)),
         };
         Ok(ControllerOutput {
-            input,
-            input_dim: terms.input_dim(),
-            desired_wrench,
-            matching_residual,
+            command: LawCommand::new(
+                input,
+                terms.input_dim(),
+                desired_wrench,
+                matching_residual,
+                input_condition_number,
+            ),
+            margin: CertifiedMargin {
+                obstacle_distance_m,
+                certified_radius_m,
+                energy_radius_m: energy_radius_m(h_d, k_p),
+                safety_margin_m2: safety_margin,
+            },
             momentum: *p,
             velocity: *zeta,
             coordinate_error: e,
@@ -311,11 +308,6 @@ impl<M: HamiltonianModel> Controller<M> {
             energy,
             desired_hamiltonian_j: h_d,
             desired_hamiltonian_rate_w: -dissipation,
-            obstacle_distance_m,
-            safety_margin_m2: safety_margin,
-            energy_radius_m: energy_radius_m(h_d, k_p),
-            certified_radius_m,
-            input_condition_number,
         })
     }
 

@@ -231,7 +231,7 @@ impl HeldInput {
         period_s: f64,
     ) -> Result<f64, ControlError> {
         check_period(period_s)?;
-        check_finite(x, out.desired_wrench.as_slice())?;
+        check_finite(x, out.command.desired_wrench.as_slice())?;
         if out.cascade_radius_m.is_none() {
             return Ok(f64::INFINITY);
         }
@@ -359,13 +359,13 @@ impl HeldInput {
         force_bound_n: f64,
     ) -> Result<WrenchRates, ControlError> {
         check_period(period_s)?;
-        check_finite(x, out.desired_wrench.as_slice())?;
+        check_finite(x, out.command.desired_wrench.as_slice())?;
         let h = period_s;
         let (m, g) = (self.mass_kg, self.gravity_m_s2);
         let (_, r) = pose_from_coords(&x.q);
         let v = x.zeta.fixed_rows::<3>(0).into_owned();
         let w = x.zeta.fixed_rows::<3>(3).into_owned();
-        let wrench = &out.desired_wrench;
+        let wrench = &out.command.desired_wrench;
         let force = Vector3::new(wrench[0], wrench[1], wrench[2]);
         let torque = Vector3::new(wrench[3], wrench[4], wrench[5]);
         // The net force at t_k (body frame): the held force less the weight.
@@ -439,8 +439,12 @@ impl HeldInput {
         let m = self.mass_kg;
         let (_, r) = pose_from_coords(&x.q);
         let w = x.zeta.fixed_rows::<3>(3).into_owned();
-        let thrust = out.desired_wrench[2];
-        let torque = Vector3::new(out.desired_wrench[3], out.desired_wrench[4], out.desired_wrench[5]);
+        let thrust = out.command.desired_wrench[2];
+        let torque = Vector3::new(
+            out.command.desired_wrench[3],
+            out.command.desired_wrench[4],
+            out.command.desired_wrench[5],
+        );
         let (w_max, w_rate) = self.rotation_envelope(&w, &torque, h);
         let spread = self.inertia_max_kg_m2 - self.inertia_min_kg_m2;
         let w_rate2 = spread * w_max * w_rate / self.inertia_min_kg_m2;
@@ -737,7 +741,7 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
         let cascade = plant.cascade_rise_m2(self.config(), self.constants(), x, reference, out, period_s)?;
         let gap = out
             .cascade_radius_m
-            .map_or(f64::INFINITY, |c| c * c - out.certified_radius_m * out.certified_radius_m);
+            .map_or(f64::INFINITY, |c| c * c - out.margin.certified_radius_m * out.margin.certified_radius_m);
         Ok(cascade + gap.max(0.0))
     }
 }
@@ -815,15 +819,15 @@ mod tests {
                 V3::cst(&w),
             );
             assert!(
-                (t.thrust - out.desired_wrench[2]).abs() <= 1e-14,
+                (t.thrust - out.command.desired_wrench[2]).abs() <= 1e-14,
                 "{} vs {}",
                 t.thrust,
-                out.desired_wrench[2]
+                out.command.desired_wrench[2]
             );
             for i in 0..3 {
-                let (a, b) = (t.torque.0[i], out.desired_wrench[3 + i]);
+                let (a, b) = (t.torque.0[i], out.command.desired_wrench[3 + i]);
                 assert!(
-                    (a - b).abs() <= 1e-12 * out.desired_wrench.fixed_rows::<3>(3).norm().max(1e-9),
+                    (a - b).abs() <= 1e-12 * out.command.desired_wrench.fixed_rows::<3>(3).norm().max(1e-9),
                     "{a} vs {b}"
                 );
             }
@@ -865,7 +869,8 @@ mod tests {
             let per_piece = FINE / PIECES;
             let (mut thrust_ratio, mut torque_ratio) = (0.0f64, 0.0f64);
             for k in 1..FINE {
-                let d = (outs[k + 1].desired_wrench - outs[k - 1].desired_wrench) / (2.0 * dt);
+                let d =
+                    (outs[k + 1].command.desired_wrench - outs[k - 1].command.desired_wrench) / (2.0 * dt);
                 // The piece of s = k dt (both at a boundary).
                 let (lo, hi) = if k % per_piece == 0 {
                     (k / per_piece - 1, k / per_piece)
@@ -930,7 +935,8 @@ mod tests {
             let dt = H / FINE as f64;
             let (mut lf, mut lt) = (0.0f64, 0.0f64);
             for k in 1..FINE {
-                let d = (outs[k + 1].desired_wrench - outs[k - 1].desired_wrench) / (2.0 * dt);
+                let d =
+                    (outs[k + 1].command.desired_wrench - outs[k - 1].command.desired_wrench) / (2.0 * dt);
                 let s = k as f64 * dt;
                 let force = d.fixed_rows::<3>(0).norm();
                 let tau = d.fixed_rows::<3>(3).into_owned();

@@ -7,6 +7,7 @@ mod error;
 mod gains;
 mod held;
 mod interval;
+mod output;
 mod regulation;
 mod robust;
 mod svd;
@@ -20,6 +21,7 @@ pub use energy::{
 pub use error::ControlError;
 pub use gains::{ControlConfig, DEFAULT_MAX_CONDITION_NUMBER, Gains, paper_hexarotor_inertia_kg_m2};
 pub use held::HeldInput;
+pub use output::{CertifiedMargin, LawCommand};
 pub use regulation::{
     ControlHold, RegulationLaw, RegulationOutcome, RegulationSample, RegulationSettings, RegulationStatus,
     Trial, TrialDistribution, regulate, run_law_trials, run_trials,

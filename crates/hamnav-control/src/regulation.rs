@@ -88,7 +88,7 @@ impl RegulationSample for ControllerOutput {
         self.attitude_error_rad
     }
     fn safety_margin_m2(&self) -> f64 {
-        self.safety_margin_m2
+        self.margin.safety_margin_m2
     }
 }
 

@@ -48,6 +48,7 @@ use serde::{Deserialize, Serialize};
 use crate::energy::Reference;
 use crate::error::ControlError;
 use crate::gains::DEFAULT_MAX_CONDITION_NUMBER;
+use crate::output::{CertifiedMargin, LawCommand};
 use crate::regulation::{RegulationLaw, RegulationSample};
 use crate::svd::SmallSvd;
 
@@ -417,13 +418,15 @@ impl LyapunovTerms {
 /// One evaluation of the under-actuated law. Fixed-size: evaluating does not allocate.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UnderactuatedOutput {
-    input: Vector6<f64>,
-    input_dim: usize,
-    /// The desired body wrench `w_d = [(F_d . b3) e3; tau_d]`.
-    pub desired_wrench: Vector6<f64>,
-    /// `|B u - w_d|`: zero up to rounding for the true quadrotor (its `B` makes every
-    /// `[f e3; tau]`); the error of a learned `B` otherwise.
-    pub matching_residual: f64,
+    /// The input and the desired body wrench `w_d = [(F_d . b3) e3; tau_d]` it was solved for
+    /// (`|B u - w_d|` zero up to rounding for the true quadrotor, whose `B` makes every
+    /// `[f e3; tau]`; the error of a learned `B` otherwise), and `cond(B(q))`.
+    pub command: LawCommand,
+    /// The margin `Delta E = dbar(p*, O)^2 - r^2` with `r` the smaller of the radii certified
+    /// here (`sqrt(V / lambda_e)` when [`Self::certified`], the cascade radius when it holds;
+    /// infinite, and `Delta E = -inf`, when neither does); its energy radius is
+    /// `sqrt(V / lambda_e)`.
+    pub margin: CertifiedMargin,
     /// The part of `F_d` no input makes, `|F_d - (F_d . b3) b3| = |F_d| sin angle(b3, b3_d)`
     /// (N): the `X` of `docs/quadrotor.md` that the Lyapunov analysis bounds.
     pub lateral_force_n: f64,
@@ -465,28 +468,17 @@ pub struct UnderactuatedOutput {
     /// The cascade certificate's bound on `|p(t) - p*|` for a reference held from now on
     /// ([`LyapunovConstants::cascade_radius_m`], m); `None` outside its premises.
     pub cascade_radius_m: Option<f64>,
-    /// The smaller of the radii certified here (`sqrt(V / lambda_e)` when [`Self::certified`],
-    /// the cascade radius when it holds; infinite when neither does), m.
-    pub certified_radius_m: f64,
-    /// The truncated obstacle distance `dbar(p*, O)` used (m).
-    pub obstacle_distance_m: f64,
-    /// `Delta E = dbar^2 - certified_radius_m^2`, `-inf` when no certificate holds (m^2).
-    pub safety_margin_m2: f64,
-    /// `sqrt(V / lambda_e)`: the bound on `|p(t) - p*|` when certified (m).
-    pub energy_radius_m: f64,
-    /// `cond(B(q))`.
-    pub input_condition_number: f64,
 }
 
 impl UnderactuatedOutput {
     /// The control input `u` (one entry per model input).
     pub fn u(&self) -> &[f64] {
-        &self.input.as_slice()[..self.input_dim]
+        self.command.u()
     }
 
     /// Whether `Delta E >= 0` (which implies that a certificate holds).
     pub fn is_safe(&self) -> bool {
-        self.safety_margin_m2 >= 0.0
+        self.margin.is_safe()
     }
 }
 
@@ -504,7 +496,7 @@ impl RegulationSample for UnderactuatedOutput {
         self.hover_attitude_error_rad
     }
     fn safety_margin_m2(&self) -> f64 {
-        self.safety_margin_m2
+        self.margin.safety_margin_m2
     }
     fn in_domain(&self) -> bool {
         self.in_domain
@@ -720,10 +712,19 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
         let r_hover = hover.transpose() * r;
         let hover_attitude_error_rad = vee(&r_hover).norm().atan2(0.5 * (r_hover.trace() - 1.0));
         Ok(UnderactuatedOutput {
-            input,
-            input_dim: terms.input_dim(),
-            desired_wrench,
-            matching_residual,
+            command: LawCommand::new(
+                input,
+                terms.input_dim(),
+                desired_wrench,
+                matching_residual,
+                input_condition_number,
+            ),
+            margin: CertifiedMargin {
+                obstacle_distance_m,
+                certified_radius_m,
+                energy_radius_m,
+                safety_margin_m2,
+            },
             lateral_force_n,
             desired_force_n: f_d,
             thrust_n: thrust,
@@ -742,11 +743,6 @@ impl<M: HamiltonianModel> UnderactuatedController<M> {
             in_domain,
             certified,
             cascade_radius_m,
-            certified_radius_m,
-            obstacle_distance_m,
-            safety_margin_m2,
-            energy_radius_m,
-            input_condition_number,
         })
     }
 }

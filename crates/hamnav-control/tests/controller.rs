@@ -48,7 +48,7 @@ fn at_the_reference_at_rest_the_input_holds_gravity_and_h_d_is_zero() {
         let out = controller.compute(&x, &reference, 1.5).unwrap();
         // Zero up to the rounding of R^T R = I in tr(K_R (I - R*^T R)) / 2.
         assert!(out.desired_hamiltonian_j.abs() <= 8.0 * f64::EPSILON * controller.gains().k_r().trace());
-        assert!((out.safety_margin_m2 - 2.25).abs() < 1e-15 && out.is_safe());
+        assert!((out.margin.safety_margin_m2 - 2.25).abs() < 1e-15 && out.is_safe());
         assert!(out.coordinate_error.norm() < 1e-18 && out.attitude_error_rad < 1e-7);
         // u = [R^T m g e3; 0]: the body-frame force that holds the weight.
         let hold = r.transpose() * Vector3::new(0.0, 0.0, body.mass_kg() * STANDARD_GRAVITY_M_S2);
@@ -74,7 +74,11 @@ fn the_input_matches_the_desired_wrench() {
         for i in 0..200 {
             let trial = dist.sample(5, i);
             let out = controller.compute(&trial.start, &trial.reference, 2.0).unwrap();
-            assert!(out.matching_residual <= 1e-12 * out.desired_wrench.norm(), "{}", out.matching_residual);
+            assert!(
+                out.command.matching_residual <= 1e-12 * out.command.desired_wrench.norm(),
+                "{}",
+                out.command.matching_residual
+            );
             let xm = dynamics.to_momentum(&trial.start).unwrap();
             let out_m = controller.compute_momentum(&xm, &trial.reference, 2.0).unwrap();
             for (a, b) in out.u().iter().zip(out_m.u()) {
@@ -97,7 +101,7 @@ fn the_input_matches_the_desired_wrench() {
             );
             assert!((e.total_j() - out.desired_hamiltonian_j).abs() <= 1e-14 * e.total_j());
             let de = safety_margin_m2(2.0, e.total_j(), controller.gains().k_p());
-            assert!((de - out.safety_margin_m2).abs() <= 1e-13);
+            assert!((de - out.margin.safety_margin_m2).abs() <= 1e-13);
             assert_eq!(out.is_safe(), energy_radius_m(out.desired_hamiltonian_j, 0.25) <= 2.0);
             assert!(
                 (out.desired_hamiltonian_rate_w
@@ -224,8 +228,8 @@ fn ill_conditioned_and_rank_deficient_input_matrices_are_errors() {
     let relaxed = ControlConfig::new(Gains::paper_hexarotor(), 1e8).unwrap();
     let mut controller = Controller::new(&model, relaxed).unwrap();
     let out = controller.compute(&x.start, &x.reference, 1.0).unwrap();
-    assert!((out.input_condition_number / 1e7 - 1.0).abs() < 1e-9);
-    assert!(out.matching_residual <= 1e-9 * out.desired_wrench.norm());
+    assert!((out.command.input_condition_number / 1e7 - 1.0).abs() < 1e-9);
+    assert!(out.command.matching_residual <= 1e-9 * out.command.desired_wrench.norm());
     // A zero column: rank 5, infinitely ill conditioned, even with the check disabled.
     b[(5, 5)] = 0.0;
     let model = ConstantInput::new(b);
@@ -256,11 +260,13 @@ fn underactuated_models_get_the_least_squares_input_and_a_residual() {
     for j in 0..4 {
         bu += b.column(j) * out.u()[j];
     }
-    let res = bu - out.desired_wrench;
+    let res = bu - out.command.desired_wrench;
     for j in 0..4 {
-        assert!(b.column(j).dot(&res).abs() <= 1e-12 * out.desired_wrench.norm());
+        assert!(b.column(j).dot(&res).abs() <= 1e-12 * out.command.desired_wrench.norm());
     }
-    assert!((out.matching_residual - res.norm()).abs() <= 1e-12 && out.matching_residual > 1e-6);
+    assert!(
+        (out.command.matching_residual - res.norm()).abs() <= 1e-12 && out.command.matching_residual > 1e-6
+    );
 }
 
 #[test]
@@ -284,6 +290,7 @@ fn bad_models_states_and_distances_are_errors() {
         controller
             .compute(&trial.start, &trial.reference, f64::INFINITY)
             .unwrap()
+            .margin
             .safety_margin_m2
             .is_infinite()
     );
@@ -450,16 +457,19 @@ fn works_with_the_neural_model() {
                 Ok(out) => {
                     well_conditioned += 1;
                     assert!(
-                        out.matching_residual
-                            <= 1e-13 * out.input_condition_number * out.desired_wrench.norm(),
+                        out.command.matching_residual
+                            <= 1e-13 * out.command.input_condition_number * out.command.desired_wrench.norm(),
                         "cond {} residual {}",
-                        out.input_condition_number,
-                        out.matching_residual
+                        out.command.input_condition_number,
+                        out.command.matching_residual
                     );
-                    assert!((out.input_condition_number / cond - 1.0).abs() < 1e-9, "{name} trial {i}");
+                    assert!(
+                        (out.command.input_condition_number / cond - 1.0).abs() < 1e-9,
+                        "{name} trial {i}"
+                    );
                     let [mf, mt] = block_errors(&out.momentum, &p);
                     assert!(mf < 1e-12 && mt < 1e-12, "{name} trial {i}: momentum {mf:e} {mt:e}");
-                    let [wf, wt] = block_errors(&out.desired_wrench, &w);
+                    let [wf, wt] = block_errors(&out.command.desired_wrench, &w);
                     assert!(wf < 1e-10 && wt < 1e-10, "{name} trial {i}: w_d off by {wf:e} {wt:e}");
                     let u_out = Vector6::from_column_slice(out.u());
                     let [uf, ut] = block_errors(&u_out, &u);

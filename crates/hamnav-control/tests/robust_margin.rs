@@ -92,10 +92,10 @@ fn fly(start: &VelocityState, reference: &Reference, push: Push, substeps: usize
         let seen = plant.to_velocity(&x);
         // dbar does not enter the certified radius; 10 m keeps the margin positive.
         let c = controller.compute(&seen, reference, 10.0).unwrap();
-        let rho_m2 = c.certified_radius_m * c.certified_radius_m;
+        let rho_m2 = c.margin.certified_radius_m * c.margin.certified_radius_m;
         if k == 0 {
             rho0_m2 = rho_m2;
-            nominal0_m2 = c.energy_radius_m * c.energy_radius_m;
+            nominal0_m2 = c.margin.energy_radius_m * c.margin.energy_radius_m;
         }
         let bound = controller.held_rise_m2(&held, &seen, &c, CONTROL_PERIOD_S).unwrap();
         out.allowance_m2 += bound;
@@ -128,7 +128,7 @@ fn fly(start: &VelocityState, reference: &Reference, push: Push, substeps: usize
             let wrench = Vector6::new(u[0] + f_body.x, u[1] + f_body.y, u[2] + f_body.z, u[3], u[4], u[5]);
             x = plant.step_momentum(&x, wrench.as_slice(), dt, Integrator::LieRk4);
             let after = checker.compute(&plant.to_velocity(&x), reference, 10.0).unwrap();
-            let now_m2 = after.certified_radius_m * after.certified_radius_m;
+            let now_m2 = after.margin.certified_radius_m * after.margin.certified_radius_m;
             rise = rise.max(now_m2 - rho_m2);
             let e2 = after.position_error_m.norm_squared();
             out.worst_ratio = out.worst_ratio.max(e2 / rho0_m2);
@@ -279,7 +279,7 @@ fn the_held_robust_bound_is_tight_and_breaks_are_caught() {
     let a = plant.velocity_rate(&rest, at_rest.u()).unwrap().1;
     let x = VelocityState { q: rest.q, zeta: -a * (h / 4.0) };
     let out = controller.compute(&x, &reference, 10.0).unwrap();
-    let start_m2 = out.certified_radius_m * out.certified_radius_m;
+    let start_m2 = out.margin.certified_radius_m * out.margin.certified_radius_m;
     let bound = controller.held_rise_m2(&held, &x, &out, h).unwrap();
     let xm = plant.to_momentum(&x).unwrap();
     let mut rise_over = |substeps: usize, controller: &mut Controller<&RigidBody>| {
@@ -291,7 +291,7 @@ fn the_held_robust_bound_is_tight_and_breaks_are_caught() {
             .iter()
             .map(|s| {
                 let c = controller.compute(&Dynamics::new(&body).to_velocity(s), &reference, 10.0).unwrap();
-                c.certified_radius_m * c.certified_radius_m - start_m2
+                c.margin.certified_radius_m * c.margin.certified_radius_m - start_m2
             })
             .fold(f64::NEG_INFINITY, f64::max)
     };

@@ -240,9 +240,9 @@ fn fly_held(body: &RigidBody, case: &Case, duration_s: f64, substeps: usize) -> 
         let out = controller.compute(&seen, &case.reference, dbar).unwrap();
         let start_m2 = 2.0 * out.desired_hamiltonian_j / k_p;
         let bound = controller.held_rise_m2(&plant, &seen, &out, CONTROL_PERIOD_S).unwrap();
-        held.min_margin_m2 = held.min_margin_m2.min(out.safety_margin_m2);
+        held.min_margin_m2 = held.min_margin_m2.min(out.margin.safety_margin_m2);
         held.min_margin_with_allowance_m2 =
-            held.min_margin_with_allowance_m2.min(out.safety_margin_m2 + held.allowance_m2);
+            held.min_margin_with_allowance_m2.min(out.margin.safety_margin_m2 + held.allowance_m2);
         held.allowance_m2 += bound;
         held.max_bound_m2 = held.max_bound_m2.max(bound);
         states.clear();

@@ -143,7 +143,11 @@ fn attitude_energy_follows_its_closed_loop_rate() {
     assert!(now.in_domain && v_rate < 0.0, "V' = {v_rate:e} in domain {}", now.in_domain);
     // The input makes the desired wrench [f e3; tau]; what it leaves out is the lateral force
     // |F_d| sin angle(b3, b3_d).
-    assert!(now.matching_residual <= 1e-12 * now.desired_force_n.norm(), "{}", now.matching_residual);
+    assert!(
+        now.command.matching_residual <= 1e-12 * now.desired_force_n.norm(),
+        "{}",
+        now.command.matching_residual
+    );
     // b3 = R e3, the third column of R (q holds the rows of R).
     let b3 = Vector3::new(x0.q[5], x0.q[8], x0.q[11]);
     let tilt = now.desired_force_n.normalize().dot(&b3).acos();
@@ -287,7 +291,7 @@ fn fly_cascade(
         let seen = plant.to_velocity(&x);
         let out = controller.compute(&seen, reference, f64::INFINITY).unwrap();
         let cascade_m2 = out.cascade_radius_m.map_or(f64::INFINITY, |c| c * c);
-        let certified_m2 = out.certified_radius_m * out.certified_radius_m;
+        let certified_m2 = out.margin.certified_radius_m * out.margin.certified_radius_m;
         let bound = bound_scale
             * held.cascade_rise_m2(&config, &k, &seen, reference, &out, CONTROL_PERIOD_S).unwrap();
         let certified_bound =
@@ -302,7 +306,7 @@ fn fly_cascade(
             let now = checker.compute(&plant.to_velocity(s), reference, f64::INFINITY).unwrap();
             let cascade = now.cascade_radius_m.unwrap_or(f64::INFINITY);
             rise = rise.max(cascade * cascade - cascade_m2);
-            let certified_rise = now.certified_radius_m.powi(2) - certified_m2;
+            let certified_rise = now.margin.certified_radius_m.powi(2) - certified_m2;
             run.worst_certified_excess_m2 =
                 run.worst_certified_excess_m2.max(certified_rise - certified_bound - round);
             let e2 = now.position_error_m.norm_squared();
@@ -411,8 +415,8 @@ fn cascade_radius_bounds_every_future_position() {
     assert!(!hover.certified);
     let r = hover.cascade_radius_m.unwrap();
     assert!(r > 0.0 && r < 0.5, "{r}");
-    assert_eq!(hover.certified_radius_m, r);
-    assert!((hover.safety_margin_m2 - (1.0 - r * r)).abs() <= 1e-15);
+    assert_eq!(hover.margin.certified_radius_m, r);
+    assert!((hover.margin.safety_margin_m2 - (1.0 - r * r)).abs() <= 1e-15);
 }
 
 /// The cascade radius under the hold at the state where it rises most among those tried: at

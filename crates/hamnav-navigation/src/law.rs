@@ -104,7 +104,7 @@ impl<M: HamiltonianModel> TrackingLaw<M> {
                 let bound = c.held_rise_m2(plant, x, &out, period_s)?;
                 Ok(LawOutput {
                     input: Input::from_slice(out.u()),
-                    safety_margin_m2: out.safety_margin_m2 - bound,
+                    safety_margin_m2: out.margin.safety_margin_m2 - bound,
                     hold_bound_m2: bound,
                     energy_m2: 2.0 * out.desired_hamiltonian_j / c.gains().k_p(),
                 })
@@ -113,14 +113,14 @@ impl<M: HamiltonianModel> TrackingLaw<M> {
                 let held = Reference::new(*reference.position_m(), *heading)?;
                 let out = law.compute(x, &held, obstacle_distance_m)?;
                 let bound = law.held_rise_m2(plant, x, &held, &out, period_s)?;
-                let energy_m2 = if out.certified_radius_m.is_finite() {
-                    out.certified_radius_m * out.certified_radius_m
+                let energy_m2 = if out.margin.certified_radius_m.is_finite() {
+                    out.margin.certified_radius_m * out.margin.certified_radius_m
                 } else {
-                    out.energy_radius_m * out.energy_radius_m
+                    out.margin.energy_radius_m * out.margin.energy_radius_m
                 };
                 Ok(LawOutput {
                     input: Input::from_slice(out.u()),
-                    safety_margin_m2: out.safety_margin_m2 - bound,
+                    safety_margin_m2: out.margin.safety_margin_m2 - bound,
                     hold_bound_m2: bound,
                     energy_m2,
                 })
