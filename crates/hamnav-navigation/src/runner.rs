@@ -482,7 +482,6 @@ fn safety_method<M: HamiltonianModel>(
         MethodChoice::CbfQp => Box::new(CbfMethod::new(
             Carrot::new(config.direct.clone(), config.governor, start, r0, config.direct.cbf_max_lead_m)?,
             config.cbf.clone(),
-            config.map.voxel_size_m,
         )),
     })
 }

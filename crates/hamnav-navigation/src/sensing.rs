@@ -104,9 +104,60 @@ impl Sensing {
         Ok((self.field.distance(g, self.beta_m)?, self.map.obstacle_distance(g, self.beta_m)?))
     }
 
-    /// The current scan's return nearest to `p` (a k-d tree query, no distance bound).
-    pub(crate) fn scan_nearest(&self, p: &Point3<f64>) -> Option<Point3<f64>> {
-        self.field.nearest(p).map(|(o, _)| o)
+    /// The obstacle samples that make up [`Self::sensed`] near `p`, for a barrier with one
+    /// constraint per sample: `(o_i, delta_i)` with `|p - o_i| - delta_i` a lower bound of the
+    /// distance from `p` to the surfaces that sample stands for, before the noise margin
+    /// ([`Self::noise_margin_m`]), the same error terms as `dbar`:
+    /// - every occupied voxel whose ball (below) comes within `reach_m` of `p`: its centre,
+    ///   `delta` its half diagonal (a ball holding its box) plus its sample-spacing error `e_v`
+    ///   (for the `map`, `scan_and_map` and `known_free` sources; voxels whose error exceeds
+    ///   `reach_m`, seen only from far away, are searched for within `2 reach_m + s sqrt(3) / 2`
+    ///   only);
+    /// - the current scan's return nearest to `p`, `delta = k' (|p - o| + |p - y|)` (for
+    ///   `scan`, `scan_and_map`, `known_free`);
+    /// - for `known_free`, the unknown voxel nearest to `p` within `reach_m` (its centre, its
+    ///   half diagonal): unknown space as the obstacle it may hold.
+    ///
+    /// `out` is cleared first.
+    pub(crate) fn barrier_samples(
+        &self,
+        p: &Point3<f64>,
+        reach_m: f64,
+        centers: &mut Vec<Point3<f64>>,
+        out: &mut Vec<(Point3<f64>, f64)>,
+    ) -> Result<()> {
+        out.clear();
+        let half = 0.5 * 3f64.sqrt() * self.map.voxel_size_m();
+        if self.source != DistanceSource::Scan {
+            // A voxel's error is at most that of a return at the map's largest hit range, so
+            // every voxel whose ball reaches within `reach_m` of `p` has its centre within
+            // `reach_m + half + e_max`.
+            let e_max = self.resolution.return_error_per_m() * self.map.config().max_range_m;
+            self.map.occupied_centers_within(p, reach_m + half + e_max.min(reach_m), centers);
+            for c in centers.iter() {
+                let e_v = self.map.voxel_index(c).and_then(|v| self.map.voxel_error_m(v)).unwrap_or(0.0);
+                if (p - c).norm() - half - e_v <= reach_m {
+                    out.push((*c, half + e_v));
+                }
+            }
+        }
+        if self.source != DistanceSource::Map
+            && let Some((y, d2)) = self.field.nearest(p)
+        {
+            let s = (p - self.field.origin()).norm();
+            out.push((y, self.resolution.spacing_error_per_m() * (s + d2.sqrt())));
+        }
+        if self.source == DistanceSource::KnownFree
+            && let Some(v) = self.map.unknown_distance(p, reach_m)?.nearest_voxel
+        {
+            out.push((self.map.voxel_center(v), half));
+        }
+        Ok(())
+    }
+
+    /// The range-noise margin subtracted from `dbar`, m.
+    pub(crate) fn noise_margin_m(&self) -> f64 {
+        self.noise_margin_m
     }
 
     /// `max(dbar - r, 0)`, the distance the safety margin uses.
@@ -122,5 +173,81 @@ impl Sensing {
         self.map.insert_scan(&origin, &scan.points, &self.no_returns)?;
         self.field = ScanDistanceField::new(&origin, &scan.points, &self.resolution, self.range_m)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ScenarioConfig;
+    use hamnav_governor::Aabb;
+    use hamnav_lie::Pose;
+    use hamnav_sim::{ForestConfig, Lidar, World};
+    use nalgebra::{Matrix3, Vector2, Vector3};
+    use rand::{Rng, SeedableRng};
+
+    /// The barrier's samples are a lower bound of `dbar` (before the noise margin) wherever
+    /// `dbar` is below the reach, the truncation and the scan's range cap: the `cbf-qp`
+    /// baseline never sees more room than the governor's bound gives, for every source.
+    #[test]
+    fn barrier_samples_bound_the_sensed_distance_from_below() {
+        let forest = ForestConfig {
+            size_m: Vector2::new(12.0, 8.0),
+            density_per_m2: 0.12,
+            clear_zones: vec![],
+            ..ForestConfig::default()
+        };
+        let world = World::forest(&forest).unwrap();
+        let dir = std::env::temp_dir().join(format!("hamnav-sensing-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("hexarotor.urdf"), hamnav_sim::PAPER_HEXAROTOR_URDF).unwrap();
+        let text = "name = \"t\"\nrobot = \"hexarotor.urdf\"\n[start]\nposition_m = [0.5, 4.0, 1.5]\n[goal]\n\
+                    position_m = [11.0, 4.0, 1.5]\n[world]\nkind = \"custom\"\n\
+                    bounds = { min_m = [-1.0, -1.0, 0.0], max_m = [13.0, 9.0, 4.0] }\n";
+        let config = ScenarioConfig::from_toml_str(text, &dir.join("t.toml")).unwrap();
+        let bounds = Aabb::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(13.0, 9.0, 4.0));
+        let mut lidar = Lidar::new(config.lidar.clone()).unwrap();
+        let pose = |x: f64, y: f64| Pose::new(Matrix3::identity(), Vector3::new(x, y, 1.5));
+        let reach_m: f64 = 2.0;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut checked = 0;
+        for source in
+            [DistanceSource::KnownFree, DistanceSource::ScanAndMap, DistanceSource::Scan, DistanceSource::Map]
+        {
+            let setup = SensingSetup {
+                source,
+                resolution: config.sensor_resolution(),
+                beta_m: config.beta_m(),
+                noise_margin_m: 0.0,
+                range_m: config.lidar.range_m,
+                free_ball: (Point3::new(0.5, 4.0, 1.5), 1.0),
+            };
+            let map = OccupancyMap::new(config.map_config(0.1, Some(bounds))).unwrap();
+            let first = lidar.scan(&world, &pose(0.5, 4.0), 0.0);
+            let mut sensing = Sensing::new(setup, map, &first).unwrap();
+            for k in 1..6 {
+                let scan = lidar.scan(&world, &pose(0.5 + 2.0 * k as f64, 4.0), 0.1 * k as f64);
+                sensing.insert(&scan).unwrap();
+            }
+            let (mut centers, mut samples) = (Vec::new(), Vec::new());
+            let origin = sensing.field.origin();
+            for _ in 0..300 {
+                let p = Point3::new(
+                    rng.random_range(0.0..12.0),
+                    rng.random_range(0.5..7.5),
+                    rng.random_range(0.3..3.0),
+                );
+                let dbar = sensing.sensed(&p).unwrap();
+                let cap = reach_m.min(config.beta_m()).min(config.lidar.range_m - (p - origin).norm());
+                if dbar >= cap {
+                    continue;
+                }
+                sensing.barrier_samples(&p, reach_m, &mut centers, &mut samples).unwrap();
+                let least = samples.iter().map(|(o, d)| (p - o).norm() - d).fold(f64::INFINITY, f64::min);
+                assert!(least <= dbar + 1e-9, "{source:?} at {p}: barrier {least} > dbar {dbar}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 200, "only {checked} points below the caps");
     }
 }

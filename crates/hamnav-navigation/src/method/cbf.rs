@@ -5,11 +5,18 @@
 //! min_u |u - u_nom|^2   s.t.   h_i'' + (a1 + a2) h_i' + a1 a2 h_i >= 0   for each constraint i
 //! ```
 //!
-//! a high-order (exponential) CBF for the position, which has relative degree 2. Each sensed
-//! obstacle sample `o_i` near the robot (the occupied voxels of the map within
-//! `[cbf] influence_radius_m`, their boxes covered by the half voxel diagonal, and the current
-//! scan's nearest return) gives `h_i = |p - o_i| - delta_i - r - margin_m`. With `n_i` the unit
-//! vector from `o_i` to `p`, `p' = R v` and `p'' = R (v' + w x v)`:
+//! a high-order (exponential) CBF for the position, which has relative degree 2. The barrier
+//! reads the same sensed bound as the governor, with the same error terms
+//! (`Sensing::barrier_samples`): each sample `o_i` of `dbar` near the robot (every occupied
+//! voxel of the map within `[cbf] influence_radius_m`, its box covered by the half voxel
+//! diagonal plus the voxel's sample-spacing error `e_v`; the current scan's nearest return with
+//! its spacing error `k' (|p - o| + |p - y|)`; and, for the default `known_free` source, the
+//! nearest unknown voxel) gives `h_i = |p - o_i| - delta_i - r - margin_m - n_sigma`, with the
+//! range-noise margin `n_sigma` that `dbar` subtracts. So `min_i h_i + r + margin_m` is a lower
+//! bound of `dbar(p, O)` at the robot's own position, ball for box (a voxel's ball is up to
+//! 0.07 m more cautious than its box at 0.2 m voxels). The spacing errors are taken as constant
+//! in the derivatives below (they change with the range at `k' ~ 0.03` per metre). With `n_i`
+//! the unit vector from `o_i` to `p`, `p' = R v` and `p'' = R (v' + w x v)`:
 //!
 //! ```text
 //! h_i'  = n_i . p'
@@ -39,7 +46,7 @@ use super::contract::{ReferenceStep, SafetyMethod, StepContext};
 use super::direct::Carrot;
 use crate::flow::{End, Flow};
 use crate::input::Input;
-use crate::record::NavigationStatus;
+use crate::record::{NavigationStatus, Stage};
 
 /// `[cbf]`: the barrier and its gains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -53,13 +60,15 @@ pub struct CbfConfig {
     pub margin_m: f64,
     /// Obstacle samples within this distance of the robot give constraints, m.
     pub influence_radius_m: f64,
-    /// At most this many constraints (the nearest samples).
+    /// At most this many constraints (the nearest samples) [default: 512, the most allowed;
+    /// within the default 2 m influence radius of a 0.2 m map fewer lie near the robot, so every
+    /// sample there gives its constraint].
     pub max_constraints: usize,
 }
 
 impl Default for CbfConfig {
     fn default() -> Self {
-        Self { alpha1: 1.0, alpha2: 2.0, margin_m: 0.05, influence_radius_m: 2.0, max_constraints: 24 }
+        Self { alpha1: 1.0, alpha2: 2.0, margin_m: 0.05, influence_radius_m: 2.0, max_constraints: 512 }
     }
 }
 
@@ -97,20 +106,14 @@ struct Row {
 pub(crate) struct CbfMethod {
     carrot: Carrot,
     config: CbfConfig,
-    voxel_half_diagonal_m: f64,
-    near: Vec<Point3<f64>>,
+    centers: Vec<Point3<f64>>,
+    samples: Vec<(Point3<f64>, f64)>,
     rows: Vec<Row>,
 }
 
 impl CbfMethod {
-    pub(crate) fn new(carrot: Carrot, config: CbfConfig, voxel_size_m: f64) -> Self {
-        Self {
-            carrot,
-            config,
-            voxel_half_diagonal_m: 0.5 * 3f64.sqrt() * voxel_size_m,
-            near: Vec::new(),
-            rows: Vec::new(),
-        }
+    pub(crate) fn new(carrot: Carrot, config: CbfConfig) -> Self {
+        Self { carrot, config, centers: Vec::new(), samples: Vec::new(), rows: Vec::new() }
     }
 }
 
@@ -138,19 +141,16 @@ impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
         let v = Vector3::new(x.zeta[0], x.zeta[1], x.zeta[2]);
         let w = Vector3::new(x.zeta[3], x.zeta[4], x.zeta[5]);
         let p_dot = r_wb * v;
-        // The sensed obstacle samples near the robot, with the extra radius each one needs.
+        // The samples that make up the sensed bound near the robot, each with the error its
+        // part of `dbar` subtracts; the noise margin on top, as in `dbar`.
         let cfg = &self.config;
-        let reach = cfg.influence_radius_m + ctx.robot_radius_m + cfg.margin_m;
-        self.near.clear();
-        ctx.sensing.map.occupied_centers_within(&p, reach + self.voxel_half_diagonal_m, &mut self.near);
-        // The voxels (boxes: their half diagonal added) and the current scan's nearest return.
-        let half = self.voxel_half_diagonal_m;
-        let scan = ctx.sensing.scan_nearest(&p);
-        let near = &self.near;
-        let samples = || near.iter().map(move |c| (*c, half)).chain(scan.map(|o| (o, 0.0)));
-        let extra = ctx.robot_radius_m + cfg.margin_m;
+        let extra = ctx.robot_radius_m + cfg.margin_m + ctx.sensing.noise_margin_m();
+        let reach = cfg.influence_radius_m + extra;
+        let sensing = ctx.sensing;
+        let (centers, samples) = (&mut self.centers, &mut self.samples);
+        ctx.times.measure(Stage::Distance, || sensing.barrier_samples(&p, reach, centers, samples))?;
         self.rows.clear();
-        if samples().all(|(o, d)| (p - o).norm() - d - extra > cfg.influence_radius_m) {
+        if self.samples.iter().all(|(o, d)| (p - o).norm() - d - extra > cfg.influence_radius_m) {
             return Ok(ControlFlow::Continue(*nominal));
         }
         // v' = a0 + A u from the controller's model.
@@ -176,7 +176,7 @@ impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
         }
         let drift_world = r_wb * (Vector3::new(a0[0], a0[1], a0[2]) + w.cross(&v));
         let (a1, a2) = (cfg.alpha1, cfg.alpha2);
-        for (o, delta) in samples() {
+        for &(o, delta) in &self.samples {
             let d = p - o;
             let rho = d.norm();
             if rho <= 1e-9 {
@@ -197,8 +197,12 @@ impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
             let b = n.dot(&drift_world) + curvature + (a1 + a2) * h_dot + a1 * a2 * h;
             self.rows.push(Row { h_m: h, g, b });
         }
-        self.rows.sort_by(|x, y| x.h_m.total_cmp(&y.h_m));
-        self.rows.truncate(cfg.max_constraints);
+        if self.rows.len() > cfg.max_constraints {
+            // The nearest constraints only (every one within the influence radius unless more
+            // than `max_constraints` lie there).
+            self.rows.sort_by(|x, y| x.h_m.total_cmp(&y.h_m));
+            self.rows.truncate(cfg.max_constraints);
+        }
         let violated = |u: &[f64]| {
             self.rows.iter().any(|row| row.g[..m].iter().zip(u).map(|(g, u)| g * u).sum::<f64>() > row.b)
         };
