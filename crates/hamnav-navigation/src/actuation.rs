@@ -198,6 +198,22 @@ impl Actuation {
         })
     }
 
+    /// With rotor limits, the wrench of each rotor at unit thrust (the columns of the mixing
+    /// matrix `A`, wrench `= A t`) and the thrust bounds: the input set the plant can deliver,
+    /// `{A t : t_min <= t <= t_max}`. `None` without rotor limits (any wrench is delivered).
+    pub(crate) fn input_set(&self) -> Option<(Vec<Vector6<f64>>, RotorLimits)> {
+        let allocator = self.allocator.as_ref()?;
+        let n = allocator.rotors();
+        let columns = (0..n)
+            .map(|j| {
+                let mut t = vec![0.0; n];
+                t[j] = 1.0;
+                allocator.wrench_of(&t)
+            })
+            .collect();
+        Some((columns, allocator.limits()))
+    }
+
     /// The allocation of the last step (none without rotor limits).
     pub(crate) fn last(&self) -> Option<&Allocation> {
         self.last.as_ref()

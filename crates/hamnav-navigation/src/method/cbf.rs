@@ -25,8 +25,13 @@
 //!
 //! The body acceleration `v' = a_0(x) + A(x) u` comes from the controller's own model (learned
 //! or true), evaluated at `u = 0` and at each unit input, so the constraints are linear in
-//! `u`. When `u_nom` satisfies every constraint the QP is skipped. An infeasible QP (or one the
-//! solver cannot solve) ends the run with the status `qp_infeasible`: an outcome, not a crash.
+//! `u`. With rotor limits (`[actuation] rotor_limits`) the QP also asks for a wrench the rotors
+//! deliver, `u = A t` with `t_min <= t <= t_max` (`A` the rotors' unit wrenches), so the filter
+//! never relies on a wrench the allocation would cut; without them the plant applies any wrench
+//! (the paper's `B = I`). When `u_nom` satisfies every barrier constraint the QP is skipped (the
+//! allocation then handles a `u_nom` beyond the rotors' reach, as for the other methods). An
+//! infeasible QP (or one the solver cannot solve) ends the run with the status `qp_infeasible`:
+//! an outcome, not a crash.
 //! The gains `a1, a2 > 0` place the poles of `h'' + (a1 + a2) h' + a1 a2 h = 0` at `-a1` and
 //! `-a2`: with exact dynamics, continuous time and `h >= 0`, `h' + a1 h >= 0` at the start, the
 //! constraint keeps `h >= 0` (Xiao and Belta's high-order CBF). Sampled at the control rate,
@@ -36,10 +41,13 @@ use std::ops::ControlFlow;
 
 use anyhow::Result;
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
+};
 use hamnav_control::Reference;
 use hamnav_hamiltonian::{Dynamics, HamiltonianModel};
-use nalgebra::{Matrix3, Point3, Vector3};
+use hamnav_sim::RotorLimits;
+use nalgebra::{Matrix3, Point3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 use super::contract::{ReferenceStep, SafetyMethod, StepContext};
@@ -209,7 +217,7 @@ impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
         if !violated(nominal.as_slice()) {
             return Ok(ControlFlow::Continue(*nominal));
         }
-        Ok(match solve_qp(nominal, &self.rows) {
+        Ok(match solve_qp(nominal, &self.rows, ctx.actuation.input_set().as_ref()) {
             Ok(u) => ControlFlow::Continue(u),
             Err(status) => ControlFlow::Break(End {
                 status: NavigationStatus::QpInfeasible,
@@ -224,18 +232,71 @@ impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
     }
 }
 
-/// `min |u - u_nom|^2` subject to `G u <= b`; the solver's status when it does not solve.
-fn solve_qp(nominal: &Input, rows: &[Row]) -> std::result::Result<Input, String> {
+/// `min |u - u_nom|^2` subject to `G u <= b` and, with rotor limits (`input_set`: the rotors'
+/// unit wrenches `A` and their bounds), `u = A t` for thrusts `t_min <= t <= t_max`: the
+/// filtered wrench is one the rotors deliver. The solver's status when it does not solve.
+fn solve_qp(
+    nominal: &Input,
+    rows: &[Row],
+    input_set: Option<&(Vec<Vector6<f64>>, RotorLimits)>,
+) -> std::result::Result<Input, String> {
     let m = nominal.len;
-    let p = CscMatrix::identity(m);
-    let q: Vec<f64> = nominal.as_slice().iter().map(|u| -u).collect();
-    // G in compressed-column form (every entry kept: the matrix is tiny).
-    let colptr: Vec<usize> = (0..=m).map(|j| j * rows.len()).collect();
-    let rowval: Vec<usize> = (0..m).flat_map(|_| 0..rows.len()).collect();
-    let nzval: Vec<f64> = (0..m).flat_map(|j| rows.iter().map(move |r| r.g[j])).collect();
-    let a = CscMatrix::new(rows.len(), m, colptr, rowval, nzval);
-    let b: Vec<f64> = rows.iter().map(|r| r.b).collect();
-    let cones = [NonnegativeConeT(rows.len())];
+    // Variables [u (m), t (n rotors)]; rotors only with limits and a wrench-driven robot.
+    let rotors = input_set.filter(|_| m == 6);
+    let n = rotors.map_or(0, |(a, _)| a.len());
+    let k = rows.len();
+    let mut p_diag: Vec<f64> = vec![1.0; m];
+    p_diag.extend(std::iter::repeat_n(0.0, n));
+    let p = CscMatrix::new(
+        m + n,
+        m + n,
+        (0..=m + n).map(|j| j.min(m)).collect(),
+        (0..m).collect(),
+        p_diag[..m].to_vec(),
+    );
+    let mut q: Vec<f64> = nominal.as_slice().iter().map(|u| -u).collect();
+    q.extend(std::iter::repeat_n(0.0, n));
+    // Constraint rows: first the m equalities u - A t = 0 (zero cone), then the k barrier rows
+    // G u <= b and the 2 n thrust bounds t <= t_max, -t <= -t_min (nonnegative cone). Built
+    // dense, column by column (the matrix is tiny).
+    let eq = if n > 0 { m } else { 0 };
+    let total = eq + k + 2 * n;
+    let mut dense = vec![vec![0.0; m + n]; total];
+    let mut b = vec![0.0; total];
+    if let Some((a, limits)) = rotors {
+        for i in 0..m {
+            dense[i][i] = 1.0;
+            for (j, col) in a.iter().enumerate() {
+                dense[i][m + j] = -col[i];
+            }
+        }
+        for j in 0..n {
+            dense[eq + k + j][m + j] = 1.0;
+            b[eq + k + j] = limits.thrust_max_n;
+            dense[eq + k + n + j][m + j] = -1.0;
+            b[eq + k + n + j] = -limits.thrust_min_n;
+        }
+    }
+    for (r, row) in rows.iter().enumerate() {
+        dense[eq + r][..m].copy_from_slice(&row.g[..m]);
+        b[eq + r] = row.b;
+    }
+    let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
+    for j in 0..m + n {
+        for (i, line) in dense.iter().enumerate() {
+            if line[j] != 0.0 {
+                rowval.push(i);
+                nzval.push(line[j]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    let a = CscMatrix::new(total, m + n, colptr, rowval, nzval);
+    let mut cones = Vec::new();
+    if eq > 0 {
+        cones.push(ZeroConeT(eq));
+    }
+    cones.push(NonnegativeConeT(k + 2 * n));
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(100)
@@ -250,5 +311,38 @@ fn solve_qp(nominal: &Input, rows: &[Row]) -> std::result::Result<Input, String>
             Ok(out)
         }
         s => Err(format!("{s:?}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// With rotor limits the filtered wrench is one the rotors deliver: a barrier row and the
+    /// thrust bounds both bind, and without the input set only the barrier does.
+    #[test]
+    fn the_qp_keeps_the_wrench_within_the_rotors_reach() {
+        // Six "rotors", each making one wrench component, thrusts in [0, 1].
+        let columns: Vec<Vector6<f64>> = (0..6)
+            .map(|j| {
+                let mut c = Vector6::zeros();
+                c[j] = 1.0;
+                c
+            })
+            .collect();
+        let limits = RotorLimits { thrust_min_n: 0.0, thrust_max_n: 1.0 };
+        let nominal = Input::from_slice(&[2.0, -1.0, 0.5, 0.3, 3.0, 0.6]);
+        // u_0 <= 0.8.
+        let rows = [Row { h_m: 0.1, g: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0], b: 0.8 }];
+        let bounded = solve_qp(&nominal, &rows, Some(&(columns, limits))).unwrap();
+        let want = [0.8, 0.0, 0.5, 0.3, 1.0, 0.6];
+        for (u, w) in bounded.as_slice().iter().zip(want) {
+            assert!((u - w).abs() < 1e-6, "{:?} != {want:?}", bounded.as_slice());
+        }
+        let free = solve_qp(&nominal, &rows, None).unwrap();
+        let want = [0.8, -1.0, 0.5, 0.3, 3.0, 0.6];
+        for (u, w) in free.as_slice().iter().zip(want) {
+            assert!((u - w).abs() < 1e-6, "{:?} != {want:?}", free.as_slice());
+        }
     }
 }
