@@ -97,27 +97,57 @@ impl<M: HamiltonianModel> TrackingLaw<M> {
         reference: &Reference,
         obstacle_distance_m: f64,
     ) -> Result<LawOutput, ControlError> {
+        self.compute_above(x, reference, obstacle_distance_m, f64::NEG_INFINITY)
+    }
+
+    /// [`Self::compute`] for a candidate that is only wanted with a held margin of at least
+    /// `accept_m2`: when the margin before the hold's bound is already below it, the bound
+    /// (which is never negative) is not computed, `hold_bound_m2` is NaN and
+    /// `safety_margin_m2` is that unheld margin, below `accept_m2` as the held one would be.
+    /// The same verdict as `compute(..).safety_margin_m2 >= accept_m2`, at less cost (the
+    /// quadrotor's cascade bound is most of its control step).
+    pub(crate) fn compute_above(
+        &mut self,
+        x: &VelocityState,
+        reference: &Reference,
+        obstacle_distance_m: f64,
+        accept_m2: f64,
+    ) -> Result<LawOutput, ControlError> {
         let (plant, period_s) = (&self.plant, self.period_s);
+        let rejected = |input: &[f64], margin_m2: f64, energy_m2: f64| LawOutput {
+            input: Input::from_slice(input),
+            safety_margin_m2: margin_m2,
+            hold_bound_m2: f64::NAN,
+            energy_m2,
+        };
         match &mut self.law {
             Law::FullyActuated(c) => {
                 let out = c.compute(x, reference, obstacle_distance_m)?;
+                let energy_m2 = 2.0 * out.desired_hamiltonian_j / c.gains().k_p();
+                if out.margin.safety_margin_m2 < accept_m2 {
+                    return Ok(rejected(out.u(), out.margin.safety_margin_m2, energy_m2));
+                }
                 let bound = c.held_rise_m2(plant, x, &out, period_s)?;
                 Ok(LawOutput {
                     input: Input::from_slice(out.u()),
                     safety_margin_m2: out.margin.safety_margin_m2 - bound,
                     hold_bound_m2: bound,
-                    energy_m2: 2.0 * out.desired_hamiltonian_j / c.gains().k_p(),
+                    energy_m2,
                 })
             }
             Law::Underactuated { law, heading } => {
                 let held = Reference::new(*reference.position_m(), *heading)?;
                 let out = law.compute(x, &held, obstacle_distance_m)?;
-                let bound = law.held_rise_m2(plant, x, &held, &out, period_s)?;
                 let energy_m2 = if out.margin.certified_radius_m.is_finite() {
                     out.margin.certified_radius_m * out.margin.certified_radius_m
                 } else {
                     out.margin.energy_radius_m * out.margin.energy_radius_m
                 };
+                // `<` is false for NaN: a NaN margin goes through the bound as before.
+                if out.margin.safety_margin_m2 < accept_m2 {
+                    return Ok(rejected(out.u(), out.margin.safety_margin_m2, energy_m2));
+                }
+                let bound = law.held_rise_m2(plant, x, &held, &out, period_s)?;
                 Ok(LawOutput {
                     input: Input::from_slice(out.u()),
                     safety_margin_m2: out.margin.safety_margin_m2 - bound,

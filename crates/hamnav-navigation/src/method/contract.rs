@@ -53,8 +53,20 @@ impl<M: HamiltonianModel> StepContext<'_, M> {
     /// The controller at `reference` with `dbar` (before the robot radius) `sensed_m`; a
     /// failure ends the run with `controller_error`.
     pub(crate) fn control(&mut self, reference: &Reference, sensed_m: f64, what: &str) -> Flow<LawOutput> {
+        self.control_above(reference, sensed_m, f64::NEG_INFINITY, what)
+    }
+
+    /// [`Self::control`] for a candidate wanted only with a margin of at least `accept_m2`
+    /// (see `TrackingLaw::compute_above`).
+    pub(crate) fn control_above(
+        &mut self,
+        reference: &Reference,
+        sensed_m: f64,
+        accept_m2: f64,
+        what: &str,
+    ) -> Flow<LawOutput> {
         let d = Sensing::margin_distance(sensed_m, self.robot_radius_m);
-        match self.controller.compute(self.x, reference, d) {
+        match self.controller.compute_above(self.x, reference, d, accept_m2) {
             Ok(o) => ControlFlow::Continue(o),
             Err(e) => ControlFlow::Break(End {
                 status: NavigationStatus::ControllerError,

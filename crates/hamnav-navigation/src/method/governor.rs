@@ -89,10 +89,11 @@ impl<M: HamiltonianModel> SafetyMethod<M> for GovernorMethod {
         loop {
             let candidate = reference_of(&self.governor)?;
             let dbar_c = ctx.sensed_m(&self.governor.position())?;
-            let out_c = match ctx.control(&candidate, dbar_c, "governor candidate") {
-                ControlFlow::Continue(o) => o,
-                ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
-            };
+            let out_c =
+                match ctx.control_above(&candidate, dbar_c, self.accept_margin_m2, "governor candidate") {
+                    ControlFlow::Continue(o) => o,
+                    ControlFlow::Break(end) => return Ok(ControlFlow::Break(end)),
+                };
             let margin_ok = out_c.safety_margin_m2 >= self.accept_margin_m2;
             saturated = margin_ok && ctx.actuation.falls_short(&out_c.input);
             if margin_ok && !saturated {
