@@ -111,17 +111,33 @@ fn canonical(config: &EvalConfig, rows: &mut [Row]) -> Result<()> {
     Ok(())
 }
 
+/// The note under the table of a quadrotor evaluation with `cbf-qp` rows.
+const QUADROTOR_CBF_CAVEAT: &str = "\n(*) The quadrotor's `cbf-qp` is not a safety filter: its position barrier has \
+relative degree 2 only along the thrust axis (the inputs are the collective thrust and three torques), and 4 across it, \
+through the attitude; the high-order barrier of relative degree 2 can only act on the thrust, so it cannot stop lateral \
+motion towards an obstacle, and its QP can drive the robot to divergence (the `diverged` status). Its rows are kept for \
+comparison (docs/quadrotor.md).\n";
+
 /// Writes `eval.csv` and `eval.md` for `rows` (already complete for the flights asked).
 fn write_outputs(config: &EvalConfig, out: &Path, rows: &mut [Row], note: &str) -> Result<()> {
     canonical(config, rows)?;
     write_atomic(&out.join("eval.csv"), csv_text(rows).as_bytes())?;
     let families: Vec<String> = config.families.iter().map(|f| f.name.clone()).collect();
-    let methods: Vec<(String, String, String)> = config
-        .method_rows()?
+    // The quadrotor's barrier rows carry their caveat in the table itself.
+    let quadrotor = config.robot == crate::navigate::RobotChoice::Quadrotor;
+    let caveat = |m: &MethodRow| quadrotor && m.method == hamnav_navigation::MethodChoice::CbfQp;
+    let rows_of_config = config.method_rows()?;
+    let methods: Vec<(String, String, String)> = rows_of_config
         .iter()
-        .map(|m| (m.name(), m.method.name().to_string(), m.model.name().to_string()))
+        .map(|m| {
+            let label = if caveat(m) { format!("{} (*)", m.name()) } else { m.name() };
+            (label, m.method.name().to_string(), m.model.name().to_string())
+        })
         .collect();
-    let table = summary_markdown(rows, &families, &methods)?;
+    let mut table = summary_markdown(rows, &families, &methods)?;
+    if rows_of_config.iter().any(caveat) {
+        table.push_str(QUADROTOR_CBF_CAVEAT);
+    }
     let md = format!(
         "# Evaluation\n\n{} flights ({} worlds in {} families x {} methods{note}), from `{}`. Rates with 95% Wilson score \
          intervals; time to goal over the successful flights; least clearance = least true distance less the robot \
