@@ -1,13 +1,14 @@
 //! Benchmarks of the hot paths: scan insertion (32 x 1024 rays at 0.2 m and 0.1 m voxels, 16 x 360
 //! rays at 0.2 m, 30 m range, in a synthetic forest, clearing the whole 30 m and with the default
 //! clearing range; steady state and a 10-scan flight from an empty map), obstacle-distance
-//! queries (scan KD-tree and map), A* on a 50 m forest path, and one governor step.
+//! queries (scan KD-tree and map), unknown-space (uncarved) distance queries under each
+//! `Carving` rule, A* on a 50 m forest path, and one governor step.
 
 use std::hint::black_box;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use hamnav_governor::{
-    Governor, GovernorConfig, LidarPattern, MapConfig, OccupancyMap, Planner, PlannerConfig,
+    Carving, Governor, GovernorConfig, LidarPattern, MapConfig, OccupancyMap, Planner, PlannerConfig,
     ScanDistanceField, SensorResolution, SyntheticForest,
 };
 use nalgebra::{Matrix3, Point3};
@@ -136,6 +137,51 @@ fn distance(c: &mut Criterion) {
     group.finish();
 }
 
+/// The unknown-space distance of the `known_free` bound: a +-45 degree 32 x 360 LiDAR flown
+/// 20 scans along a forest path, queried around the path with the limit the navigation loop
+/// passes (the sensed-surface bound there), under each carving rule.
+fn uncarved(c: &mut Criterion) {
+    let world = forest();
+    let pattern = LidarPattern {
+        beams: 32,
+        azimuths: 360,
+        min_elevation_rad: -45f64.to_radians(),
+        max_elevation_rad: 45f64.to_radians(),
+        range_m: 30.0,
+    };
+    let sensor = sensor_of(&pattern);
+    let mut map = OccupancyMap::new(MapConfig { sensor, ..MapConfig::default() }).unwrap();
+    let path: Vec<Point3<f64>> =
+        (0..20).map(|k| Point3::new(0.5 * k as f64, 0.0, 2.0)).filter(|o| world.distance(o) > 0.5).collect();
+    for o in &path {
+        let (h, m) = pattern.scan(&world, o);
+        map.insert_scan(o, &h, &m).unwrap();
+    }
+    let queries: Vec<(Point3<f64>, f64)> = (0..64)
+        .map(|i| {
+            let q = path[i % path.len()]
+                + nalgebra::Vector3::new(
+                    (i as f64 * 0.7).sin(),
+                    (i as f64 * 1.3).cos(),
+                    0.3 * (i as f64).sin(),
+                );
+            (q, map.obstacle_distance(&q, 30.0).unwrap().distance_m.max(0.05))
+        })
+        .collect();
+    let mut group = c.benchmark_group("uncarved");
+    for carving in [Carving::Crossed, Carving::NeverHit, Carving::NeverHitEroded] {
+        group.bench_function(format!("query_{carving:?}"), |b| {
+            let mut i = 0;
+            b.iter(|| {
+                i = (i + 1) % queries.len();
+                let (q, limit) = &queries[i];
+                black_box(map.uncarved_distance(q, *limit, carving).unwrap())
+            })
+        });
+    }
+    group.finish();
+}
+
 fn planning(c: &mut Criterion) {
     let world = forest();
     let start = Point3::new(0.0, 0.0, 2.0);
@@ -188,5 +234,5 @@ fn governor(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, insertion, distance, planning, governor);
+criterion_group!(benches, insertion, distance, uncarved, planning, governor);
 criterion_main!(benches);

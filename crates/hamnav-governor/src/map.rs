@@ -2,7 +2,7 @@
 //! replanning runs on, section 5).
 //!
 //! * Storage: chunks of 16^3 voxels in a hash map keyed by chunk coordinates, so only observed
-//!   space costs memory (4 KiB of log-odds and two 512-byte bitmaps per chunk, plus 8 KiB of
+//!   space costs memory (4 KiB of log-odds and four 512-byte bitmaps per chunk, plus 8 KiB of
 //!   inflation counts for chunks near obstacles). Inside a chunk voxels are laid out linearly,
 //!   `x + 16 y + 256 z`.
 //! * Log-odds per voxel as `i8` fixed point (1/16 per step) with clamping, OctoMap-style:
@@ -22,11 +22,13 @@
 //!   the list of its occupied voxels and, per voxel, the smallest range at which it received a
 //!   return (one byte, rounded up; allocated with the chunk's first return), whose
 //!   sample-spacing error `k' rho_v / (1 - k')` the distance subtracts for that voxel alone.
-//! * Unknown-space distance: each chunk keeps a bitmap of its voxels observed at least once and
-//!   a count of those still unknown, so [`OccupancyMap::unknown_distance`] (the distance to the
-//!   nearest voxel no ray has observed, where a surface no scan sensed can only be) skips known
-//!   chunks and 16 x 4 x 1 blocks whole; [`OccupancyMap::assume_free_ball`] is the caller's
-//!   prior of a free ball (the start).
+//! * Unknown-space distance (the `known_free` bound of eq. dyO): each chunk keeps a bitmap of
+//!   its voxels observed at least once and one of the voxels a return ever fell in, with their
+//!   counts, so [`OccupancyMap::uncarved_distance`] (the distance to the nearest voxel not
+//!   carved free, where a surface the sensed-surface bounds miss can only be: unknown, or, with
+//!   the default [`Carving::NeverHit`], once hit whatever its log-odds now) skips carved chunks
+//!   and 16 x 4 x 1 blocks whole; [`OccupancyMap::assume_free_ball`] is the caller's prior of a
+//!   free ball (the start).
 //!
 //! # Insertion speed
 //!
@@ -335,6 +337,11 @@ struct Chunk {
     known: Bits,
     /// Voxels of the chunk still unknown (`CHUNK_VOXELS` minus the set bits of `known`).
     unknown_count: u16,
+    /// Voxels that a return has ever fallen in (whatever their log-odds now): what the
+    /// [`Carving::NeverHit`] distance reads.
+    hit: Bits,
+    /// The set bits of `hit`.
+    hit_count: u16,
     /// Voxels updated in the current scan by a hit (or by a miss, on the path without a scan
     /// mask); cleared after the scan.
     seen: Bits,
@@ -356,9 +363,20 @@ impl Chunk {
             at_min: Bits([0; WORDS]),
             known: Bits([0; WORDS]),
             unknown_count: CHUNK_VOXELS as u16,
+            hit: Bits([0; WORDS]),
+            hit_count: 0,
             seen: Bits([0; WORDS]),
             touched: false,
             indexed: false,
+        }
+    }
+
+    /// Records that a return fell in local voxel `l`.
+    #[inline]
+    fn mark_hit(&mut self, l: usize) {
+        if !self.hit.get(l) {
+            self.hit.set(l);
+            self.hit_count += 1;
         }
     }
 
@@ -675,6 +693,7 @@ impl<'a> Updater<'a> {
             return;
         }
         chunk.seen.set(l);
+        chunk.mark_hit(l);
         Self::touch(self.touched, chunk, ci);
         // Misses skip this voxel from now on: hits win.
         if let Some(r) = self.window.relative(v) {
@@ -1050,6 +1069,11 @@ impl OccupancyMap {
         (l != UNKNOWN).then(|| l as f32 / LOG_ODDS_SCALE)
     }
 
+    /// Whether a return has ever fallen in voxel `v` (whatever its state now).
+    pub fn ever_hit_at(&self, v: VoxelIndex) -> bool {
+        self.store.find(chunk_of(v)).is_some_and(|ci| self.store.chunks[ci as usize].hit.get(local_of(v)))
+    }
+
     /// Whether voxel `v` lies within the inflation radius of an occupied voxel (centre to centre).
     pub fn is_inflated_at(&self, v: VoxelIndex) -> bool {
         match self.store.find(chunk_of(v)) {
@@ -1311,6 +1335,13 @@ impl OccupancyMap {
         // A prior is exact (no sample-spacing error); a voxel set free forgets its returns.
         let ranges = chunk.range_q.get_or_insert_with(|| Box::new([RangeCode::NONE; CHUNK_VOXELS]));
         ranges[l] = if occupied { RangeCode::EXACT } else { RangeCode::NONE };
+        // For the carving too: a prior surface counts as a return, a prior free voxel has none.
+        if occupied {
+            chunk.mark_hit(l);
+        } else if chunk.hit.get(l) {
+            chunk.hit.unset(l);
+            chunk.hit_count -= 1;
+        }
         let was_occ = old != UNKNOWN && old as i16 > self.threshold_q;
         let now_occ = new > self.threshold_q;
         if was_occ != now_occ {
@@ -1526,26 +1557,58 @@ impl OccupancyMap {
     /// crossed it and no return fell in it, including chunks never allocated) or to the outside
     /// of the map bounds (never mapped), capped at `limit_m` (> 0), with that voxel (none when
     /// the bounds are nearer); 0 when `p`'s own voxel is unknown or `p` lies outside the
-    /// bounds.
+    /// bounds. This is [`Self::uncarved_distance`] with [`Carving::Crossed`].
     ///
-    /// Every surface point lies in a voxel that is occupied or unknown (a ray that crosses a
-    /// voxel before its endpoint marks it free only if it passes through free space), so this
-    /// distance, together with the occupied voxels' [`Self::obstacle_distance`], bounds the
-    /// distance to surfaces that no scan has sensed, which the sensed-surface bounds of the
-    /// `distance` module do not cover. It rests on the map's premise that a voxel a ray has
-    /// crossed holds no surface (thin structures inside a crossed voxel are the
-    /// sensed-surface bound's to cover, voxel-sized obstacles the voxel size's).
+    /// Every surface point lies in a voxel that is occupied or unknown if a ray that crosses a
+    /// voxel before its endpoint passes through free space only, so this distance, together with
+    /// the occupied voxels' [`Self::obstacle_distance`], bounds the distance to surfaces that no
+    /// scan has sensed, which the sensed-surface bounds of the `distance` module do not cover.
+    /// It rests on the premise that a voxel a ray has crossed holds no surface that those bounds
+    /// miss, which fails for a surface clipping a voxel beside the rays that freed it (a box top
+    /// 4 cm inside a voxel that grazing rays crossed above it): [`Carving::NeverHit`] keeps such
+    /// a voxel uncarved once a return fell in it.
+    pub fn unknown_distance(&self, p: &Point3<f64>, limit_m: f64) -> Result<UnknownDistance, GovernorError> {
+        self.uncarved_distance(p, limit_m, Carving::Crossed)
+    }
+
+    /// The distance from `p` to the nearest voxel box that `carving` does not count as carved
+    /// free (see [`Carving`]: the unknown voxels, and for [`Carving::NeverHit`] every voxel a
+    /// return ever fell in), or to the outside of the map bounds (never mapped), capped at
+    /// `limit_m` (> 0), with that voxel (none when the bounds are nearer); 0 when `p`'s own voxel
+    /// is uncarved or `p` lies outside the bounds. With [`Carving::NeverHitEroded`] it is the
+    /// distance to the 3 x 3 x 3 voxel block around each uncarved voxel (and the bounds' faces
+    /// moved in by a voxel).
+    ///
+    /// The bound it gives, with the sensed-surface bounds of the `distance` module (the
+    /// `known_free` distance of the navigation loop): every surface point `x` lies in some voxel
+    /// `V` (boxes are closed, so a point on a face lies in both voxels), and `d(p, x) >=
+    /// d(p, B_V)`. If `V` is uncarved, `d(p, B_V)` is at least this distance. If `V` is carved,
+    /// the surface at `x` must be one the sensed-surface bounds cover: that is the carving's
+    /// premise, stated at each variant.
     ///
     /// The search visits chunks ring by ring around `p` and stops once no unvisited chunk can
     /// be nearer than the best so far; within a chunk it skips every 16 x 4 x 1 block with no
-    /// unknown voxel through the chunk's bitmap of observed voxels.
-    pub fn unknown_distance(&self, p: &Point3<f64>, limit_m: f64) -> Result<UnknownDistance, GovernorError> {
+    /// uncarved voxel through the chunk's bitmaps of observed and of hit voxels, and it skips a
+    /// chunk with neither unknown nor hit voxels through their counts.
+    pub fn uncarved_distance(
+        &self,
+        p: &Point3<f64>,
+        limit_m: f64,
+        carving: Carving,
+    ) -> Result<UnknownDistance, GovernorError> {
         finite_point("p", p)?;
         positive("limit_m", limit_m)?;
         let Some(pv) = voxel_of(p, self.inv_voxel) else {
             return Ok(UnknownDistance { distance_m: 0.0, nearest_voxel: None });
         };
-        let cs = self.config.voxel_size_m * CHUNK_SIDE as f64;
+        let s = self.config.voxel_size_m;
+        let cs = s * CHUNK_SIDE as f64;
+        let (hits, grow) = match carving {
+            Carving::Crossed => (false, 0),
+            Carving::NeverHit => (true, 0),
+            Carving::NeverHitEroded => (true, 1),
+        };
+        let grow_m = grow as f64 * s;
         let pc = chunk_of(pv);
         let mut best = UnknownDistance { distance_m: limit_m, nearest_voxel: None };
         // Nothing outside the bounds is mapped: it is unknown from the bounds' faces on (voxels
@@ -1553,21 +1616,22 @@ impl OccupancyMap {
         if let Some(b) = &self.config.bounds {
             let inside =
                 (0..3).map(|k| (p[k] - b.min_m[k]).min(b.max_m[k] - p[k])).fold(f64::INFINITY, f64::min);
-            if inside < best.distance_m {
-                best = UnknownDistance { distance_m: inside.max(0.0), nearest_voxel: None };
+            if inside - grow_m < best.distance_m {
+                best = UnknownDistance { distance_m: (inside - grow_m).max(0.0), nearest_voxel: None };
                 if best.distance_m <= 0.0 {
                     return Ok(best);
                 }
             }
         }
+        let search = ChunkSearch { p, pv, hits, grow: grow as f64 };
         let mut k: i32 = 0;
-        while ((k - 1).max(0) as f64) * cs < best.distance_m {
+        while ((k - 1).max(0) as f64) * cs - grow_m < best.distance_m {
             for dz in -k..=k {
                 for dy in -k..=k {
                     let on_face = dz.abs() == k || dy.abs() == k;
                     let mut dx = -k;
                     while dx <= k {
-                        self.unknown_in_chunk(p, pv, [pc[0] + dx, pc[1] + dy, pc[2] + dz], &mut best);
+                        self.uncarved_in_chunk(&search, [pc[0] + dx, pc[1] + dy, pc[2] + dz], &mut best);
                         if best.distance_m <= 0.0 {
                             return Ok(best);
                         }
@@ -1581,14 +1645,17 @@ impl OccupancyMap {
         Ok(best)
     }
 
-    /// Lowers `best` to the distance from `p` (in voxel `pv`) to the nearest unknown voxel of
-    /// chunk `key` (the whole chunk when it was never allocated).
-    fn unknown_in_chunk(&self, p: &Point3<f64>, pv: VoxelIndex, key: [i32; 3], best: &mut UnknownDistance) {
+    /// Lowers `best` to the distance from the query to the nearest uncarved voxel of chunk `key`
+    /// (the whole chunk when it was never allocated), each voxel's box grown by `search.grow`
+    /// voxels.
+    fn uncarved_in_chunk(&self, search: &ChunkSearch<'_>, key: [i32; 3], best: &mut UnknownDistance) {
+        let ChunkSearch { p, pv, hits, grow } = *search;
         let s = self.config.voxel_size_m;
         let cs = s * CHUNK_SIDE as f64;
         let lo = Point3::new(key[0] as f64 * cs, key[1] as f64 * cs, key[2] as f64 * cs);
         let hi = lo + nalgebra::Vector3::repeat(cs);
-        let d_chunk = point_box_distance(p, &lo, &hi);
+        let margin = nalgebra::Vector3::repeat(grow * s);
+        let d_chunk = point_box_distance(p, &(lo - margin), &(hi + margin));
         if d_chunk >= best.distance_m {
             return;
         }
@@ -1601,7 +1668,7 @@ impl OccupancyMap {
             return;
         };
         let c = &self.store.chunks[ci as usize];
-        if c.unknown_count == 0 {
+        if c.unknown_count == 0 && (!hits || c.hit_count == 0) {
             return;
         }
         // The query relative to the chunk's corner, in voxels.
@@ -1609,14 +1676,15 @@ impl OccupancyMap {
         let box_distance = |lo: [f64; 3], hi: [f64; 3]| {
             let mut d2 = 0.0;
             for k in 0..3 {
-                let t = (lo[k] - rel[k]).max(rel[k] - hi[k]).max(0.0);
+                let t = (lo[k] - grow - rel[k]).max(rel[k] - hi[k] - grow).max(0.0);
                 d2 += t * t;
             }
             d2.sqrt() * s
         };
+        let hit_words = if hits { Some(&c.hit.0) } else { None };
         for (w, &known) in c.known.0.iter().enumerate() {
-            let mut unknown = !known;
-            if unknown == 0 {
+            let mut uncarved = !known | hit_words.map_or(0, |h| h[w]);
+            if uncarved == 0 {
                 continue;
             }
             // Word `w` holds x in 0..16, y in 4 (w % 4) .. +4, z = w / 4.
@@ -1624,9 +1692,9 @@ impl OccupancyMap {
             if box_distance([0.0, y0, z0], [16.0, y0 + 4.0, z0 + 1.0]) >= best.distance_m {
                 continue;
             }
-            while unknown != 0 {
-                let l = w * 64 + unknown.trailing_zeros() as usize;
-                unknown &= unknown - 1;
+            while uncarved != 0 {
+                let l = w * 64 + uncarved.trailing_zeros() as usize;
+                uncarved &= uncarved - 1;
                 let m = CHUNK_MASK as usize;
                 let b = CHUNK_BITS as usize;
                 let cell = [(l & m) as f64, ((l >> b) & m) as f64, (l >> (2 * b)) as f64];
@@ -1738,6 +1806,52 @@ pub struct UnknownDistance {
     /// That voxel (`None` when none lies within the limit, or for a point outside the index
     /// range, whose distance is 0).
     pub nearest_voxel: Option<VoxelIndex>,
+}
+
+/// Which observed voxels [`OccupancyMap::uncarved_distance`] counts as *carved*: observed free,
+/// so that a surface in them is left to the sensed-surface bounds of the `distance` module.
+/// Every other voxel (unknown, and with the rules below also the voxels a return fell in)
+/// counts as possibly holding a surface no scan sensed, at the distance to its box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Carving {
+    /// Every observed voxel is carved (a ray crossed it or a return fell in it; an occupied
+    /// voxel is in the map's sensed-surface bound): [`OccupancyMap::unknown_distance`]. Premise
+    /// (V): *a voxel that a ray crossed holds no surface that the sensed-surface bounds miss*.
+    /// It fails for a surface that clips a voxel beside the rays crossing it: a box top 4 cm
+    /// into a voxel, which returns marked occupied and grazing rays above the top freed again.
+    Crossed,
+    /// A voxel is carved when it was observed and no return ever fell in it, whatever its
+    /// log-odds now: a voxel freed after a return keeps counting (one bit per voxel, set by
+    /// every return; [`OccupancyMap::set_voxel`] sets it for a prior obstacle and clears it for a
+    /// prior free voxel). Premise (V'): *a voxel that rays crossed and that no return ever fell
+    /// in holds no surface that the sensed-surface bounds miss*; it fails only for a surface
+    /// that no beam of any scan hit inside that voxel (thinner than the beam spacing there, or
+    /// never in view while rays crossed the voxel beside it). In a static world a voxel with a
+    /// return holds a surface point, up to range noise, so this costs the bound little; a
+    /// spurious return (or a moved obstacle) keeps its voxel uncarved for good.
+    #[default]
+    NeverHit,
+    /// [`Carving::NeverHit`], eroded by one voxel: a voxel is carved only when it and its 26
+    /// neighbours are (the distance is to the 3 x 3 x 3 block around each uncarved voxel, and to
+    /// the bounds' faces less a voxel). It covers a surface in a never-hit crossed voxel whenever
+    /// its obstacle has a return or a whole voxel of its solid (unknown: no ray enters a solid)
+    /// in a neighbouring voxel; left is an obstacle smaller than that which no beam hit. It costs
+    /// up to a voxel diagonal of the bound wherever unknown space or a surface is nearest.
+    NeverHitEroded,
+}
+
+/// A query of [`OccupancyMap::uncarved_distance`], for its per-chunk search.
+#[derive(Debug, Clone, Copy)]
+struct ChunkSearch<'a> {
+    /// The query point.
+    p: &'a Point3<f64>,
+    /// Its voxel.
+    pv: VoxelIndex,
+    /// Whether voxels with a return count as uncarved.
+    hits: bool,
+    /// How many voxels each uncarved voxel's box grows by (0 or 1).
+    grow: f64,
 }
 
 /// The best voxel of a distance query so far.

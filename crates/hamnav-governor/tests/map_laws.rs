@@ -6,7 +6,8 @@ use std::cell::Cell;
 use std::collections::{BTreeSet, HashMap};
 
 use hamnav_governor::{
-    Aabb, LidarPattern, MapConfig, OccupancyMap, SyntheticForest, VoxelIndex, VoxelState, segment_voxels,
+    Aabb, Carving, LidarPattern, MapConfig, OccupancyMap, SyntheticForest, VoxelIndex, VoxelState,
+    segment_voxels,
 };
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
@@ -672,4 +673,129 @@ fn a_free_ball_marks_only_unknown_voxels_inside_it_free() {
     assert_eq!(map.state_at(v), VoxelState::Free);
     assert!((map.log_odds_at(v).unwrap() - (-0.375)).abs() < 1e-6);
     assert!(map.assume_free_ball(&c, -1.0).is_err());
+}
+
+/// The `cluttered/5` case of docs/premises.md, built ray by ray: a box top at z = 1.758 m lies
+/// 4.2 cm into the voxel layer 1.6-1.8 m. A scan from above lands returns on it (the layer's
+/// voxels turn occupied); then rays grazing the top at z = 1.79 m, which end on a wall 3 m
+/// away, cross that layer six times and free it again. Above the top the true distance is
+/// 0.252 m; the map's sensed-surface bound and the distance to unknown space
+/// (`Carving::Crossed`, premise (V)) both exceed it, while `Carving::NeverHit`, which keeps
+/// every voxel a return fell in uncarved, does not.
+#[test]
+fn a_surface_clipping_a_crossed_voxel_stays_within_the_never_hit_bound() {
+    let top_m = 1.758;
+    let mut map = OccupancyMap::new(MapConfig::default()).unwrap();
+    let above = Point3::new(1.1, 1.1, 2.6);
+    let grid: Vec<f64> = (0..=24).map(|i| 0.5 + 0.05 * i as f64).collect();
+    let top: Vec<Point3<f64>> =
+        grid.iter().flat_map(|&x| grid.iter().map(move |&y| Point3::new(x, y, top_m))).collect();
+    map.insert_scan(&above, &top, &[]).unwrap();
+    let v = map.voxel_index(&Point3::new(1.1, 1.1, top_m)).unwrap();
+    assert_eq!(map.state_at(v), VoxelState::Occupied);
+    for _ in 0..6 {
+        for &y in &grid {
+            let o = Point3::new(-1.0, y, 1.79);
+            map.insert_scan(&o, &[Point3::new(4.0, y, 1.79)], &[]).unwrap();
+        }
+    }
+    assert_eq!(map.state_at(v), VoxelState::Free);
+    assert!(map.ever_hit_at(v));
+    let g = Point3::new(1.1, 1.1, 2.01);
+    let truth_m = g.z - top_m;
+    let sensed_m = map.obstacle_distance(&g, 5.0).unwrap().distance_m;
+    let crossed = map.uncarved_distance(&g, 5.0, Carving::Crossed).unwrap();
+    assert_eq!(crossed, map.unknown_distance(&g, 5.0).unwrap());
+    let never_hit = map.uncarved_distance(&g, 5.0, Carving::NeverHit).unwrap();
+    let eroded = map.uncarved_distance(&g, 5.0, Carving::NeverHitEroded).unwrap();
+    // Without the rule the bound is not a lower bound (premise (V) fails here).
+    assert!(sensed_m.min(crossed.distance_m) > truth_m + 0.1, "{sensed_m} {crossed:?}");
+    // With it, it is: the nearest uncarved voxel is the freed one below `g`, at its box.
+    assert!(never_hit.distance_m <= truth_m, "{never_hit:?}");
+    assert_eq!(never_hit.nearest_voxel, Some(v));
+    assert!((never_hit.distance_m - (g.z - 1.8)).abs() < 1e-9);
+    assert!(eroded.distance_m <= never_hit.distance_m);
+    // A prior free voxel forgets its returns; a prior obstacle counts as one.
+    map.set_voxel(v, false);
+    assert!(!map.ever_hit_at(v));
+    map.set_voxel(v, true);
+    assert!(map.ever_hit_at(v));
+}
+
+/// The distance from `p` to the nearest box of a voxel that `carving` leaves uncarved (grown
+/// by a voxel on each side for the eroded rule), or to the bounds' faces (moved in by a voxel
+/// for the eroded rule), by brute force over every voxel within `limit_m`.
+fn brute_uncarved_distance(map: &OccupancyMap, p: &Point3<f64>, limit_m: f64, carving: Carving) -> f64 {
+    let s = map.voxel_size_m();
+    let grow = if carving == Carving::NeverHitEroded { 1.0 } else { 0.0 };
+    let n = (limit_m / s).ceil() as i32 + 2;
+    let c = map.voxel_index(p).unwrap();
+    let mut best = limit_m;
+    if let Some(b) = &map.config().bounds {
+        for k in 0..3 {
+            best = best
+                .min((p[k] - b.min_m[k] - grow * s).max(0.0))
+                .min((b.max_m[k] - p[k] - grow * s).max(0.0));
+        }
+    }
+    for dz in -n..=n {
+        for dy in -n..=n {
+            for dx in -n..=n {
+                let v = [c[0] + dx, c[1] + dy, c[2] + dz];
+                let uncarved = map.state_at(v) == VoxelState::Unknown
+                    || (carving != Carving::Crossed && map.ever_hit_at(v));
+                if !uncarved {
+                    continue;
+                }
+                let d2: f64 = (0..3)
+                    .map(|k| {
+                        let lo = (v[k] as f64 - grow) * s;
+                        let hi = (v[k] as f64 + 1.0 + grow) * s;
+                        let t = (lo - p[k]).max(p[k] - hi).max(0.0);
+                        t * t
+                    })
+                    .sum();
+                best = best.min(d2.sqrt());
+            }
+        }
+    }
+    best
+}
+
+#[test]
+fn the_uncarved_distance_is_the_distance_to_the_nearest_uncarved_voxel() {
+    let world = SyntheticForest::random(11, (-12.0, 12.0), (-12.0, 12.0), 0.05, &[Point3::origin()], 2.0);
+    let mut map = OccupancyMap::new(MapConfig {
+        bounds: Some(Aabb::new(Point3::new(-15.0, -15.0, 0.0), Point3::new(15.0, 15.0, 3.3))),
+        ..MapConfig::default()
+    })
+    .unwrap();
+    for o in [Point3::new(0.0, 0.0, 1.5), Point3::new(2.0, 1.0, 1.5), Point3::new(4.0, 0.5, 1.4)] {
+        let (hits, misses) = LidarPattern::os1_32().scan(&world, &o);
+        map.insert_scan(&o, &hits, &misses).unwrap();
+    }
+    for carving in [Carving::Crossed, Carving::NeverHit, Carving::NeverHitEroded] {
+        run(120, (point(6.0), prop_oneof![Just(0.5), Just(1.5), Just(4.0)]), |(q, limit)| {
+            let q = Point3::new(q.x, q.y, 1.5 + q.z / 6.0);
+            let got = map.uncarved_distance(&q, limit, carving).unwrap();
+            let want = brute_uncarved_distance(&map, &q, limit, carving);
+            prop_assert!(
+                (got.distance_m - want).abs() < 1e-9,
+                "{carving:?} {q}: {} against {want}",
+                got.distance_m
+            );
+            if let Some(v) = got.nearest_voxel {
+                prop_assert!(map.state_at(v) == VoxelState::Unknown || map.ever_hit_at(v));
+            }
+            Ok(())
+        });
+    }
+    // The rules are ordered: each counts at least the voxels of the one before.
+    run(120, point(6.0), |q| {
+        let q = Point3::new(q.x, q.y, 1.5 + q.z / 6.0);
+        let d = |c| map.uncarved_distance(&q, 4.0, c).unwrap().distance_m;
+        prop_assert!(d(Carving::NeverHitEroded) <= d(Carving::NeverHit));
+        prop_assert!(d(Carving::NeverHit) <= d(Carving::Crossed));
+        Ok(())
+    });
 }
