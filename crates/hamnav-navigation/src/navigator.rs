@@ -55,7 +55,6 @@ use super::record::{
     Stage, StageTimes, StepStatus, Summary, thread_cpu_s,
 };
 use super::recorder::{Progress, Recorder};
-use super::sensing::DistanceSource;
 use super::sensing::Sensing;
 
 /// Steps per period of each rate of the loop.
@@ -264,11 +263,7 @@ impl<'a, M: HamiltonianModel> Navigator<'a, M> {
                 premises: Premises::new(
                     premise_point,
                     config.beta_m(),
-                    if config.safety.distance == DistanceSource::KnownFree {
-                        config.start.free_radius_m
-                    } else {
-                        0.0
-                    },
+                    if config.safety.distance.carving().is_some() { config.start.free_radius_m } else { 0.0 },
                     parts.d0_m,
                 ),
             },

@@ -1,12 +1,13 @@
 //! The navigator's obstacle distance `dbar(g, O)` of eq. (dyO): the minimum of the current
 //! scan's and the accumulated occupancy map's conservative lower bounds (or either alone) and,
-//! for the default `known_free` source, of the distance to the nearest voxel not observed free
-//! (unknown space may hold a surface no scan has sensed), truncated at `beta` and less a
-//! range-noise margin. The navigator knows the world only through these: LiDAR points go in,
+//! for the default `known_free` source, of the distance to the nearest voxel not carved free
+//! (unknown space, and any voxel a return ever fell in, may hold a surface the sensed-surface
+//! bounds miss: `hamnav_governor::Carving`), truncated at `beta` and less a range-noise
+//! margin. The navigator knows the world only through these: LiDAR points go in,
 //! distances come out; the start ball (`[start] free_radius_m`) is its one prior.
 
 use anyhow::Result;
-use hamnav_governor::{ObstacleDistance, OccupancyMap, ScanDistanceField, SensorResolution};
+use hamnav_governor::{Carving, ObstacleDistance, OccupancyMap, ScanDistanceField, SensorResolution};
 use hamnav_sim::Scan;
 use nalgebra::Point3;
 
@@ -16,11 +17,23 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DistanceSource {
-    /// `scan_and_map`, and at most the distance to the nearest voxel not observed free
-    /// (unknown, or occupied): sound for surfaces that no scan has sensed, under the start
-    /// ball of `[start] free_radius_m` (docs/premises.md).
+    /// `scan_and_map`, and at most the distance to the nearest voxel not carved free: unknown,
+    /// or one that a return ever fell in, whatever its log-odds now (`Carving::NeverHit`).
+    /// Sound for surfaces that no scan has sensed, under the start ball of `[start]
+    /// free_radius_m` and premise (V'): a voxel that rays crossed and that no return ever fell
+    /// in holds no surface the sensed-surface bounds miss (docs/premises.md).
     #[default]
     KnownFree,
+    /// `known_free` with every voxel a ray crossed carved, hits or not (`Carving::Crossed`, the
+    /// `known_free` of before): under premise (V), *a voxel that a ray crossed holds no surface
+    /// the sensed-surface bounds miss*, which fails for a surface clipping a voxel that grazing
+    /// rays freed after a return (docs/premises.md).
+    KnownFreeCrossed,
+    /// `known_free` eroded by a voxel: a voxel is carved only with its 26 neighbours
+    /// (`Carving::NeverHitEroded`); it covers also a surface in a never-hit crossed voxel next
+    /// to a return or to the unknown inside of its obstacle, at up to a voxel diagonal of the
+    /// bound.
+    KnownFreeEroded,
     /// The minimum of the current scan's and the accumulated map's conservative distances:
     /// lower bounds of the distance to the *sensed* surfaces only (an unseen surface is not in
     /// it).
@@ -29,6 +42,19 @@ pub enum DistanceSource {
     Scan,
     /// The accumulated map only.
     Map,
+}
+
+impl DistanceSource {
+    /// The carving of the unknown-space distance, for the `known_free` sources (`None`: the
+    /// sensed-surface bounds alone).
+    pub fn carving(self) -> Option<Carving> {
+        match self {
+            Self::KnownFree => Some(Carving::NeverHit),
+            Self::KnownFreeCrossed => Some(Carving::Crossed),
+            Self::KnownFreeEroded => Some(Carving::NeverHitEroded),
+            Self::ScanAndMap | Self::Scan | Self::Map => None,
+        }
+    }
 }
 
 /// What the sensing is built from: the `[safety]`, `[lidar]` and `[start]` settings it reads.
@@ -44,7 +70,7 @@ pub(crate) struct SensingSetup {
     pub(crate) noise_margin_m: f64,
     /// The LiDAR's range, m.
     pub(crate) range_m: f64,
-    /// The start ball assumed free by the `known_free` source: its centre and radius (m).
+    /// The start ball assumed free by the `known_free` sources: its centre and radius (m).
     pub(crate) free_ball: (Point3<f64>, f64),
 }
 
@@ -62,10 +88,10 @@ pub(crate) struct Sensing {
 
 impl Sensing {
     /// Sensing that starts from `map` and the first scan (inserted into the map after the start
-    /// ball, which the `known_free` source assumes free).
+    /// ball, which the `known_free` sources assume free).
     pub(crate) fn new(setup: SensingSetup, mut map: OccupancyMap, first: &Scan) -> Result<Self> {
         let (center, radius_m) = setup.free_ball;
-        if setup.source == DistanceSource::KnownFree && radius_m > 0.0 {
+        if setup.source.carving().is_some() && radius_m > 0.0 {
             map.assume_free_ball(&center, radius_m)?;
         }
         let field = ScanDistanceField::new(&first.origin(), &first.points, &setup.resolution, setup.range_m)?;
@@ -92,8 +118,10 @@ impl Sensing {
         if self.source != DistanceSource::Scan {
             d = d.min(self.map.obstacle_distance(g, self.beta_m)?.distance_m);
         }
-        if self.source == DistanceSource::KnownFree && d > 0.0 {
-            d = d.min(self.map.unknown_distance(g, d)?.distance_m);
+        if let Some(carving) = self.source.carving()
+            && d > 0.0
+        {
+            d = d.min(self.map.uncarved_distance(g, d, carving)?.distance_m);
         }
         Ok((d - self.noise_margin_m).max(0.0))
     }
