@@ -337,11 +337,13 @@ struct Chunk {
     known: Bits,
     /// Voxels of the chunk still unknown (`CHUNK_VOXELS` minus the set bits of `known`).
     unknown_count: u16,
-    /// Voxels that a return has ever fallen in (whatever their log-odds now): what the
-    /// [`Carving::NeverHit`] distance reads.
+    /// Voxels that a return has ever fallen in (whatever their log-odds now).
     hit: Bits,
-    /// The set bits of `hit`.
-    hit_count: u16,
+    /// The voxels of `hit` that are not occupied now: what the [`Carving::NeverHit`] distance
+    /// reads (an occupied voxel is the map's sensed-surface bound's, lower at its box).
+    hit_free: Bits,
+    /// The set bits of `hit_free`.
+    hit_free_count: u16,
     /// Voxels updated in the current scan by a hit (or by a miss, on the path without a scan
     /// mask); cleared after the scan.
     seen: Bits,
@@ -364,19 +366,32 @@ impl Chunk {
             known: Bits([0; WORDS]),
             unknown_count: CHUNK_VOXELS as u16,
             hit: Bits([0; WORDS]),
-            hit_count: 0,
+            hit_free: Bits([0; WORDS]),
+            hit_free_count: 0,
             seen: Bits([0; WORDS]),
             touched: false,
             indexed: false,
         }
     }
 
-    /// Records that a return fell in local voxel `l`.
+    /// Records that a return fell in local voxel `l`, which is now occupied or not.
     #[inline]
-    fn mark_hit(&mut self, l: usize) {
-        if !self.hit.get(l) {
-            self.hit.set(l);
-            self.hit_count += 1;
+    fn mark_hit(&mut self, l: usize, occupied: bool) {
+        self.hit.set(l);
+        self.set_hit_free(l, !occupied);
+    }
+
+    /// Sets or clears local voxel `l`'s bit of `hit_free`, keeping the count.
+    #[inline]
+    fn set_hit_free(&mut self, l: usize, on: bool) {
+        if self.hit_free.get(l) != on {
+            if on {
+                self.hit_free.set(l);
+                self.hit_free_count += 1;
+            } else {
+                self.hit_free.unset(l);
+                self.hit_free_count -= 1;
+            }
         }
     }
 
@@ -693,7 +708,6 @@ impl<'a> Updater<'a> {
             return;
         }
         chunk.seen.set(l);
-        chunk.mark_hit(l);
         Self::touch(self.touched, chunk, ci);
         // Misses skip this voxel from now on: hits win.
         if let Some(r) = self.window.relative(v) {
@@ -707,6 +721,7 @@ impl<'a> Updater<'a> {
             self.updated += 1;
             chunk.write(l, new as i8, p.min_q as i8);
         }
+        chunk.mark_hit(l, new > p.threshold_q);
         // UNKNOWN (-128) is below every threshold, so `old > threshold` means "was occupied".
         if (old as i16) <= p.threshold_q && new > p.threshold_q {
             chunk.occupied.push(l as u16);
@@ -870,10 +885,12 @@ fn freed(chunk: &mut Chunk, l: usize, transitions: &mut Vec<(VoxelIndex, bool)>)
     if let Some(pos) = chunk.occupied.iter().position(|&x| x as usize == l) {
         chunk.occupied.swap_remove(pos);
     }
-    // Its returns are stale (the space is free now): a later return starts afresh.
+    // Its returns are stale (the space is free now): a later return starts afresh. For the
+    // carving it stays a voxel that held a return.
     if let Some(r) = chunk.range_q.as_mut() {
         r[l] = RangeCode::NONE;
     }
+    chunk.set_hit_free(l, chunk.hit.get(l));
     transitions.push((voxel_from(chunk.key, l), false));
 }
 
@@ -1337,10 +1354,10 @@ impl OccupancyMap {
         ranges[l] = if occupied { RangeCode::EXACT } else { RangeCode::NONE };
         // For the carving too: a prior surface counts as a return, a prior free voxel has none.
         if occupied {
-            chunk.mark_hit(l);
-        } else if chunk.hit.get(l) {
+            chunk.mark_hit(l, true);
+        } else {
             chunk.hit.unset(l);
-            chunk.hit_count -= 1;
+            chunk.set_hit_free(l, false);
         }
         let was_occ = old != UNKNOWN && old as i16 > self.threshold_q;
         let now_occ = new > self.threshold_q;
@@ -1573,7 +1590,9 @@ impl OccupancyMap {
 
     /// The distance from `p` to the nearest voxel box that `carving` does not count as carved
     /// free (see [`Carving`]: the unknown voxels, and for [`Carving::NeverHit`] every voxel a
-    /// return ever fell in), or to the outside of the map bounds (never mapped), capped at
+    /// return ever fell in that is not occupied now; an occupied voxel is in the map's bound
+    /// [`Self::obstacle_distance`], which is at most its box distance, so the caller takes the
+    /// minimum of both), or to the outside of the map bounds (never mapped), capped at
     /// `limit_m` (> 0), with that voxel (none when the bounds are nearer); 0 when `p`'s own voxel
     /// is uncarved or `p` lies outside the bounds. With [`Carving::NeverHitEroded`] it is the
     /// distance to the 3 x 3 x 3 voxel block around each uncarved voxel (and the bounds' faces
@@ -1588,8 +1607,8 @@ impl OccupancyMap {
     ///
     /// The search visits chunks ring by ring around `p` and stops once no unvisited chunk can
     /// be nearer than the best so far; within a chunk it skips every 16 x 4 x 1 block with no
-    /// uncarved voxel through the chunk's bitmaps of observed and of hit voxels, and it skips a
-    /// chunk with neither unknown nor hit voxels through their counts.
+    /// uncarved voxel through the chunk's bitmaps of observed and of hit-and-not-occupied voxels,
+    /// and it skips a chunk with neither through their counts.
     pub fn uncarved_distance(
         &self,
         p: &Point3<f64>,
@@ -1668,7 +1687,7 @@ impl OccupancyMap {
             return;
         };
         let c = &self.store.chunks[ci as usize];
-        if c.unknown_count == 0 && (!hits || c.hit_count == 0) {
+        if c.unknown_count == 0 && (!hits || c.hit_free_count == 0) {
             return;
         }
         // The query relative to the chunk's corner, in voxels.
@@ -1681,9 +1700,11 @@ impl OccupancyMap {
             }
             d2.sqrt() * s
         };
-        let hit_words = if hits { Some(&c.hit.0) } else { None };
+        let hit_words = if hits { Some(&c.hit_free.0) } else { None };
+        // The query's column of the chunk along x, clamped into it.
+        let column = rel[0].floor().clamp(0.0, CHUNK_MASK as f64) as u32;
         for (w, &known) in c.known.0.iter().enumerate() {
-            let mut uncarved = !known | hit_words.map_or(0, |h| h[w]);
+            let uncarved = !known | hit_words.map_or(0, |h| h[w]);
             if uncarved == 0 {
                 continue;
             }
@@ -1692,15 +1713,25 @@ impl OccupancyMap {
             if box_distance([0.0, y0, z0], [16.0, y0 + 4.0, z0 + 1.0]) >= best.distance_m {
                 continue;
             }
-            while uncarved != 0 {
-                let l = w * 64 + uncarved.trailing_zeros() as usize;
-                uncarved &= uncarved - 1;
-                let m = CHUNK_MASK as usize;
-                let b = CHUNK_BITS as usize;
-                let cell = [(l & m) as f64, ((l >> b) & m) as f64, (l >> (2 * b)) as f64];
-                let d = box_distance(cell, [cell[0] + 1.0, cell[1] + 1.0, cell[2] + 1.0]);
-                if d < best.distance_m {
-                    *best = UnknownDistance { distance_m: d, nearest_voxel: Some(voxel_from(key, l)) };
+            // Per row of 16 voxels along x (fixed y and z) the box distance grows with the x gap
+            // to the query, so only the nearest uncarved voxel at or above the query's column
+            // and the nearest at or below it can be the row's nearest.
+            for r in 0..4 {
+                let row = ((uncarved >> (16 * r)) & 0xFFFF) as u32;
+                if row == 0 {
+                    continue;
+                }
+                let y = y0 + r as f64;
+                let up = row >> column;
+                let down = row & ((2u32 << column) - 1);
+                let above = (up != 0).then(|| column + up.trailing_zeros());
+                let below = (down != 0).then(|| 31 - down.leading_zeros());
+                for x in [above, below].into_iter().flatten() {
+                    let d = box_distance([x as f64, y, z0], [x as f64 + 1.0, y + 1.0, z0 + 1.0]);
+                    if d < best.distance_m {
+                        let l = w * 64 + 16 * r + x as usize;
+                        *best = UnknownDistance { distance_m: d, nearest_voxel: Some(voxel_from(key, l)) };
+                    }
                 }
             }
         }
@@ -1824,7 +1855,9 @@ pub enum Carving {
     /// A voxel is carved when it was observed and no return ever fell in it, whatever its
     /// log-odds now: a voxel freed after a return keeps counting (one bit per voxel, set by
     /// every return; [`OccupancyMap::set_voxel`] sets it for a prior obstacle and clears it for a
-    /// prior free voxel). Premise (V'): *a voxel that rays crossed and that no return ever fell
+    /// prior free voxel). The search reads only such voxels that are not occupied now: an
+    /// occupied one is in the map's sensed-surface bound, which is lower at its box, and the
+    /// `known_free` bound takes the minimum of both. Premise (V'): *a voxel that rays crossed and that no return ever fell
     /// in holds no surface that the sensed-surface bounds miss*; it fails only for a surface
     /// that no beam of any scan hit inside that voxel (thinner than the beam spacing there, or
     /// never in view while rays crossed the voxel beside it). In a static world a voxel with a

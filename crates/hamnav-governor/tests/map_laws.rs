@@ -726,6 +726,18 @@ fn a_surface_clipping_a_crossed_voxel_stays_within_the_never_hit_bound() {
 /// by a voxel on each side for the eroded rule), or to the bounds' faces (moved in by a voxel
 /// for the eroded rule), by brute force over every voxel within `limit_m`.
 fn brute_uncarved_distance(map: &OccupancyMap, p: &Point3<f64>, limit_m: f64, carving: Carving) -> f64 {
+    brute_uncarved(map, p, limit_m, carving, false)
+}
+
+/// [`brute_uncarved_distance`], with the occupied voxels that a return fell in counted too when
+/// `occupied` is set.
+fn brute_uncarved(
+    map: &OccupancyMap,
+    p: &Point3<f64>,
+    limit_m: f64,
+    carving: Carving,
+    occupied: bool,
+) -> f64 {
     let s = map.voxel_size_m();
     let grow = if carving == Carving::NeverHitEroded { 1.0 } else { 0.0 };
     let n = (limit_m / s).ceil() as i32 + 2;
@@ -742,8 +754,11 @@ fn brute_uncarved_distance(map: &OccupancyMap, p: &Point3<f64>, limit_m: f64, ca
         for dy in -n..=n {
             for dx in -n..=n {
                 let v = [c[0] + dx, c[1] + dy, c[2] + dz];
+                // (An occupied voxel is the map bound's: `obstacle_distance` is lower at its box.)
                 let uncarved = map.state_at(v) == VoxelState::Unknown
-                    || (carving != Carving::Crossed && map.ever_hit_at(v));
+                    || (carving != Carving::Crossed
+                        && map.ever_hit_at(v)
+                        && (occupied || map.state_at(v) == VoxelState::Free));
                 if !uncarved {
                     continue;
                 }
@@ -785,11 +800,23 @@ fn the_uncarved_distance_is_the_distance_to_the_nearest_uncarved_voxel() {
                 got.distance_m
             );
             if let Some(v) = got.nearest_voxel {
-                prop_assert!(map.state_at(v) == VoxelState::Unknown || map.ever_hit_at(v));
+                prop_assert!(
+                    map.state_at(v) == VoxelState::Unknown
+                        || (map.ever_hit_at(v) && map.state_at(v) == VoxelState::Free)
+                );
             }
             Ok(())
         });
     }
+    // Leaving the occupied voxels to the map's bound changes nothing in the minimum of both.
+    run(120, (point(6.0), prop_oneof![Just(0.5), Just(1.5), Just(4.0)]), |(q, limit)| {
+        let q = Point3::new(q.x, q.y, 1.5 + q.z / 6.0);
+        let sensed = map.obstacle_distance(&q, limit).unwrap().distance_m;
+        let got = sensed.min(map.uncarved_distance(&q, limit, Carving::NeverHit).unwrap().distance_m);
+        let all = sensed.min(brute_uncarved(&map, &q, limit, Carving::NeverHit, true));
+        prop_assert!((got - all).abs() < 1e-9, "{q}: {got} against {all}");
+        Ok(())
+    });
     // The rules are ordered: each counts at least the voxels of the one before.
     run(120, point(6.0), |q| {
         let q = Point3::new(q.x, q.y, 1.5 + q.z / 6.0);
