@@ -143,8 +143,10 @@ impl Sensing {
     ///   only);
     /// - the current scan's return nearest to `p`, `delta = k' (|p - o| + |p - y|)` (for
     ///   `scan`, `scan_and_map`, `known_free`);
-    /// - for `known_free`, the unknown voxel nearest to `p` within `reach_m` (its centre, its
-    ///   half diagonal): unknown space as the obstacle it may hold.
+    /// - for the `known_free` sources, the voxel nearest to `p` within `reach_m` that the
+    ///   source's carving leaves uncarved (its centre, its half diagonal; three times that for
+    ///   the eroded rule's block): unknown space as the obstacle it may hold. The faces of the
+    ///   map bounds, which `dbar` also counts as unknown, give no sample.
     ///
     /// `out` is cleared first.
     pub(crate) fn barrier_samples(
@@ -175,10 +177,12 @@ impl Sensing {
             let s = (p - self.field.origin()).norm();
             out.push((y, self.resolution.spacing_error_per_m() * (s + d2.sqrt())));
         }
-        if self.source == DistanceSource::KnownFree
-            && let Some(v) = self.map.unknown_distance(p, reach_m)?.nearest_voxel
+        if let Some(carving) = self.source.carving()
+            && let Some(v) = self.map.uncarved_distance(p, reach_m, carving)?.nearest_voxel
         {
-            out.push((self.map.voxel_center(v), half));
+            // The eroded rule keeps the 3 x 3 x 3 block around the voxel: three times the ball.
+            let radius = if carving == Carving::NeverHitEroded { 3.0 * half } else { half };
+            out.push((self.map.voxel_center(v), radius));
         }
         Ok(())
     }
