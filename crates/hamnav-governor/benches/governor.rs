@@ -8,8 +8,8 @@ use std::hint::black_box;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use hamnav_governor::{
-    Carving, Governor, GovernorConfig, LidarPattern, MapConfig, OccupancyMap, Planner, PlannerConfig,
-    ScanDistanceField, SensorResolution, SyntheticForest,
+    Carving, Governor, GovernorConfig, LidarPattern, MapConfig, MapTuning, OccupancyMap, Planner,
+    PlannerConfig, ScanDistanceField, SensorResolution, SyntheticForest,
 };
 use nalgebra::{Matrix3, Point3};
 
@@ -53,7 +53,7 @@ fn insertion(c: &mut Criterion) {
             // Clearing the whole 30 m (the benchmark), and the default clearing range.
             for (clear, label) in [(30.0, "clear30m"), (MapConfig::default().clear_range_m, "default")] {
                 let cfg = MapConfig {
-                    voxel_size_m: voxel,
+                    tuning: MapTuning { voxel_size_m: voxel, ..MapTuning::default() },
                     clear_range_m: clear,
                     sensor: sensor_of(&pattern),
                     ..MapConfig::default()
@@ -114,8 +114,12 @@ fn distance(c: &mut Criterion) {
         })
     });
     for voxel in [0.2, 0.1] {
-        let mut map =
-            OccupancyMap::new(MapConfig { voxel_size_m: voxel, sensor, ..MapConfig::default() }).unwrap();
+        let mut map = OccupancyMap::new(MapConfig {
+            tuning: MapTuning { voxel_size_m: voxel, ..MapTuning::default() },
+            sensor,
+            ..MapConfig::default()
+        })
+        .unwrap();
         for k in 0..10 {
             let o = origin + nalgebra::Vector3::new(5.0 * k as f64, 0.0, 0.0);
             let (h, m) = pattern.scan(&world, &o);
@@ -191,7 +195,7 @@ fn planning(c: &mut Criterion) {
     group.sample_size(20);
     for voxel in [0.2, 0.1] {
         let mut map = OccupancyMap::new(MapConfig {
-            voxel_size_m: voxel,
+            tuning: MapTuning { voxel_size_m: voxel, ..MapTuning::default() },
             sensor: sensor_of(&pattern),
             ..MapConfig::default()
         })

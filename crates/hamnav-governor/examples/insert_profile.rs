@@ -15,7 +15,7 @@
 //! `cargo run --release -p hamnav-governor --example insert_profile [-- --quick]`
 
 use hamnav_governor::{
-    Aabb, GovernorError, LidarPattern, MapConfig, OccupancyMap, SensorResolution, SyntheticForest,
+    Aabb, GovernorError, LidarPattern, MapConfig, MapTuning, OccupancyMap, SensorResolution, SyntheticForest,
 };
 use nalgebra::{Point3, Vector3};
 
@@ -138,7 +138,7 @@ fn main() -> Result<(), GovernorError> {
 
     // 2. The navigation loop's map settings on a 40 m flight.
     let nav = MapConfig {
-        inflation_margin_m: 0.4,
+        tuning: MapTuning { inflation_margin_m: 0.4, ..MapTuning::default() },
         max_range_m: 10.0,
         bounds: Some(Aabb::new(Point3::new(-31.0, -31.0, -0.5), Point3::new(81.0, 31.0, 3.3))),
         sensor: sensor_of(&vlp),
@@ -162,7 +162,11 @@ fn main() -> Result<(), GovernorError> {
     let big = (origin, h, m);
     let fscans = flight_scans(&world, &os1, origin, if quick { 5.0 } else { 30.0 }, 1.0);
     for voxel in [0.2, 0.1] {
-        let cfg = MapConfig { voxel_size_m: voxel, sensor: sensor_of(&os1), ..MapConfig::default() };
+        let cfg = MapConfig {
+            tuning: MapTuning { voxel_size_m: voxel, ..MapTuning::default() },
+            sensor: sensor_of(&os1),
+            ..MapConfig::default()
+        };
         let (ms, visits, _) = steady(cfg, &big, if quick { 3 } else { 10 })?;
         println!(
             "32x1024 @ {voxel} m, MapConfig defaults, steady:      {ms:7.3} ms CPU per scan ({visits} DDA visits, \

@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use hamnav_governor::{LidarPattern, MapConfig, OccupancyMap, SyntheticForest};
+use hamnav_governor::{LidarPattern, MapConfig, MapTuning, OccupancyMap, SyntheticForest};
 use nalgebra::Point3;
 
 /// CPU time of this thread, seconds (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`), so that the
@@ -47,7 +47,11 @@ fn main() -> Result<(), hamnav_governor::GovernorError> {
     let scans: Vec<_> = origins.iter().map(|o| lidar.scan(&world, o)).collect();
     println!("{} trunks, {} scans of {} rays", world.trunks.len(), scans.len(), lidar.beams * lidar.azimuths);
     for (voxel, clear) in [(0.2, 30.0), (0.2, 10.0), (0.1, 30.0)] {
-        let cfg = MapConfig { voxel_size_m: voxel, clear_range_m: clear, ..MapConfig::default() };
+        let cfg = MapConfig {
+            tuning: MapTuning { voxel_size_m: voxel, ..MapTuning::default() },
+            clear_range_m: clear,
+            ..MapConfig::default()
+        };
         let mut map = OccupancyMap::new(cfg)?;
         let t = Instant::now();
         let c0 = cpu_time_s();

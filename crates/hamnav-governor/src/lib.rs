@@ -16,7 +16,7 @@ pub use governor::{
     lifted_rotation, local_projected_goal, pitch_limited_rotation,
 };
 pub use grid::{Aabb, VoxelIndex, segment_voxels, voxel_center};
-pub use map::{Carving, InsertStats, MapConfig, OccupancyMap, UnknownDistance, VoxelState};
+pub use map::{Carving, InsertStats, MapConfig, MapTuning, OccupancyMap, UnknownDistance, VoxelState};
 pub use planner::{
     Plan, PlanStatus, Planner, PlannerConfig, UnknownSpace, path_clear, path_length_m, segment_clear,
     voxel_traversable,

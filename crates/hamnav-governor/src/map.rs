@@ -110,10 +110,12 @@ pub enum VoxelState {
     Occupied,
 }
 
-/// Parameters of the occupancy map.
+/// The occupancy map's tuning: the parameters a user chooses, apart from those that follow from
+/// the robot and the sensor ([`MapConfig`] adds them). Flattened into `MapConfig` (and into a
+/// scenario's `[map]` section by the navigation crate), so its keys sit beside theirs in TOML.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct MapConfig {
+#[serde(default)]
+pub struct MapTuning {
     /// Voxel edge length, metres.
     pub voxel_size_m: f64,
     /// Log-odds added for a return (> 0).
@@ -126,10 +128,37 @@ pub struct MapConfig {
     pub log_odds_max: f32,
     /// A voxel is occupied when its log-odds exceed this (in `[log_odds_min, log_odds_max)`).
     pub occupied_threshold: f32,
-    /// Returns farther than this from the origin are treated as no-returns, metres.
-    pub max_range_m: f64,
     /// How far rays with no return clear free space, metres (0 disables).
     pub no_return_clear_range_m: f64,
+    /// Extra inflation margin beyond the robot radius, metres.
+    pub inflation_margin_m: f64,
+}
+
+impl Default for MapTuning {
+    fn default() -> Self {
+        Self {
+            voxel_size_m: 0.2,
+            log_odds_hit: 0.85,
+            log_odds_miss: -0.4,
+            log_odds_min: -2.0,
+            log_odds_max: 3.5,
+            occupied_threshold: 0.0,
+            no_return_clear_range_m: 30.0,
+            inflation_margin_m: 0.15,
+        }
+    }
+}
+
+/// Parameters of the occupancy map: its [`MapTuning`] (flattened) and what follows from the
+/// robot and the sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapConfig {
+    /// The voxel size, the log-odds, the no-return clearing and the inflation margin.
+    #[serde(flatten)]
+    pub tuning: MapTuning,
+    /// Returns farther than this from the origin are treated as no-returns, metres.
+    pub max_range_m: f64,
     /// Free space is cleared along each ray only up to this distance from the origin, metres
     /// (OctoMap's `maxrange`, applied to clearing only): a return farther away (within
     /// `max_range_m`) still marks its voxel occupied, and the voxels between this range and the
@@ -138,8 +167,6 @@ pub struct MapConfig {
     pub clear_range_m: f64,
     /// Robot radius for inflation, metres.
     pub robot_radius_m: f64,
-    /// Extra inflation margin, metres.
-    pub inflation_margin_m: f64,
     /// Optional world bounds: nothing outside is mapped and planning stays inside.
     pub bounds: Option<Aabb>,
     /// The sensor's angular resolution, for the obstacle-distance error bound.
@@ -149,17 +176,10 @@ pub struct MapConfig {
 impl Default for MapConfig {
     fn default() -> Self {
         Self {
-            voxel_size_m: 0.2,
-            log_odds_hit: 0.85,
-            log_odds_miss: -0.4,
-            log_odds_min: -2.0,
-            log_odds_max: 3.5,
-            occupied_threshold: 0.0,
+            tuning: MapTuning::default(),
             max_range_m: 30.0,
-            no_return_clear_range_m: 30.0,
             clear_range_m: 10.0,
             robot_radius_m: 0.15,
-            inflation_margin_m: 0.15,
             bounds: None,
             sensor: SensorResolution::default(),
         }
@@ -169,7 +189,7 @@ impl Default for MapConfig {
 impl MapConfig {
     /// Checks every field; the error names the field and its value.
     pub fn validate(&self) -> Result<(), GovernorError> {
-        positive("voxel_size_m", self.voxel_size_m)?;
+        positive("voxel_size_m", self.tuning.voxel_size_m)?;
         let lim = 127.0 / LOG_ODDS_SCALE;
         let check = |field, v: f32, ok: bool, reason| {
             if v.is_finite() && ok && v.abs() <= lim {
@@ -178,21 +198,42 @@ impl MapConfig {
                 Err(GovernorError::OutOfRange { field, value: v as f64, reason })
             }
         };
-        check("log_odds_hit", self.log_odds_hit, self.log_odds_hit > 0.0, "must be in (0, 7.9]")?;
-        check("log_odds_miss", self.log_odds_miss, self.log_odds_miss < 0.0, "must be in [-7.9, 0)")?;
-        check("log_odds_min", self.log_odds_min, self.log_odds_min < 0.0, "must be in [-7.9, 0)")?;
-        check("log_odds_max", self.log_odds_max, self.log_odds_max > 0.0, "must be in (0, 7.9]")?;
+        check(
+            "log_odds_hit",
+            self.tuning.log_odds_hit,
+            self.tuning.log_odds_hit > 0.0,
+            "must be in (0, 7.9]",
+        )?;
+        check(
+            "log_odds_miss",
+            self.tuning.log_odds_miss,
+            self.tuning.log_odds_miss < 0.0,
+            "must be in [-7.9, 0)",
+        )?;
+        check(
+            "log_odds_min",
+            self.tuning.log_odds_min,
+            self.tuning.log_odds_min < 0.0,
+            "must be in [-7.9, 0)",
+        )?;
+        check(
+            "log_odds_max",
+            self.tuning.log_odds_max,
+            self.tuning.log_odds_max > 0.0,
+            "must be in (0, 7.9]",
+        )?;
         check(
             "occupied_threshold",
-            self.occupied_threshold,
-            self.occupied_threshold >= self.log_odds_min && self.occupied_threshold < self.log_odds_max,
+            self.tuning.occupied_threshold,
+            self.tuning.occupied_threshold >= self.tuning.log_odds_min
+                && self.tuning.occupied_threshold < self.tuning.log_odds_max,
             "must be in [log_odds_min, log_odds_max)",
         )?;
         positive("max_range_m", self.max_range_m)?;
-        non_negative("no_return_clear_range_m", self.no_return_clear_range_m)?;
+        non_negative("no_return_clear_range_m", self.tuning.no_return_clear_range_m)?;
         non_negative("clear_range_m", self.clear_range_m)?;
         non_negative("robot_radius_m", self.robot_radius_m)?;
-        non_negative("inflation_margin_m", self.inflation_margin_m)?;
+        non_negative("inflation_margin_m", self.tuning.inflation_margin_m)?;
         if let Some(b) = &self.bounds {
             finite_point("bounds.min_m", &b.min_m)?;
             finite_point("bounds.max_m", &b.max_m)?;
@@ -210,7 +251,7 @@ impl MapConfig {
         // What the voxel size makes of the other lengths, checked before anything is built:
         // the inflation kernel (every occupied voxel marks it), the DDA walk of one ray, and
         // the voxel keys (i32) across the bounds.
-        let s = self.voxel_size_m;
+        let s = self.tuning.voxel_size_m;
         let n = self.inflation_radius_m() / s;
         let kernel = 4.0 / 3.0 * std::f64::consts::PI * (n + 1.0).powi(3);
         if n > MAX_INFLATION_VOXELS {
@@ -224,7 +265,7 @@ impl MapConfig {
                 limit: format!("a radius of {MAX_INFLATION_VOXELS} voxels"),
             });
         }
-        let ray = self.max_range_m.max(self.no_return_clear_range_m).max(self.clear_range_m) / s;
+        let ray = self.max_range_m.max(self.tuning.no_return_clear_range_m).max(self.clear_range_m) / s;
         if ray > MAX_RAY_VOXELS {
             return Err(GovernorError::TooLarge {
                 field: "voxel_size_m",
@@ -252,7 +293,7 @@ impl MapConfig {
 
     /// The inflation radius `robot_radius_m + inflation_margin_m`.
     pub fn inflation_radius_m(&self) -> f64 {
-        self.robot_radius_m + self.inflation_margin_m
+        self.robot_radius_m + self.tuning.inflation_margin_m
     }
 }
 
@@ -957,7 +998,7 @@ pub struct OccupancyMap {
 impl std::fmt::Debug for OccupancyMap {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("OccupancyMap")
-            .field("voxel_size_m", &self.config.voxel_size_m)
+            .field("voxel_size_m", &self.config.tuning.voxel_size_m)
             .field("chunks", &self.store.chunks.len())
             .field("occupied_voxels", &self.occupied_count)
             .field("scans", &self.scans)
@@ -970,7 +1011,7 @@ impl OccupancyMap {
     pub fn new(config: MapConfig) -> Result<Self, GovernorError> {
         config.validate()?;
         let q = |v: f32| (v * LOG_ODDS_SCALE).round() as i16;
-        let s = config.voxel_size_m;
+        let s = config.tuning.voxel_size_m;
         let r = config.inflation_radius_m();
         let n = (r / s).floor() as i32;
         let mut kernel = Vec::new();
@@ -987,11 +1028,11 @@ impl OccupancyMap {
         let range_code = RangeCode::new(config.max_range_m, config.sensor.return_error_per_m());
         Ok(Self {
             inv_voxel: 1.0 / s,
-            hit_q: q(config.log_odds_hit).max(1),
-            miss_q: q(config.log_odds_miss).min(-1),
-            min_q: q(config.log_odds_min),
-            max_q: q(config.log_odds_max),
-            threshold_q: q(config.occupied_threshold),
+            hit_q: q(config.tuning.log_odds_hit).max(1),
+            miss_q: q(config.tuning.log_odds_miss).min(-1),
+            min_q: q(config.tuning.log_odds_min),
+            max_q: q(config.tuning.log_odds_max),
+            threshold_q: q(config.tuning.occupied_threshold),
             config,
             store: ChunkStore::default(),
             window: ScanWindow::default(),
@@ -1016,7 +1057,7 @@ impl OccupancyMap {
 
     /// Voxel edge length, metres.
     pub fn voxel_size_m(&self) -> f64 {
-        self.config.voxel_size_m
+        self.config.tuning.voxel_size_m
     }
 
     /// The voxel containing `p` (`None` if `p` is non-finite or absurdly far out).
@@ -1026,7 +1067,7 @@ impl OccupancyMap {
 
     /// The centre of voxel `v`, metres.
     pub fn voxel_center(&self, v: VoxelIndex) -> Point3<f64> {
-        voxel_center(v, self.config.voxel_size_m)
+        voxel_center(v, self.config.tuning.voxel_size_m)
     }
 
     /// Whether voxel `v`'s centre lies inside the configured bounds (always true without bounds).
@@ -1178,7 +1219,7 @@ impl OccupancyMap {
         let inv = self.inv_voxel;
         let max_range = self.config.max_range_m;
         let clear_range = self.config.clear_range_m.min(max_range);
-        let no_return_range = self.config.no_return_clear_range_m.min(clear_range);
+        let no_return_range = self.config.tuning.no_return_clear_range_m.min(clear_range);
         let bounds = self.config.bounds;
         let range_code = &self.range_code;
         // The part of the ray origin + s d, s in [0, 1], inside the bounds, as parameters.
@@ -1454,7 +1495,7 @@ impl OccupancyMap {
     pub fn obstacle_distance(&self, p: &Point3<f64>, beta_m: f64) -> Result<ObstacleDistance, GovernorError> {
         finite_point("p", p)?;
         positive("beta_m", beta_m)?;
-        let s = self.config.voxel_size_m;
+        let s = self.config.tuning.voxel_size_m;
         let cs = s * CHUNK_SIDE as f64;
         let Some(pv) = voxel_of(p, self.inv_voxel) else {
             return Ok(ObstacleDistance::none(beta_m));
@@ -1620,7 +1661,7 @@ impl OccupancyMap {
         let Some(pv) = voxel_of(p, self.inv_voxel) else {
             return Ok(UnknownDistance { distance_m: 0.0, nearest_voxel: None });
         };
-        let s = self.config.voxel_size_m;
+        let s = self.config.tuning.voxel_size_m;
         let cs = s * CHUNK_SIDE as f64;
         let (hits, grow) = match carving {
             Carving::Crossed => (false, 0),
@@ -1669,7 +1710,7 @@ impl OccupancyMap {
     /// voxels.
     fn uncarved_in_chunk(&self, search: &ChunkSearch<'_>, key: [i32; 3], best: &mut UnknownDistance) {
         let ChunkSearch { p, pv, hits, grow } = *search;
-        let s = self.config.voxel_size_m;
+        let s = self.config.tuning.voxel_size_m;
         let cs = s * CHUNK_SIDE as f64;
         let lo = Point3::new(key[0] as f64 * cs, key[1] as f64 * cs, key[2] as f64 * cs);
         let hi = lo + nalgebra::Vector3::repeat(cs);
@@ -1744,7 +1785,7 @@ impl OccupancyMap {
     pub fn assume_free_ball(&mut self, center: &Point3<f64>, radius_m: f64) -> Result<usize, GovernorError> {
         finite_point("center", center)?;
         non_negative("radius_m", radius_m)?;
-        let s = self.config.voxel_size_m;
+        let s = self.config.tuning.voxel_size_m;
         let (Some(lo), Some(hi)) = (
             voxel_of(&(center - nalgebra::Vector3::repeat(radius_m)), self.inv_voxel),
             voxel_of(&(center + nalgebra::Vector3::repeat(radius_m)), self.inv_voxel),
@@ -1804,7 +1845,7 @@ impl OccupancyMap {
         if radius_m.is_nan() || radius_m < 0.0 || !p.iter().all(|v| v.is_finite()) {
             return;
         }
-        let s = self.config.voxel_size_m;
+        let s = self.config.tuning.voxel_size_m;
         let ss = s * (CHUNK_SIDE << SUPER_BITS) as f64;
         let r2 = radius_m * radius_m;
         let lo = (p - nalgebra::Vector3::repeat(radius_m)) / ss;
@@ -1954,7 +1995,7 @@ mod tests {
             (MapConfig { clear_range_m: 30.0, ..MapConfig::default() }, "full clearing"),
             (
                 MapConfig {
-                    voxel_size_m: 0.1,
+                    tuning: MapTuning { voxel_size_m: 0.1, ..MapTuning::default() },
                     clear_range_m: 4.0,
                     max_range_m: 12.0,
                     ..MapConfig::default()

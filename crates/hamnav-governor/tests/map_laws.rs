@@ -6,7 +6,7 @@ use std::cell::Cell;
 use std::collections::{BTreeSet, HashMap};
 
 use hamnav_governor::{
-    Aabb, Carving, LidarPattern, MapConfig, OccupancyMap, SyntheticForest, VoxelIndex, VoxelState,
+    Aabb, Carving, LidarPattern, MapConfig, MapTuning, OccupancyMap, SyntheticForest, VoxelIndex, VoxelState,
     segment_voxels,
 };
 use nalgebra::{Point3, Vector3};
@@ -89,9 +89,8 @@ fn dda_visits_exactly_the_voxels_the_segment_crosses() {
 /// 10 m; `clear_range_m` has its own test).
 fn small_config(s: f64) -> MapConfig {
     MapConfig {
-        voxel_size_m: s,
+        tuning: MapTuning { voxel_size_m: s, inflation_margin_m: 0.1, ..MapTuning::default() },
         robot_radius_m: 0.2,
-        inflation_margin_m: 0.1,
         clear_range_m: 30.0,
         ..MapConfig::default()
     }
@@ -155,7 +154,10 @@ fn each_voxel_is_updated_once_per_scan_and_hits_win() {
 
 #[test]
 fn no_return_rays_clear_up_to_the_configured_range() {
-    let cfg = MapConfig { no_return_clear_range_m: 5.0, ..small_config(0.2) };
+    let cfg = MapConfig {
+        tuning: MapTuning { no_return_clear_range_m: 5.0, ..small_config(0.2).tuning },
+        ..small_config(0.2)
+    };
     let mut map = OccupancyMap::new(cfg).unwrap();
     let o = Point3::new(0.1, 0.1, 0.1);
     let far = Point3::new(30.1, 0.1, 0.1);
@@ -165,7 +167,11 @@ fn no_return_rays_clear_up_to_the_configured_range() {
     assert_eq!(map.state(&Point3::new(5.3, 0.1, 0.1)), VoxelState::Unknown);
     assert_eq!(map.occupied_count(), 0);
     // Returns beyond max range mark nothing and clear the same way.
-    let cfg = MapConfig { max_range_m: 10.0, no_return_clear_range_m: 30.0, ..small_config(0.2) };
+    let cfg = MapConfig {
+        tuning: MapTuning { no_return_clear_range_m: 30.0, ..small_config(0.2).tuning },
+        max_range_m: 10.0,
+        ..small_config(0.2)
+    };
     let mut map = OccupancyMap::new(cfg).unwrap();
     map.insert_scan(&o, &[Point3::new(20.1, 0.1, 0.1)], &[]).unwrap();
     assert_eq!(map.occupied_count(), 0);
@@ -203,8 +209,8 @@ fn nothing_outside_the_bounds_is_mapped() {
 /// metres over a box of voxels around each `v` that is wider than the radius.
 fn brute_inflation(map: &OccupancyMap) -> HashMap<VoxelIndex, u16> {
     let cfg = map.config();
-    let s = cfg.voxel_size_m;
-    let r = cfg.robot_radius_m + cfg.inflation_margin_m;
+    let s = cfg.tuning.voxel_size_m;
+    let r = cfg.robot_radius_m + cfg.tuning.inflation_margin_m;
     let reach = (r / s).ceil() as i32 + 1;
     let centre =
         |v: [i32; 3]| Point3::new((v[0] as f64 + 0.5) * s, (v[1] as f64 + 0.5) * s, (v[2] as f64 + 0.5) * s);
@@ -306,11 +312,41 @@ fn spurious_returns_are_cleared_and_deflated() {
 #[test]
 fn bad_map_parameters_are_errors_naming_the_field() {
     for (cfg, field) in [
-        (MapConfig { voxel_size_m: 0.0, ..Default::default() }, "voxel_size_m"),
-        (MapConfig { voxel_size_m: f64::NAN, ..Default::default() }, "voxel_size_m"),
-        (MapConfig { log_odds_hit: -0.1, ..Default::default() }, "log_odds_hit"),
-        (MapConfig { log_odds_miss: 0.1, ..Default::default() }, "log_odds_miss"),
-        (MapConfig { log_odds_max: 100.0, ..Default::default() }, "log_odds_max"),
+        (
+            MapConfig {
+                tuning: MapTuning { voxel_size_m: 0.0, ..MapTuning::default() },
+                ..Default::default()
+            },
+            "voxel_size_m",
+        ),
+        (
+            MapConfig {
+                tuning: MapTuning { voxel_size_m: f64::NAN, ..MapTuning::default() },
+                ..Default::default()
+            },
+            "voxel_size_m",
+        ),
+        (
+            MapConfig {
+                tuning: MapTuning { log_odds_hit: -0.1, ..MapTuning::default() },
+                ..Default::default()
+            },
+            "log_odds_hit",
+        ),
+        (
+            MapConfig {
+                tuning: MapTuning { log_odds_miss: 0.1, ..MapTuning::default() },
+                ..Default::default()
+            },
+            "log_odds_miss",
+        ),
+        (
+            MapConfig {
+                tuning: MapTuning { log_odds_max: 100.0, ..MapTuning::default() },
+                ..Default::default()
+            },
+            "log_odds_max",
+        ),
         (MapConfig { max_range_m: 0.0, ..Default::default() }, "max_range_m"),
         (MapConfig { robot_radius_m: -1.0, ..Default::default() }, "robot_radius_m"),
         (
@@ -327,9 +363,18 @@ fn bad_map_parameters_are_errors_naming_the_field() {
     // Sizes the voxel makes of the other lengths are refused before anything is allocated,
     // with what they would make and the limit.
     for (cfg, made) in [
-        (MapConfig { voxel_size_m: 1e-4, ..Default::default() }, "an inflation kernel of about"),
         (
-            MapConfig { voxel_size_m: 0.05, inflation_margin_m: 100.0, ..Default::default() },
+            MapConfig {
+                tuning: MapTuning { voxel_size_m: 1e-4, ..MapTuning::default() },
+                ..Default::default()
+            },
+            "an inflation kernel of about",
+        ),
+        (
+            MapConfig {
+                tuning: MapTuning { voxel_size_m: 0.05, inflation_margin_m: 100.0, ..MapTuning::default() },
+                ..Default::default()
+            },
             "an inflation kernel",
         ),
         (MapConfig { max_range_m: 1e5, ..Default::default() }, "rays of"),
@@ -384,10 +429,10 @@ impl Reference {
         let q = |v: f32| (v * 16.0).round() as i32;
         Self {
             q: HashMap::new(),
-            hit: q(cfg.log_odds_hit),
-            miss: q(cfg.log_odds_miss),
-            min: q(cfg.log_odds_min),
-            max: q(cfg.log_odds_max),
+            hit: q(cfg.tuning.log_odds_hit),
+            miss: q(cfg.tuning.log_odds_miss),
+            min: q(cfg.tuning.log_odds_min),
+            max: q(cfg.tuning.log_odds_max),
         }
     }
 
@@ -398,11 +443,11 @@ impl Reference {
         hits: &[Point3<f64>],
         no_returns: &[Point3<f64>],
     ) -> usize {
-        let s = cfg.voxel_size_m;
+        let s = cfg.tuning.voxel_size_m;
         let vox =
             |p: &Point3<f64>| [(p.x / s).floor() as i32, (p.y / s).floor() as i32, (p.z / s).floor() as i32];
         let clear = cfg.clear_range_m.min(cfg.max_range_m);
-        let no_return = cfg.no_return_clear_range_m.min(clear);
+        let no_return = cfg.tuning.no_return_clear_range_m.min(clear);
         let mut hit_set = BTreeSet::new();
         let mut miss_set = BTreeSet::new();
         let mut walk = |a: &Point3<f64>, b: &Point3<f64>, include_last: bool| {
@@ -481,9 +526,8 @@ fn the_map_follows_the_update_rules_exactly() {
                 1.0,
             );
             let cfg = MapConfig {
-                voxel_size_m: s,
+                tuning: MapTuning { voxel_size_m: s, no_return_clear_range_m: 7.0, ..small_config(s).tuning },
                 max_range_m: 9.0,
-                no_return_clear_range_m: 7.0,
                 clear_range_m: clear,
                 ..small_config(s)
             };
@@ -507,7 +551,7 @@ fn the_map_follows_the_update_rules_exactly() {
                 prop_assert_eq!(stats.voxels_updated, changed, "scan {}", i);
                 prop_assert_eq!(
                     map.occupied_voxels(),
-                    reference.occupied(cfg.occupied_threshold),
+                    reference.occupied(cfg.tuning.occupied_threshold),
                     "scan {}",
                     i
                 );
@@ -541,9 +585,9 @@ fn the_map_follows_the_update_rules_exactly() {
 #[test]
 fn clearing_stops_at_the_clearing_range_and_farther_returns_still_mark() {
     let cfg = MapConfig {
+        tuning: MapTuning { no_return_clear_range_m: 30.0, ..small_config(0.2).tuning },
         clear_range_m: 5.0,
         max_range_m: 20.0,
-        no_return_clear_range_m: 30.0,
         ..small_config(0.2)
     };
     let o = Point3::new(0.1, 0.1, 0.1);

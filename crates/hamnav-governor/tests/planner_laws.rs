@@ -6,8 +6,9 @@ use std::cell::Cell;
 use std::collections::HashSet;
 
 use hamnav_governor::{
-    Aabb, GovernorError, LidarPattern, MapConfig, OccupancyMap, PlanStatus, Planner, PlannerConfig,
-    SyntheticForest, UnknownSpace, VoxelIndex, path_clear, path_length_m, segment_clear, voxel_traversable,
+    Aabb, GovernorError, LidarPattern, MapConfig, MapTuning, OccupancyMap, PlanStatus, Planner,
+    PlannerConfig, SyntheticForest, UnknownSpace, VoxelIndex, path_clear, path_length_m, segment_clear,
+    voxel_traversable,
 };
 use nalgebra::Point3;
 use pathfinding::prelude::dijkstra;
@@ -66,9 +67,8 @@ impl Cells {
 fn random_map(cells: &[u8], density: u8, known: u8, inflate: bool) -> (OccupancyMap, Cells) {
     let bounds = Aabb::new(Point3::origin(), Point3::new(N[0] as f64 * S, N[1] as f64 * S, N[2] as f64 * S));
     let cfg = MapConfig {
-        voxel_size_m: S,
+        tuning: MapTuning { voxel_size_m: S, inflation_margin_m: 0.0, ..MapTuning::default() },
         robot_radius_m: if inflate { S } else { 0.0 },
-        inflation_margin_m: 0.0,
         bounds: Some(bounds),
         ..MapConfig::default()
     };
@@ -245,8 +245,11 @@ fn astar_cost_equals_dijkstra_and_paths_are_collision_free() {
 
 #[test]
 fn start_escape_leaves_the_inflation_zone() {
-    let cfg =
-        MapConfig { voxel_size_m: 0.2, robot_radius_m: 0.3, inflation_margin_m: 0.2, ..MapConfig::default() };
+    let cfg = MapConfig {
+        tuning: MapTuning { voxel_size_m: 0.2, inflation_margin_m: 0.2, ..MapTuning::default() },
+        robot_radius_m: 0.3,
+        ..MapConfig::default()
+    };
     let mut map = OccupancyMap::new(cfg).unwrap();
     // A wall at x = 1 m with the start 0.3 m in front of it.
     for y in -10..10 {
@@ -275,9 +278,8 @@ fn start_escape_leaves_the_inflation_zone() {
 #[test]
 fn unreachable_goals_end_with_a_status_in_unbounded_unknown_space() {
     let mut map = OccupancyMap::new(MapConfig {
-        voxel_size_m: 0.2,
+        tuning: MapTuning { voxel_size_m: 0.2, inflation_margin_m: 0.0, ..MapTuning::default() },
         robot_radius_m: 0.0,
-        inflation_margin_m: 0.0,
         ..MapConfig::default()
     })
     .unwrap();

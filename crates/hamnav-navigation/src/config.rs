@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use hamnav_governor::{Aabb, GovernorConfig, MapConfig, PlannerConfig, SensorResolution};
+use hamnav_governor::{Aabb, GovernorConfig, MapConfig, MapTuning, PlannerConfig, SensorResolution};
 use hamnav_sim::{LidarConfig, WorldConfig};
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -151,37 +151,27 @@ impl Default for SafetyConfig {
     }
 }
 
-/// The occupancy map (the `hamnav_governor::MapConfig` fields that are not derived: the robot
-/// radius comes from the URDF, the sensor resolution and range from `[lidar]`).
+/// The occupancy map: its [`MapTuning`] (flattened: `voxel_size_m`, the log-odds,
+/// `no_return_clear_range_m` and `inflation_margin_m` are keys of `[map]`) and how the run sets
+/// the rest of `hamnav_governor::MapConfig` (the robot radius comes from the URDF, the sensor
+/// resolution and range from `[lidar]`, the bounds from here or the world).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MapSection {
-    /// Voxel edge, metres.
-    pub voxel_size_m: f64,
-    /// Log-odds added for a return.
-    pub log_odds_hit: f32,
-    /// Log-odds added for a pass-through.
-    pub log_odds_miss: f32,
-    /// Lower clamp.
-    pub log_odds_min: f32,
-    /// Upper clamp.
-    pub log_odds_max: f32,
-    /// Occupied above this log-odds.
-    pub occupied_threshold: f32,
-    /// How far rays with no return clear free space, metres.
-    pub no_return_clear_range_m: f64,
+    /// The voxel size, the log-odds, the no-return clearing and the planning inflation beyond
+    /// the robot radius [default inflation: 0.4 m, [`DEFAULT_INFLATION_MARGIN_M`]]. The path
+    /// must keep more room than the conservative `dbar` gives away (voxel boxes, the
+    /// sample-spacing error), or `Delta E` stays near zero along it and the governor crawls:
+    /// with 0.2 m voxels and an 8 x 90 LiDAR a 0.15 m margin stalled a 5 m flight past a
+    /// pillar, 0.4 m reached the goal in 15 s.
+    #[serde(flatten)]
+    pub tuning: MapTuning,
     /// Returns farther than this mark nothing (their rays only clear free space), metres
     /// [default: the LiDAR range]. The map's conservative distance subtracts, per occupied
     /// voxel, the sample-spacing error `k' rho_v / (1 - k')` of the voxel's nearest return, so a
     /// voxel seen only from far away costs a large error; the current scan covers far surfaces
     /// anyway, and fewer marked voxels keep the mapping cheap.
     pub max_hit_range_m: Option<f64>,
-    /// Planning inflation beyond the robot radius, metres [default: 0.4]. The path must keep
-    /// more room than the conservative `dbar` gives away (voxel boxes, the sample-spacing
-    /// error), or `Delta E` stays near zero along it and the governor crawls: with 0.2 m voxels
-    /// and an 8 x 90 LiDAR a 0.15 m margin stalled a 5 m flight past a pillar, 0.4 m reached
-    /// the goal in 15 s.
-    pub inflation_margin_m: f64,
     /// Mapping and planning bounds [default: the world's bounds grown by `bounds_margin_m`].
     pub bounds: Option<Aabb>,
     /// Growth of the world's bounds when `bounds` is not given, metres.
@@ -191,23 +181,30 @@ pub struct MapSection {
     pub ground_z_m: Option<f64>,
 }
 
-/// The app's default planning inflation beyond the robot radius (see
-/// [`MapSection::inflation_margin_m`]).
+/// The app's default planning inflation beyond the robot radius (see [`MapSection::tuning`]).
 pub const DEFAULT_INFLATION_MARGIN_M: f64 = 0.4;
+
+impl MapSection {
+    /// Every key of `[map]` (sorted), quoted in backticks.
+    pub fn keys() -> Vec<String> {
+        let full = Self {
+            max_hit_range_m: Some(1.0),
+            bounds: Some(Aabb::new(Point3::origin(), Point3::new(1.0, 1.0, 1.0))),
+            ground_z_m: Some(0.0),
+            ..Self::default()
+        };
+        match toml::Value::try_from(full) {
+            Ok(toml::Value::Table(t)) => t.keys().map(|k| format!("`{k}`")).collect(),
+            _ => Vec::new(),
+        }
+    }
+}
 
 impl Default for MapSection {
     fn default() -> Self {
-        let m = MapConfig::default();
         Self {
-            voxel_size_m: m.voxel_size_m,
-            log_odds_hit: m.log_odds_hit,
-            log_odds_miss: m.log_odds_miss,
-            log_odds_min: m.log_odds_min,
-            log_odds_max: m.log_odds_max,
-            occupied_threshold: m.occupied_threshold,
-            no_return_clear_range_m: m.no_return_clear_range_m,
+            tuning: MapTuning { inflation_margin_m: DEFAULT_INFLATION_MARGIN_M, ..MapTuning::default() },
             max_hit_range_m: None,
-            inflation_margin_m: DEFAULT_INFLATION_MARGIN_M,
             bounds: None,
             bounds_margin_m: 1.0,
             ground_z_m: None,
@@ -354,8 +351,15 @@ const MAX_CONTROL_STEPS: f64 = 1e7;
 impl ScenarioConfig {
     /// Parses a scenario; `file` names it in errors and its folder resolves relative paths.
     pub fn from_toml_str(text: &str, file: &Path) -> Result<Self> {
-        let mut config: Self =
-            toml::from_str(text).with_context(|| format!("{}: invalid scenario", file.display()))?;
+        let mut config: Self = toml::from_str(text).map_err(|e| {
+            // serde's flatten (the map's tuning in `[map]`) drops the list of valid keys from
+            // an unknown-key error: give it back.
+            let mut message = e.to_string();
+            if message.contains("unknown field") && !message.contains("expected") {
+                message.push_str(&format!("(the keys of [map] are {})\n", MapSection::keys().join(", ")));
+            }
+            anyhow::anyhow!("{}: invalid scenario: {message}", file.display())
+        })?;
         config.base_dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
         config.source = file.to_path_buf();
         config.validate().with_context(|| format!("{}: invalid scenario", file.display()))?;
@@ -512,16 +516,9 @@ impl ScenarioConfig {
     pub fn map_config(&self, robot_radius_m: f64, bounds: Option<Aabb>) -> MapConfig {
         let m = &self.map;
         MapConfig {
-            voxel_size_m: m.voxel_size_m,
-            log_odds_hit: m.log_odds_hit,
-            log_odds_miss: m.log_odds_miss,
-            log_odds_min: m.log_odds_min,
-            log_odds_max: m.log_odds_max,
-            occupied_threshold: m.occupied_threshold,
+            tuning: m.tuning,
             max_range_m: m.max_hit_range_m.unwrap_or(self.lidar.range_m),
-            no_return_clear_range_m: m.no_return_clear_range_m,
             robot_radius_m,
-            inflation_margin_m: m.inflation_margin_m,
             bounds: bounds.or(m.bounds),
             sensor: self.sensor_resolution(),
             ..MapConfig::default()

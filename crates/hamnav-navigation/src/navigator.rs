@@ -950,7 +950,7 @@ pub(crate) fn result(facts: &RunFacts<'_>, end: End, measured: Measured) -> Navi
         plans,
         scan_points,
         occupied_voxels,
-        voxel_size_m: config.map.voxel_size_m,
+        voxel_size_m: config.map.tuning.voxel_size_m,
         bounds: facts.bounds,
     }
 }

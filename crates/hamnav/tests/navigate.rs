@@ -564,6 +564,8 @@ fn bad_config_values_name_the_file_field_and_value() {
         ("control_hz = 120.0", "control_hz = 1e5", "rates.control_hz", "at most 10000"),
         ("position_m = [9.0, 0.0, 1.5]", "position_m = [9.0, 0.0, nan]", "goal.position_m", "NaN"),
         ("[run]", "[run]\nbogus = 1", "bogus", "unknown field"),
+        // `[map]` flattens the map's tuning: the error still lists the keys.
+        ("voxel_size_m = 0.2", "voxel_size_m = 0.2\nvoxel_sise_m = 0.3", "voxel_sise_m", "`ground_z_m`"),
         (
             "[run]",
             "[actuation]\nrotor_limits = true\nthrust_max_n = -0.1\n[run]",
