@@ -91,7 +91,7 @@ pub struct ControllerOutput {
     /// `H_d(x, x*)` in joules (the sum of [`Self::energy`]).
     pub desired_hamiltonian_j: f64,
     /// Lemma 1's `dH_d/dt = -zeta^T K_d zeta` (W) along the closed loop of the model (exact
-    /// when `B` is invertible, i.e. [`Self::matching_residual`] is zero).
+    /// when `B` is invertible, i.e. [`LawCommand::matching_residual`] is zero).
     pub desired_hamiltonian_rate_w: f64,
 }
 

@@ -159,7 +159,7 @@ impl Default for SafetyConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct MapSection {
     /// The voxel size, the log-odds, the no-return clearing and the planning inflation beyond
-    /// the robot radius [default inflation: 0.4 m, [`DEFAULT_INFLATION_MARGIN_M`]]. The path
+    /// the robot radius [default inflation: 0.4 m, `DEFAULT_INFLATION_MARGIN_M`]. The path
     /// must keep more room than the conservative `dbar` gives away (voxel boxes, the
     /// sample-spacing error), or `Delta E` stays near zero along it and the governor crawls:
     /// with 0.2 m voxels and an 8 x 90 LiDAR a 0.15 m margin stalled a 5 m flight past a
