@@ -631,3 +631,80 @@ mod plant_tests {
         assert!(message.contains("`map.bounds` is unset"), "{message}");
     }
 }
+
+#[cfg(test)]
+mod sensing_tests {
+    use super::*;
+    use crate::sensing::{DistanceSource, Sensing, SensingSetup};
+    use hamnav_governor::Aabb;
+    use hamnav_lie::Pose;
+    use hamnav_sim::{ForestConfig, Lidar, World};
+    use nalgebra::{Matrix3, Vector2, Vector3};
+    use rand::{Rng, SeedableRng};
+
+    /// The barrier's samples are a lower bound of `dbar` (before the noise margin) wherever
+    /// `dbar` is below the reach, the truncation and the scan's range cap: the `cbf-qp`
+    /// baseline never sees more room than the governor's bound gives, for every source.
+    #[test]
+    fn barrier_samples_bound_the_sensed_distance_from_below() {
+        let forest = ForestConfig {
+            size_m: Vector2::new(12.0, 8.0),
+            density_per_m2: 0.12,
+            clear_zones: vec![],
+            ..ForestConfig::default()
+        };
+        let world = World::forest(&forest).unwrap();
+        let dir = std::env::temp_dir().join(format!("hamnav-sensing-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("hexarotor.urdf"), hamnav_sim::PAPER_HEXAROTOR_URDF).unwrap();
+        let text = "name = \"t\"\nrobot = \"hexarotor.urdf\"\n[start]\nposition_m = [0.5, 4.0, 1.5]\n[goal]\n\
+                    position_m = [11.0, 4.0, 1.5]\n[world]\nkind = \"custom\"\n\
+                    bounds = { min_m = [-1.0, -1.0, 0.0], max_m = [13.0, 9.0, 4.0] }\n";
+        let config = ScenarioConfig::from_toml_str(text, &dir.join("t.toml")).unwrap();
+        let bounds = Aabb::new(Point3::new(-1.0, -1.0, 0.0), Point3::new(13.0, 9.0, 4.0));
+        let mut lidar = Lidar::new(config.lidar.clone()).unwrap();
+        let pose = |x: f64, y: f64| Pose::new(Matrix3::identity(), Vector3::new(x, y, 1.5));
+        let reach_m: f64 = 2.0;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut checked = 0;
+        for source in
+            [DistanceSource::KnownFree, DistanceSource::ScanAndMap, DistanceSource::Scan, DistanceSource::Map]
+        {
+            let setup = SensingSetup {
+                source,
+                resolution: config.sensor_resolution(),
+                beta_m: config.beta_m(),
+                noise_margin_m: 0.0,
+                range_m: config.lidar.range_m,
+                free_ball: (Point3::new(0.5, 4.0, 1.5), 1.0),
+            };
+            let map = OccupancyMap::new(config.map_config(0.1, Some(bounds))).unwrap();
+            let first = lidar.scan(&world, &pose(0.5, 4.0), 0.0);
+            let mut sensing = Sensing::new(setup, map, &first).unwrap();
+            for k in 1..6 {
+                let scan = lidar.scan(&world, &pose(0.5 + 2.0 * k as f64, 4.0), 0.1 * k as f64);
+                sensing.insert(&scan).unwrap();
+            }
+            // The current scan is the last one, taken from x = 10.5 m.
+            let (mut centers, mut samples) = (Vec::new(), Vec::new());
+            let origin = lidar.scan(&world, &pose(10.5, 4.0), 0.6).origin();
+            for _ in 0..300 {
+                let p = Point3::new(
+                    rng.random_range(0.0..12.0),
+                    rng.random_range(0.5..7.5),
+                    rng.random_range(0.3..3.0),
+                );
+                let dbar = sensing.sensed(&p).unwrap();
+                let cap = reach_m.min(config.beta_m()).min(config.lidar.range_m - (p - origin).norm());
+                if dbar >= cap {
+                    continue;
+                }
+                sensing.barrier_samples(&p, reach_m, &mut centers, &mut samples).unwrap();
+                let least = samples.iter().map(|(o, d)| (p - o).norm() - d).fold(f64::INFINITY, f64::min);
+                assert!(least <= dbar + 1e-9, "{source:?} at {p}: barrier {least} > dbar {dbar}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 200, "only {checked} points below the caps");
+    }
+}
