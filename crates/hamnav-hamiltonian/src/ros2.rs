@@ -969,13 +969,7 @@ pub fn read_ros2_samples(
             u.push(held.to_vec());
             Ok(())
         })();
-        match kept {
-            Ok(()) => segments.keep(),
-            Err(reason) => {
-                *report.dropped.entry(reason).or_default() += 1;
-                segments.end();
-            }
-        }
+        segments.record(kept, &mut report.dropped);
     }
     let table = into_segments(file, t_s, q, zeta, u, segments.of, &mut report)?;
     Ok((table, report))

@@ -1003,13 +1003,7 @@ pub fn read_ulog_samples(
             u.push(held.to_vec());
             Ok(())
         })();
-        match kept {
-            Ok(()) => segments.keep(),
-            Err(reason) => {
-                *report.dropped.entry(reason).or_default() += 1;
-                segments.end();
-            }
-        }
+        segments.record(kept, &mut report.dropped);
     }
     let table = into_segments(file, t_s, q, zeta, u, segments.of, &mut report)?;
     Ok((table, report))
@@ -1105,6 +1099,17 @@ impl Segments {
     /// A dropped sample: the next kept one starts a new segment.
     pub(crate) fn end(&mut self) {
         self.previous_kept = false;
+    }
+
+    /// One clock sample's verdict: kept, or dropped with its reason counted in `dropped`.
+    pub(crate) fn record(&mut self, kept: Result<(), String>, dropped: &mut BTreeMap<String, usize>) {
+        match kept {
+            Ok(()) => self.keep(),
+            Err(reason) => {
+                *dropped.entry(reason).or_default() += 1;
+                self.end();
+            }
+        }
     }
 }
 
