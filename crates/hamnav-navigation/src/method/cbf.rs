@@ -117,11 +117,13 @@ pub(crate) struct CbfMethod {
     centers: Vec<Point3<f64>>,
     samples: Vec<(Point3<f64>, f64)>,
     rows: Vec<Row>,
+    /// The rotors' input set, read from the actuation on the first QP (it never changes).
+    input_set: Option<Option<(Vec<Vector6<f64>>, RotorLimits)>>,
 }
 
 impl CbfMethod {
     pub(crate) fn new(carrot: Carrot, config: CbfConfig) -> Self {
-        Self { carrot, config, centers: Vec::new(), samples: Vec::new(), rows: Vec::new() }
+        Self { carrot, config, centers: Vec::new(), samples: Vec::new(), rows: Vec::new(), input_set: None }
     }
 }
 
@@ -217,7 +219,8 @@ impl<M: HamiltonianModel> SafetyMethod<M> for CbfMethod {
         if !violated(nominal.as_slice()) {
             return Ok(ControlFlow::Continue(*nominal));
         }
-        Ok(match solve_qp(nominal, &self.rows, ctx.actuation.input_set().as_ref()) {
+        let input_set = self.input_set.get_or_insert_with(|| ctx.actuation.input_set());
+        Ok(match solve_qp(nominal, &self.rows, input_set.as_ref()) {
             Ok(u) => ControlFlow::Continue(u),
             Err(status) => ControlFlow::Break(End {
                 status: NavigationStatus::QpInfeasible,
